@@ -1,0 +1,4 @@
+//! adp-bridge: the ESO + critic-only ADP controller of Gao & Liu, a MAVLink offboard bridge, and
+//! the reproduction of the paper's Section IV.
+
+pub mod control;
