@@ -1,1 +1,7 @@
-pub fn placeholder() {}
+//! adp-sim: a quadrotor simulator that behaves like PX4 SITL where a MAVLink client can see it.
+//!
+//! The physics (this library's [`plant`] and [`disturbance`] modules) is sans-IO and stepped
+//! with `dt`; the reproduction of the paper drives it in-process.
+
+pub mod disturbance;
+pub mod plant;
