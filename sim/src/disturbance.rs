@@ -12,10 +12,11 @@ use serde::{Deserialize, Serialize};
 const GUST_COMPONENTS: usize = 6;
 
 /// A disturbance force model d(t) (N, ENU).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Disturbance {
     /// d = 0.
+    #[default]
     None,
     /// Table 1 (Section IV.A):
     /// d = [2(sin t + sin 0.5t − cos 0.8t), 2(cos t + sin 0.5t − cos 0.8t), 2 sin 0.5t].
@@ -42,12 +43,6 @@ pub enum Disturbance {
         #[serde(default)]
         mean: [f64; 3],
     },
-}
-
-impl Default for Disturbance {
-    fn default() -> Self {
-        Disturbance::None
-    }
 }
 
 impl Disturbance {
