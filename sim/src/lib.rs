@@ -4,4 +4,7 @@
 //! with `dt`; the reproduction of the paper drives it in-process.
 
 pub mod disturbance;
+pub mod frames;
 pub mod plant;
+pub mod poscontrol;
+pub mod quadrotor;

@@ -1,0 +1,839 @@
+//! The simulated quadrotor: the paper's translational dynamics (42) (via [`crate::plant`]),
+//! an attitude model, a thrust curve and ground contact. Sans-IO, stepped with a fixed `dt`.
+//!
+//! Frames: world ENU (x east, y north, z up), body FLU (x forward, y left, z up). The thrust
+//! acts along body +z: F = R(q)·[0, 0, T] (N, ENU), exactly the `H u_p` of (42).
+//!
+//! One step of length dt (1 ms by default):
+//! 1. the thrust force F is computed from the attitude at the start of the step and held;
+//! 2. the translation (p, v) is advanced with RK4 ([`PointMass::step_rk4`]), d(t) evaluated at
+//!    the RK4 sub-points;
+//! 3. the attitude is advanced by its model: `ideal` (q = q_cmd), `first-order` (exact
+//!    exponential approach with time constant τ along the geodesic), or `rigid-body` (Euler's
+//!    equations with inertia J, a PX4-like attitude P → rate PI controller at the step rate and a
+//!    quad-X mixer with per-motor thrust limits; RK4 on (q, ω));
+//! 4. ground contact at z = 0: the vehicle can't sink; it is *landed* (at rest, level) while the
+//!    net vertical force does not lift it.
+
+use crate::disturbance::{Disturbance, DisturbanceModel};
+use crate::frames::{level_with_yaw, yaw_enu_of};
+use crate::plant::{Params, PointMass};
+use nalgebra::{Matrix4, UnitQuaternion, Vector3, Vector4};
+use serde::{Deserialize, Serialize};
+
+/// Which attitude model the vehicle uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AttitudeModelKind {
+    /// The commanded attitude is reached instantly (the paper's assumption).
+    #[default]
+    Ideal,
+    /// First-order approach to the commanded attitude with time constant `tau`.
+    FirstOrder,
+    /// Rigid body with inertia and a PX4-like attitude/rate controller with motor limits.
+    RigidBody,
+}
+
+impl AttitudeModelKind {
+    /// Parses `ideal`, `first-order` or `rigid-body`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "ideal" => Ok(Self::Ideal),
+            "first-order" | "first_order" => Ok(Self::FirstOrder),
+            "rigid-body" | "rigid_body" => Ok(Self::RigidBody),
+            _ => Err(format!(
+                "unknown attitude model {s:?}: expected ideal, first-order or rigid-body"
+            )),
+        }
+    }
+
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ideal => "ideal",
+            Self::FirstOrder => "first-order",
+            Self::RigidBody => "rigid-body",
+        }
+    }
+}
+
+/// Shape of the normalized-thrust → newtons map.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ThrustCurve {
+    /// T = T_max · x, T_max = m g / hover.
+    #[default]
+    Linear,
+    /// T = T_max · x², T_max = m g / hover².
+    Quadratic,
+}
+
+/// Rigid-body parameters and the internal attitude/rate controller gains.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RigidBodyParams {
+    /// Diagonal inertia (body FLU), kg·m².
+    pub inertia: [f64; 3],
+    /// Arm length (motor to centre), m; quad-X layout.
+    pub arm_length: f64,
+    /// Rotor drag-torque coefficient: yaw torque per newton of motor thrust, m.
+    pub yaw_moment_coeff: f64,
+    /// Attitude P gains (roll, pitch, yaw), 1/s (PX4 MC_ROLL_P, MC_PITCH_P, MC_YAW_P).
+    pub att_p: [f64; 3],
+    /// Body-rate limits (roll, pitch, yaw), rad/s (PX4 MC_ROLLRATE_MAX … 220°/s, 220°/s, 200°/s).
+    pub rate_max: [f64; 3],
+    /// Rate-loop P gain (roll, pitch, yaw), 1/s: angular acceleration per rad/s of rate error.
+    pub rate_p: [f64; 3],
+    /// Rate-loop I gain (roll, pitch, yaw), 1/s².
+    pub rate_i: [f64; 3],
+    /// Rate-integrator limit, rad/s² of angular acceleration.
+    pub rate_i_limit: f64,
+}
+
+impl Default for RigidBodyParams {
+    fn default() -> Self {
+        RigidBodyParams {
+            inertia: [0.02, 0.02, 0.04],
+            arm_length: 0.25,
+            yaw_moment_coeff: 0.016,
+            att_p: [6.5, 6.5, 2.8],
+            rate_max: [
+                220f64.to_radians(),
+                220f64.to_radians(),
+                200f64.to_radians(),
+            ],
+            rate_p: [20.0, 20.0, 10.0],
+            rate_i: [5.0, 5.0, 2.5],
+            rate_i_limit: 5.0,
+        }
+    }
+}
+
+/// Everything that defines a quadrotor model (not its state).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QuadConfig {
+    /// Mass, gravity, drag Π (Table 1 defaults).
+    pub params: Params,
+    /// Attitude model.
+    pub attitude: AttitudeModelKind,
+    /// First-order attitude time constant τ, s.
+    pub tau: f64,
+    /// Normalized thrust that hovers (PX4 MPC_THR_HOVER), in (0, 1].
+    pub hover_thrust: f64,
+    /// Normalized-thrust curve.
+    pub thrust_curve: ThrustCurve,
+    /// Rigid-body parameters (used by `rigid-body` only).
+    pub rigid_body: RigidBodyParams,
+    /// Integration step, s (1 kHz by default).
+    pub dt: f64,
+}
+
+impl Default for QuadConfig {
+    fn default() -> Self {
+        QuadConfig {
+            params: Params::default(),
+            attitude: AttitudeModelKind::Ideal,
+            tau: 0.05,
+            hover_thrust: 0.5,
+            thrust_curve: ThrustCurve::Linear,
+            rigid_body: RigidBodyParams::default(),
+            dt: 1e-3,
+        }
+    }
+}
+
+impl QuadConfig {
+    /// Checks every parameter.
+    pub fn validate(&self) -> Result<(), String> {
+        self.params.validate()?;
+        if !(self.tau.is_finite() && self.tau > 0.0) {
+            return Err(format!("tau must be > 0 s, got {}", self.tau));
+        }
+        if !(self.hover_thrust.is_finite() && self.hover_thrust > 0.0 && self.hover_thrust <= 1.0) {
+            return Err(format!(
+                "hover_thrust must be in (0, 1], got {}",
+                self.hover_thrust
+            ));
+        }
+        if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 0.02) {
+            return Err(format!("dt must be in (0, 0.02] s, got {}", self.dt));
+        }
+        let rb = &self.rigid_body;
+        let pos = |a: &[f64; 3]| a.iter().all(|x| x.is_finite() && *x > 0.0);
+        if !(pos(&rb.inertia) && pos(&rb.att_p) && pos(&rb.rate_max) && pos(&rb.rate_p)) {
+            return Err("rigid_body inertia, att_p, rate_max and rate_p must be > 0".into());
+        }
+        if !(rb.arm_length > 0.0 && rb.yaw_moment_coeff > 0.0 && rb.rate_i_limit >= 0.0) {
+            return Err("rigid_body arm_length, yaw_moment_coeff must be > 0".into());
+        }
+        Ok(())
+    }
+
+    /// Maximum collective thrust, N.
+    pub fn max_thrust_n(&self) -> f64 {
+        let w = self.params.mass * self.params.gravity;
+        match self.thrust_curve {
+            ThrustCurve::Linear => w / self.hover_thrust,
+            ThrustCurve::Quadratic => w / (self.hover_thrust * self.hover_thrust),
+        }
+    }
+
+    /// Normalized thrust (clamped to 0..1) → newtons.
+    pub fn thrust_to_newtons(&self, x: f64) -> f64 {
+        let x = if x.is_finite() {
+            x.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        match self.thrust_curve {
+            ThrustCurve::Linear => self.max_thrust_n() * x,
+            ThrustCurve::Quadratic => self.max_thrust_n() * x * x,
+        }
+    }
+
+    /// Newtons → normalized thrust (the inverse of [`Self::thrust_to_newtons`], clamped 0..1).
+    pub fn newtons_to_thrust(&self, n: f64) -> f64 {
+        let r = (n / self.max_thrust_n()).clamp(0.0, 1.0);
+        match self.thrust_curve {
+            ThrustCurve::Linear => r,
+            ThrustCurve::Quadratic => r.sqrt(),
+        }
+    }
+}
+
+/// What the flight stack asks the airframe for.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AttitudeCommand {
+    /// Commanded attitude, body FLU → world ENU.
+    pub q: UnitQuaternion<f64>,
+    /// Normalized collective thrust 0..1.
+    pub thrust: f64,
+    /// Body-rate setpoint (FLU, rad/s). When `Some`, the attitude follows the rates
+    /// (the attitude target is integrated; `rigid-body` tracks them with its rate loop).
+    pub body_rates: Option<Vector3<f64>>,
+}
+
+impl AttitudeCommand {
+    /// Motors off, level, yaw 0.
+    pub fn idle() -> Self {
+        AttitudeCommand {
+            q: UnitQuaternion::identity(),
+            thrust: 0.0,
+            body_rates: None,
+        }
+    }
+}
+
+/// Where the vehicle starts.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InitialState {
+    /// Position, m, ENU. z = 0 starts on the ground.
+    pub position: [f64; 3],
+    /// Velocity, m/s, ENU.
+    pub velocity: [f64; 3],
+    /// Yaw, rad, ENU (0 = nose east; PX4 boots facing north = π/2).
+    pub yaw: f64,
+}
+
+impl Default for InitialState {
+    fn default() -> Self {
+        InitialState {
+            position: [0.0; 3],
+            velocity: [0.0; 3],
+            yaw: std::f64::consts::FRAC_PI_2,
+        }
+    }
+}
+
+/// The true state of the simulated vehicle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct QuadState {
+    /// Sim time, s.
+    pub t: f64,
+    /// Position, m, ENU.
+    pub p: Vector3<f64>,
+    /// Velocity, m/s, ENU.
+    pub v: Vector3<f64>,
+    /// Attitude, body FLU → world ENU.
+    pub q: UnitQuaternion<f64>,
+    /// Body rates, FLU, rad/s.
+    pub omega: Vector3<f64>,
+    /// Resting on the ground.
+    pub landed: bool,
+    /// Collective thrust applied in the last step, N.
+    pub thrust_n: f64,
+}
+
+/// The simulated quadrotor.
+#[derive(Clone, Debug)]
+pub struct Quadrotor {
+    cfg: QuadConfig,
+    dist: DisturbanceModel,
+    state: QuadState,
+    cmd: AttitudeCommand,
+    /// Attitude target integrated from body-rate commands.
+    q_target: UnitQuaternion<f64>,
+    rate_int: Vector3<f64>,
+    steps: u64,
+    mixer: Mixer,
+}
+
+#[derive(Clone, Debug)]
+struct Mixer {
+    /// [T, τx, τy, τz] = B · f
+    b: Matrix4<f64>,
+    b_inv: Matrix4<f64>,
+    f_max: f64,
+}
+
+impl Mixer {
+    fn new(rb: &RigidBodyParams, max_thrust_n: f64) -> Self {
+        let a = rb.arm_length / std::f64::consts::SQRT_2;
+        let k = rb.yaw_moment_coeff;
+        // Quad X, FLU: 1 front-right CCW, 2 rear-left CCW, 3 front-left CW, 4 rear-right CW
+        // (PX4 numbering). Motor i at (x_i, y_i): τx = y_i f, τy = −x_i f; a CCW rotor's
+        // reaction yaw torque is clockwise seen from above (−z in FLU).
+        let pos = [(a, -a, -k), (-a, a, -k), (a, a, k), (-a, -a, k)];
+        let mut b = Matrix4::zeros();
+        for (i, (x, y, yaw)) in pos.iter().enumerate() {
+            b[(0, i)] = 1.0;
+            b[(1, i)] = *y;
+            b[(2, i)] = -*x;
+            b[(3, i)] = *yaw;
+        }
+        let b_inv = b.try_inverse().unwrap_or_else(Matrix4::zeros);
+        Mixer {
+            b,
+            b_inv,
+            f_max: max_thrust_n / 4.0,
+        }
+    }
+
+    /// Allocates (collective N, torque N·m) to motors, clips each to [0, f_max], and returns the
+    /// wrench actually produced. When a motor would saturate, the yaw torque is scaled down
+    /// first and the collective shifted to keep roll/pitch authority (PX4's mixer priorities
+    /// without airmode), then the motors are clipped.
+    fn allocate(&self, thrust: f64, torque: &Vector3<f64>) -> (f64, Vector3<f64>) {
+        let f_rp = self.b_inv * Vector4::new(thrust, torque.x, torque.y, 0.0);
+        let f_yaw = self.b_inv * Vector4::new(0.0, 0.0, 0.0, torque.z);
+        let fits = |f: &Vector4<f64>| f.min() >= -1e-12 && f.max() <= self.f_max + 1e-12;
+        let mut f = f_rp + f_yaw;
+        if !fits(&f) {
+            // The spread a given yaw scale needs; the collective shift can fix the offset.
+            let spread = |s: f64| {
+                let g = f_rp + f_yaw * s;
+                g.max() - g.min()
+            };
+            let s = if spread(1.0) <= self.f_max {
+                1.0
+            } else if spread(0.0) > self.f_max {
+                0.0
+            } else {
+                let (mut lo, mut hi) = (0.0, 1.0);
+                for _ in 0..16 {
+                    let mid = 0.5 * (lo + hi);
+                    if spread(mid) <= self.f_max {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                lo
+            };
+            f = f_rp + f_yaw * s;
+            let (lo, hi) = (f.min(), f.max());
+            if hi - lo <= self.f_max {
+                let shift = if lo < 0.0 {
+                    -lo
+                } else if hi > self.f_max {
+                    self.f_max - hi
+                } else {
+                    0.0
+                };
+                f.add_scalar_mut(shift);
+            }
+        }
+        f.iter_mut().for_each(|x| *x = x.clamp(0.0, self.f_max));
+        let w = self.b * f;
+        (w[0], Vector3::new(w[1], w[2], w[3]))
+    }
+}
+
+impl Quadrotor {
+    /// A quadrotor at `initial` with disturbance `dist`, motors off. If the initial height is
+    /// ≤ 0 it starts landed at z = 0.
+    pub fn new(
+        cfg: QuadConfig,
+        dist: &Disturbance,
+        initial: &InitialState,
+    ) -> Result<Self, String> {
+        cfg.validate()?;
+        let p = Vector3::from(initial.position);
+        let v = Vector3::from(initial.velocity);
+        if !(p.iter().chain(v.iter()).all(|x| x.is_finite()) && initial.yaw.is_finite()) {
+            return Err("initial state must be finite".into());
+        }
+        let landed = p.z <= 0.0;
+        let q = level_with_yaw(initial.yaw);
+        let state = QuadState {
+            t: 0.0,
+            p: if landed {
+                Vector3::new(p.x, p.y, 0.0)
+            } else {
+                p
+            },
+            v: if landed { Vector3::zeros() } else { v },
+            q,
+            omega: Vector3::zeros(),
+            landed,
+            thrust_n: 0.0,
+        };
+        let mixer = Mixer::new(&cfg.rigid_body, cfg.max_thrust_n());
+        Ok(Quadrotor {
+            dist: dist.model(),
+            state,
+            cmd: AttitudeCommand {
+                q,
+                thrust: 0.0,
+                body_rates: None,
+            },
+            q_target: q,
+            rate_int: Vector3::zeros(),
+            steps: 0,
+            mixer,
+            cfg,
+        })
+    }
+
+    /// The model configuration.
+    pub fn config(&self) -> &QuadConfig {
+        &self.cfg
+    }
+
+    /// The true state.
+    pub fn state(&self) -> &QuadState {
+        &self.state
+    }
+
+    /// The command being applied.
+    pub fn command(&self) -> &AttitudeCommand {
+        &self.cmd
+    }
+
+    /// Sets the command applied from the next step on. Non-finite thrust is treated as 0.
+    pub fn set_command(&mut self, cmd: AttitudeCommand) {
+        let rates_now = cmd.body_rates.is_some();
+        let rates_before = self.cmd.body_rates.is_some();
+        self.cmd = cmd;
+        if !self.cmd.thrust.is_finite() {
+            self.cmd.thrust = 0.0;
+        }
+        if let Some(r) = self.cmd.body_rates
+            && !r.iter().all(|x| x.is_finite())
+        {
+            self.cmd.body_rates = Some(Vector3::zeros());
+        }
+        if rates_now && !rates_before {
+            self.q_target = self.state.q;
+        }
+        if !rates_now {
+            self.q_target = cmd.q;
+        }
+    }
+
+    /// The disturbance force d(t) at the current time, N, ENU.
+    pub fn disturbance_force(&self) -> Vector3<f64> {
+        self.dist.force(self.state.t)
+    }
+
+    /// The true lumped disturbance δ_v = (−Π v + d)/m at the current state, m/s², ENU
+    /// (zero while landed: the ground holds the vehicle).
+    pub fn lumped_disturbance(&self) -> Vector3<f64> {
+        if self.state.landed {
+            return Vector3::zeros();
+        }
+        self.cfg
+            .params
+            .lumped_disturbance(&self.state.v, &self.disturbance_force())
+    }
+
+    /// Number of steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Advances by one step of `cfg.dt`.
+    pub fn step(&mut self) {
+        let dt = self.cfg.dt;
+        // Controller side (held over the step): collective thrust and, for the rigid body,
+        // the torque from the attitude/rate controller and the mixer.
+        let thrust_cmd_n = self.cfg.thrust_to_newtons(self.cmd.thrust);
+        if let Some(r) = self.cmd.body_rates {
+            self.q_target *= UnitQuaternion::from_scaled_axis(r * dt);
+        }
+        let (thrust_n, torque) = match self.cfg.attitude {
+            AttitudeModelKind::RigidBody => self.rigid_body_wrench(thrust_cmd_n, dt),
+            _ => (thrust_cmd_n, Vector3::zeros()),
+        };
+        self.state.thrust_n = thrust_n;
+        let f_thrust = self.state.q * Vector3::new(0.0, 0.0, thrust_n);
+        let t = self.state.t;
+        let params = &self.cfg.params;
+
+        // Ground: stay at rest while the net vertical force does not lift the vehicle.
+        let lifts = if self.state.landed {
+            let a = params.acceleration(&Vector3::zeros(), &f_thrust, &self.dist.force(t));
+            a.z > 0.0
+        } else {
+            true
+        };
+        if lifts {
+            self.state.landed = false;
+            let mut pm = PointMass {
+                p: self.state.p,
+                v: self.state.v,
+            };
+            pm.step_rk4(params, &self.dist, &f_thrust, t, dt);
+            self.state.p = pm.p;
+            self.state.v = pm.v;
+            self.step_attitude(&torque, dt);
+            if self.state.p.z <= 0.0 {
+                self.state.p.z = 0.0;
+                if self.state.v.z <= 0.0 {
+                    self.touch_down();
+                }
+            }
+        } else {
+            self.touch_down();
+        }
+        self.state.t = t + dt;
+        self.steps += 1;
+    }
+
+    /// Steps until the sim time reaches `t` (s).
+    pub fn run_until(&mut self, t: f64) {
+        while self.state.t + 0.5 * self.cfg.dt <= t {
+            self.step();
+        }
+    }
+
+    fn touch_down(&mut self) {
+        self.state.landed = true;
+        self.state.p.z = 0.0;
+        self.state.v = Vector3::zeros();
+        self.state.omega = Vector3::zeros();
+        self.state.q = level_with_yaw(yaw_enu_of(&self.state.q));
+        self.rate_int = Vector3::zeros();
+    }
+
+    fn attitude_target(&self) -> UnitQuaternion<f64> {
+        if self.cmd.body_rates.is_some() {
+            self.q_target
+        } else {
+            self.cmd.q
+        }
+    }
+
+    fn step_attitude(&mut self, torque: &Vector3<f64>, dt: f64) {
+        match self.cfg.attitude {
+            AttitudeModelKind::Ideal => {
+                let q_new = self.attitude_target();
+                self.state.omega = body_rate_between(&self.state.q, &q_new, dt);
+                self.state.q = q_new;
+            }
+            AttitudeModelKind::FirstOrder => {
+                let target = self.attitude_target();
+                let k = 1.0 - (-dt / self.cfg.tau).exp();
+                let q_new = self.state.q.slerp(&target, k);
+                self.state.omega = body_rate_between(&self.state.q, &q_new, dt);
+                self.state.q = q_new;
+            }
+            AttitudeModelKind::RigidBody => {
+                let j = Vector3::from(self.cfg.rigid_body.inertia);
+                let deriv = |q: &UnitQuaternion<f64>, w: &Vector3<f64>| {
+                    let qd = q.quaternion() * nalgebra::Quaternion::from_imag(*w) * 0.5;
+                    let jw = j.component_mul(w);
+                    let wd = (torque - w.cross(&jw)).component_div(&j);
+                    (qd, wd)
+                };
+                let q0 = *self.state.q.quaternion();
+                let w0 = self.state.omega;
+                let add =
+                    |q: &nalgebra::Quaternion<f64>, dq: &nalgebra::Quaternion<f64>, h: f64| {
+                        UnitQuaternion::from_quaternion(q + dq * h)
+                    };
+                let (k1q, k1w) = deriv(&self.state.q, &w0);
+                let (k2q, k2w) = deriv(&add(&q0, &k1q, 0.5 * dt), &(w0 + k1w * 0.5 * dt));
+                let (k3q, k3w) = deriv(&add(&q0, &k2q, 0.5 * dt), &(w0 + k2w * 0.5 * dt));
+                let (k4q, k4w) = deriv(&add(&q0, &k3q, dt), &(w0 + k3w * dt));
+                let qn = q0 + (k1q + k2q * 2.0 + k3q * 2.0 + k4q) * (dt / 6.0);
+                self.state.q = UnitQuaternion::from_quaternion(qn);
+                self.state.omega = w0 + (k1w + k2w * 2.0 + k3w * 2.0 + k4w) * (dt / 6.0);
+            }
+        }
+    }
+
+    /// PX4-like attitude P → rate PI → mixer with motor limits. Returns (collective N, torque).
+    fn rigid_body_wrench(&mut self, thrust_n: f64, dt: f64) -> (f64, Vector3<f64>) {
+        let rb = &self.cfg.rigid_body;
+        let rate_sp = match self.cmd.body_rates {
+            Some(r) => r,
+            None => {
+                // Quaternion error in body frame, shortest way.
+                let q_err = self.state.q.inverse() * self.cmd.q;
+                let mut e = q_err.imag() * 2.0;
+                if q_err.w < 0.0 {
+                    e = -e;
+                }
+                Vector3::from(rb.att_p).component_mul(&e)
+            }
+        };
+        let rate_max = Vector3::from(rb.rate_max);
+        let rate_sp = rate_sp.zip_map(&rate_max, |r, m| r.clamp(-m, m));
+        let err = rate_sp - self.state.omega;
+        let j = Vector3::from(rb.inertia);
+        let acc = Vector3::from(rb.rate_p).component_mul(&err) + self.rate_int;
+        let torque =
+            j.component_mul(&acc) + self.state.omega.cross(&j.component_mul(&self.state.omega));
+        let (t_out, tau_out) = self.mixer.allocate(thrust_n, &torque);
+        // Integrate only when not saturated (simple anti-windup) and airborne.
+        if !self.state.landed && (tau_out - torque).norm() < 1e-6 {
+            let lim = rb.rate_i_limit;
+            self.rate_int += Vector3::from(rb.rate_i).component_mul(&err) * dt;
+            self.rate_int = self.rate_int.map(|x| x.clamp(-lim, lim));
+        }
+        (t_out, tau_out)
+    }
+}
+
+/// Body rate (FLU, rad/s) that takes `q0` to `q1` in `dt`.
+fn body_rate_between(q0: &UnitQuaternion<f64>, q1: &UnitQuaternion<f64>, dt: f64) -> Vector3<f64> {
+    (q0.inverse() * q1).scaled_axis() / dt
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn quad(kind: AttitudeModelKind, p: [f64; 3], d: Disturbance) -> Quadrotor {
+        let cfg = QuadConfig {
+            attitude: kind,
+            ..QuadConfig::default()
+        };
+        Quadrotor::new(
+            cfg,
+            &d,
+            &InitialState {
+                position: p,
+                ..InitialState::default()
+            },
+        )
+        .unwrap()
+    }
+
+    fn level_cmd(thrust: f64) -> AttitudeCommand {
+        AttitudeCommand {
+            q: level_with_yaw(std::f64::consts::FRAC_PI_2),
+            thrust,
+            body_rates: None,
+        }
+    }
+
+    #[test]
+    fn hover_equilibrium_at_hover_thrust() {
+        for kind in [
+            AttitudeModelKind::Ideal,
+            AttitudeModelKind::FirstOrder,
+            AttitudeModelKind::RigidBody,
+        ] {
+            let mut q = quad(kind, [1.0, 2.0, 5.0], Disturbance::None);
+            q.set_command(level_cmd(0.5));
+            q.run_until(10.0);
+            let s = q.state();
+            assert!(
+                (s.p - Vector3::new(1.0, 2.0, 5.0)).norm() < 1e-9,
+                "{kind:?} {:?}",
+                s.p
+            );
+            assert!(s.v.norm() < 1e-9);
+            assert_relative_eq!(s.thrust_n, 2.0 * 9.8, epsilon = 1e-9);
+        }
+    }
+
+    #[test]
+    fn free_fall_without_drag_matches_g() {
+        let cfg = QuadConfig {
+            params: Params {
+                drag: [0.0; 3],
+                ..Params::default()
+            },
+            ..QuadConfig::default()
+        };
+        let mut q = Quadrotor::new(
+            cfg,
+            &Disturbance::None,
+            &InitialState {
+                position: [0.0, 0.0, 100.0],
+                ..InitialState::default()
+            },
+        )
+        .unwrap();
+        q.set_command(level_cmd(0.0));
+        q.run_until(2.0);
+        let s = q.state();
+        assert_relative_eq!(s.p.z, 100.0 - 0.5 * 9.8 * 4.0, epsilon = 1e-9);
+        assert_relative_eq!(s.v.z, -9.8 * 2.0, epsilon = 1e-9);
+        assert!(!s.landed);
+    }
+
+    #[test]
+    fn drag_gives_the_terminal_velocity() {
+        // Thrust off, level: m v̇ = −Π v − m g ⇒ v_∞ = −m g / Π. With Π = 2 N·s/m: 9.8 m/s.
+        let cfg = QuadConfig {
+            params: Params {
+                drag: [2.0; 3],
+                ..Params::default()
+            },
+            ..QuadConfig::default()
+        };
+        let mut q = Quadrotor::new(
+            cfg,
+            &Disturbance::None,
+            &InitialState {
+                position: [0.0, 0.0, 1e4],
+                ..InitialState::default()
+            },
+        )
+        .unwrap();
+        q.set_command(level_cmd(0.0));
+        q.run_until(20.0); // 20 time constants (m/Π = 1 s)
+        assert_relative_eq!(q.state().v.z, -9.8, epsilon = 1e-6);
+    }
+
+    #[test]
+    fn first_order_attitude_step_response() {
+        let mut q = quad(
+            AttitudeModelKind::FirstOrder,
+            [0.0, 0.0, 50.0],
+            Disturbance::None,
+        );
+        let target = level_with_yaw(std::f64::consts::FRAC_PI_2)
+            * UnitQuaternion::from_euler_angles(0.3, 0.0, 0.0);
+        let start = q.state().q;
+        let total = start.angle_to(&target);
+        q.set_command(AttitudeCommand {
+            q: target,
+            thrust: 0.5,
+            body_rates: None,
+        });
+        q.run_until(0.05); // one τ
+        let frac = 1.0 - q.state().q.angle_to(&target) / total;
+        assert_relative_eq!(frac, 1.0 - (-1.0f64).exp(), epsilon = 1e-6);
+        q.run_until(0.25); // five τ
+        assert!(q.state().q.angle_to(&target) < 0.01 * total);
+    }
+
+    #[test]
+    fn rigid_body_tracks_an_attitude_step() {
+        let mut q = quad(
+            AttitudeModelKind::RigidBody,
+            [0.0, 0.0, 50.0],
+            Disturbance::None,
+        );
+        let target = level_with_yaw(std::f64::consts::FRAC_PI_2)
+            * UnitQuaternion::from_euler_angles(0.3, -0.2, 0.0);
+        q.set_command(AttitudeCommand {
+            q: target,
+            thrust: 0.5,
+            body_rates: None,
+        });
+        q.run_until(1.0);
+        assert!(
+            q.state().q.angle_to(&target) < 0.01,
+            "{}",
+            q.state().q.angle_to(&target)
+        );
+    }
+
+    #[test]
+    fn ground_contact_holds_and_releases() {
+        let mut q = quad(
+            AttitudeModelKind::Ideal,
+            [0.0, 0.0, 0.0],
+            Disturbance::Table1,
+        );
+        assert!(q.state().landed);
+        q.set_command(level_cmd(0.3)); // below hover: stays on the ground despite the wind
+        q.run_until(3.0);
+        assert!(q.state().landed);
+        assert_eq!(q.state().p, Vector3::zeros());
+        q.set_command(level_cmd(0.6));
+        q.run_until(4.0);
+        assert!(!q.state().landed);
+        assert!(q.state().p.z > 0.5);
+        // Drop it: it must come to rest at z = 0, never below.
+        q.set_command(level_cmd(0.0));
+        let mut min_z = f64::MAX;
+        for _ in 0..5000 {
+            q.step();
+            min_z = min_z.min(q.state().p.z);
+        }
+        assert!(min_z >= 0.0);
+        assert!(q.state().landed);
+        assert_eq!(q.state().v, Vector3::zeros());
+    }
+
+    #[test]
+    fn deterministic_for_a_seed() {
+        let run = |seed| {
+            let mut q = quad(
+                AttitudeModelKind::RigidBody,
+                [0.0, 0.0, 20.0],
+                Disturbance::Gusts {
+                    seed,
+                    rms: 1.0,
+                    max_freq_hz: 1.0,
+                    mean: [0.0; 3],
+                },
+            );
+            q.set_command(level_cmd(0.5));
+            q.run_until(5.0);
+            *q.state()
+        };
+        assert_eq!(run(3), run(3));
+        assert_ne!(run(3).p, run(4).p);
+    }
+
+    #[test]
+    fn lumped_disturbance_matches_plant() {
+        let mut q = quad(
+            AttitudeModelKind::Ideal,
+            [0.0, 0.0, 20.0],
+            Disturbance::Table1,
+        );
+        q.set_command(level_cmd(0.5));
+        q.run_until(1.0);
+        let s = *q.state();
+        let d = Disturbance::Table1.model().force(s.t);
+        assert_eq!(
+            q.lumped_disturbance(),
+            (d - Params::default().drag_force(&s.v)) / 2.0
+        );
+    }
+
+    #[test]
+    fn thrust_curves_hover_at_hover_thrust() {
+        for curve in [ThrustCurve::Linear, ThrustCurve::Quadratic] {
+            let cfg = QuadConfig {
+                thrust_curve: curve,
+                ..QuadConfig::default()
+            };
+            assert_relative_eq!(cfg.thrust_to_newtons(0.5), 19.6, epsilon = 1e-12);
+            assert_relative_eq!(cfg.newtons_to_thrust(19.6), 0.5, epsilon = 1e-12);
+        }
+        assert_relative_eq!(QuadConfig::default().max_thrust_n(), 39.2, epsilon = 1e-12);
+    }
+}
