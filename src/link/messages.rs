@@ -1,0 +1,362 @@
+//! MAVLink messages in and out: typed telemetry decoded from `MavMessage`, and builders for
+//! what the bridge sends. Pure functions, no IO; frames stay NED/FRD here (see `frames`).
+
+use mavlink::MavHeader;
+use mavlink::dialects::common::{self as mav, MavMessage};
+
+use super::frames::V3;
+
+/// Our component id: MAV_COMP_ID_ONBOARD_COMPUTER.
+pub const OUR_COMPID: u8 = 191;
+/// MAV_COMP_ID_AUTOPILOT1.
+pub const AUTOPILOT_COMPID: u8 = 1;
+/// Message ids we request rates for.
+pub const MSG_LOCAL_POSITION_NED: u32 = 32;
+/// ATTITUDE_QUATERNION.
+pub const MSG_ATTITUDE_QUATERNION: u32 = 31;
+/// EXTENDED_SYS_STATE (landed state).
+pub const MSG_EXTENDED_SYS_STATE: u32 = 245;
+/// MAV_MODE_FLAG_SAFETY_ARMED.
+pub const BASE_MODE_ARMED: u8 = 128;
+
+/// Landed state from EXTENDED_SYS_STATE.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Landed {
+    /// Unknown / not reported.
+    Undefined,
+    /// On the ground.
+    OnGround,
+    /// Flying (in air, taking off or landing).
+    InAir,
+}
+
+/// Telemetry the bridge uses, still in MAVLink units and frames (NED/FRD).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Telemetry {
+    /// HEARTBEAT.
+    Heartbeat {
+        /// MAV_AUTOPILOT (12 PX4, 3 ArduPilot, 8 invalid = not an autopilot).
+        autopilot: u8,
+        /// MAV_TYPE.
+        mavtype: u8,
+        /// base_mode bits.
+        base_mode: u8,
+        /// custom_mode (PX4: main << 16 | sub << 24; ArduPilot: mode number).
+        custom_mode: u32,
+        /// MAV_STATE.
+        system_status: u8,
+    },
+    /// LOCAL_POSITION_NED.
+    LocalPosition {
+        /// Vehicle boot time, ms.
+        time_boot_ms: u32,
+        /// Position NED, m.
+        p_ned: V3,
+        /// Velocity NED, m/s.
+        v_ned: V3,
+    },
+    /// ATTITUDE_QUATERNION (`[w, x, y, z]`, body FRD → NED).
+    Attitude {
+        /// Vehicle boot time, ms.
+        time_boot_ms: u32,
+        /// Quaternion `[w, x, y, z]`.
+        q: [f32; 4],
+    },
+    /// COMMAND_ACK.
+    CommandAck {
+        /// MAV_CMD id.
+        command: u32,
+        /// MAV_RESULT (0 accepted, 1 temporarily rejected, 2 denied, 3 unsupported, 4 failed, 5 in progress).
+        result: u8,
+    },
+    /// PARAM_VALUE.
+    ParamValue {
+        /// Parameter name.
+        name: String,
+        /// Value (as float; integer params arrive byte-wise, see `param_as_int`).
+        value: f32,
+        /// MAV_PARAM_TYPE.
+        param_type: u8,
+    },
+    /// EXTENDED_SYS_STATE.
+    ExtendedSysState {
+        /// Landed state.
+        landed: Landed,
+    },
+    /// STATUSTEXT.
+    StatusText {
+        /// MAV_SEVERITY.
+        severity: u8,
+        /// Text.
+        text: String,
+    },
+}
+
+impl Telemetry {
+    /// Armed flag of a HEARTBEAT.
+    pub fn armed(&self) -> Option<bool> {
+        match self {
+            Telemetry::Heartbeat { base_mode, .. } => Some(base_mode & BASE_MODE_ARMED != 0),
+            _ => None,
+        }
+    }
+}
+
+/// Decode what the bridge uses; `None` for everything else.
+pub fn decode(msg: &MavMessage) -> Option<Telemetry> {
+    Some(match msg {
+        MavMessage::HEARTBEAT(h) => Telemetry::Heartbeat {
+            autopilot: h.autopilot as u8,
+            mavtype: h.mavtype as u8,
+            base_mode: h.base_mode.bits(),
+            custom_mode: h.custom_mode,
+            system_status: h.system_status as u8,
+        },
+        MavMessage::LOCAL_POSITION_NED(p) => Telemetry::LocalPosition {
+            time_boot_ms: p.time_boot_ms,
+            p_ned: V3::new(p.x as f64, p.y as f64, p.z as f64),
+            v_ned: V3::new(p.vx as f64, p.vy as f64, p.vz as f64),
+        },
+        MavMessage::ATTITUDE_QUATERNION(a) => Telemetry::Attitude {
+            time_boot_ms: a.time_boot_ms,
+            q: [a.q1, a.q2, a.q3, a.q4],
+        },
+        MavMessage::COMMAND_ACK(a) => Telemetry::CommandAck {
+            command: a.command as u32,
+            result: a.result as u8,
+        },
+        MavMessage::PARAM_VALUE(p) => Telemetry::ParamValue {
+            name: char_array_str(&p.param_id),
+            value: p.param_value,
+            param_type: p.param_type as u8,
+        },
+        MavMessage::EXTENDED_SYS_STATE(s) => Telemetry::ExtendedSysState {
+            landed: landed_from(s.landed_state as u8),
+        },
+        MavMessage::STATUSTEXT(s) => Telemetry::StatusText {
+            severity: s.severity as u8,
+            text: char_array_str(&s.text),
+        },
+        _ => return None,
+    })
+}
+
+
+fn landed_from(v: u8) -> Landed {
+    match v {
+        1 => Landed::OnGround,
+        2..=4 => Landed::InAir,
+        _ => Landed::Undefined,
+    }
+}
+
+fn char_array_str<const N: usize>(c: &mavlink::types::CharArray<N>) -> String {
+    let bytes: &[u8] = &c[..];
+    let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+    String::from_utf8_lossy(&bytes[..end]).into_owned()
+}
+
+/// Integer parameter value: PX4 sends ints byte-wise in the float (`param_type` ≤ 8, i.e. not
+/// REAL32/REAL64); ArduPilot sends them as float values. Returns the integer either way.
+pub fn param_as_int(value: f32, param_type: u8, bytewise: bool) -> i64 {
+    if param_type == 9 || param_type == 10 || !bytewise {
+        value.round() as i64
+    } else {
+        i32::from_le_bytes(value.to_le_bytes()) as i64
+    }
+}
+
+/// The header we send with: the vehicle's sysid is not ours to take; we use `our_sysid`
+/// (normally the vehicle's, as a companion does) and compid 191.
+pub fn header(our_sysid: u8) -> MavHeader {
+    MavHeader {
+        system_id: our_sysid as _,
+        component_id: OUR_COMPID,
+        sequence: 0,
+    }
+}
+
+/// Our 1 Hz HEARTBEAT: type ONBOARD_CONTROLLER (18), autopilot INVALID (8).
+pub fn heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(mav::HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: mav::MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: mav::MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: mav::MavModeFlag::empty(),
+        system_status: mav::MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
+/// A COMMAND_LONG to (sysid, compid 1); unused params NaN like MAVSDK.
+pub fn command_long(target: u8, command: mav::MavCmd, p: [f32; 7]) -> MavMessage {
+    MavMessage::COMMAND_LONG(mav::COMMAND_LONG_DATA {
+        param1: p[0],
+        param2: p[1],
+        param3: p[2],
+        param4: p[3],
+        param5: p[4],
+        param6: p[5],
+        param7: p[6],
+        command,
+        target_system: target,
+        target_component: AUTOPILOT_COMPID,
+        confirmation: 0,
+    })
+}
+
+const N: f32 = f32::NAN;
+
+/// MAV_CMD_SET_MESSAGE_INTERVAL(msg_id, 1e6/hz µs), response to the requester.
+pub fn set_message_interval(target: u8, msg_id: u32, hz: f64) -> MavMessage {
+    let us = (1e6 / hz).round() as f32;
+    command_long(
+        target,
+        mav::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [msg_id as f32, us, N, N, N, N, 0.0],
+    )
+}
+
+/// MAV_CMD_DO_SET_MODE with the custom-mode flag: param2 = main mode (PX4) or mode number
+/// (ArduPilot), param3 = sub mode.
+pub fn set_mode(target: u8, main: u8, sub: u8) -> MavMessage {
+    command_long(
+        target,
+        mav::MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, main as f32, sub as f32, N, N, N, N],
+    )
+}
+
+/// MAV_CMD_COMPONENT_ARM_DISARM (no force).
+pub fn arm_disarm(target: u8, arm: bool) -> MavMessage {
+    command_long(
+        target,
+        mav::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [if arm { 1.0 } else { 0.0 }, 0.0, N, N, N, N, N],
+    )
+}
+
+/// MAV_CMD_NAV_LAND at the current position (all NaN).
+pub fn nav_land(target: u8) -> MavMessage {
+    command_long(target, mav::MavCmd::MAV_CMD_NAV_LAND, [N; 7])
+}
+
+/// PARAM_REQUEST_READ by name.
+pub fn param_request_read(target: u8, name: &str) -> MavMessage {
+    MavMessage::PARAM_REQUEST_READ(mav::PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: target,
+        target_component: AUTOPILOT_COMPID,
+        param_id: name.into(),
+    })
+}
+
+/// SET_ATTITUDE_TARGET: attitude `q` = `[w, x, y, z]` body FRD → NED and normalized thrust;
+/// body rates ignored (type_mask 7), thrust_body unused.
+pub fn set_attitude_target(target: u8, time_boot_ms: u32, q: [f32; 4], thrust: f32) -> MavMessage {
+    MavMessage::SET_ATTITUDE_TARGET(mav::SET_ATTITUDE_TARGET_DATA {
+        time_boot_ms,
+        q,
+        body_roll_rate: 0.0,
+        body_pitch_rate: 0.0,
+        body_yaw_rate: 0.0,
+        thrust,
+        target_system: target,
+        target_component: AUTOPILOT_COMPID,
+        type_mask: mav::AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+            | mav::AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+            | mav::AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+        thrust_body: [0.0; 3],
+    })
+}
+
+/// MAV_CMD id as u32.
+pub fn cmd_id(c: mav::MavCmd) -> u32 {
+    c as u32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn heartbeat_is_an_onboard_controller() {
+        let MavMessage::HEARTBEAT(h) = heartbeat() else {
+            panic!()
+        };
+        assert_eq!(h.mavtype as u8, 18);
+        assert_eq!(h.autopilot as u8, 8);
+        assert_eq!(header(1).component_id, 191);
+    }
+
+    #[test]
+    fn px4_offboard_set_mode_encoding() {
+        let MavMessage::COMMAND_LONG(c) = set_mode(1, 6, 0) else {
+            panic!()
+        };
+        assert_eq!(c.command as u32, 176);
+        assert_eq!((c.param1, c.param2, c.param3), (1.0, 6.0, 0.0));
+        assert_eq!((c.target_system, c.target_component), (1, 1));
+    }
+
+    #[test]
+    fn message_interval_in_microseconds() {
+        let MavMessage::COMMAND_LONG(c) = set_message_interval(1, 32, 100.0) else {
+            panic!()
+        };
+        assert_eq!(c.command as u32, 511);
+        assert_eq!((c.param1, c.param2), (32.0, 10_000.0));
+    }
+
+    #[test]
+    fn attitude_target_mask_and_fields() {
+        let MavMessage::SET_ATTITUDE_TARGET(s) = set_attitude_target(1, 42, [1.0, 0.0, 0.0, 0.0], 0.5)
+        else {
+            panic!()
+        };
+        assert_eq!(s.type_mask.bits(), 7);
+        assert_eq!(s.thrust, 0.5);
+        assert_eq!(s.time_boot_ms, 42);
+    }
+
+    #[test]
+    fn decode_roundtrip_of_key_messages() {
+        let m = MavMessage::LOCAL_POSITION_NED(mav::LOCAL_POSITION_NED_DATA {
+            time_boot_ms: 7,
+            x: 1.0,
+            y: 2.0,
+            z: -3.0,
+            vx: 0.1,
+            vy: 0.2,
+            vz: -0.3,
+        });
+        let Some(Telemetry::LocalPosition { time_boot_ms, p_ned, .. }) = decode(&m) else {
+            panic!()
+        };
+        assert_eq!(time_boot_ms, 7);
+        assert_eq!(p_ned.z, -3.0);
+        let pv = MavMessage::PARAM_VALUE(mav::PARAM_VALUE_DATA {
+            param_value: 0.5,
+            param_count: 1,
+            param_index: 0,
+            param_id: "MPC_THR_HOVER".into(),
+            param_type: mav::MavParamType::MAV_PARAM_TYPE_REAL32,
+        });
+        assert_eq!(
+            decode(&pv),
+            Some(Telemetry::ParamValue {
+                name: "MPC_THR_HOVER".into(),
+                value: 0.5,
+                param_type: 9
+            })
+        );
+    }
+
+    #[test]
+    fn integer_params() {
+        let bytewise = f32::from_le_bytes(8i32.to_le_bytes());
+        assert_eq!(param_as_int(bytewise, 6, true), 8);
+        assert_eq!(param_as_int(8.0, 6, false), 8);
+        assert_eq!(param_as_int(8.0, 9, true), 8);
+    }
+}
