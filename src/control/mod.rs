@@ -1,1 +1,158 @@
-//! Sans-IO control core (being written).
+//! Sans-IO control core: the composite controller of Gao & Liu (ESO (7) + disturbance rejection
+//! law (13) + critic-only ADP (24)–(31)), the ADP2 actor–critic baseline, thrust/attitude
+//! allocation, reference trajectories and the LQR optimality bound.
+//!
+//! Conventions used throughout this module:
+//! - World frame **ENU** (x East, y North, z Up), metres, seconds, m/s, m/s².
+//! - Body frame **FLU** (x forward, y left, z up); attitudes are body FLU → world ENU.
+//! - The control input `u` is the paper's virtual acceleration (m/s², ENU, net of gravity:
+//!   `p̈ = u + δ`), the error `e = [p − p_d; v − v_d] ∈ R⁶` (m, m/s), ordered
+//!   `[e_px, e_py, e_pz, e_vx, e_vy, e_vz]`.
+//! - Nothing here touches a clock, a socket, a thread or the heap in the per-step path: every
+//!   type is a plain struct stepped with `dt` (s).
+
+pub mod actor_critic;
+pub mod allocation;
+pub mod basis;
+pub mod composite;
+pub mod critic;
+pub mod dr;
+pub mod eso;
+pub mod lqr;
+pub mod reference;
+mod serde_na;
+
+pub use actor_critic::{ActorCritic, ActorCriticConfig, ActorLaw};
+pub use allocation::{AllocationLimits, AttitudeThrust, acceleration_from, allocate};
+pub use basis::{Basis, BasisKind, Gaussian15, QuadraticAll, QuadraticPerAxis};
+pub use composite::{Controller, ControllerConfig, ControllerKind, Output, StepStatus};
+pub use critic::{Critic, CriticConfig, ErrorModel, Gamma, PhiNormalization};
+pub use dr::{DrReading, dr_law};
+pub use eso::Eso;
+pub use reference::{
+    Circle, Climb, Figure8, Hover, MinJerk, PaperTrajectory, Reference, Sequence, Waypoints,
+};
+
+/// A 3-vector (ENU components, unit given by context).
+pub type Vec3 = nalgebra::Vector3<f64>;
+/// A 6-vector, e.g. the state `X = [p; v]` or the error `e = [e_p; e_v]`.
+pub type Vec6 = nalgebra::Vector6<f64>;
+
+/// Measured translational state of the vehicle: position `p` (m) and velocity `v` (m/s), ENU.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct MeasuredState {
+    /// Position, ENU, m.
+    pub p: Vec3,
+    /// Velocity, ENU, m/s.
+    pub v: Vec3,
+}
+
+impl MeasuredState {
+    /// `X = [p; v]` of the paper's (43).
+    pub fn x(&self) -> Vec6 {
+        stack(&self.p, &self.v)
+    }
+    /// True if every component is finite.
+    pub fn is_finite(&self) -> bool {
+        all_finite3(&self.p) && all_finite3(&self.v)
+    }
+}
+
+/// One sample of a reference trajectory: desired position `p` (m), velocity `v` (m/s),
+/// acceleration `a` (m/s²), all ENU, and the desired heading `yaw` (rad, from East,
+/// counter-clockwise about Up).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct RefSample {
+    /// Desired position, ENU, m.
+    pub p: Vec3,
+    /// Desired velocity, ENU, m/s.
+    pub v: Vec3,
+    /// Desired acceleration (feed-forward `a_d = v̇_d`), ENU, m/s².
+    pub a: Vec3,
+    /// Desired heading, rad from East, CCW (ENU yaw).
+    pub yaw: f64,
+}
+
+impl RefSample {
+    /// True if every component (including `yaw`) is finite.
+    pub fn is_finite(&self) -> bool {
+        all_finite3(&self.p) && all_finite3(&self.v) && all_finite3(&self.a) && self.yaw.is_finite()
+    }
+}
+
+/// Configuration errors of the control core. Stepping never fails (see
+/// [`StepStatus`]); only construction/validation returns these.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControlError {
+    /// A parameter that must be strictly positive and finite is not.
+    #[error("`{name}` must be finite and > 0, got {value}")]
+    NonPositive {
+        /// Field name, e.g. `kp[1]` or `critic.c`.
+        name: &'static str,
+        /// The offending value.
+        value: f64,
+    },
+    /// A parameter is outside its admissible range.
+    #[error("`{name}` = {value} is out of range: {reason}")]
+    OutOfRange {
+        /// Field name.
+        name: &'static str,
+        /// The offending value.
+        value: f64,
+        /// Why it is rejected.
+        reason: &'static str,
+    },
+    /// A vector parameter has the wrong length.
+    #[error("`{name}` has length {got}, expected {expected}")]
+    BadLength {
+        /// Field name.
+        name: &'static str,
+        /// Length given.
+        got: usize,
+        /// Length required.
+        expected: usize,
+    },
+    /// Something else is inconsistent (e.g. an empty waypoint list).
+    #[error("`{name}`: {reason}")]
+    Invalid {
+        /// Field name.
+        name: &'static str,
+        /// Why it is rejected.
+        reason: &'static str,
+    },
+}
+
+/// `Ok(())` if `value` is finite and `> 0`, else [`ControlError::NonPositive`].
+pub(crate) fn positive(name: &'static str, value: f64) -> Result<(), ControlError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(ControlError::NonPositive { name, value })
+    }
+}
+
+pub(crate) fn all_finite3(v: &Vec3) -> bool {
+    v.x.is_finite() && v.y.is_finite() && v.z.is_finite()
+}
+
+pub(crate) fn all_finite6(v: &Vec6) -> bool {
+    v.iter().all(|c| c.is_finite())
+}
+
+/// `[a; b]`.
+#[inline]
+pub(crate) fn stack(a: &Vec3, b: &Vec3) -> Vec6 {
+    Vec6::new(a.x, a.y, a.z, b.x, b.y, b.z)
+}
+
+/// Position rows `e[0..3]`.
+#[inline]
+pub(crate) fn top(e: &Vec6) -> Vec3 {
+    Vec3::new(e[0], e[1], e[2])
+}
+
+/// Velocity rows `e[3..6]`.
+#[inline]
+pub(crate) fn bottom(e: &Vec6) -> Vec3 {
+    Vec3::new(e[3], e[4], e[5])
+}

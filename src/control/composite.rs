@@ -1,0 +1,509 @@
+//! The composite controller (12) `u = u_d + u_e`: ESO (7) → disturbance rejection (13) →
+//! optimal regulation (25) with critic-only ADP (ADP1, (24)–(31)) or the ADP2 actor–critic
+//! baseline, or no learning (DR, eq. (45)). ENU, SI units; `u` is the virtual acceleration
+//! (m/s², net of gravity, the paper's `u_x, u_y, u_z`); feed it to [`super::allocate`].
+//!
+//! # Step order
+//! 1. ESO update with the new measurement and the input applied over the last step (the previous
+//!    `u`, or what [`Controller::record_applied`] set);
+//! 2. `e = [p − p_d; v − v_d]`; 3. `u_d` (13); 4. `u_e` (25) with the current weights, then the
+//!    weight/filter update; 5. `u = u_d + u_e`, stored as the applied input for the next step.
+//!
+//! # Invalid input
+//! `step` never panics and never returns a non-finite `u`. If `dt` is not finite, `≤ 0` or
+//! `> dt_max` ([`StepStatus::HeldBadDt`]), if any field of the state or reference (including
+//! `yaw`) is NaN/±inf ([`StepStatus::HeldNonFiniteInput`]), or if the computed output would be
+//! non-finite or overflow ([`StepStatus::HeldNonFiniteOutput`]), the step returns the **last good
+//! output** (initially all zeros, so `u = 0`) with that status, and **no internal state changes**
+//! (ESO, weights, filters and the stored applied input are only committed after the whole step
+//! succeeded). The caller (the daemon) must fail safe on a persistent non-`Ok` status and should
+//! [`Controller::reset`] after long gaps.
+
+use super::actor_critic::{AcEval, ActorCritic, ActorCriticConfig};
+use super::basis::{Basis, BasisKind, Gaussian15, QuadraticAll, QuadraticPerAxis};
+use super::critic::{Critic, CriticConfig, CriticEval, ErrorDynamics, Gamma};
+use super::dr::{DrReading, dr_law};
+use super::eso::{Eso, MAX_W0_DT};
+use super::serde_na;
+use super::{
+    ControlError, MeasuredState, RefSample, Vec3, Vec6, all_finite3, bottom, positive, stack,
+};
+use serde::{Deserialize, Serialize};
+
+/// Which controller runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    /// ESO + DR law only (`u_e = 0`), the paper's (45).
+    Dr,
+    /// ESO + DR + critic-only ADP, the proposed controller (default).
+    #[default]
+    Adp1,
+    /// ESO + DR + actor–critic ADP2 baseline.
+    Adp2,
+}
+
+/// Full controller configuration (loaded from TOML by the daemon; unknown keys are rejected,
+/// missing keys take the [`ControllerConfig::paper_adp1`] values).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// Controller variant.
+    pub kind: ControllerKind,
+    /// `Kp` (1/s): first three diagonal entries of the paper's K.
+    #[serde(with = "serde_na::vec3")]
+    pub kp: Vec3,
+    /// `Kv` (1/s): last three diagonal entries of the paper's K.
+    #[serde(with = "serde_na::vec3")]
+    pub kv: Vec3,
+    /// ESO bandwidth w0 (rad/s).
+    pub w0: f64,
+    /// Reading of (13).
+    pub reading: DrReading,
+    /// Critic (ADP1) parameters; `q`, `r` also define the cost diagnostics for every kind.
+    pub critic: CriticConfig,
+    /// ADP2 parameters.
+    pub adp2: ActorCriticConfig,
+    /// Largest accepted step (s); `w0 · dt_max ≤ 1`. Default 0.02.
+    pub dt_max: f64,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self::paper_adp1()
+    }
+}
+
+impl ControllerConfig {
+    fn base(kind: ControllerKind, kv: f64) -> Self {
+        Self {
+            kind,
+            kp: Vec3::repeat(1.0),
+            kv: Vec3::repeat(kv),
+            w0: 10.0,
+            reading: DrReading::Backstepping,
+            critic: CriticConfig::default(),
+            adp2: ActorCriticConfig::default(),
+            dt_max: 0.02,
+        }
+    }
+
+    /// DR baseline, eq. (45): `K = diag(1,1,1,4,4,4)`, `w0 = 10`.
+    pub fn paper_dr() -> Self {
+        Self::base(ControllerKind::Dr, 4.0)
+    }
+
+    /// ADP1 (Section IV): `K = diag(1,1,1,2,2,2)`, `c = 1`, `Γ = I`, 15 Gaussians, `Q = R = I`.
+    /// The paper does not state w0 for ADP1; we use the DR value `w0 = 10`.
+    pub fn paper_adp1() -> Self {
+        Self::base(ControllerKind::Adp1, 2.0)
+    }
+
+    /// ADP2: ADP1's K, `w0 = 10`, `Γc = Γa = I` (F1, F2: see [`super::actor_critic`]).
+    pub fn paper_adp2() -> Self {
+        Self::base(ControllerKind::Adp2, 2.0)
+    }
+
+    /// Ablation: DR with ADP1's gains `K = diag(1,1,1,2,2,2)` and `u_e = 0`.
+    pub fn dr_with_adp1_gains() -> Self {
+        Self::base(ControllerKind::Dr, 2.0)
+    }
+
+    /// Check every field; errors name the field and the reason.
+    pub fn validate(&self) -> Result<(), ControlError> {
+        for i in 0..3 {
+            positive("kp", self.kp[i])?;
+            positive("kv", self.kv[i])?;
+        }
+        positive("w0", self.w0)?;
+        positive("dt_max", self.dt_max)?;
+        if self.w0 * self.dt_max > MAX_W0_DT {
+            return Err(ControlError::OutOfRange {
+                name: "w0",
+                value: self.w0,
+                reason: "w0 * dt_max must be <= 1",
+            });
+        }
+        self.critic.validate()?;
+        self.adp2.validate()?;
+        if let Gamma::Diag(v) = &self.critic.gamma {
+            let l = match self.critic.basis {
+                BasisKind::Gaussian15 => 15,
+                BasisKind::QuadraticPerAxis => 9,
+                BasisKind::QuadraticAll => 21,
+            };
+            if v.len() != l {
+                return Err(ControlError::BadLength {
+                    name: "critic.gamma",
+                    got: v.len(),
+                    expected: l,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Outcome flag of one [`Controller::step`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum StepStatus {
+    /// Normal step.
+    #[default]
+    Ok,
+    /// NaN/±inf in the measured state or the reference: output held, state untouched.
+    HeldNonFiniteInput,
+    /// `dt` non-finite, `≤ 0` or `> dt_max`: output held, state untouched.
+    HeldBadDt,
+    /// The computed output was non-finite/overflowing: output held, state untouched.
+    HeldNonFiniteOutput,
+}
+
+impl StepStatus {
+    /// `true` for [`StepStatus::Ok`].
+    pub fn is_ok(self) -> bool {
+        self == StepStatus::Ok
+    }
+}
+
+/// Result and diagnostics of one step (m/s² for accelerations, ENU).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Output {
+    /// Total virtual acceleration `u = u_d + u_e` (always finite).
+    pub u: Vec3,
+    /// Disturbance-rejection part (13).
+    pub u_d: Vec3,
+    /// Optimal-regulation part (25) (zero for DR).
+    pub u_e: Vec3,
+    /// Tracking error `[p − p_d; v − v_d]`.
+    pub e: Vec6,
+    /// ESO estimate δ̂ after this step's update.
+    pub delta_hat: Vec6,
+    /// `eᵀQe + u_eᵀRu_e` (the critic's cost rate, (15)).
+    pub cost_e: f64,
+    /// `eᵀQe + uᵀRu` (the paper's (46)).
+    pub cost_u: f64,
+    /// Step outcome.
+    pub status: StepStatus,
+    /// Whether the weight norm was clamped to `critic.weight_bound` in this step.
+    pub weight_clamped: bool,
+}
+
+impl Output {
+    fn neutral() -> Self {
+        Self {
+            u: Vec3::zeros(),
+            u_d: Vec3::zeros(),
+            u_e: Vec3::zeros(),
+            e: Vec6::zeros(),
+            delta_hat: Vec6::zeros(),
+            cost_e: 0.0,
+            cost_u: 0.0,
+            status: StepStatus::Ok,
+            weight_clamped: false,
+        }
+    }
+}
+
+/// Evaluate/commit split shared by the learners (so a failed step changes nothing).
+trait TwoPhase {
+    type Ev;
+    fn eval(&self, e: &Vec6) -> Option<Self::Ev>;
+    fn u_e(ev: &Self::Ev) -> Vec3;
+    fn apply(&mut self, ev: &Self::Ev, dt: f64) -> bool;
+}
+
+impl<B: Basis<L>, const L: usize> TwoPhase for Critic<B, L> {
+    type Ev = CriticEval<L>;
+    #[inline]
+    fn eval(&self, e: &Vec6) -> Option<Self::Ev> {
+        self.evaluate(e)
+    }
+    #[inline]
+    fn u_e(ev: &Self::Ev) -> Vec3 {
+        ev.u_e
+    }
+    #[inline]
+    fn apply(&mut self, ev: &Self::Ev, dt: f64) -> bool {
+        self.commit(ev, dt)
+    }
+}
+
+impl<B: Basis<L>, const L: usize> TwoPhase for ActorCritic<B, L> {
+    type Ev = AcEval<L>;
+    #[inline]
+    fn eval(&self, e: &Vec6) -> Option<Self::Ev> {
+        self.evaluate(e)
+    }
+    #[inline]
+    fn u_e(ev: &Self::Ev) -> Vec3 {
+        ev.u_e
+    }
+    #[inline]
+    fn apply(&mut self, ev: &Self::Ev, dt: f64) -> bool {
+        self.commit(ev, dt)
+    }
+}
+
+/// Evaluate, check `u = u_d + u_e` is finite, then commit. `Err` leaves `l` untouched.
+#[inline]
+fn learn<T: TwoPhase>(
+    l: &mut T,
+    e: &Vec6,
+    u_d: &Vec3,
+    dt: f64,
+) -> Result<(Vec3, bool), StepStatus> {
+    let ev = l.eval(e).ok_or(StepStatus::HeldNonFiniteOutput)?;
+    let u_e = T::u_e(&ev);
+    if !all_finite3(&(u_d + u_e)) {
+        return Err(StepStatus::HeldNonFiniteOutput);
+    }
+    Ok((u_e, l.apply(&ev, dt)))
+}
+
+#[derive(Clone, Debug)]
+enum Learner {
+    None,
+    Adp1G(Critic<Gaussian15, 15>),
+    Adp1Qp(Critic<QuadraticPerAxis, 9>),
+    Adp1Qa(Critic<QuadraticAll, 21>),
+    Adp2G(ActorCritic<Gaussian15, 15>),
+    Adp2Qp(ActorCritic<QuadraticPerAxis, 9>),
+    Adp2Qa(ActorCritic<QuadraticAll, 21>),
+}
+
+macro_rules! each_learner {
+    ($l:expr, $x:ident => $body:expr, none => $none:expr) => {
+        match $l {
+            Learner::None => $none,
+            Learner::Adp1G($x) => $body,
+            Learner::Adp1Qp($x) => $body,
+            Learner::Adp1Qa($x) => $body,
+            Learner::Adp2G($x) => $body,
+            Learner::Adp2Qp($x) => $body,
+            Learner::Adp2Qa($x) => $body,
+        }
+    };
+}
+
+/// The composite controller. See the module docs for the step order and invalid-input policy.
+#[derive(Clone, Debug)]
+pub struct Controller {
+    cfg: ControllerConfig,
+    eso: Eso,
+    learner: Learner,
+    u_applied: Vec3,
+    last: Output,
+    initialized: bool,
+    steps: u64,
+    last_sigma: f64,
+}
+
+impl Controller {
+    /// Validate `cfg` and build. The ESO is initialised from the first valid measurement
+    /// (or call [`Controller::reset`]).
+    pub fn new(cfg: &ControllerConfig) -> Result<Self, ControlError> {
+        cfg.validate()?;
+        let eso = Eso::new(cfg.w0, cfg.dt_max)?;
+        let model =
+            ErrorDynamics::from_model(cfg.critic.error_model, cfg.reading, &cfg.kp, &cfg.kv);
+        let c = &cfg.critic;
+        let learner = match (cfg.kind, c.basis) {
+            (ControllerKind::Dr, _) => Learner::None,
+            (ControllerKind::Adp1, BasisKind::Gaussian15) => Learner::Adp1G(Critic::new(c, model)?),
+            (ControllerKind::Adp1, BasisKind::QuadraticPerAxis) => {
+                Learner::Adp1Qp(Critic::new(c, model)?)
+            }
+            (ControllerKind::Adp1, BasisKind::QuadraticAll) => {
+                Learner::Adp1Qa(Critic::new(c, model)?)
+            }
+            (ControllerKind::Adp2, BasisKind::Gaussian15) => {
+                Learner::Adp2G(ActorCritic::new(&cfg.adp2, c, model)?)
+            }
+            (ControllerKind::Adp2, BasisKind::QuadraticPerAxis) => {
+                Learner::Adp2Qp(ActorCritic::new(&cfg.adp2, c, model)?)
+            }
+            (ControllerKind::Adp2, BasisKind::QuadraticAll) => {
+                Learner::Adp2Qa(ActorCritic::new(&cfg.adp2, c, model)?)
+            }
+        };
+        Ok(Self {
+            cfg: cfg.clone(),
+            eso,
+            learner,
+            u_applied: Vec3::zeros(),
+            last: Output::neutral(),
+            initialized: false,
+            steps: 0,
+            last_sigma: 0.0,
+        })
+    }
+
+    /// `x̂(0) = x(0)`, `δ̂(0) = 0`, weights and filters to 0, applied input and held output to 0.
+    pub fn reset(&mut self, x0: &MeasuredState) {
+        self.eso.reset(x0);
+        each_learner!(&mut self.learner, l => l.reset(), none => ());
+        self.u_applied = Vec3::zeros();
+        self.last = Output::neutral();
+        self.initialized = x0.is_finite();
+        self.steps = 0;
+        self.last_sigma = 0.0;
+    }
+
+    #[inline]
+    fn held(&self, status: StepStatus) -> Output {
+        Output {
+            status,
+            weight_clamped: false,
+            ..self.last
+        }
+    }
+
+    /// One control step of length `dt` (s) at measurement `x` and reference sample `r`.
+    #[inline]
+    pub fn step(&mut self, x: &MeasuredState, r: &RefSample, dt: f64) -> Output {
+        if !(dt.is_finite() && dt > 0.0 && dt <= self.cfg.dt_max) {
+            return self.held(StepStatus::HeldBadDt);
+        }
+        if !x.is_finite() || !r.is_finite() {
+            return self.held(StepStatus::HeldNonFiniteInput);
+        }
+        if !self.initialized {
+            self.eso.reset(x);
+            self.initialized = true;
+        }
+        let Some((xh, dh)) = self.eso.propose(x, &self.u_applied, dt) else {
+            return self.held(StepStatus::HeldBadDt);
+        };
+        let e = stack(&(x.p - r.p), &(x.v - r.v));
+        let u_d = dr_law(
+            self.cfg.reading,
+            &self.cfg.kp,
+            &self.cfg.kv,
+            &e,
+            &r.a,
+            &bottom(&dh),
+        );
+        if !all_finite3(&u_d) {
+            return self.held(StepStatus::HeldNonFiniteOutput);
+        }
+        let res = each_learner!(&mut self.learner, l => learn(l, &e, &u_d, dt),
+            none => Ok((Vec3::zeros(), false)));
+        let (u_e, weight_clamped) = match res {
+            Ok(v) => v,
+            Err(s) => return self.held(s),
+        };
+        self.eso.commit(x, xh, dh);
+        let u = u_d + u_e;
+        let q = &self.cfg.critic.q;
+        let rr = &self.cfg.critic.r;
+        let eqe = e.component_mul(q).dot(&e);
+        let out = Output {
+            u,
+            u_d,
+            u_e,
+            e,
+            delta_hat: dh,
+            cost_e: eqe + u_e.component_mul(rr).dot(&u_e),
+            cost_u: eqe + u.component_mul(rr).dot(&u),
+            status: StepStatus::Ok,
+            weight_clamped,
+        };
+        self.u_applied = u;
+        self.last = out;
+        self.steps += 1;
+        let every = self.cfg.critic.sigma_every as u64;
+        if every > 0 && self.steps % every == 0 {
+            self.last_sigma = self.sigma();
+        }
+        out
+    }
+
+    /// Override the input the ESO assumes was applied over the coming step (e.g. the
+    /// acceleration actually achieved after allocation saturation, see
+    /// [`super::acceleration_from`]). Non-finite values are ignored (returns `false`).
+    pub fn record_applied(&mut self, u_applied: &Vec3) -> bool {
+        if all_finite3(u_applied) {
+            self.u_applied = *u_applied;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// The input the ESO will assume for the next step.
+    pub fn applied(&self) -> Vec3 {
+        self.u_applied
+    }
+
+    /// Critic weights Ŵ (ADP1) or Ŵc (ADP2); empty for DR.
+    pub fn weights(&self) -> &[f64] {
+        match &self.learner {
+            Learner::None => &[],
+            Learner::Adp1G(c) => c.weights(),
+            Learner::Adp1Qp(c) => c.weights(),
+            Learner::Adp1Qa(c) => c.weights(),
+            Learner::Adp2G(a) => a.critic_weights(),
+            Learner::Adp2Qp(a) => a.critic_weights(),
+            Learner::Adp2Qa(a) => a.critic_weights(),
+        }
+    }
+
+    /// Actor weights Ŵa (ADP2 only).
+    pub fn actor_weights(&self) -> Option<&[f64]> {
+        match &self.learner {
+            Learner::Adp2G(a) => Some(a.actor_weights()),
+            Learner::Adp2Qp(a) => Some(a.actor_weights()),
+            Learner::Adp2Qa(a) => Some(a.actor_weights()),
+            _ => None,
+        }
+    }
+
+    /// PE monitor `σ = λ_min(N)` computed now (ADP1: the critic's N (29); ADP2: its σ̄ filter,
+    /// see [`super::actor_critic`]; DR: 0, no regressor). Not part of the hot step.
+    pub fn sigma(&mut self) -> f64 {
+        each_learner!(&mut self.learner, l => l.sigma(), none => 0.0)
+    }
+
+    /// σ as last computed by the periodic monitor (`critic.sigma_every > 0`), else 0.
+    pub fn last_sigma(&self) -> f64 {
+        self.last_sigma
+    }
+
+    /// `V(e) = Ŵᵀφ(e)` (ADP1) or `Ŵcᵀφ(e)` (ADP2); 0 for DR.
+    pub fn value(&self, e: &Vec6) -> f64 {
+        each_learner!(&self.learner, l => l.value(e), none => 0.0)
+    }
+
+    /// Number of weight-bound clamps since the last reset.
+    pub fn clamp_count(&self) -> u64 {
+        each_learner!(&self.learner, l => l.clamp_count(), none => 0)
+    }
+
+    /// Controller variant.
+    pub fn kind(&self) -> ControllerKind {
+        self.cfg.kind
+    }
+
+    /// The validated configuration.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.cfg
+    }
+
+    /// The observer.
+    pub fn eso(&self) -> &Eso {
+        &self.eso
+    }
+
+    /// The last good output (what a held step returns).
+    pub fn last_output(&self) -> &Output {
+        &self.last
+    }
+
+    /// Number of successful steps since reset.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+}
+
+#[cfg(test)]
+mod tests;
