@@ -164,10 +164,13 @@ impl<B: Basis<L>, const L: usize> ActorCritic<B, L> {
             .grad_mul(&ev, &stack(&Vec3::zeros(), &(u_e * -2.0)));
         let psi = e.component_mul(&self.q).dot(e) + u_e.component_mul(&self.r).dot(&u_e);
         let ss = sigma.norm_squared();
-        if !(ss.is_finite() && ss < 1e150 && psi.is_finite() && psi < 1e150)
-            || !super::all_finite3(&u_e)
-            || !d1wa.iter().all(|x| x.is_finite())
-        {
+        let ok = ss.is_finite()
+            && ss < 1e150
+            && psi.is_finite()
+            && psi < 1e150
+            && super::all_finite3(&u_e)
+            && d1wa.iter().all(|x| x.is_finite());
+        if !ok {
             return None;
         }
         Some(AcEval {

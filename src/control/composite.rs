@@ -412,7 +412,7 @@ impl Controller {
         self.last = out;
         self.steps += 1;
         let every = self.cfg.critic.sigma_every as u64;
-        if every > 0 && self.steps % every == 0 {
+        if every > 0 && self.steps.is_multiple_of(every) {
             self.last_sigma = self.sigma();
         }
         out

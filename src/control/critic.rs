@@ -341,9 +341,12 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
         let mut phi = self.basis.grad_mul(&ev, &f);
         let psi = e.component_mul(&self.q).dot(e) + u_e.component_mul(&self.r).dot(&u_e);
         let pp = phi.norm_squared();
-        if !(pp.is_finite() && psi.is_finite() && pp < 1e150 && psi < 1e150)
-            || !super::all_finite3(&u_e)
-        {
+        let ok = pp.is_finite()
+            && psi.is_finite()
+            && pp < 1e150
+            && psi < 1e150
+            && super::all_finite3(&u_e);
+        if !ok {
             return None;
         }
         let mut psi_f = psi;
@@ -779,7 +782,7 @@ mod tests {
         let (kp, kv) = (Vec3::repeat(1.0), Vec3::repeat(2.0));
         let model = ErrorDynamics::paper(&kp, &kv);
         let mut c = Critic::<Gaussian15, 15>::new(&CriticConfig::default(), model).unwrap();
-        let mut e = Vec6::new(-5.0, 3.0, -7.0, 0.0, -3.14, 0.0);
+        let mut e = Vec6::new(-5.0, 3.0, -7.0, 0.0, -std::f64::consts::PI, 0.0);
         let dt = 0.001;
         for _ in 0..10000 {
             let (u, _, _) = c.step(&e, dt).unwrap();

@@ -162,10 +162,12 @@ impl Eso {
         u_applied: &Vec3,
         dt: f64,
     ) -> Option<(Vec6, Vec6)> {
-        if !(dt.is_finite() && dt > 0.0 && dt <= self.dt_max)
-            || !x.is_finite()
-            || !super::all_finite3(u_applied)
-        {
+        let ok = dt.is_finite()
+            && dt > 0.0
+            && dt <= self.dt_max
+            && x.is_finite()
+            && super::all_finite3(u_applied);
+        if !ok {
             return None;
         }
         if dt != self.c.dt {
@@ -320,7 +322,10 @@ mod tests {
             samples[k] + s * (samples[k + 1] - samples[k])
         };
         let mut eso = Eso::new(w0, 0.02).unwrap();
-        eso.reset(&MeasuredState { p: Vec3::zeros(), v: Vec3::new(samples[0], 0.0, 0.0) });
+        eso.reset(&MeasuredState {
+            p: Vec3::zeros(),
+            v: Vec3::new(samples[0], 0.0, 0.0),
+        });
         let mut z = [samples[0], 0.0];
         let mut max_err: f64 = 0.0;
         for k in 0..200 {

@@ -11,6 +11,9 @@
 //! - Nothing here touches a clock, a socket, a thread or the heap in the per-step path: every
 //!   type is a plain struct stepped with `dt` (s).
 
+// Index loops over fixed small sizes are the clearest form for this numeric code.
+#![allow(clippy::needless_range_loop)]
+
 pub mod actor_critic;
 pub mod allocation;
 pub mod basis;

@@ -334,10 +334,10 @@ impl Sequence {
 
 impl Reference for Sequence {
     fn sample(&self, t: f64) -> RefSample {
-        if let Some((t_end, s)) = self.end {
-            if t >= t_end {
-                return s;
-            }
+        if let Some((t_end, s)) = self.end
+            && t >= t_end
+        {
+            return s;
         }
         let i = self.starts.partition_point(|&s| s <= t).saturating_sub(1);
         self.segments[i].sample(t - self.starts[i])
