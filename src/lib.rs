@@ -2,3 +2,9 @@
 //! the reproduction of the paper's Section IV.
 
 pub mod control;
+#[cfg(feature = "daemon")]
+pub mod link;
+#[cfg(feature = "daemon")]
+pub mod app;
+pub mod flightlog;
+pub mod report;

@@ -1,1 +1,59 @@
-fn main() {}
+//! The `adp-bridge` command line.
+
+use clap::{Parser, Subcommand, ValueEnum};
+use std::process::ExitCode;
+use tracing_subscriber::EnvFilter;
+
+#[derive(Parser)]
+#[command(
+    version,
+    about = "ESO + critic-only ADP quadrotor control over MAVLink offboard"
+)]
+struct Cli {
+    /// tracing output format (level via RUST_LOG, default `info`).
+    #[arg(long, value_enum, default_value_t = LogFormat::Human, global = true)]
+    log_format: LogFormat,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum LogFormat {
+    Human,
+    Json,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Reproduce the paper's Section IV (Table 2, value functions, Figures 3-12).
+    Reproduce(adp_bridge::reproduce::ReproduceArgs),
+    /// Fly a PX4 / ArduPilot vehicle in offboard with the composite controller.
+    Fly(adp_bridge::app::cli::FlyArgs),
+    /// Fly the paper's trajectory on the bundled simulator (in-process, loopback UDP).
+    Demo(adp_bridge::app::demo::DemoArgs),
+    /// Plot a flight log (PNG figures).
+    Report(adp_bridge::report::ReportArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let fmt = tracing_subscriber::fmt().with_env_filter(filter);
+    match cli.log_format {
+        LogFormat::Human => fmt.init(),
+        LogFormat::Json => fmt.json().init(),
+    }
+    let result = match cli.command {
+        Command::Reproduce(args) => adp_bridge::reproduce::run(&args),
+        Command::Fly(args) => adp_bridge::app::cli::fly(&args),
+        Command::Demo(args) => adp_bridge::app::demo::run(&args),
+        Command::Report(args) => adp_bridge::report::run_cli(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -42,7 +42,9 @@ pub fn normalize(address: &str) -> Result<String, LinkError> {
                     _ => Ok(format!("serial:{rest}:{DEFAULT_BAUD}")),
                 }
             }
-            _ => Err(bad("unknown scheme (udp://, udpin://, udpout://, tcp://, serial://)")),
+            _ => Err(bad(
+                "unknown scheme (udp://, udpin://, udpout://, tcp://, serial://)",
+            )),
         };
     }
     let (scheme, rest) = a
@@ -56,7 +58,8 @@ pub fn normalize(address: &str) -> Result<String, LinkError> {
             if host.is_empty() {
                 return Err(bad("empty host"));
             }
-            port.parse::<u16>().map_err(|_| bad("port is not a number"))?;
+            port.parse::<u16>()
+                .map_err(|_| bad("port is not a number"))?;
             Ok(a.to_string())
         }
         "serial" => {
@@ -66,7 +69,8 @@ pub fn normalize(address: &str) -> Result<String, LinkError> {
             if dev.is_empty() {
                 return Err(bad("empty serial device"));
             }
-            baud.parse::<u32>().map_err(|_| bad("baud is not a number"))?;
+            baud.parse::<u32>()
+                .map_err(|_| bad("baud is not a number"))?;
             Ok(a.to_string())
         }
         "file" => {
@@ -75,7 +79,9 @@ pub fn normalize(address: &str) -> Result<String, LinkError> {
             }
             Ok(a.to_string())
         }
-        _ => Err(bad("unknown scheme (udpin, udpout, udpbcast, tcpin, tcpout, serial, file)")),
+        _ => Err(bad(
+            "unknown scheme (udpin, udpout, udpbcast, tcpin, tcpout, serial, file)",
+        )),
     }
 }
 
@@ -89,7 +95,10 @@ fn host_port(rest: &str, default_host: &str, port_optional: bool) -> Result<Stri
     let rest = rest.trim_end_matches('/');
     let (host, port) = match rest.rsplit_once(':') {
         // IPv6 literals are not supported by rust-mavlink's parser either; keep it simple.
-        Some((h, p)) => (h, p.parse::<u16>().map_err(|_| bad("port is not a number"))?),
+        Some((h, p)) => (
+            h,
+            p.parse::<u16>().map_err(|_| bad("port is not a number"))?,
+        ),
         None if port_optional => (rest, DEFAULT_UDP_PORT),
         None => return Err(bad("missing :PORT")),
     };

@@ -76,7 +76,11 @@ pub fn q_enu_flu_from_ned_frd(q_ned_frd: &UnitQuaternion<f64>) -> UnitQuaternion
 /// MAVLink order `[w, x, y, z]` (nalgebra stores `[i, j, k, w]`).
 pub fn to_mavlink_q(q: &UnitQuaternion<f64>) -> [f32; 4] {
     // Canonical sign (w ≥ 0) so logs are comparable; q and −q are the same rotation.
-    let q = if q.w < 0.0 { -q.into_inner() } else { q.into_inner() };
+    let q = if q.w < 0.0 {
+        -q.into_inner()
+    } else {
+        q.into_inner()
+    };
     [q.w as f32, q.i as f32, q.j as f32, q.k as f32]
 }
 
@@ -105,7 +109,11 @@ pub fn max_thrust_from_hover(mass: f64, g: f64, hover: f64) -> f64 {
 /// Normalized collective thrust `thrust_n / max_thrust_n`, clamped to `[0, 1]` (0 if not finite).
 pub fn normalized_thrust(thrust_n: f64, max_thrust_n: f64) -> f32 {
     let t = thrust_n / max_thrust_n;
-    if t.is_finite() { t.clamp(0.0, 1.0) as f32 } else { 0.0 }
+    if t.is_finite() {
+        t.clamp(0.0, 1.0) as f32
+    } else {
+        0.0
+    }
 }
 
 #[cfg(test)]

@@ -141,7 +141,6 @@ pub fn decode(msg: &MavMessage) -> Option<Telemetry> {
     })
 }
 
-
 fn landed_from(v: u8) -> Landed {
     match v {
         1 => Landed::OnGround,
@@ -310,7 +309,8 @@ mod tests {
 
     #[test]
     fn attitude_target_mask_and_fields() {
-        let MavMessage::SET_ATTITUDE_TARGET(s) = set_attitude_target(1, 42, [1.0, 0.0, 0.0, 0.0], 0.5)
+        let MavMessage::SET_ATTITUDE_TARGET(s) =
+            set_attitude_target(1, 42, [1.0, 0.0, 0.0, 0.0], 0.5)
         else {
             panic!()
         };
@@ -330,7 +330,12 @@ mod tests {
             vy: 0.2,
             vz: -0.3,
         });
-        let Some(Telemetry::LocalPosition { time_boot_ms, p_ned, .. }) = decode(&m) else {
+        let Some(Telemetry::LocalPosition {
+            time_boot_ms,
+            p_ned,
+            ..
+        }) = decode(&m)
+        else {
             panic!()
         };
         assert_eq!(time_boot_ms, 7);

@@ -1,0 +1,114 @@
+//! Command-line front ends of `fly` and `demo` (parsed by `main`).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+
+use super::{Config, Summary};
+
+/// `adp-bridge fly`.
+#[derive(Args, Debug, Clone)]
+pub struct FlyArgs {
+    /// MAVLink address: rust-mavlink (`udpin:0.0.0.0:14540`, `udpout:`, `tcpin:`, `tcpout:`,
+    /// `serial:/dev/ttyUSB0:57600`) or MAVSDK style (`udp://:14540`, `udpin://`, `tcp://`).
+    #[arg(long)]
+    pub connect: Option<String>,
+    /// Config file (TOML); default: built-in defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// `paper`, `hover`, `circle`, `figure8` or a waypoint file (CSV `x,y,z[,t]` / TOML).
+    #[arg(long)]
+    pub trajectory: Option<String>,
+    /// Trajectory length (s).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Flight log CSV.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// `px4` (default) or `ardupilot`.
+    #[arg(long)]
+    pub profile: Option<String>,
+    /// Vehicle clock ÷ wall clock (a sim's `--speed`); scales every timeout.
+    #[arg(long)]
+    pub time_scale: Option<f64>,
+    /// At the end: `land` or `hold`.
+    #[arg(long)]
+    pub end: Option<String>,
+}
+
+impl FlyArgs {
+    /// Config file, then flags.
+    pub fn config(&self) -> Result<Config> {
+        let mut cfg = match &self.config {
+            Some(p) => Config::load(p)?,
+            None => Config::default(),
+        };
+        if let Some(c) = &self.connect {
+            cfg.connect = c.clone();
+        }
+        if let Some(t) = &self.trajectory {
+            cfg.mission.trajectory = t.clone();
+        }
+        if let Some(d) = self.duration {
+            cfg.mission.duration_s = Some(d);
+        }
+        if let Some(l) = &self.log {
+            cfg.log = Some(l.clone());
+        }
+        if let Some(p) = &self.profile {
+            cfg.profile = toml::Value::String(p.clone())
+                .try_into()
+                .with_context(|| format!("unknown profile `{p}` (px4, ardupilot)"))?;
+        }
+        if let Some(s) = self.time_scale {
+            cfg.time_scale = s;
+        }
+        if let Some(e) = &self.end {
+            cfg.mission.end = toml::Value::String(e.clone())
+                .try_into()
+                .with_context(|| format!("unknown end action `{e}` (land, hold)"))?;
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}
+
+/// Ctrl-C or SIGTERM.
+pub async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                tokio::signal::ctrl_c().await.ok();
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        tokio::signal::ctrl_c().await.ok();
+    }
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")
+}
+
+/// `adp-bridge fly`.
+pub fn fly(args: &FlyArgs) -> Result<()> {
+    let cfg = args.config()?;
+    let summary: Summary = runtime()?.block_on(super::run(cfg, shutdown_signal()))?;
+    super::demo::print_summary(&summary, None);
+    Ok(())
+}

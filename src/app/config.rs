@@ -1,0 +1,409 @@
+//! Daemon configuration: `configs/bridge.toml` (serde, unknown keys rejected, every key
+//! optional with the defaults below), then CLI overrides, then [`Config::validate`].
+//!
+//! Durations are **vehicle time**. The daemon divides every wall-clock timeout by
+//! `time_scale` (the vehicle clock's rate relative to the wall clock: 1 for a real vehicle or
+//! SITL in real time, N for `adp-sim --speed N`), so the same config works at any sim speed.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+
+use crate::control::ControllerConfig;
+use crate::link::Profile;
+
+/// What to do at the end of the trajectory, or on Ctrl-C / SIGTERM in flight.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum EndAction {
+    /// Command the autopilot to land (PX4 NAV_LAND → AUTO_LAND), wait for landed + disarmed.
+    #[default]
+    Land,
+    /// Command the autopilot's position hold (PX4 AUTO_LOITER) and leave it flying.
+    Hold,
+}
+
+/// How control steps are triggered.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum StepTrigger {
+    /// One step per fresh LOCAL_POSITION_NED, dt from its `time_boot_ms` (default).
+    #[default]
+    OnPosition,
+    /// Steps at `control.rate_hz` on the latest (non-stale) state.
+    FixedRate,
+}
+
+/// Link and timing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkConfig {
+    /// LOCAL_POSITION_NED / ATTITUDE_QUATERNION rate requested with SET_MESSAGE_INTERVAL (Hz).
+    pub telemetry_rate_hz: f64,
+    /// Fail unless the vehicle ACKs the rate requests (ACCEPTED).
+    pub require_rate_ack: bool,
+    /// No fresh position for this long (ms) → stop the controller and command hold.
+    pub stale_telemetry_ms: f64,
+    /// No autopilot HEARTBEAT for this long (ms) → link lost.
+    pub heartbeat_timeout_ms: f64,
+    /// How long to wait for the first HEARTBEAT, or for it to come back after a loss (s).
+    pub connect_timeout_s: f64,
+    /// Per-attempt wait for a COMMAND_ACK / PARAM_VALUE / mode or arming confirmation (ms).
+    pub command_timeout_ms: f64,
+    /// Attempts per command before the flight is aborted.
+    pub command_retries: u32,
+    /// Setpoint stream before requesting OFFBOARD (s); PX4 wants > 1 s.
+    pub setpoint_warmup_s: f64,
+    /// Clamp of the step period taken from vehicle timestamps (ms), PX4-style.
+    pub dt_min_ms: f64,
+    /// Upper clamp (ms); also capped by `controller.dt_max`.
+    pub dt_max_ms: f64,
+    /// Our system id; default: the vehicle's (a companion on the same system), compid 191.
+    pub our_sysid: Option<u8>,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        LinkConfig {
+            telemetry_rate_hz: 100.0,
+            require_rate_ack: true,
+            stale_telemetry_ms: 200.0,
+            heartbeat_timeout_ms: 3000.0,
+            connect_timeout_s: 30.0,
+            command_timeout_ms: 1000.0,
+            command_retries: 5,
+            setpoint_warmup_s: 1.2,
+            dt_min_ms: 0.5,
+            dt_max_ms: 50.0,
+            our_sysid: None,
+        }
+    }
+}
+
+/// Vehicle model used by the allocation and the thrust normalization.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VehicleConfig {
+    /// Mass (kg).
+    pub mass_kg: f64,
+    /// Gravity (m/s²).
+    pub gravity: f64,
+    /// Normalized hover thrust (0..1); omit to read MPC_THR_HOVER (PX4) / MOT_THST_HOVER
+    /// (ArduPilot) from the vehicle, falling back to `hover_thrust_fallback`.
+    pub hover_thrust: Option<f64>,
+    /// Used when the parameter cannot be read.
+    pub hover_thrust_fallback: f64,
+    /// Tilt limit (deg).
+    pub max_tilt_deg: f64,
+    /// Collective thrust limits (N); the upper one is also capped by full scale m·g/hover.
+    pub min_thrust_n: f64,
+    /// Upper limit (N); omit for full scale.
+    pub max_thrust_n: Option<f64>,
+}
+
+impl Default for VehicleConfig {
+    fn default() -> Self {
+        VehicleConfig {
+            mass_kg: 2.0,
+            gravity: 9.8,
+            hover_thrust: None,
+            hover_thrust_fallback: 0.5,
+            max_tilt_deg: 35.0,
+            min_thrust_n: 0.0,
+            max_thrust_n: None,
+        }
+    }
+}
+
+/// The mission.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MissionConfig {
+    /// `paper`, `hover`, `circle`, `figure8`, or a waypoint file (CSV `x,y,z[,t]` or TOML).
+    pub trajectory: String,
+    /// Altitude of `paper`/`hover`/`circle`/`figure8` (m, ENU z above the start).
+    pub altitude: f64,
+    /// Length of the trajectory part (s); default: the trajectory's own, else 20 s.
+    pub duration_s: Option<f64>,
+    /// Climb from the ground to the trajectory's start (s).
+    pub climb_s: f64,
+    /// Hover on our controller at the end before `end` (s).
+    pub hold_s: f64,
+    /// End of mission: `land` or `hold`.
+    pub end: EndAction,
+    /// Ctrl-C / SIGTERM in flight: `land` or `hold`.
+    pub on_shutdown: EndAction,
+    /// Landing (touchdown + disarm) must finish within this (s).
+    pub land_timeout_s: f64,
+    /// Heading: omit to keep the heading at take-off; else rad, ENU (from East, CCW).
+    pub yaw_enu: Option<f64>,
+    /// `circle` radius (m) and period (s).
+    pub circle_radius: f64,
+    /// `circle` period (s).
+    pub circle_period: f64,
+    /// `figure8` half-extents (m) and period (s).
+    pub figure8_ax: f64,
+    /// `figure8` y half-extent (m).
+    pub figure8_ay: f64,
+    /// `figure8` period (s).
+    pub figure8_period: f64,
+    /// Mean speed between waypoints without times (m/s).
+    pub waypoint_speed: f64,
+}
+
+impl Default for MissionConfig {
+    fn default() -> Self {
+        MissionConfig {
+            trajectory: "paper".into(),
+            altitude: 9.0,
+            duration_s: None,
+            climb_s: 8.0,
+            hold_s: 2.0,
+            end: EndAction::Land,
+            on_shutdown: EndAction::Land,
+            land_timeout_s: 60.0,
+            yaw_enu: None,
+            circle_radius: 3.0,
+            circle_period: 20.0,
+            figure8_ax: 4.0,
+            figure8_ay: 2.0,
+            figure8_period: 20.0,
+            waypoint_speed: 1.0,
+        }
+    }
+}
+
+/// Geofence box (ENU, m, relative to the local origin). Breach → hold.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Geofence {
+    /// Check it.
+    pub enabled: bool,
+    /// Lower corner `[x, y, z]` (ENU).
+    pub min: [f64; 3],
+    /// Upper corner.
+    pub max: [f64; 3],
+}
+
+impl Default for Geofence {
+    fn default() -> Self {
+        Geofence {
+            enabled: true,
+            min: [-40.0, -40.0, -2.0],
+            max: [40.0, 40.0, 30.0],
+        }
+    }
+}
+
+impl Geofence {
+    /// Inside (or disabled)?
+    pub fn contains(&self, p: &[f64; 3]) -> bool {
+        !self.enabled || (0..3).all(|i| p[i] >= self.min[i] && p[i] <= self.max[i])
+    }
+}
+
+/// Control loop.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlConfig {
+    /// `on_position` (default) or `fixed_rate`.
+    pub trigger: StepTrigger,
+    /// Rate for `fixed_rate` (Hz).
+    pub rate_hz: f64,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        ControlConfig {
+            trigger: StepTrigger::OnPosition,
+            rate_hz: 50.0,
+        }
+    }
+}
+
+/// Everything `adp-bridge fly` needs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Connection address (rust-mavlink or MAVSDK style).
+    pub connect: String,
+    /// `px4` or `ardupilot`.
+    pub profile: Profile,
+    /// Talk only to this system id; default: the first autopilot seen.
+    pub target_sysid: Option<u8>,
+    /// Vehicle clock rate ÷ wall clock rate (sim `--speed`), scales every wall timeout.
+    pub time_scale: f64,
+    /// Flight log CSV path.
+    pub log: Option<PathBuf>,
+    /// Link and timing.
+    pub link: LinkConfig,
+    /// Vehicle model.
+    pub vehicle: VehicleConfig,
+    /// Mission.
+    pub mission: MissionConfig,
+    /// Geofence.
+    pub geofence: Geofence,
+    /// Control loop trigger.
+    pub control: ControlConfig,
+    /// The composite controller (ESO + DR + ADP); default: the paper's ADP1.
+    pub controller: ControllerConfig,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            connect: crate::link::address::DEFAULT_ADDRESS.into(),
+            profile: Profile::Px4,
+            target_sysid: None,
+            time_scale: 1.0,
+            log: None,
+            link: LinkConfig::default(),
+            vehicle: VehicleConfig::default(),
+            mission: MissionConfig::default(),
+            geofence: Geofence::default(),
+            control: ControlConfig::default(),
+            controller: ControllerConfig::paper_adp1(),
+        }
+    }
+}
+
+fn pos(name: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        bail!("config `{name}` must be finite and > 0, got {v}")
+    }
+}
+
+impl Config {
+    /// Parse TOML text.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let cfg: Config = toml::from_str(text).context("parsing the bridge config")?;
+        Ok(cfg)
+    }
+
+    /// Read a TOML file.
+    pub fn load(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading config {}", path.display()))?;
+        Self::from_toml(&text).with_context(|| format!("in {}", path.display()))
+    }
+
+    /// Check ranges and consistency; errors name the key.
+    pub fn validate(&self) -> Result<()> {
+        crate::link::address::normalize(&self.connect)?;
+        pos("time_scale", self.time_scale)?;
+        let l = &self.link;
+        pos("link.telemetry_rate_hz", l.telemetry_rate_hz)?;
+        pos("link.stale_telemetry_ms", l.stale_telemetry_ms)?;
+        pos("link.heartbeat_timeout_ms", l.heartbeat_timeout_ms)?;
+        pos("link.connect_timeout_s", l.connect_timeout_s)?;
+        pos("link.command_timeout_ms", l.command_timeout_ms)?;
+        pos("link.dt_min_ms", l.dt_min_ms)?;
+        pos("link.dt_max_ms", l.dt_max_ms)?;
+        if l.command_retries == 0 {
+            bail!("config `link.command_retries` must be ≥ 1");
+        }
+        if l.dt_min_ms >= l.dt_max_ms {
+            bail!("config `link.dt_min_ms` must be < `link.dt_max_ms`");
+        }
+        if l.setpoint_warmup_s < 1.0 {
+            bail!("config `link.setpoint_warmup_s` must be ≥ 1 s (PX4 needs > 1 s of setpoints)");
+        }
+        if l.telemetry_rate_hz < 50.0 {
+            bail!("config `link.telemetry_rate_hz` must be ≥ 50 Hz");
+        }
+        let w0_dt = self.controller.w0 / l.telemetry_rate_hz;
+        if w0_dt > 0.5 {
+            bail!(
+                "controller.w0 · dt = {w0_dt:.2} at {} Hz: raise the telemetry rate",
+                l.telemetry_rate_hz
+            );
+        }
+        let v = &self.vehicle;
+        pos("vehicle.mass_kg", v.mass_kg)?;
+        pos("vehicle.gravity", v.gravity)?;
+        pos("vehicle.hover_thrust_fallback", v.hover_thrust_fallback)?;
+        if let Some(h) = v.hover_thrust
+            && !(h > 0.0 && h < 1.0)
+        {
+            bail!("config `vehicle.hover_thrust` must be in (0, 1), got {h}");
+        }
+        if !(v.max_tilt_deg > 0.0 && v.max_tilt_deg < 90.0) {
+            bail!("config `vehicle.max_tilt_deg` must be in (0, 90)");
+        }
+        if let Some(m) = v.max_thrust_n {
+            pos("vehicle.max_thrust_n", m)?;
+        }
+        let m = &self.mission;
+        pos("mission.climb_s", m.climb_s)?;
+        pos("mission.land_timeout_s", m.land_timeout_s)?;
+        if let Some(d) = m.duration_s {
+            pos("mission.duration_s", d)?;
+        }
+        if !(m.altitude > 0.0) {
+            bail!("config `mission.altitude` must be > 0");
+        }
+        let g = &self.geofence;
+        if (0..3).any(|i| g.min[i] >= g.max[i]) {
+            bail!("config `geofence.min` must be below `geofence.max` on every axis");
+        }
+        pos("control.rate_hz", self.control.rate_hz)?;
+        self.controller
+            .validate()
+            .map_err(|e| anyhow::anyhow!("config `controller`: {e}"))?;
+        Ok(())
+    }
+
+    /// A wall-clock duration for `secs` of vehicle time.
+    pub fn wall(&self, secs: f64) -> std::time::Duration {
+        std::time::Duration::from_secs_f64((secs / self.time_scale).max(0.0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate() {
+        Config::default().validate().unwrap();
+    }
+
+    #[test]
+    fn shipped_config_parses_and_validates() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bridge.toml");
+        let cfg = Config::load(std::path::Path::new(path)).unwrap();
+        cfg.validate().unwrap();
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_rejected() {
+        assert!(Config::from_toml("nonsense = 1").is_err());
+        let mut c = Config::default();
+        c.link.setpoint_warmup_s = 0.5;
+        assert!(c.validate().is_err());
+        let mut c = Config::default();
+        c.connect = "udp:1".into();
+        assert!(c.validate().is_err());
+        let c = Config::from_toml("[vehicle]\nhover_thrust = 1.5").unwrap();
+        assert!(c.validate().is_err());
+    }
+
+    #[test]
+    fn wall_time_scales() {
+        let c = Config {
+            time_scale: 4.0,
+            ..Default::default()
+        };
+        assert_eq!(c.wall(1.0), std::time::Duration::from_millis(250));
+    }
+
+    #[test]
+    fn geofence_box() {
+        let g = Geofence::default();
+        assert!(g.contains(&[0.0, 0.0, 5.0]));
+        assert!(!g.contains(&[0.0, 0.0, 50.0]));
+    }
+}

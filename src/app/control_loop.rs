@@ -1,0 +1,300 @@
+//! Control loop: one step per fresh LOCAL_POSITION_NED (default) or at a fixed rate on the
+//! latest non-stale state. NED → ENU in, composite controller, allocation (tilt and thrust
+//! limits), ENU/FLU → NED/FRD out, SET_ATTITUDE_TARGET, flight-log row. Safety trips (geofence,
+//! non-finite, vehicle reboot) stop the stream at once and tell the supervisor.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use mavlink::AsyncMavConnection;
+use nalgebra::UnitQuaternion;
+
+use super::mission::FlyPlan;
+use super::{ControlMode, Event, Metrics, PosSample, SafetyTrip, Shared, config::StepTrigger};
+use crate::control::{Controller, MeasuredState, StepStatus, Vec3, acceleration_from, allocate};
+use crate::flightlog::{LogSender, MAX_WEIGHTS, Phase, Row};
+use crate::link::frames::{self, enu_from_ned};
+use crate::link::messages;
+
+struct FlyCtx {
+    plan: Arc<FlyPlan>,
+    t0_ms: u32,
+    done_sent: bool,
+}
+
+struct Loop {
+    shared: Arc<Shared>,
+    log: Option<LogSender>,
+    ctrl: Controller,
+    last_ms: Option<u32>,
+    fly: Option<FlyCtx>,
+    m: Metrics,
+    dt_min: f64,
+    dt_max: f64,
+    observe_t0: Option<u32>,
+}
+
+/// Run until cancelled; returns the metrics.
+pub async fn run(shared: Arc<Shared>, log: Option<LogSender>) -> Metrics {
+    let ctrl = match Controller::new(&shared.cfg.controller) {
+        Ok(c) => c,
+        Err(e) => {
+            tracing::error!("controller config: {e}");
+            return Metrics::default();
+        }
+    };
+    let cfg = &shared.cfg;
+    let dt_min = cfg.link.dt_min_ms / 1000.0;
+    let dt_max = (cfg.link.dt_max_ms / 1000.0).min(cfg.controller.dt_max);
+    let mut lp = Loop {
+        shared: shared.clone(),
+        log,
+        ctrl,
+        last_ms: None,
+        fly: None,
+        m: Metrics::default(),
+        dt_min,
+        dt_max,
+        observe_t0: None,
+    };
+    let mut pos_rx = shared.pos.subscribe();
+    match cfg.control.trigger {
+        StepTrigger::OnPosition => loop {
+            tokio::select! {
+                () = shared.token.cancelled() => break,
+                r = pos_rx.changed() => {
+                    if r.is_err() { break; }
+                    let s = *pos_rx.borrow_and_update();
+                    if let Some(s) = s {
+                        lp.on_sample(&s, None).await;
+                    }
+                }
+            }
+        },
+        StepTrigger::FixedRate => {
+            let period = cfg.wall(1.0 / cfg.control.rate_hz);
+            let stale = cfg.wall(cfg.link.stale_telemetry_ms / 1000.0);
+            let mut tick = tokio::time::interval(period.max(Duration::from_micros(100)));
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+            loop {
+                tokio::select! {
+                    () = shared.token.cancelled() => break,
+                    _ = tick.tick() => {
+                        let s = *pos_rx.borrow();
+                        if let Some(s) = s && s.received.elapsed() <= stale {
+                            lp.on_sample(&s, Some(1.0 / cfg.control.rate_hz)).await;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    lp.m
+}
+
+impl Loop {
+    fn trip(&mut self, t: SafetyTrip) {
+        tracing::error!("safety: {t}");
+        self.shared.set_mode(ControlMode::Off);
+        self.fly = None;
+        self.shared.events.send(Event::Safety(t)).ok();
+    }
+
+    async fn send_setpoint(&self, q: [f32; 4], thrust: f32) {
+        let Some(target) = self.shared.target() else {
+            return;
+        };
+        let msg = messages::set_attitude_target(
+            target,
+            self.shared.start.elapsed().as_millis() as u32,
+            q,
+            thrust,
+        );
+        match self.shared.conn.send(&self.shared.header(), &msg).await {
+            Ok(_) => {
+                self.shared
+                    .stats
+                    .tx_setpoints
+                    .fetch_add(1, Ordering::Relaxed);
+            }
+            Err(e) => tracing::warn!("setpoint send failed: {e}"),
+        }
+    }
+
+    fn base_row(&self, s: &PosSample, x: &MeasuredState, phase: Phase, t: f64, dt: f64) -> Row {
+        let st = &self.shared.stats;
+        Row {
+            time_s: t,
+            vehicle_time_ms: s.time_boot_ms,
+            phase,
+            dt,
+            p: [x.p.x, x.p.y, x.p.z],
+            v: [x.v.x, x.v.y, x.v.z],
+            rx_msgs: st.rx_msgs.load(Ordering::Relaxed),
+            rx_errors: st.rx_errors.load(Ordering::Relaxed),
+            tx_setpoints: st.tx_setpoints.load(Ordering::Relaxed),
+            ..Row::default()
+        }
+    }
+
+    async fn on_sample(&mut self, s: &PosSample, fixed_dt: Option<f64>) {
+        // Vehicle clock: backwards = reboot (never fly on old state); equal = duplicate.
+        let mode = self.shared.mode.borrow().clone();
+        let active = matches!(mode, ControlMode::Fly(_) | ControlMode::Idle);
+        let dt_raw = match self.last_ms {
+            Some(last) if s.time_boot_ms < last => {
+                self.last_ms = Some(s.time_boot_ms);
+                if active {
+                    self.trip(SafetyTrip::VehicleReboot {
+                        was_ms: last,
+                        now_ms: s.time_boot_ms,
+                    });
+                }
+                return;
+            }
+            Some(last) if s.time_boot_ms == last && fixed_dt.is_none() => return,
+            Some(last) => (s.time_boot_ms - last) as f64 / 1000.0,
+            None => 0.01,
+        };
+        self.last_ms = Some(s.time_boot_ms);
+        let dt = fixed_dt.unwrap_or(dt_raw).clamp(self.dt_min, self.dt_max);
+        let x = MeasuredState {
+            p: enu_from_ned(&s.p_ned),
+            v: enu_from_ned(&s.v_ned),
+        };
+        match mode {
+            ControlMode::Off => {
+                self.fly = None;
+                self.observe_t0 = None;
+            }
+            ControlMode::Idle => {
+                self.fly = None;
+                let yaw_ned = self
+                    .shared
+                    .vehicle
+                    .borrow()
+                    .q_ned_frd
+                    .and_then(frames::from_mavlink_q)
+                    .map(|q| q.euler_angles().2)
+                    .unwrap_or(0.0);
+                let q = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw_ned);
+                self.send_setpoint(frames::to_mavlink_q(&q), 0.0).await;
+            }
+            ControlMode::Observe(phase) => {
+                self.fly = None;
+                let t0 = *self.observe_t0.get_or_insert(s.time_boot_ms);
+                let t = s.time_boot_ms.saturating_sub(t0) as f64 / 1000.0;
+                if let Some(l) = &self.log {
+                    l.send(self.base_row(s, &x, phase, t, dt));
+                }
+            }
+            ControlMode::Fly(plan) => {
+                self.observe_t0 = None;
+                let fresh = match &self.fly {
+                    Some(f) => !Arc::ptr_eq(&f.plan, &plan),
+                    None => true,
+                };
+                if fresh {
+                    self.ctrl.reset(&x);
+                    self.fly = Some(FlyCtx {
+                        plan: plan.clone(),
+                        t0_ms: s.time_boot_ms,
+                        done_sent: false,
+                    });
+                    tracing::info!(trajectory = %plan.traj.name, "controller engaged");
+                }
+                self.fly_step(s, &x, dt, &plan).await;
+            }
+        }
+    }
+
+    async fn fly_step(&mut self, s: &PosSample, x: &MeasuredState, dt: f64, plan: &FlyPlan) {
+        let t0 = self.fly.as_ref().map(|f| f.t0_ms).unwrap_or(s.time_boot_ms);
+        let t = s.time_boot_ms.saturating_sub(t0) as f64 / 1000.0;
+        if !x.is_finite() {
+            self.trip(SafetyTrip::NonFinite("vehicle state"));
+            return;
+        }
+        let p = [x.p.x, x.p.y, x.p.z];
+        if !self.shared.cfg.geofence.contains(&p) {
+            self.trip(SafetyTrip::Geofence(p));
+            return;
+        }
+        let (phase, r) = plan.sample(t);
+        let out = self.ctrl.step(x, &r, dt);
+        match out.status {
+            StepStatus::Ok => {}
+            StepStatus::HeldBadDt => self.m.held_steps += 1,
+            StepStatus::HeldNonFiniteInput => {
+                self.trip(SafetyTrip::NonFinite("controller input"));
+                return;
+            }
+            StepStatus::HeldNonFiniteOutput => {
+                self.trip(SafetyTrip::NonFinite("controller output"));
+                return;
+            }
+        }
+        let lim = &plan.limits;
+        let att = allocate(&out.u, plan.yaw, lim);
+        let applied = acceleration_from(&att, lim.mass, lim.gravity);
+        self.ctrl.record_applied(&applied);
+        let q = frames::to_mavlink_q(&frames::q_ned_frd_from_enu_flu(&att.q_enu_flu));
+        let max_thrust = self.shared.max_thrust_n();
+        let thrust = frames::normalized_thrust(att.thrust_n, max_thrust);
+        if !(q.iter().all(|c| c.is_finite()) && att.thrust_n.is_finite()) {
+            self.trip(SafetyTrip::NonFinite("setpoint"));
+            return;
+        }
+        self.send_setpoint(q, thrust).await;
+
+        // Off the critical path: metrics and the log row.
+        let ep = Vec3::new(out.e[0], out.e[1], out.e[2]).norm();
+        let m = &mut self.m;
+        m.steps += 1;
+        m.tilt_limited += att.tilt_limited as u64;
+        m.thrust_limited += att.thrust_limited as u64;
+        if phase == Phase::Track {
+            m.track_steps += 1;
+            m.sum_sq += ep * ep;
+            m.max_err = m.max_err.max(ep);
+            m.value_integral += out.cost_e * dt;
+        }
+        let w = self.ctrl.weights();
+        for wi in w {
+            m.max_abs_weight = m.max_abs_weight.max(wi.abs());
+        }
+        if let Some(l) = &self.log {
+            let mut row = self.base_row(s, x, phase, t, dt);
+            row.ref_p = [r.p.x, r.p.y, r.p.z];
+            row.ref_v = [r.v.x, r.v.y, r.v.z];
+            row.e.copy_from_slice(out.e.as_slice());
+            row.delta_hat = [out.delta_hat[3], out.delta_hat[4], out.delta_hat[5]];
+            row.u_d = [out.u_d.x, out.u_d.y, out.u_d.z];
+            row.u_e = [out.u_e.x, out.u_e.y, out.u_e.z];
+            row.u = [out.u.x, out.u.y, out.u.z];
+            let n = w.len().min(MAX_WEIGHTS);
+            row.weights[..n].copy_from_slice(&w[..n]);
+            row.n_weights = n;
+            row.sigma = self.ctrl.last_sigma();
+            row.cost_e = out.cost_e;
+            row.cost_u = out.cost_u;
+            row.value = self.ctrl.value(&out.e);
+            row.q = [q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64];
+            row.thrust = thrust as f64;
+            row.thrust_n = att.thrust_n;
+            row.tilt_limited = att.tilt_limited;
+            row.thrust_limited = att.thrust_limited;
+            row.sent = true;
+            row.tx_setpoints = self.shared.stats.tx_setpoints.load(Ordering::Relaxed);
+            l.send(row);
+        }
+        if let Some(f) = &mut self.fly
+            && !f.done_sent
+            && t >= plan.end_time()
+        {
+            f.done_sent = true;
+            self.shared.events.send(Event::MissionDone).ok();
+        }
+    }
+}

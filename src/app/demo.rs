@@ -1,0 +1,210 @@
+//! `adp-bridge demo`: start `adp-sim` in-process (real UDP on loopback, free ports; first-order
+//! attitude, Table 1 disturbance, on the ground at the origin), fly the paper's trajectory from
+//! the ground, write the flight log, the sim's truth log and the plots, print a summary.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+
+use adp_sim::disturbance::Disturbance;
+use adp_sim::quadrotor::AttitudeModelKind;
+use adp_sim::server::{ServerConfig, SimStats};
+
+use super::{Config, Summary};
+
+/// `adp-bridge demo`.
+#[derive(Args, Debug, Clone)]
+pub struct DemoArgs {
+    /// Output directory (flight.csv, sim_truth.csv, PNGs).
+    #[arg(long, default_value = "demo-out")]
+    pub out: PathBuf,
+    /// Sim clock ÷ wall clock (e.g. 4 finishes 4× faster than real time).
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Trajectory (`paper`, `hover`, `circle`, `figure8`, FILE).
+    #[arg(long, default_value = "paper")]
+    pub trajectory: String,
+    /// Trajectory length (s).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Bridge config file (the connection and time scale are set by the demo).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Sim attitude model: `first-order` (default), `ideal`, `rigid-body`.
+    #[arg(long, default_value = "first-order")]
+    pub attitude: String,
+    /// Sim disturbance (`table1`, `none`, `section4b`, `constant:FX,FY,FZ`, `gusts:SEED`).
+    #[arg(long, default_value = "table1")]
+    pub disturbance: String,
+    /// Skip the PNG report.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+/// What [`fly_sim`] produced.
+pub struct DemoRun {
+    /// The bridge's summary.
+    pub summary: Summary,
+    /// The sim's statistics.
+    pub sim: SimStats,
+    /// Flight log path.
+    pub flight_log: PathBuf,
+    /// Truth log path.
+    pub truth_log: PathBuf,
+}
+
+/// Fly `cfg` against an in-process adp-sim. `cfg.connect`, `time_scale` and `log` are set
+/// here. `shutdown` is raced against the mission like Ctrl-C.
+pub async fn fly_sim(
+    mut cfg: Config,
+    sim: adp_sim::config::SimConfig,
+    speed: f64,
+    out: &std::path::Path,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<DemoRun> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let sock = UdpSocket::bind("127.0.0.1:0").context("binding the bridge socket")?;
+    let bridge_addr = sock.local_addr()?;
+    let flight_log = out.join("flight.csv");
+    let truth_log = out.join("sim_truth.csv");
+    let handle = adp_sim::server::spawn(ServerConfig {
+        bind: SocketAddr::from(([127, 0, 0, 1], 0)),
+        peer: bridge_addr,
+        speed,
+        log: Some(truth_log.clone()),
+        log_rate_hz: 50.0,
+        sim,
+    })
+    .context("starting adp-sim")?;
+    tracing::info!(sim = %handle.local_addr(), bridge = %bridge_addr, speed, "adp-sim started");
+    cfg.connect = format!("udpin:{bridge_addr}");
+    cfg.time_scale = speed;
+    cfg.log = Some(flight_log.clone());
+    let conn = crate::link::connect_udp_socket(sock).await?;
+    let result = super::run_on(cfg, conn, shutdown).await;
+    let sim_stats = tokio::task::spawn_blocking(move || handle.stop())
+        .await
+        .context("joining adp-sim")?
+        .context("adp-sim")?;
+    let summary = result?;
+    Ok(DemoRun {
+        summary,
+        sim: sim_stats,
+        flight_log,
+        truth_log,
+    })
+}
+
+/// The demo's sim: first-order attitude, the given disturbance, on the ground at the origin.
+pub fn demo_sim(attitude: &str, disturbance: &str) -> Result<adp_sim::config::SimConfig> {
+    let mut sim = adp_sim::config::SimConfig::default();
+    sim.vehicle.attitude = AttitudeModelKind::parse(attitude).map_err(anyhow::Error::msg)?;
+    sim.disturbance = Disturbance::parse(disturbance).map_err(anyhow::Error::msg)?;
+    Ok(sim)
+}
+
+/// `adp-bridge demo`.
+pub fn run(args: &DemoArgs) -> Result<()> {
+    let mut cfg = match &args.config {
+        Some(p) => Config::load(p)?,
+        None => Config::default(),
+    };
+    cfg.mission.trajectory = args.trajectory.clone();
+    if let Some(d) = args.duration {
+        cfg.mission.duration_s = Some(d);
+    }
+    let sim = demo_sim(&args.attitude, &args.disturbance)?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let t0 = std::time::Instant::now();
+    let run = rt.block_on(fly_sim(
+        cfg,
+        sim,
+        args.speed,
+        &args.out,
+        super::cli::shutdown_signal(),
+    ))?;
+    let wall = t0.elapsed().as_secs_f64();
+    if !args.no_plots {
+        let files = crate::report::run(&run.flight_log, &args.out)?;
+        println!("plots: {} PNGs in {}", files.len(), args.out.display());
+    }
+    println!(
+        "flight log: {}\nsim truth log: {}",
+        run.flight_log.display(),
+        run.truth_log.display()
+    );
+    print_summary(&run.summary, Some(&run.sim));
+    println!("wall time: {wall:.1} s at speed {}", args.speed);
+    Ok(())
+}
+
+/// Peak resident set size of this process (kB), from /proc/self/status VmHWM.
+pub fn peak_rss_kb() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    s.lines()
+        .find(|l| l.starts_with("VmHWM:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()
+}
+
+fn t(v: Option<f64>) -> String {
+    v.map_or("-".into(), |s| format!("{s:.2} s"))
+}
+
+/// Print the flight summary.
+pub fn print_summary(s: &Summary, sim: Option<&SimStats>) {
+    let m = &s.metrics;
+    let tl = &s.timeline;
+    println!("== adp-bridge flight summary ==");
+    println!("outcome: {:?}", s.outcome);
+    println!(
+        "tracking (after the climb): RMS position error {:.3} m, max {:.3} m over {} steps",
+        m.rms(),
+        m.max_err,
+        m.track_steps
+    );
+    println!(
+        "value integral ∫(eᵀQe + u_eᵀRu_e)dt: {:.3}",
+        m.value_integral
+    );
+    println!(
+        "steps: {} (tilt-limited {}, thrust-limited {}, held {}), max |Ŵ| {:.3}",
+        m.steps, m.tilt_limited, m.thrust_limited, m.held_steps, m.max_abs_weight
+    );
+    println!(
+        "timeline (wall): heartbeat {}, rates {}, offboard {} (attempts {}), armed {}, end commanded {}, landed {}, disarmed {}",
+        t(tl.heartbeat),
+        t(tl.rates),
+        t(tl.offboard),
+        tl.offboard_attempts,
+        t(tl.armed),
+        t(tl.end_commanded),
+        t(tl.landed),
+        t(tl.disarmed)
+    );
+    println!(
+        "at the end: armed {}, landed {:?}; flight-log rows {}",
+        s.armed_at_end, s.landed_at_end, s.log_rows
+    );
+    if let Some(sim) = sim {
+        println!(
+            "sim: {:.1} s simulated, final mode {}, armed {}, landed {}, setpoints received {}, failsafes {}",
+            sim.sim_time_s,
+            sim.final_mode,
+            sim.final_armed,
+            sim.final_landed,
+            sim.rx_setpoints,
+            sim.failsafes
+        );
+    }
+    if let Some(kb) = peak_rss_kb() {
+        println!("peak RSS (VmHWM): {:.1} MB", kb as f64 / 1024.0);
+    }
+}

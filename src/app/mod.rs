@@ -1,0 +1,446 @@
+//! The offboard daemon (tokio): `app::run(cfg, shutdown)`.
+//!
+//! Tasks, one per concern, under a `CancellationToken` + `TaskTracker`:
+//! - [`rx`]: the only `recv()` caller; filters to the target autopilot, decodes telemetry
+//!   into `watch` channels (vehicle view, latest position) and events (ACKs, params);
+//! - [`control_loop`]: one controller step per fresh LOCAL_POSITION_NED (dt from the
+//!   vehicle's `time_boot_ms`, clamped), allocation, frames, SET_ATTITUDE_TARGET sent
+//!   directly (the hot path), one flight-log row per step;
+//! - [`tx`]: every other outgoing message (commands, params) and the 1 Hz HEARTBEAT;
+//! - [`watchdog`]: stale telemetry and heartbeat loss (rust-mavlink's UDP never reports
+//!   link loss);
+//! - [`supervisor`]: the mission state machine, run in the caller's task, raced against the
+//!   shutdown future.
+//!
+//! Time: mission time and dt come from the vehicle's clock. Wall-clock timeouts are the
+//! configured (vehicle-time) durations divided by `time_scale` (explicit; the demo passes its
+//! `--speed`), see [`config`].
+
+pub mod cli;
+pub mod config;
+pub mod control_loop;
+pub mod demo;
+pub mod mission;
+pub mod rx;
+pub mod supervisor;
+pub mod tx;
+pub mod watchdog;
+
+use std::future::Future;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use tokio::sync::{mpsc, watch};
+use tokio_util::sync::CancellationToken;
+use tokio_util::task::TaskTracker;
+
+pub use config::{Config, EndAction};
+
+use crate::flightlog::{FlightLog, LogSender, Phase};
+use crate::link::frames::V3;
+use crate::link::messages::Landed;
+use crate::link::{Conn, messages};
+
+/// The latest LOCAL_POSITION_NED of the target vehicle.
+#[derive(Clone, Copy, Debug)]
+pub struct PosSample {
+    /// Vehicle boot time, ms.
+    pub time_boot_ms: u32,
+    /// NED position, m.
+    pub p_ned: V3,
+    /// NED velocity, m/s.
+    pub v_ned: V3,
+    /// When it arrived (wall).
+    pub received: Instant,
+    /// Running count, to detect fresh samples.
+    pub seq: u64,
+}
+
+/// What the bridge knows about the vehicle (from HEARTBEAT, ATTITUDE_QUATERNION,
+/// EXTENDED_SYS_STATE).
+#[derive(Clone, Copy, Debug)]
+pub struct VehicleView {
+    /// Arrival of the last autopilot HEARTBEAT.
+    pub last_heartbeat: Option<Instant>,
+    /// HEARTBEAT count.
+    pub heartbeats: u64,
+    /// HEARTBEAT.custom_mode.
+    pub custom_mode: u32,
+    /// Armed flag.
+    pub armed: bool,
+    /// MAV_AUTOPILOT of the target.
+    pub autopilot: u8,
+    /// Landed state (Undefined until EXTENDED_SYS_STATE arrives).
+    pub landed: Landed,
+    /// Attitude body FRD → NED `[w, x, y, z]`.
+    pub q_ned_frd: Option<[f32; 4]>,
+}
+
+impl Default for VehicleView {
+    fn default() -> Self {
+        VehicleView {
+            last_heartbeat: None,
+            heartbeats: 0,
+            custom_mode: 0,
+            armed: false,
+            autopilot: 0,
+            landed: Landed::Undefined,
+            q_ned_frd: None,
+        }
+    }
+}
+
+/// Why the controller was stopped by a safety rule.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SafetyTrip {
+    /// The position left the geofence box (ENU).
+    Geofence([f64; 3]),
+    /// Non-finite state, reference or controller output.
+    NonFinite(&'static str),
+    /// No fresh position for this long (ms, wall × time_scale).
+    StaleTelemetry(f64),
+    /// The vehicle clock went backwards (reboot): never fly on old state.
+    VehicleReboot {
+        /// Previous timestamp (ms).
+        was_ms: u32,
+        /// New one.
+        now_ms: u32,
+    },
+}
+
+impl std::fmt::Display for SafetyTrip {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SafetyTrip::Geofence(p) => write!(
+                f,
+                "geofence breach at ENU ({:.2}, {:.2}, {:.2}) m",
+                p[0], p[1], p[2]
+            ),
+            SafetyTrip::NonFinite(what) => write!(f, "non-finite {what}"),
+            SafetyTrip::StaleTelemetry(ms) => {
+                write!(f, "stale telemetry: no fresh position for {ms:.0} ms")
+            }
+            SafetyTrip::VehicleReboot { was_ms, now_ms } => write!(
+                f,
+                "vehicle clock went backwards ({was_ms} ms → {now_ms} ms): vehicle rebooted"
+            ),
+        }
+    }
+}
+
+/// Events for the supervisor.
+#[derive(Clone, Debug)]
+pub enum Event {
+    /// COMMAND_ACK from the target.
+    Ack {
+        /// MAV_CMD.
+        command: u32,
+        /// MAV_RESULT.
+        result: u8,
+    },
+    /// PARAM_VALUE from the target.
+    Param {
+        /// Name.
+        name: String,
+        /// Value.
+        value: f32,
+        /// MAV_PARAM_TYPE.
+        param_type: u8,
+    },
+    /// A safety rule stopped the controller.
+    Safety(SafetyTrip),
+    /// Trajectory and end hover flown.
+    MissionDone,
+    /// The autopilot HEARTBEAT stopped / came back.
+    HeartbeatLost,
+    /// HEARTBEAT is back after a loss.
+    HeartbeatBack,
+    /// The transport failed (fatal).
+    LinkFailed(String),
+}
+
+/// What the control loop does on each fresh position.
+#[derive(Clone)]
+pub enum ControlMode {
+    /// Send nothing.
+    Off,
+    /// Proof-of-life stream: level attitude at the current heading, zero thrust.
+    Idle,
+    /// Fly the plan (climb → track → hold) on the composite controller.
+    Fly(Arc<mission::FlyPlan>),
+    /// The autopilot has control (land / hold): log rows, send nothing.
+    Observe(Phase),
+}
+
+impl ControlMode {
+    /// Short name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ControlMode::Off => "off",
+            ControlMode::Idle => "idle",
+            ControlMode::Fly(_) => "fly",
+            ControlMode::Observe(_) => "observe",
+        }
+    }
+}
+
+/// Link counters.
+#[derive(Debug, Default)]
+pub struct Stats {
+    /// Messages accepted from the target.
+    pub rx_msgs: AtomicU64,
+    /// Parse errors.
+    pub rx_errors: AtomicU64,
+    /// Messages from other systems, ignored.
+    pub rx_ignored: AtomicU64,
+    /// SET_ATTITUDE_TARGETs sent.
+    pub tx_setpoints: AtomicU64,
+    /// Other messages sent.
+    pub tx_other: AtomicU64,
+}
+
+/// State shared by the tasks (handles only; no locks held across `.await`).
+pub struct Shared {
+    /// Configuration.
+    pub cfg: Config,
+    /// The connection.
+    pub conn: Arc<Conn>,
+    /// Stops every task.
+    pub token: CancellationToken,
+    /// Target sysid once locked (0 = none yet).
+    pub target: AtomicU8,
+    /// Vehicle view.
+    pub vehicle: watch::Sender<VehicleView>,
+    /// Latest position.
+    pub pos: watch::Sender<Option<PosSample>>,
+    /// Control mode.
+    pub mode: watch::Sender<ControlMode>,
+    /// Supervisor events.
+    pub events: mpsc::UnboundedSender<Event>,
+    /// Non-setpoint outgoing messages (to the tx task).
+    pub outgoing: mpsc::UnboundedSender<mavlink::dialects::common::MavMessage>,
+    /// Counters.
+    pub stats: Stats,
+    /// Daemon start.
+    pub start: Instant,
+    /// Full-scale thrust (N) bits (f64), set by the supervisor before flight.
+    pub max_thrust_n_bits: AtomicU64,
+}
+
+impl Shared {
+    /// Target sysid, if locked.
+    pub fn target(&self) -> Option<u8> {
+        match self.target.load(Ordering::Relaxed) {
+            0 => None,
+            t => Some(t),
+        }
+    }
+    /// Our header.
+    pub fn header(&self) -> mavlink::MavHeader {
+        let sysid = self.cfg.link.our_sysid.or(self.target()).unwrap_or(1);
+        messages::header(sysid)
+    }
+    /// Seconds since start (wall).
+    pub fn elapsed(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+    /// Queue a non-setpoint message.
+    pub fn send(&self, msg: mavlink::dialects::common::MavMessage) {
+        self.outgoing.send(msg).ok();
+    }
+    /// Full-scale thrust, N.
+    pub fn max_thrust_n(&self) -> f64 {
+        f64::from_bits(self.max_thrust_n_bits.load(Ordering::Relaxed))
+    }
+    /// Set the control mode.
+    pub fn set_mode(&self, m: ControlMode) {
+        self.mode.send_replace(m);
+    }
+}
+
+/// Tracking metrics over the `track` phase.
+#[derive(Clone, Debug, Default)]
+pub struct Metrics {
+    /// Control steps (all phases).
+    pub steps: u64,
+    /// Steps in `track`.
+    pub track_steps: u64,
+    /// Σ |e_p|² over `track`.
+    pub sum_sq: f64,
+    /// max |e_p| over `track` (m).
+    pub max_err: f64,
+    /// ∫ (eᵀQe + u_eᵀRu_e) dt over `track`.
+    pub value_integral: f64,
+    /// Largest |Ŵ_i| seen.
+    pub max_abs_weight: f64,
+    /// Steps where the allocation hit the tilt limit.
+    pub tilt_limited: u64,
+    /// Steps where it hit a thrust limit.
+    pub thrust_limited: u64,
+    /// Steps held by the controller (non-OK status).
+    pub held_steps: u64,
+}
+
+impl Metrics {
+    /// RMS position error over `track` (m).
+    pub fn rms(&self) -> f64 {
+        if self.track_steps == 0 {
+            f64::NAN
+        } else {
+            (self.sum_sq / self.track_steps as f64).sqrt()
+        }
+    }
+}
+
+/// Timeline of the flight (wall seconds since start).
+#[derive(Clone, Debug, Default)]
+pub struct Timeline {
+    /// First autopilot HEARTBEAT.
+    pub heartbeat: Option<f64>,
+    /// Telemetry rates acknowledged.
+    pub rates: Option<f64>,
+    /// OFFBOARD confirmed.
+    pub offboard: Option<f64>,
+    /// Attempts needed for OFFBOARD.
+    pub offboard_attempts: u32,
+    /// Armed confirmed.
+    pub armed: Option<f64>,
+    /// Land / hold commanded.
+    pub end_commanded: Option<f64>,
+    /// Landed (on ground).
+    pub landed: Option<f64>,
+    /// Disarmed confirmed.
+    pub disarmed: Option<f64>,
+}
+
+/// Result of a run.
+#[derive(Debug)]
+pub struct Summary {
+    /// Metrics.
+    pub metrics: Metrics,
+    /// Timeline.
+    pub timeline: Timeline,
+    /// Flight-log rows written.
+    pub log_rows: u64,
+    /// How the run ended.
+    pub outcome: Outcome,
+    /// Vehicle armed at the end (last HEARTBEAT).
+    pub armed_at_end: bool,
+    /// Landed state at the end.
+    pub landed_at_end: Landed,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    /// Mission flown to the end.
+    Completed,
+    /// Ctrl-C / SIGTERM; the configured action was commanded.
+    Interrupted(EndAction),
+}
+
+/// Run the daemon until the mission ends or `shutdown` resolves. `Err` = the flight failed
+/// (clear message; the caller exits non-zero).
+pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> Result<Summary> {
+    cfg.validate()?;
+    let conn = crate::link::connect(&cfg.connect).await?;
+    run_on(cfg, conn, shutdown).await
+}
+
+/// [`run`] on an already open connection (tests and the demo bind their socket first).
+pub async fn run_on(
+    cfg: Config,
+    conn: Conn,
+    shutdown: impl Future<Output = ()>,
+) -> Result<Summary> {
+    cfg.validate()?;
+    let log = match &cfg.log {
+        Some(p) => Some(
+            FlightLog::create(p, crate::flightlog::MAX_WEIGHTS.min(weights_len(&cfg)))
+                .context("opening the flight log")?,
+        ),
+        None => None,
+    };
+    let log_tx: Option<LogSender> = log.as_ref().map(|l| l.sender());
+    let (events_tx, events_rx) = mpsc::unbounded_channel();
+    let (out_tx, out_rx) = mpsc::unbounded_channel();
+    let max_thrust = crate::link::frames::max_thrust_from_hover(
+        cfg.vehicle.mass_kg,
+        cfg.vehicle.gravity,
+        cfg.vehicle
+            .hover_thrust
+            .unwrap_or(cfg.vehicle.hover_thrust_fallback),
+    );
+    let shared = Arc::new(Shared {
+        cfg,
+        conn: Arc::new(conn),
+        token: CancellationToken::new(),
+        target: AtomicU8::new(0),
+        vehicle: watch::Sender::new(VehicleView::default()),
+        pos: watch::Sender::new(None),
+        mode: watch::Sender::new(ControlMode::Off),
+        events: events_tx,
+        outgoing: out_tx,
+        stats: Stats::default(),
+        start: Instant::now(),
+        max_thrust_n_bits: AtomicU64::new(max_thrust.to_bits()),
+    });
+    let tracker = TaskTracker::new();
+    tracker.spawn(rx::run(shared.clone()));
+    tracker.spawn(tx::run(shared.clone(), out_rx));
+    tracker.spawn(tx::heartbeat(shared.clone()));
+    tracker.spawn(watchdog::run(shared.clone()));
+    let control = tokio::spawn(control_loop::run(shared.clone(), log_tx));
+    tracker.close();
+
+    let mut sup = supervisor::Supervisor::new(shared.clone(), events_rx);
+    tokio::pin!(shutdown);
+    let result = tokio::select! {
+        r = sup.mission() => r.map(|()| Outcome::Completed),
+        () = &mut shutdown => {
+            let action = shared.cfg.mission.on_shutdown;
+            tracing::warn!(?action, "shutdown requested");
+            sup.on_shutdown(action).await.map(|()| Outcome::Interrupted(action))
+        }
+    };
+    if let Err(e) = &result {
+        tracing::error!("flight failed: {e:#}");
+    }
+    // Stop streaming, stop the tasks, finish the log.
+    shared.set_mode(ControlMode::Off);
+    shared.token.cancel();
+    let metrics = match tokio::time::timeout(std::time::Duration::from_secs(3), control).await {
+        Ok(Ok(m)) => m,
+        _ => Metrics::default(),
+    };
+    if tokio::time::timeout(std::time::Duration::from_secs(3), tracker.wait())
+        .await
+        .is_err()
+    {
+        tracing::warn!("some tasks did not stop within 3 s");
+    }
+    let log_rows = match log {
+        Some(l) => tokio::task::spawn_blocking(move || l.finish())
+            .await
+            .context("joining the flight-log writer")??,
+        None => 0,
+    };
+    let view = *shared.vehicle.borrow();
+    let outcome = result?;
+    Ok(Summary {
+        metrics,
+        timeline: sup.timeline.clone(),
+        log_rows,
+        outcome,
+        armed_at_end: view.armed,
+        landed_at_end: view.landed,
+    })
+}
+
+fn weights_len(cfg: &Config) -> usize {
+    crate::control::Controller::new(&cfg.controller)
+        .map(|c| c.weights().len())
+        .unwrap_or(0)
+}

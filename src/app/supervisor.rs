@@ -1,0 +1,718 @@
+//! Supervisor: the mission state machine.
+//!
+//! wait for the autopilot HEARTBEAT → SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED and
+//! ATTITUDE_QUATERNION (ACK checked) → hover thrust (config or parameter) → a valid position →
+//! setpoint stream ≥ `setpoint_warmup_s` → DO_SET_MODE OFFBOARD, confirmed in HEARTBEAT →
+//! arm, confirmed → climb + trajectory + end hover → land (wait for touchdown and disarm) or
+//! hold. Every refusal or timeout is retried `command_retries` times, then the flight ends with
+//! an error. Safety trips command hold and end the flight with an error.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use anyhow::{Result, anyhow, bail};
+use mavlink::dialects::common::MavCmd;
+use tokio::sync::mpsc;
+use tokio::time::Instant;
+
+use super::config::EndAction;
+use super::mission::FlyPlan;
+use super::{ControlMode, Event, SafetyTrip, Shared, Timeline, VehicleView};
+use crate::control::{AllocationLimits, Vec3};
+use crate::flightlog::Phase;
+use crate::link::frames::{self, enu_from_ned};
+use crate::link::messages::{self, Landed, cmd_id};
+use crate::link::{Mode, Profile, ardupilot};
+
+const MAV_RESULT_ACCEPTED: u8 = 0;
+const MAV_RESULT_IN_PROGRESS: u8 = 5;
+
+/// Why a wait ended early.
+#[derive(Debug)]
+enum Interrupt {
+    Safety(SafetyTrip),
+    HeartbeatLost,
+    LinkFailed(String),
+}
+
+impl std::fmt::Display for Interrupt {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Interrupt::Safety(t) => write!(f, "{t}"),
+            Interrupt::HeartbeatLost => write!(f, "autopilot heartbeat lost"),
+            Interrupt::LinkFailed(e) => write!(f, "link failed: {e}"),
+        }
+    }
+}
+
+/// The mission state machine (owned by `app::run`).
+pub struct Supervisor {
+    shared: Arc<Shared>,
+    events: mpsc::UnboundedReceiver<Event>,
+    vehicle: tokio::sync::watch::Receiver<VehicleView>,
+    acks: HashMap<u32, (u8, u64)>,
+    ack_seq: u64,
+    params: HashMap<String, (f32, u8)>,
+    mission_done: bool,
+    /// The flight's timeline.
+    pub timeline: Timeline,
+    armed_by_us: bool,
+}
+
+enum Wait {
+    Met,
+    Timeout,
+}
+
+impl Supervisor {
+    /// New supervisor over `shared`, consuming its events.
+    pub fn new(shared: Arc<Shared>, events: mpsc::UnboundedReceiver<Event>) -> Self {
+        let vehicle = shared.vehicle.subscribe();
+        Supervisor {
+            shared,
+            events,
+            vehicle,
+            acks: HashMap::new(),
+            ack_seq: 0,
+            params: HashMap::new(),
+            mission_done: false,
+            timeline: Timeline::default(),
+            armed_by_us: false,
+        }
+    }
+
+    fn wall(&self, secs: f64) -> Duration {
+        self.shared.cfg.wall(secs)
+    }
+
+    fn cmd_timeout(&self) -> Duration {
+        self.wall(self.shared.cfg.link.command_timeout_ms / 1000.0)
+    }
+
+    fn target(&self) -> u8 {
+        self.shared.target().unwrap_or(1)
+    }
+
+    fn profile(&self) -> Profile {
+        self.shared.cfg.profile
+    }
+
+    /// Wait until `pred` holds (checked on every vehicle update and event), `timeout`, or an
+    /// interrupting event (`allow` filters which interrupts are fatal here).
+    async fn wait<F>(&mut self, timeout: Duration, mut pred: F) -> Result<Wait, Interrupt>
+    where
+        F: FnMut(&Supervisor) -> bool,
+    {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if pred(self) {
+                return Ok(Wait::Met);
+            }
+            tokio::select! {
+                ev = self.events.recv() => match ev {
+                    Some(ev) => self.handle(ev)?,
+                    None => return Err(Interrupt::LinkFailed("event channel closed".into())),
+                },
+                r = self.vehicle.changed() => {
+                    if r.is_err() {
+                        return Err(Interrupt::LinkFailed("vehicle channel closed".into()));
+                    }
+                }
+                () = tokio::time::sleep_until(deadline) => {
+                    return Ok(if pred(self) { Wait::Met } else { Wait::Timeout });
+                }
+            }
+        }
+    }
+
+    fn handle(&mut self, ev: Event) -> Result<(), Interrupt> {
+        match ev {
+            Event::Ack { command, result } => {
+                self.ack_seq += 1;
+                tracing::debug!(command, result, "COMMAND_ACK");
+                self.acks.insert(command, (result, self.ack_seq));
+                Ok(())
+            }
+            Event::Param {
+                name,
+                value,
+                param_type,
+            } => {
+                self.params.insert(name, (value, param_type));
+                Ok(())
+            }
+            Event::Safety(t) => Err(Interrupt::Safety(t)),
+            Event::HeartbeatLost => Err(Interrupt::HeartbeatLost),
+            Event::HeartbeatBack => Ok(()),
+            Event::LinkFailed(e) => Err(Interrupt::LinkFailed(e)),
+            Event::MissionDone => {
+                self.mission_done = true;
+                Ok(())
+            }
+        }
+    }
+
+    fn view(&self) -> VehicleView {
+        *self.vehicle.borrow()
+    }
+
+    fn in_mode(&self, m: Mode) -> bool {
+        self.view().custom_mode == m.custom_mode(self.profile())
+    }
+
+    /// Send a COMMAND_LONG and wait for its ACK; retried; `Ok(result)` of the last ACK.
+    async fn command_acked(
+        &mut self,
+        msg_of: impl Fn(u8) -> mavlink::dialects::common::MavMessage,
+        cmd: MavCmd,
+        what: &str,
+    ) -> Result<u8> {
+        let id = cmd_id(cmd);
+        let retries = self.shared.cfg.link.command_retries;
+        let mut last = None;
+        for attempt in 1..=retries {
+            let seq0 = self.ack_seq;
+            self.shared.send(msg_of(self.target()));
+            let t = self.cmd_timeout();
+            let r = self
+                .wait(t, |s| {
+                    s.acks
+                        .get(&id)
+                        .is_some_and(|(res, seq)| *seq > seq0 && *res != MAV_RESULT_IN_PROGRESS)
+                })
+                .await
+                .map_err(|i| anyhow!("{what}: {i}"))?;
+            match r {
+                Wait::Met => {
+                    let res = self.acks[&id].0;
+                    if res == MAV_RESULT_ACCEPTED {
+                        return Ok(res);
+                    }
+                    tracing::warn!(attempt, result = res, "{what} refused");
+                    last = Some(res);
+                }
+                Wait::Timeout => tracing::warn!(attempt, "{what}: no COMMAND_ACK"),
+            }
+        }
+        match last {
+            Some(r) => Ok(r),
+            None => bail!("{what}: no COMMAND_ACK after {retries} attempts"),
+        }
+    }
+
+    /// Read a parameter by name; retried; `None` if the vehicle never answers.
+    async fn read_param(&mut self, name: &str) -> Result<Option<(f32, u8)>> {
+        for _ in 0..self.shared.cfg.link.command_retries {
+            self.params.remove(name);
+            self.shared
+                .send(messages::param_request_read(self.target(), name));
+            let t = self.cmd_timeout();
+            let n = name.to_string();
+            if let Wait::Met = self
+                .wait(t, |s| s.params.contains_key(&n))
+                .await
+                .map_err(|i| anyhow!("reading {name}: {i}"))?
+            {
+                return Ok(self.params.get(name).copied());
+            }
+        }
+        Ok(None)
+    }
+
+    /// Switch to `mode` and confirm it in HEARTBEAT.custom_mode (PX4 may ACK twice, so the
+    /// ACK alone is not trusted). Refusals are retried.
+    async fn set_mode_confirmed(&mut self, mode: Mode, what: &str) -> Result<u32> {
+        let retries = self.shared.cfg.link.command_retries;
+        let id = cmd_id(MavCmd::MAV_CMD_DO_SET_MODE);
+        for attempt in 1..=retries {
+            let seq0 = self.ack_seq;
+            self.shared
+                .send(messages::set_mode(self.target(), mode.main, mode.sub));
+            // Confirmation needs a HEARTBEAT (1 Hz): allow at least 1.5 heartbeat periods.
+            let t = self.cmd_timeout().max(self.wall(1.5));
+            let mut requested_hb = false;
+            let r = self
+                .wait(t, |s| {
+                    if s.in_mode(mode) {
+                        return true;
+                    }
+                    matches!(s.acks.get(&id), Some((res, seq)) if *seq > seq0
+                        && *res != MAV_RESULT_ACCEPTED && *res != MAV_RESULT_IN_PROGRESS)
+                        && {
+                            requested_hb = true;
+                            true
+                        }
+                })
+                .await
+                .map_err(|i| anyhow!("{what}: {i}"))?;
+            if self.in_mode(mode) {
+                return Ok(attempt);
+            }
+            let refused = requested_hb;
+            match (r, refused) {
+                (Wait::Met, true) => {
+                    let res = self.acks[&id].0;
+                    tracing::warn!(attempt, result = res, "{what} refused, retrying");
+                }
+                _ => tracing::warn!(attempt, "{what}: not confirmed in HEARTBEAT, retrying"),
+            }
+            // Back off a little before retrying (keeps the setpoint stream going meanwhile).
+            let back = self.cmd_timeout() / 2;
+            let _ = self
+                .wait(back, |_| false)
+                .await
+                .map_err(|i| anyhow!("{what}: {i}"))?;
+        }
+        bail!("{what}: refused or unconfirmed after {retries} attempts")
+    }
+
+    async fn arm_confirmed(&mut self, arm: bool) -> Result<()> {
+        let what = if arm { "arming" } else { "disarming" };
+        let retries = self.shared.cfg.link.command_retries;
+        let id = cmd_id(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM);
+        for attempt in 1..=retries {
+            let seq0 = self.ack_seq;
+            self.shared.send(messages::arm_disarm(self.target(), arm));
+            let t = self.cmd_timeout().max(self.wall(1.5));
+            let _ = self
+                .wait(t, |s| {
+                    s.view().armed == arm
+                        || matches!(s.acks.get(&id), Some((res, seq)) if *seq > seq0
+                            && *res != MAV_RESULT_ACCEPTED && *res != MAV_RESULT_IN_PROGRESS)
+                })
+                .await
+                .map_err(|i| anyhow!("{what}: {i}"))?;
+            if self.view().armed == arm {
+                return Ok(());
+            }
+            tracing::warn!(attempt, "{what} refused or unconfirmed, retrying");
+            let back = self.cmd_timeout() / 2;
+            let _ = self
+                .wait(back, |_| false)
+                .await
+                .map_err(|i| anyhow!("{what}: {i}"))?;
+        }
+        bail!("{what}: refused or unconfirmed after {retries} attempts")
+    }
+
+    async fn wait_heartbeat(&mut self) -> Result<()> {
+        let t = self.wall(self.shared.cfg.link.connect_timeout_s);
+        let hb_timeout = self.wall(self.shared.cfg.link.heartbeat_timeout_ms / 1000.0);
+        match self
+            .wait(t, |s| {
+                s.view()
+                    .last_heartbeat
+                    .is_some_and(|h| h.elapsed() < hb_timeout)
+            })
+            .await
+        {
+            Ok(Wait::Met) => Ok(()),
+            Ok(Wait::Timeout) => bail!(
+                "no autopilot HEARTBEAT on {} within {:.0} s",
+                self.shared.cfg.connect,
+                self.shared.cfg.link.connect_timeout_s
+            ),
+            Err(Interrupt::HeartbeatLost) => Ok(()), // stale loss notice; checked again later
+            Err(i) => bail!("waiting for the autopilot: {i}"),
+        }
+    }
+
+    /// Everything up to an armed vehicle in OFFBOARD with the controller about to engage.
+    async fn preflight(&mut self) -> Result<(), anyhow::Error> {
+        let cfg = self.shared.cfg.clone();
+        self.wait_heartbeat().await?;
+        self.timeline.heartbeat.get_or_insert(self.shared.elapsed());
+        let v = self.view();
+        tracing::info!(
+            sysid = self.target(),
+            autopilot = v.autopilot,
+            custom_mode = v.custom_mode,
+            armed = v.armed,
+            "autopilot found"
+        );
+        if v.armed {
+            bail!("the vehicle is already armed: refusing to take over a flying vehicle");
+        }
+        // Telemetry rates.
+        let hz = cfg.link.telemetry_rate_hz;
+        for (id, name) in [
+            (messages::MSG_LOCAL_POSITION_NED, "LOCAL_POSITION_NED"),
+            (messages::MSG_ATTITUDE_QUATERNION, "ATTITUDE_QUATERNION"),
+        ] {
+            let res = self
+                .command_acked(
+                    |t| messages::set_message_interval(t, id, hz),
+                    MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                    &format!("SET_MESSAGE_INTERVAL {name} {hz} Hz"),
+                )
+                .await;
+            match res {
+                Ok(MAV_RESULT_ACCEPTED) => {}
+                Ok(r) if cfg.link.require_rate_ack => {
+                    bail!("the vehicle refused {name} at {hz} Hz (MAV_RESULT {r})")
+                }
+                Err(e) if cfg.link.require_rate_ack => return Err(e),
+                other => tracing::warn!("{name} rate not acknowledged: {other:?}"),
+            }
+        }
+        // Landed state at 5 Hz: best effort.
+        self.shared.send(messages::set_message_interval(
+            self.target(),
+            messages::MSG_EXTENDED_SYS_STATE,
+            5.0,
+        ));
+        self.timeline.rates.get_or_insert(self.shared.elapsed());
+        self.hover_thrust().await?;
+        // A valid position.
+        let t = self.wall(5.0);
+        let ok = self
+            .wait(t, |s| {
+                s.shared
+                    .pos
+                    .borrow()
+                    .is_some_and(|p| p.p_ned.iter().chain(p.v_ned.iter()).all(|c| c.is_finite()))
+            })
+            .await
+            .map_err(|i| anyhow!("waiting for a position: {i}"))?;
+        if matches!(ok, Wait::Timeout) {
+            bail!("no valid LOCAL_POSITION_NED within 5 s");
+        }
+        // Proof of life, then OFFBOARD.
+        self.shared.set_mode(ControlMode::Idle);
+        let sent0 = self.shared.stats.tx_setpoints.load(Ordering::Relaxed);
+        let warm = self.wall(cfg.link.setpoint_warmup_s);
+        let _ = self
+            .wait(warm, |_| false)
+            .await
+            .map_err(|i| anyhow!("setpoint warm-up: {i}"))?;
+        let sent = self.shared.stats.tx_setpoints.load(Ordering::Relaxed) - sent0;
+        let need = (cfg.link.setpoint_warmup_s * 10.0) as u64;
+        if sent < need {
+            bail!(
+                "setpoint stream too slow before OFFBOARD: {sent} in {:.1} s (need > 10 Hz)",
+                cfg.link.setpoint_warmup_s
+            );
+        }
+        let attempts = self
+            .set_mode_confirmed(self.profile().offboard(), "OFFBOARD")
+            .await?;
+        self.timeline.offboard = Some(self.shared.elapsed());
+        self.timeline.offboard_attempts = attempts;
+        tracing::info!(attempts, "OFFBOARD confirmed");
+        self.arm_confirmed(true).await?;
+        self.armed_by_us = true;
+        self.timeline.armed = Some(self.shared.elapsed());
+        tracing::info!("armed");
+        Ok(())
+    }
+
+    async fn hover_thrust(&mut self) -> Result<()> {
+        let cfg = self.shared.cfg.clone();
+        let v = &cfg.vehicle;
+        if self.profile() == Profile::Ardupilot {
+            match self.read_param("GUID_OPTIONS").await? {
+                Some((val, ty)) => {
+                    let opts = messages::param_as_int(val, ty, false);
+                    if opts & ardupilot::GUID_OPTIONS_THRUST_AS_THRUST == 0 {
+                        bail!(
+                            "ArduPilot GUID_OPTIONS = {opts}: bit 3 (8, SetAttitudeTarget_ThrustAsThrust) is not set, \
+                             so SET_ATTITUDE_TARGET.thrust would be read as a climb rate. \
+                             Set GUID_OPTIONS to {} and reboot",
+                            opts | 8
+                        );
+                    }
+                }
+                None => bail!(
+                    "could not read ArduPilot GUID_OPTIONS (needed to check thrust semantics)"
+                ),
+            }
+        }
+        let hover = match v.hover_thrust {
+            Some(h) => h,
+            None => {
+                let name = match self.profile() {
+                    Profile::Px4 => "MPC_THR_HOVER",
+                    Profile::Ardupilot => "MOT_THST_HOVER",
+                };
+                match self.read_param(name).await? {
+                    Some((val, _)) if val > 0.05 && val < 0.95 => {
+                        tracing::info!("{name} = {val}");
+                        val as f64
+                    }
+                    other => {
+                        tracing::warn!(
+                            "{name} unreadable or implausible ({other:?}); using {}",
+                            v.hover_thrust_fallback
+                        );
+                        v.hover_thrust_fallback
+                    }
+                }
+            }
+        };
+        let max = frames::max_thrust_from_hover(v.mass_kg, v.gravity, hover);
+        self.shared
+            .max_thrust_n_bits
+            .store(max.to_bits(), Ordering::Relaxed);
+        Ok(())
+    }
+
+    fn plan(&self) -> Result<FlyPlan> {
+        let cfg = &self.shared.cfg;
+        let pos = self
+            .shared
+            .pos
+            .borrow()
+            .ok_or_else(|| anyhow!("no position"))?;
+        let start = enu_from_ned(&pos.p_ned);
+        let yaw = match cfg.mission.yaw_enu {
+            Some(y) => y,
+            None => self
+                .view()
+                .q_ned_frd
+                .and_then(frames::from_mavlink_q)
+                .map(|q| frames::yaw_of_enu_flu(&frames::q_enu_flu_from_ned_frd(&q)))
+                .unwrap_or(std::f64::consts::FRAC_PI_2),
+        };
+        let full = self.shared.max_thrust_n();
+        let v = &cfg.vehicle;
+        let limits = AllocationLimits {
+            mass: v.mass_kg,
+            gravity: v.gravity,
+            max_tilt_rad: v.max_tilt_deg.to_radians(),
+            min_thrust_n: v.min_thrust_n,
+            max_thrust_n: v.max_thrust_n.map_or(full, |m| m.min(full)),
+        };
+        limits
+            .validate()
+            .map_err(|e| anyhow!("allocation limits: {e}"))?;
+        FlyPlan::new(
+            &cfg.mission,
+            Vec3::new(start.x, start.y, start.z),
+            yaw,
+            limits,
+        )
+    }
+
+    /// The whole mission. `Err` = failed (message says why).
+    pub async fn mission(&mut self) -> Result<()> {
+        // Pre-flight, restarted if the heartbeat drops before we armed.
+        let mut restarts = 0;
+        loop {
+            match self.preflight().await {
+                Ok(()) => break,
+                Err(e) if !self.armed_by_us && is_hb_loss(&e) && restarts < 3 => {
+                    restarts += 1;
+                    tracing::warn!("{e:#}; waiting for the autopilot to come back");
+                    self.shared.set_mode(ControlMode::Off);
+                    self.wait_heartbeat_back().await?;
+                }
+                Err(e) => {
+                    if self.armed_by_us || self.view().armed {
+                        self.safe_stop(EndAction::Hold).await.ok();
+                    } else {
+                        self.shared.set_mode(ControlMode::Off);
+                    }
+                    return Err(e);
+                }
+            }
+        }
+        let plan = Arc::new(self.plan()?);
+        tracing::info!(
+            trajectory = %plan.traj.name,
+            climb_s = plan.climb_s,
+            duration_s = plan.traj.duration,
+            "flying"
+        );
+        self.shared.set_mode(ControlMode::Fly(plan.clone()));
+        let budget = self.wall(plan.end_time() + 30.0);
+        let r = self.wait(budget, |s| s.mission_done).await;
+        match r {
+            Ok(Wait::Met) => {}
+            Ok(Wait::Timeout) => {
+                self.safe_stop(EndAction::Hold).await.ok();
+                bail!("mission did not finish in time (no telemetry progress?)");
+            }
+            Err(Interrupt::Safety(t)) => {
+                // The control loop / watchdog already stopped the stream.
+                self.safe_stop(EndAction::Hold).await?;
+                bail!("{t}: controller stopped, vehicle commanded to HOLD");
+            }
+            Err(Interrupt::HeartbeatLost) => {
+                self.shared.set_mode(ControlMode::Off);
+                return self.after_heartbeat_loss().await;
+            }
+            Err(i) => {
+                self.shared.set_mode(ControlMode::Off);
+                bail!("{i}");
+            }
+        }
+        let end = self.shared.cfg.mission.end;
+        tracing::info!(?end, "trajectory done");
+        self.finish(end).await
+    }
+
+    async fn wait_heartbeat_back(&mut self) -> Result<()> {
+        let t = self.wall(self.shared.cfg.link.connect_timeout_s);
+        let hb_timeout = self.wall(self.shared.cfg.link.heartbeat_timeout_ms / 1000.0);
+        let deadline = Instant::now() + t;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self
+                .wait(left, |s| {
+                    s.view()
+                        .last_heartbeat
+                        .is_some_and(|h| h.elapsed() < hb_timeout / 2)
+                })
+                .await
+            {
+                Ok(Wait::Met) => return Ok(()),
+                Ok(Wait::Timeout) => bail!("autopilot HEARTBEAT did not come back"),
+                Err(Interrupt::HeartbeatLost) => continue,
+                Err(Interrupt::Safety(_)) => continue,
+                Err(i) => bail!("{i}"),
+            }
+        }
+    }
+
+    /// Heartbeat lost in flight: the stream is already stopped; wait for the link to come
+    /// back, never re-arm or re-enter OFFBOARD, command the shutdown action if still armed.
+    async fn after_heartbeat_loss(&mut self) -> Result<()> {
+        tracing::error!(
+            "autopilot HEARTBEAT lost in flight: controller stopped, waiting to re-acquire"
+        );
+        self.wait_heartbeat_back().await?;
+        let v = self.view();
+        if v.armed {
+            let action = self.shared.cfg.mission.on_shutdown;
+            self.safe_stop(action).await?;
+            bail!(
+                "heartbeat lost in flight; re-acquired, vehicle commanded to {action:?}; not resuming offboard"
+            );
+        }
+        bail!("heartbeat lost in flight; re-acquired, vehicle is disarmed: not re-arming");
+    }
+
+    /// Command `action` (hold or land) with retries, stop streaming once confirmed.
+    async fn safe_stop(&mut self, action: EndAction) -> Result<()> {
+        let r = match action {
+            EndAction::Hold => {
+                let r = self.set_mode_confirmed(self.profile().hold(), "HOLD").await;
+                self.shared.set_mode(ControlMode::Off);
+                r.map(|_| ())
+            }
+            EndAction::Land => self.command_land().await,
+        };
+        self.timeline.end_commanded = Some(self.shared.elapsed());
+        r
+    }
+
+    async fn command_land(&mut self) -> Result<()> {
+        let land_mode = self.profile().land();
+        let retries = self.shared.cfg.link.command_retries;
+        for attempt in 1..=retries {
+            match self.profile() {
+                Profile::Px4 => self.shared.send(messages::nav_land(self.target())),
+                Profile::Ardupilot => self.shared.send(messages::set_mode(
+                    self.target(),
+                    land_mode.main,
+                    land_mode.sub,
+                )),
+            }
+            let t = self.cmd_timeout().max(self.wall(1.5));
+            let r = self.wait(t, |s| s.in_mode(land_mode)).await;
+            match r {
+                Ok(Wait::Met) => {
+                    self.shared.set_mode(ControlMode::Observe(Phase::Land));
+                    return Ok(());
+                }
+                Ok(Wait::Timeout) => tracing::warn!(attempt, "LAND not confirmed, retrying"),
+                Err(Interrupt::Safety(t)) => tracing::warn!("during landing: {t}"),
+                Err(i) => {
+                    self.shared.set_mode(ControlMode::Off);
+                    bail!("landing: {i}")
+                }
+            }
+        }
+        self.shared.set_mode(ControlMode::Off);
+        bail!("LAND refused or unconfirmed after {retries} attempts")
+    }
+
+    async fn finish(&mut self, end: EndAction) -> Result<()> {
+        match end {
+            EndAction::Hold => {
+                self.safe_stop(EndAction::Hold).await?;
+                tracing::info!("vehicle holding; mission complete");
+                Ok(())
+            }
+            EndAction::Land => {
+                self.safe_stop(EndAction::Land).await?;
+                self.wait_landed_disarmed().await
+            }
+        }
+    }
+
+    async fn wait_landed_disarmed(&mut self) -> Result<()> {
+        let cfg = self.shared.cfg.clone();
+        let t = self.wall(cfg.mission.land_timeout_s);
+        let deadline = Instant::now() + t;
+        // Touchdown.
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let r = self
+                .wait(left, |s| {
+                    s.view().landed == Landed::OnGround || !s.view().armed
+                })
+                .await;
+            match r {
+                Ok(Wait::Met) => break,
+                Ok(Wait::Timeout) => bail!("not landed within {:.0} s", cfg.mission.land_timeout_s),
+                Err(Interrupt::Safety(_)) => continue,
+                Err(Interrupt::HeartbeatLost) => continue,
+                Err(i) => bail!("landing: {i}"),
+            }
+        }
+        self.timeline.landed = Some(self.shared.elapsed());
+        tracing::info!("landed");
+        // Auto-disarm (PX4: 2 s after touchdown), else disarm ourselves.
+        let r = self.wait(self.wall(4.0), |s| !s.view().armed).await;
+        if !matches!(r, Ok(Wait::Met)) && self.view().armed {
+            tracing::info!("no auto-disarm: disarming");
+            self.arm_confirmed(false).await?;
+        }
+        self.timeline.disarmed = Some(self.shared.elapsed());
+        self.shared.set_mode(ControlMode::Off);
+        tracing::info!("disarmed; mission complete");
+        Ok(())
+    }
+
+    /// Ctrl-C / SIGTERM: if the vehicle is armed, command `action` (keep streaming until the
+    /// autopilot confirms), else just stop.
+    pub async fn on_shutdown(&mut self, action: EndAction) -> Result<()> {
+        if !self.view().armed {
+            self.shared.set_mode(ControlMode::Off);
+            return Ok(());
+        }
+        // Bounded: a couple of attempts, then give up (PX4's offboard-loss failsafe follows).
+        let r = match action {
+            EndAction::Hold => self
+                .set_mode_confirmed(self.profile().hold(), "HOLD")
+                .await
+                .map(|_| ()),
+            EndAction::Land => self.command_land().await,
+        };
+        self.timeline.end_commanded = Some(self.shared.elapsed());
+        self.shared.set_mode(ControlMode::Off);
+        if let Err(e) = &r {
+            tracing::error!("shutdown action {action:?} not confirmed: {e:#}");
+        } else {
+            tracing::info!("shutdown: {action:?} confirmed");
+        }
+        Ok(())
+    }
+}
+
+fn is_hb_loss(e: &anyhow::Error) -> bool {
+    e.to_string().contains("heartbeat lost")
+}

@@ -1,0 +1,49 @@
+//! Send task (every message but the setpoint, which the control loop sends itself on the hot
+//! path) and the 1 Hz HEARTBEAT (compid 191, ONBOARD_CONTROLLER, autopilot INVALID).
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+use mavlink::AsyncMavConnection;
+use mavlink::dialects::common::MavMessage;
+use tokio::sync::mpsc;
+
+use super::Shared;
+use crate::link::messages;
+
+/// Drain the outgoing queue until cancelled.
+pub async fn run(shared: Arc<Shared>, mut rx: mpsc::UnboundedReceiver<MavMessage>) {
+    loop {
+        let msg = tokio::select! {
+            () = shared.token.cancelled() => break,
+            m = rx.recv() => match m { Some(m) => m, None => break },
+        };
+        send(&shared, &msg).await;
+    }
+    // Flush what the supervisor queued last (e.g. the land command on shutdown).
+    while let Ok(msg) = rx.try_recv() {
+        send(&shared, &msg).await;
+    }
+}
+
+async fn send(shared: &Shared, msg: &MavMessage) {
+    match shared.conn.send(&shared.header(), msg).await {
+        Ok(_) => {
+            shared.stats.tx_other.fetch_add(1, Ordering::Relaxed);
+        }
+        Err(e) => tracing::warn!("send failed: {e}"),
+    }
+}
+
+/// 1 Hz (vehicle time) HEARTBEAT.
+pub async fn heartbeat(shared: Arc<Shared>) {
+    let mut tick = tokio::time::interval(shared.cfg.wall(1.0));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let hb = messages::heartbeat();
+    loop {
+        tokio::select! {
+            () = shared.token.cancelled() => break,
+            _ = tick.tick() => send(&shared, &hb).await,
+        }
+    }
+}

@@ -1,0 +1,61 @@
+//! Watchdog: stale telemetry (no fresh LOCAL_POSITION_NED for `stale_telemetry_ms` while the
+//! controller flies → stop it at once, then the supervisor commands hold) and heartbeat loss.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use super::{ControlMode, Event, SafetyTrip, Shared};
+
+/// Run until cancelled.
+pub async fn run(shared: Arc<Shared>) {
+    let cfg = &shared.cfg;
+    let stale = cfg.wall(cfg.link.stale_telemetry_ms / 1000.0);
+    let hb_timeout = cfg.wall(cfg.link.heartbeat_timeout_ms / 1000.0);
+    let period = (stale / 5).clamp(Duration::from_micros(500), Duration::from_millis(20));
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut hb_lost = false;
+    let mut flying_since: Option<Instant> = None;
+    loop {
+        tokio::select! {
+            () = shared.token.cancelled() => break,
+            _ = tick.tick() => {}
+        }
+        let now = Instant::now();
+        let flying = matches!(*shared.mode.borrow(), ControlMode::Fly(_));
+        if flying {
+            let since = *flying_since.get_or_insert(now);
+            let last = shared.pos.borrow().map(|p| p.received);
+            let ref_time = match last {
+                Some(t) if t > since => t,
+                _ => since,
+            };
+            let age = now.saturating_duration_since(ref_time);
+            if age > stale {
+                // Stop first (never keep streaming), then tell the supervisor.
+                shared.set_mode(ControlMode::Off);
+                let ms = age.as_secs_f64() * 1000.0 * cfg.time_scale;
+                tracing::error!("stale telemetry: {ms:.0} ms without a fresh position");
+                shared
+                    .events
+                    .send(Event::Safety(SafetyTrip::StaleTelemetry(ms)))
+                    .ok();
+                flying_since = None;
+            }
+        } else {
+            flying_since = None;
+        }
+        let last_hb = shared.vehicle.borrow().last_heartbeat;
+        if let Some(t) = last_hb {
+            let lost = now.saturating_duration_since(t) > hb_timeout;
+            if lost && !hb_lost {
+                tracing::error!("autopilot HEARTBEAT lost");
+                shared.events.send(Event::HeartbeatLost).ok();
+            } else if !lost && hb_lost {
+                tracing::info!("autopilot HEARTBEAT back");
+                shared.events.send(Event::HeartbeatBack).ok();
+            }
+            hb_lost = lost;
+        }
+    }
+}

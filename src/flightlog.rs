@@ -1,0 +1,525 @@
+//! Flight log: one CSV row per control step, written by a background thread so the control
+//! loop only moves a row into a channel.
+//!
+//! Frames and units: state, reference and error are **ENU** (x East, y North, z Up), m, m/s;
+//! δ̂, u_d, u_e, u are virtual accelerations (m/s², ENU); the setpoint sent is MAVLink's
+//! (quaternion `q_w..q_z` body FRD → NED, normalized thrust 0..1) plus the thrust in N.
+//! The file is flushed at least once a second and completely when the log is finished (or the
+//! last sender is dropped), so a Ctrl-C'd flight leaves a complete file.
+
+use std::collections::HashMap;
+use std::fs::File;
+use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+
+/// Most critic weights a row carries.
+pub const MAX_WEIGHTS: usize = 32;
+
+/// Flight phase of a row.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Phase {
+    /// Smooth climb from the ground to the trajectory's start.
+    Climb,
+    /// Tracking the trajectory.
+    Track,
+    /// Holding: the bridge hovers on its own controller, or the autopilot holds (safety).
+    Hold,
+    /// Landing (autopilot's land mode).
+    Land,
+}
+
+impl Phase {
+    /// Lower-case name used in the CSV.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Phase::Climb => "climb",
+            Phase::Track => "track",
+            Phase::Hold => "hold",
+            Phase::Land => "land",
+        }
+    }
+}
+
+/// One control step.
+#[derive(Clone, Debug)]
+pub struct Row {
+    /// Mission time, s (vehicle clock since the climb started).
+    pub time_s: f64,
+    /// Vehicle timestamp of the LOCAL_POSITION_NED the step used, ms.
+    pub vehicle_time_ms: u32,
+    /// Phase.
+    pub phase: Phase,
+    /// Step period used, s.
+    pub dt: f64,
+    /// Position, ENU, m.
+    pub p: [f64; 3],
+    /// Velocity, ENU, m/s.
+    pub v: [f64; 3],
+    /// Reference position, ENU, m.
+    pub ref_p: [f64; 3],
+    /// Reference velocity, ENU, m/s.
+    pub ref_v: [f64; 3],
+    /// Error e = X − X_d, ENU.
+    pub e: [f64; 6],
+    /// ESO disturbance estimate δ̂ (velocity rows), m/s².
+    pub delta_hat: [f64; 3],
+    /// Disturbance-rejection part u_d, m/s².
+    pub u_d: [f64; 3],
+    /// Optimal-regulation part u_e, m/s².
+    pub u_e: [f64; 3],
+    /// Total u, m/s².
+    pub u: [f64; 3],
+    /// Critic weights (first `n_weights`).
+    pub weights: [f64; MAX_WEIGHTS],
+    /// Number of critic weights.
+    pub n_weights: usize,
+    /// σ = λ_min(N).
+    pub sigma: f64,
+    /// Instantaneous cost terms eᵀQe and uᵀRu.
+    pub cost_e: f64,
+    /// uᵀRu.
+    pub cost_u: f64,
+    /// Critic value estimate V̂(e).
+    pub value: f64,
+    /// Setpoint quaternion sent, `[w, x, y, z]` body FRD → NED (NaN if none sent).
+    pub q: [f64; 4],
+    /// Normalized thrust sent (NaN if none sent).
+    pub thrust: f64,
+    /// Thrust, N.
+    pub thrust_n: f64,
+    /// The allocation hit the tilt limit.
+    pub tilt_limited: bool,
+    /// The allocation hit a thrust limit.
+    pub thrust_limited: bool,
+    /// A setpoint was sent for this step.
+    pub sent: bool,
+    /// Link statistics: messages received, parse errors, setpoints sent.
+    pub rx_msgs: u64,
+    /// Parse errors seen.
+    pub rx_errors: u64,
+    /// Setpoints sent so far.
+    pub tx_setpoints: u64,
+}
+
+impl Default for Row {
+    fn default() -> Self {
+        Row {
+            time_s: 0.0,
+            vehicle_time_ms: 0,
+            phase: Phase::Hold,
+            dt: 0.0,
+            p: [0.0; 3],
+            v: [0.0; 3],
+            ref_p: [f64::NAN; 3],
+            ref_v: [f64::NAN; 3],
+            e: [f64::NAN; 6],
+            delta_hat: [f64::NAN; 3],
+            u_d: [f64::NAN; 3],
+            u_e: [f64::NAN; 3],
+            u: [f64::NAN; 3],
+            weights: [f64::NAN; MAX_WEIGHTS],
+            n_weights: 0,
+            sigma: f64::NAN,
+            cost_e: f64::NAN,
+            cost_u: f64::NAN,
+            value: f64::NAN,
+            q: [f64::NAN; 4],
+            thrust: f64::NAN,
+            thrust_n: f64::NAN,
+            tilt_limited: false,
+            thrust_limited: false,
+            sent: false,
+            rx_msgs: 0,
+            rx_errors: 0,
+            tx_setpoints: 0,
+        }
+    }
+}
+
+/// The CSV header for `n_weights` critic weights.
+pub fn header(n_weights: usize) -> String {
+    let mut h: Vec<String> = [
+        "time_s",
+        "vehicle_time_ms",
+        "phase",
+        "dt",
+        "x",
+        "y",
+        "z",
+        "vx",
+        "vy",
+        "vz",
+        "ref_x",
+        "ref_y",
+        "ref_z",
+        "ref_vx",
+        "ref_vy",
+        "ref_vz",
+        "e_x",
+        "e_y",
+        "e_z",
+        "e_vx",
+        "e_vy",
+        "e_vz",
+        "dhat_x",
+        "dhat_y",
+        "dhat_z",
+        "ud_x",
+        "ud_y",
+        "ud_z",
+        "ue_x",
+        "ue_y",
+        "ue_z",
+        "u_x",
+        "u_y",
+        "u_z",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    h.extend((0..n_weights).map(|i| format!("w{i}")));
+    h.extend(
+        [
+            "sigma",
+            "cost_e",
+            "cost_u",
+            "cost",
+            "value",
+            "q_w",
+            "q_x",
+            "q_y",
+            "q_z",
+            "thrust",
+            "thrust_n",
+            "tilt_limited",
+            "thrust_limited",
+            "sent",
+            "rx_msgs",
+            "rx_errors",
+            "tx_setpoints",
+        ]
+        .iter()
+        .map(|s| s.to_string()),
+    );
+    h.join(",")
+}
+
+fn f(out: &mut String, v: f64) {
+    use std::fmt::Write as _;
+    out.push(',');
+    if v.is_finite() {
+        let _ = write!(out, "{v:.6}");
+    } else {
+        out.push_str("nan");
+    }
+}
+
+/// Format a row (no newline) for `n_weights` weights.
+pub fn format_row(r: &Row, n_weights: usize, out: &mut String) {
+    use std::fmt::Write as _;
+    out.clear();
+    let _ = write!(
+        out,
+        "{:.6},{},{}",
+        r.time_s,
+        r.vehicle_time_ms,
+        r.phase.as_str()
+    );
+    f(out, r.dt);
+    for v in r.p.iter().chain(&r.v).chain(&r.ref_p).chain(&r.ref_v) {
+        f(out, *v);
+    }
+    for v in
+        r.e.iter()
+            .chain(&r.delta_hat)
+            .chain(&r.u_d)
+            .chain(&r.u_e)
+            .chain(&r.u)
+    {
+        f(out, *v);
+    }
+    for i in 0..n_weights {
+        f(
+            out,
+            if i < r.n_weights {
+                r.weights[i]
+            } else {
+                f64::NAN
+            },
+        );
+    }
+    for v in [r.sigma, r.cost_e, r.cost_u, r.cost_e, r.value] {
+        f(out, v);
+    }
+    for v in r.q {
+        f(out, v);
+    }
+    f(out, r.thrust);
+    f(out, r.thrust_n);
+    let _ = write!(
+        out,
+        ",{},{},{},{},{},{}",
+        r.tilt_limited as u8,
+        r.thrust_limited as u8,
+        r.sent as u8,
+        r.rx_msgs,
+        r.rx_errors,
+        r.tx_setpoints
+    );
+}
+
+/// Handle to the writer thread. Cloneable sender side: [`FlightLog::sender`].
+pub struct FlightLog {
+    tx: Option<mpsc::Sender<Row>>,
+    join: Option<JoinHandle<Result<u64>>>,
+    path: PathBuf,
+}
+
+/// Sends rows to the writer thread (never blocks).
+#[derive(Clone)]
+pub struct LogSender(mpsc::Sender<Row>);
+
+impl LogSender {
+    /// Queue a row; dropped silently if the writer is gone.
+    pub fn send(&self, row: Row) {
+        self.0.send(row).ok();
+    }
+}
+
+impl FlightLog {
+    /// Create `path` (and its parent directory), write the header, start the writer.
+    pub fn create(path: &Path, n_weights: usize) -> Result<Self> {
+        if let Some(dir) = path.parent()
+            && !dir.as_os_str().is_empty()
+        {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("creating log directory {}", dir.display()))?;
+        }
+        let file = File::create(path)
+            .with_context(|| format!("creating flight log {}", path.display()))?;
+        let mut w = BufWriter::new(file);
+        writeln!(w, "{}", header(n_weights))?;
+        w.flush()?;
+        let (tx, rx) = mpsc::channel::<Row>();
+        let join = std::thread::Builder::new()
+            .name("flightlog".into())
+            .spawn(move || writer(rx, w, n_weights))
+            .context("spawning the flight-log writer")?;
+        Ok(FlightLog {
+            tx: Some(tx),
+            join: Some(join),
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// A sender for the control loop.
+    pub fn sender(&self) -> LogSender {
+        LogSender(self.tx.clone().expect("log not finished"))
+    }
+
+    /// The file path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Close our sender, wait until every queued row is written and flushed; rows written.
+    /// Other [`LogSender`]s must be dropped first or this waits for them.
+    pub fn finish(mut self) -> Result<u64> {
+        self.tx.take();
+        match self.join.take() {
+            Some(j) => j
+                .join()
+                .map_err(|_| anyhow::anyhow!("flight-log writer panicked"))?,
+            None => Ok(0),
+        }
+    }
+}
+
+impl Drop for FlightLog {
+    fn drop(&mut self) {
+        self.tx.take();
+        if let Some(j) = self.join.take() {
+            j.join().ok();
+        }
+    }
+}
+
+fn writer(rx: mpsc::Receiver<Row>, mut w: BufWriter<File>, n_weights: usize) -> Result<u64> {
+    let mut line = String::with_capacity(1024);
+    let mut rows = 0u64;
+    let mut last_flush = Instant::now();
+    const FLUSH_EVERY: Duration = Duration::from_millis(500);
+    loop {
+        match rx.recv_timeout(FLUSH_EVERY) {
+            Ok(row) => {
+                format_row(&row, n_weights, &mut line);
+                w.write_all(line.as_bytes())?;
+                w.write_all(b"\n")?;
+                rows += 1;
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+        }
+        if last_flush.elapsed() >= FLUSH_EVERY {
+            w.flush()?;
+            last_flush = Instant::now();
+        }
+    }
+    w.flush()?;
+    w.get_ref().sync_data().ok();
+    Ok(rows)
+}
+
+/// A flight log read back: numeric columns by name, and the phase column.
+#[derive(Debug, Default)]
+pub struct LogData {
+    /// Column names in file order.
+    pub names: Vec<String>,
+    /// Numeric columns (non-numeric cells are NaN).
+    pub cols: HashMap<String, Vec<f64>>,
+    /// The `phase` column.
+    pub phase: Vec<String>,
+}
+
+impl LogData {
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.phase.len()
+    }
+    /// True if no rows.
+    pub fn is_empty(&self) -> bool {
+        self.phase.is_empty()
+    }
+    /// A column, or an error naming it.
+    pub fn col(&self, name: &str) -> Result<&[f64]> {
+        self.cols
+            .get(name)
+            .map(|v| v.as_slice())
+            .with_context(|| format!("flight log has no column `{name}`"))
+    }
+    /// Names of the critic-weight columns `w0, w1, …`.
+    pub fn weight_names(&self) -> Vec<String> {
+        self.names
+            .iter()
+            .filter(|n| n.starts_with('w') && n[1..].parse::<usize>().is_ok())
+            .cloned()
+            .collect()
+    }
+}
+
+/// Read a flight log CSV.
+pub fn read(path: &Path) -> Result<LogData> {
+    let file = File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let mut lines = BufReader::new(file).lines();
+    let head = lines
+        .next()
+        .with_context(|| format!("{} is empty", path.display()))??;
+    let names: Vec<String> = head.split(',').map(|s| s.trim().to_string()).collect();
+    let phase_idx = names
+        .iter()
+        .position(|n| n == "phase")
+        .with_context(|| format!("{} has no `phase` column", path.display()))?;
+    let mut data = LogData {
+        names: names.clone(),
+        ..Default::default()
+    };
+    let mut cols: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
+    for (i, line) in lines.enumerate() {
+        let line = line?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let cells: Vec<&str> = line.split(',').collect();
+        if cells.len() != names.len() {
+            bail!(
+                "{} line {}: {} cells, header has {}",
+                path.display(),
+                i + 2,
+                cells.len(),
+                names.len()
+            );
+        }
+        for (k, c) in cells.iter().enumerate() {
+            if k == phase_idx {
+                data.phase.push(c.to_string());
+                cols[k].push(f64::NAN);
+            } else {
+                cols[k].push(c.trim().parse::<f64>().unwrap_or(f64::NAN));
+            }
+        }
+    }
+    for (n, c) in names.into_iter().zip(cols) {
+        data.cols.insert(n, c);
+    }
+    Ok(data)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_has_the_required_columns() {
+        let h = header(15);
+        let names: Vec<&str> = h.split(',').collect();
+        for c in [
+            "time_s",
+            "vehicle_time_ms",
+            "phase",
+            "x",
+            "y",
+            "z",
+            "vx",
+            "vy",
+            "vz",
+            "ref_x",
+            "ref_y",
+            "ref_z",
+            "w0",
+            "w14",
+            "sigma",
+            "cost",
+            "q_w",
+            "thrust",
+        ] {
+            assert!(names.contains(&c), "missing {c}");
+        }
+        assert!(!names.contains(&"w15"));
+    }
+
+    #[test]
+    fn write_then_read_back() {
+        let dir = std::env::temp_dir().join(format!("adp-flightlog-{}", std::process::id()));
+        let path = dir.join("f.csv");
+        let log = FlightLog::create(&path, 3).unwrap();
+        let s = log.sender();
+        for k in 0..10 {
+            let mut r = Row {
+                time_s: k as f64 * 0.01,
+                vehicle_time_ms: 1000 + k * 10,
+                phase: if k < 5 { Phase::Climb } else { Phase::Track },
+                n_weights: 3,
+                ..Default::default()
+            };
+            r.p = [1.0, 2.0, k as f64];
+            r.weights[..3].copy_from_slice(&[0.1, 0.2, 0.3]);
+            s.send(r);
+        }
+        drop(s);
+        assert_eq!(log.finish().unwrap(), 10);
+        let d = read(&path).unwrap();
+        assert_eq!(d.len(), 10);
+        assert_eq!(d.phase[0], "climb");
+        assert_eq!(d.phase[9], "track");
+        assert_eq!(d.col("z").unwrap()[9], 9.0);
+        assert_eq!(d.col("vehicle_time_ms").unwrap()[1], 1010.0);
+        assert!(d.col("ref_x").unwrap()[0].is_nan());
+        assert_eq!(d.weight_names(), vec!["w0", "w1", "w2"]);
+        std::fs::remove_dir_all(dir).ok();
+    }
+}
