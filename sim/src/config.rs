@@ -1,0 +1,183 @@
+//! Simulator configuration: the vehicle model, its initial state, the disturbance, and the
+//! PX4 parameters the emulation uses. Loaded from TOML (`configs/sim.toml`); every table
+//! rejects unknown keys so a typo is an error that names the key.
+
+use crate::disturbance::Disturbance;
+use crate::poscontrol::PosControlParams;
+use crate::quadrotor::{InitialState, QuadConfig};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The PX4 parameters the emulation reads (names as in PX4; exposed over the PARAM protocol).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default, rename_all = "SCREAMING_SNAKE_CASE")]
+pub struct Px4Params {
+    /// Takeoff altitude above home, m.
+    pub mis_takeoff_alt: f64,
+    /// Offboard setpoint timeout, s.
+    pub com_of_loss_t: f64,
+    /// Offboard-loss action: 0 Position, 1 Altitude, 2 Stabilized, 3 Return, 4 Land, 5 Hold,
+    /// 6 Terminate, 7 Disarm.
+    pub com_obl_rc_act: i32,
+    /// Hover thrust the position controller assumes (normalized). Defaults to the vehicle's
+    /// true hover thrust (`vehicle.hover_thrust`) when not given.
+    pub mpc_thr_hover: Option<f64>,
+    /// Auto-disarm delay after landing, s.
+    pub com_disarm_land: f64,
+    /// Auto-disarm delay after arming without takeoff, s.
+    pub com_disarm_prflt: f64,
+    /// Takeoff climb rate, m/s.
+    pub mpc_tko_speed: f64,
+    /// Landing descent rate, m/s.
+    pub mpc_land_speed: f64,
+}
+
+impl Default for Px4Params {
+    fn default() -> Self {
+        Px4Params {
+            mis_takeoff_alt: 2.5,
+            com_of_loss_t: 1.0,
+            com_obl_rc_act: 0,
+            mpc_thr_hover: None,
+            com_disarm_land: 2.0,
+            com_disarm_prflt: 10.0,
+            mpc_tko_speed: 1.5,
+            mpc_land_speed: 0.7,
+        }
+    }
+}
+
+/// Home position (GLOBAL_POSITION_INT / HOME_POSITION origin). PX4 SITL's default: Zurich.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Home {
+    /// Latitude, deg.
+    pub lat_deg: f64,
+    /// Longitude, deg.
+    pub lon_deg: f64,
+    /// Altitude AMSL, m.
+    pub alt_m: f64,
+}
+
+impl Default for Home {
+    fn default() -> Self {
+        Home {
+            lat_deg: 47.397742,
+            lon_deg: 8.545594,
+            alt_m: 488.0,
+        }
+    }
+}
+
+/// Initial flight-stack state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
+pub enum InitialMode {
+    /// Hold (PX4's boot mode).
+    #[default]
+    AutoLoiter,
+    /// Position mode.
+    Posctl,
+    /// Offboard (only useful with `armed = true` and a stream arriving at once; otherwise the
+    /// offboard-loss failsafe fires after COM_OF_LOSS_T).
+    Offboard,
+}
+
+/// Everything the simulated vehicle needs (no IO settings).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// MAVLink system id (MAV_SYS_ID).
+    pub sysid: u8,
+    /// MAVLink component id (MAV_COMP_ID).
+    pub compid: u8,
+    /// The airframe model.
+    pub vehicle: QuadConfig,
+    /// Initial state (ENU).
+    pub initial: InitialState,
+    /// Start armed (useful with an airborne initial state).
+    pub armed: bool,
+    /// Initial mode.
+    pub mode: InitialMode,
+    /// Disturbance d(t).
+    pub disturbance: Disturbance,
+    /// Home position.
+    pub home: Home,
+    /// PX4 parameters.
+    pub px4: Px4Params,
+    /// The internal position controller's gains (PX4 MPC_* defaults).
+    pub position_control: PosControlParams,
+    /// Rate of the internal position controller, Hz (PX4 runs it at the estimator rate).
+    pub position_control_rate_hz: f64,
+    /// Telemetry rate overrides, message name → Hz (0 = off), e.g. `ATTITUDE = 50`.
+    pub telemetry: BTreeMap<String, f64>,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            sysid: 1,
+            compid: 1,
+            vehicle: QuadConfig::default(),
+            initial: InitialState::default(),
+            armed: false,
+            mode: InitialMode::AutoLoiter,
+            disturbance: Disturbance::None,
+            home: Home::default(),
+            px4: Px4Params::default(),
+            position_control: PosControlParams::default(),
+            position_control_rate_hz: 250.0,
+            telemetry: BTreeMap::new(),
+        }
+    }
+}
+
+impl SimConfig {
+    /// Parses a TOML document; errors name the offending key.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let cfg: SimConfig = toml::from_str(text).map_err(|e| e.to_string())?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks values that serde can't.
+    pub fn validate(&self) -> Result<(), String> {
+        self.vehicle.validate()?;
+        if self.sysid == 0 {
+            return Err("sysid must be 1..=255".into());
+        }
+        let p = &self.px4;
+        if !(p.com_of_loss_t.is_finite() && (0.0..=60.0).contains(&p.com_of_loss_t)) {
+            return Err(format!(
+                "px4.COM_OF_LOSS_T must be in 0..60 s, got {}",
+                p.com_of_loss_t
+            ));
+        }
+        if !(0..=7).contains(&p.com_obl_rc_act) {
+            return Err(format!(
+                "px4.COM_OBL_RC_ACT must be 0..7, got {}",
+                p.com_obl_rc_act
+            ));
+        }
+        if let Some(h) = p.mpc_thr_hover
+            && !(h > 0.0 && h <= 1.0)
+        {
+            return Err(format!("px4.MPC_THR_HOVER must be in (0, 1], got {h}"));
+        }
+        if !(self.position_control_rate_hz >= 10.0 && self.position_control_rate_hz <= 1000.0) {
+            return Err("position_control_rate_hz must be in 10..1000".into());
+        }
+        for (name, hz) in &self.telemetry {
+            if crate::vehicle::stream_id(name).is_none() {
+                return Err(format!(
+                    "telemetry.{name}: not a streamed message (expected one of {})",
+                    crate::vehicle::STREAMS.map(|s| s.1).join(", ")
+                ));
+            }
+            if !(hz.is_finite() && *hz >= 0.0) {
+                return Err(format!("telemetry.{name} must be >= 0 Hz"));
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,345 @@
+//! The UDP shell around [`Vehicle`]: one std thread owns a UDP socket and the vehicle, steps the
+//! sim against the wall clock (× `speed`), sends telemetry to the configured peer and to every
+//! client seen, answers requests to whoever sent them, and writes the truth log.
+//!
+//! Like PX4 SITL it binds 14580 and talks to 127.0.0.1:14540 from the start, so
+//! `mavutil.mavlink_connection('udpin:0.0.0.0:14540')` and MAVSDK `udpin://0.0.0.0:14540`
+//! find it. MAVLink 1 and 2 are accepted; everything is sent as MAVLink 2.
+
+use crate::codec::encode_v2;
+use crate::config::SimConfig;
+use crate::vehicle::{Outgoing, Route, TruthRow, Vehicle};
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// Maximum number of client addresses remembered for telemetry (oldest dropped first).
+const MAX_CLIENTS: usize = 16;
+
+/// How the server runs.
+#[derive(Clone, Debug)]
+pub struct ServerConfig {
+    /// Local address to bind (PX4 SITL: 127.0.0.1:14580). Port 0 picks a free port.
+    pub bind: SocketAddr,
+    /// Where telemetry goes from the start (PX4 SITL: 127.0.0.1:14540).
+    pub peer: SocketAddr,
+    /// Sim-clock speed relative to the wall clock (1.0 = real time). Must be > 0.
+    pub speed: f64,
+    /// Truth-log CSV path (None = no log).
+    pub log: Option<PathBuf>,
+    /// Truth-log rows per second of sim time.
+    pub log_rate_hz: f64,
+    /// The simulated vehicle.
+    pub sim: SimConfig,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        ServerConfig {
+            bind: SocketAddr::from(([127, 0, 0, 1], 14580)),
+            peer: SocketAddr::from(([127, 0, 0, 1], 14540)),
+            speed: 1.0,
+            log: None,
+            log_rate_hz: 50.0,
+            sim: SimConfig::default(),
+        }
+    }
+}
+
+/// What happened during a run.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SimStats {
+    /// UDP datagrams received.
+    pub rx_datagrams: u64,
+    /// Valid MAVLink messages decoded.
+    pub rx_messages: u64,
+    /// Malformed frames (bad CRC, truncated, junk).
+    pub rx_malformed: u64,
+    /// Messages addressed to another system (ignored).
+    pub rx_foreign: u64,
+    /// Unknown or unhandled messages (ignored).
+    pub rx_unknown: u64,
+    /// Setpoints accepted.
+    pub rx_setpoints: u64,
+    /// Setpoints rejected.
+    pub rx_invalid_setpoints: u64,
+    /// COMMAND_ACKs sent.
+    pub commands_acked: u64,
+    /// Datagrams sent.
+    pub tx_datagrams: u64,
+    /// Send errors (e.g. nobody listening on the peer port).
+    pub tx_errors: u64,
+    /// Offboard-loss failsafes.
+    pub failsafes: u64,
+    /// Sim time at stop, s.
+    pub sim_time_s: f64,
+    /// Armed at stop.
+    pub final_armed: bool,
+    /// Landed at stop.
+    pub final_landed: bool,
+    /// Mode at stop (PX4 name).
+    pub final_mode: String,
+    /// Position at stop, m, ENU.
+    pub final_position_enu: [f64; 3],
+    /// Truth-log rows written.
+    pub log_rows: u64,
+}
+
+/// A running simulator. Dropping it stops it (and completes the truth log).
+#[derive(Debug)]
+pub struct SimHandle {
+    addr: SocketAddr,
+    stop: Arc<AtomicBool>,
+    latest: Arc<Mutex<Option<TruthRow>>>,
+    thread: Option<JoinHandle<io::Result<SimStats>>>,
+}
+
+impl SimHandle {
+    /// The bound address (useful with port 0).
+    pub fn local_addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// The latest true state (updated every loop iteration).
+    pub fn truth(&self) -> Option<TruthRow> {
+        self.latest.lock().ok().and_then(|g| *g)
+    }
+
+    /// True once the sim thread has ended (it only ends by itself on an IO error).
+    pub fn is_finished(&self) -> bool {
+        self.thread.as_ref().is_none_or(|t| t.is_finished())
+    }
+
+    /// Stops the sim, completes the log, and returns the run's statistics.
+    pub fn stop(mut self) -> io::Result<SimStats> {
+        self.stop_inner()
+    }
+
+    fn stop_inner(&mut self) -> io::Result<SimStats> {
+        self.stop.store(true, Ordering::SeqCst);
+        match self.thread.take() {
+            Some(t) => t
+                .join()
+                .map_err(|_| io::Error::other("adp-sim thread panicked"))?,
+            None => Err(io::Error::other("adp-sim already stopped")),
+        }
+    }
+}
+
+impl Drop for SimHandle {
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            let _ = self.stop_inner();
+        }
+    }
+}
+
+/// Binds the socket, opens the log, and starts the sim on its own thread. Returns once bound.
+pub fn spawn(cfg: ServerConfig) -> io::Result<SimHandle> {
+    if !(cfg.speed.is_finite() && cfg.speed > 0.0) {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("speed must be > 0, got {}", cfg.speed),
+        ));
+    }
+    if !(cfg.log_rate_hz.is_finite() && cfg.log_rate_hz > 0.0) {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            "log_rate_hz must be > 0",
+        ));
+    }
+    let vehicle = Vehicle::new(cfg.sim.clone())
+        .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e))?;
+    let sock = UdpSocket::bind(cfg.bind)?;
+    sock.set_nonblocking(true)?;
+    let addr = sock.local_addr()?;
+    let log = match &cfg.log {
+        Some(p) => {
+            let mut w = BufWriter::new(File::create(p)?);
+            writeln!(w, "{}", TruthRow::HEADER)?;
+            Some(w)
+        }
+        None => None,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let latest = Arc::new(Mutex::new(None));
+    let (s2, l2) = (stop.clone(), latest.clone());
+    let thread = std::thread::Builder::new()
+        .name("adp-sim".into())
+        .spawn(move || run(sock, vehicle, cfg, log, s2, l2))?;
+    Ok(SimHandle {
+        addr,
+        stop,
+        latest,
+        thread: Some(thread),
+    })
+}
+
+struct Link {
+    sock: UdpSocket,
+    peer: SocketAddr,
+    clients: Vec<SocketAddr>,
+    seq: u8,
+    tx: u64,
+    tx_err: u64,
+}
+
+impl Link {
+    fn send(&mut self, vehicle: &Vehicle, out: Vec<Outgoing>, from: Option<SocketAddr>) {
+        for o in out {
+            let mut h = vehicle.header();
+            h.sequence = self.seq;
+            self.seq = self.seq.wrapping_add(1);
+            let bytes = encode_v2(h, &o.msg);
+            if bytes.is_empty() {
+                continue;
+            }
+            match (o.route, from) {
+                (Route::Reply, Some(addr)) => self.send_to(&bytes, addr),
+                _ => {
+                    let peer = self.peer;
+                    self.send_to(&bytes, peer);
+                    for k in 0..self.clients.len() {
+                        let c = self.clients[k];
+                        if c != peer {
+                            self.send_to(&bytes, c);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn send_to(&mut self, bytes: &[u8], addr: SocketAddr) {
+        match self.sock.send_to(bytes, addr) {
+            Ok(_) => self.tx += 1,
+            Err(_) => self.tx_err += 1,
+        }
+    }
+
+    fn remember(&mut self, addr: SocketAddr) {
+        if !self.clients.contains(&addr) {
+            if self.clients.len() >= MAX_CLIENTS {
+                self.clients.remove(0);
+            }
+            self.clients.push(addr);
+        }
+    }
+}
+
+fn run(
+    sock: UdpSocket,
+    mut vehicle: Vehicle,
+    cfg: ServerConfig,
+    mut log: Option<BufWriter<File>>,
+    stop: Arc<AtomicBool>,
+    latest: Arc<Mutex<Option<TruthRow>>>,
+) -> io::Result<SimStats> {
+    let mut link = Link {
+        sock,
+        peer: cfg.peer,
+        clients: Vec::new(),
+        seq: 0,
+        tx: 0,
+        tx_err: 0,
+    };
+    let log_period = 1.0 / cfg.log_rate_hz;
+    let mut next_log = 0.0;
+    let mut log_rows = 0u64;
+    let mut rx_datagrams = 0u64;
+    let mut last_flush = Instant::now();
+    let start = Instant::now();
+    let mut buf = [0u8; 2048];
+    // Largest chunk of sim time stepped between two socket polls.
+    let max_chunk = 0.01;
+    let mut result = Ok(());
+    while !stop.load(Ordering::SeqCst) {
+        let wall_target = start.elapsed().as_secs_f64() * cfg.speed;
+        let target = wall_target.min(vehicle.time() + max_chunk);
+        // Step the sim, writing a log row whenever its time comes. Each pass either steps
+        // the sim or writes a row, so this terminates.
+        let half_dt = 0.5 * vehicle.quad().config().dt;
+        while vehicle.time() + half_dt <= target {
+            let until = if log.is_some() {
+                target.min(next_log)
+            } else {
+                target
+            };
+            let out = vehicle.tick(until);
+            link.send(&vehicle, out, None);
+            if let Some(w) = log.as_mut()
+                && vehicle.time() + half_dt >= next_log
+            {
+                if let Err(e) = writeln!(w, "{}", vehicle.truth().csv()) {
+                    result = Err(e);
+                    break;
+                }
+                log_rows += 1;
+                next_log += log_period;
+            }
+        }
+        if result.is_err() {
+            break;
+        }
+        // Drain the socket.
+        for _ in 0..256 {
+            match link.sock.recv_from(&mut buf) {
+                Ok((n, from)) => {
+                    rx_datagrams += 1;
+                    link.remember(from);
+                    let out = vehicle.handle_datagram(vehicle.time(), &buf[..n]);
+                    link.send(&vehicle, out, Some(from));
+                }
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => break,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                // ICMP port-unreachable from an earlier send, etc.: transient for UDP.
+                Err(_) => continue,
+            }
+        }
+        if let Ok(mut g) = latest.lock() {
+            *g = Some(vehicle.truth());
+        }
+        if last_flush.elapsed() >= Duration::from_secs(1) {
+            if let Some(w) = log.as_mut() {
+                w.flush()?;
+            }
+            last_flush = Instant::now();
+        }
+        // Idle until the next sim step is due (or poll again at once when behind).
+        let ahead = vehicle.time() - start.elapsed().as_secs_f64() * cfg.speed;
+        if ahead > -1e-4 {
+            let wait = (ahead.max(0.0) / cfg.speed).clamp(0.0002, 0.001);
+            std::thread::sleep(Duration::from_secs_f64(wait));
+        }
+    }
+    if let Some(w) = log.as_mut() {
+        w.flush()?;
+    }
+    result?;
+    let st = vehicle.stats();
+    let s = vehicle.quad().state();
+    Ok(SimStats {
+        rx_datagrams,
+        rx_messages: st.rx_messages,
+        rx_malformed: st.rx_malformed,
+        rx_foreign: st.rx_foreign,
+        rx_unknown: st.rx_unknown,
+        rx_setpoints: st.rx_setpoints,
+        rx_invalid_setpoints: st.rx_invalid_setpoints,
+        commands_acked: st.commands_acked,
+        tx_datagrams: link.tx,
+        tx_errors: link.tx_err,
+        failsafes: st.failsafes,
+        sim_time_s: vehicle.time(),
+        final_armed: vehicle.armed(),
+        final_landed: s.landed,
+        final_mode: vehicle.mode().name().to_string(),
+        final_position_enu: [s.p.x, s.p.y, s.p.z],
+        log_rows,
+    })
+}
