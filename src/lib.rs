@@ -1,10 +1,12 @@
 //! adp-bridge: the ESO + critic-only ADP controller of Gao & Liu, a MAVLink offboard bridge, and
 //! the reproduction of the paper's Section IV.
 
-pub mod control;
-#[cfg(feature = "daemon")]
-pub mod link;
 #[cfg(feature = "daemon")]
 pub mod app;
+pub mod control;
 pub mod flightlog;
+#[cfg(feature = "daemon")]
+pub mod link;
+pub mod plot;
 pub mod report;
+pub mod reproduce;

@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# The project's whole test suite, exactly as CI runs it (.ci/run calls this script).
+# Usage: scripts/check.sh        (from anywhere inside the repository)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+step() { printf '\n== %s\n' "$*"; }
+
+step "cargo fmt --all --check"
+cargo fmt --all --check
+
+step "cargo clippy --workspace --all-targets -- -D warnings"
+cargo clippy --workspace --all-targets -- -D warnings
+
+step "the control core and the reproduction build without tokio and mavlink"
+cargo check -p adp-bridge --lib --no-default-features
+cargo check -p adp-sim --lib --no-default-features
+
+step "cargo test --workspace"
+cargo test --workspace
+
+step "reproduce finishes and writes its JSON (test profile: deps optimised)"
+cargo build --bin adp-bridge
+out=$(mktemp -d)
+./target/debug/adp-bridge reproduce --out "$out/figures" --json "$out/reproduce.json"
+test -s "$out/reproduce.json"
+rm -rf "$out"
+
+if [ -x scripts/run_missions.sh ]; then
+  step "pymavlink and MAVSDK missions against adp-sim"
+  scripts/run_missions.sh
+fi

@@ -1,0 +1,334 @@
+//! The paper's Section IV closed loop, in-process and without MAVLink: the control core
+//! ([`crate::control::Controller`]) drives the paper's translational plant (42)–(43) from the
+//! `adp-sim` library ([`adp_sim::plant::PointMass`], RK4, thrust held over a step).
+//!
+//! Attitude is ideal (the paper's assumption): the virtual acceleration u is applied exactly,
+//! through the thrust force F = m (u + g e_z); no tilt or thrust limit is imposed, as in the
+//! paper's simulation. Everything is in world ENU, z up.
+
+use crate::control::{
+    Controller, ControllerConfig, MeasuredState, PaperTrajectory, Reference, Vec3, Vec6,
+};
+use adp_sim::disturbance::Disturbance;
+use adp_sim::plant::{Params, PointMass};
+use anyhow::{Context, Result};
+
+/// The paper's initial position p(0) = [−5, 3, 2] m (ENU); v(0) = 0.
+pub const P0: [f64; 3] = [-5.0, 3.0, 2.0];
+/// The paper's steady-state window start T_i = 4 s for the index E.
+pub const T_STEADY: f64 = 4.0;
+/// The paper's altitude of the reference p_d,z, m.
+pub const ALTITUDE: f64 = 9.0;
+
+/// Everything that defines one closed-loop run.
+#[derive(Clone, Debug)]
+pub struct RunSpec {
+    /// Key in the JSON output, e.g. `iva_adp1`.
+    pub key: &'static str,
+    /// Human label, e.g. `ADP1`.
+    pub label: &'static str,
+    /// Controller configuration.
+    pub controller: ControllerConfig,
+    /// Disturbance force model d(t).
+    pub disturbance: Disturbance,
+    /// Horizon T, s.
+    pub horizon: f64,
+    /// Integration and control step, s.
+    pub dt: f64,
+}
+
+/// Integrated performance indices of one run (Section IV's definitions, Q = R = I).
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Metrics {
+    /// Horizon T, s.
+    pub horizon_s: f64,
+    /// Step, s.
+    pub dt_s: f64,
+    /// E_k = ∫_{T_i}^{T} (e_k − ē_k)² dt per position axis, ē_k the mean over [T_i, T], m²·s.
+    #[serde(rename = "E")]
+    pub e_index: [f64; 3],
+    /// U_k = ∫_0^T u_k² dt per axis, u the total virtual acceleration (net of gravity).
+    #[serde(rename = "U")]
+    pub u_index: [f64; 3],
+    /// J_e = ∫_0^T eᵀQe + u_eᵀRu_e dt (the critic's value (15) along the run).
+    #[serde(rename = "J_e")]
+    pub j_e: f64,
+    /// J_u = ∫_0^T eᵀQe + uᵀRu dt (the paper's value (46) along the run).
+    #[serde(rename = "J_u")]
+    pub j_u: f64,
+    /// Weight settling time: the last time ‖Ŵ(t) − Ŵ(T)‖ exceeds 5 % of max_t ‖Ŵ(t)‖ (0 for
+    /// a controller without weights; NaN if the weights never settle).
+    pub w_settle_s: f64,
+    /// max_t ‖u_e(t)‖_∞, m/s².
+    pub max_abs_ue: f64,
+    /// σ = λ_min(N) at T (the critic's PE monitor; NaN without a critic).
+    pub sigma_final: f64,
+    /// max_t λ_min(N) over the run (sampled every 10 ms).
+    pub sigma_max: f64,
+    /// Position-error settling time: the first time after which ‖e_p‖ < 0.05 m for the rest
+    /// of the run (NaN if never).
+    pub pos_settle_s: f64,
+    /// Transient time: the first time ‖e_p‖ ≤ 10 % of ‖e_p(0)‖ (NaN if never).
+    pub t10_s: f64,
+    /// RMS of ‖e_p‖ over [T_i, T], m.
+    pub rms_pos_error_steady: f64,
+    /// max ‖e_p‖ over [10 s, T], m (NaN if T ≤ 10 s).
+    pub max_pos_error_after_10s: f64,
+    /// Number of steps whose status was not Ok.
+    pub held_steps: u64,
+    /// Number of steps in which the weight bound clamped Ŵ.
+    pub weight_clamped_steps: u64,
+    /// Initial error e(0) = X(0) − X_d(0).
+    pub e0: [f64; 6],
+}
+
+/// Time series of one run, sampled every `sample_every` steps (for CSVs and figures).
+#[derive(Clone, Debug, Default)]
+pub struct Trace {
+    /// Time, s.
+    pub t: Vec<f64>,
+    /// Position, ENU, m.
+    pub p: Vec<Vec3>,
+    /// Reference position, ENU, m.
+    pub p_d: Vec<Vec3>,
+    /// Error e = X − X_d.
+    pub e: Vec<Vec6>,
+    /// Total virtual acceleration u.
+    pub u: Vec<Vec3>,
+    /// Disturbance-rejection part u_d.
+    pub u_d: Vec<Vec3>,
+    /// Learned part u_e.
+    pub u_e: Vec<Vec3>,
+    /// ESO estimate of the velocity-row lumped disturbance δ̂_v, m/s².
+    pub delta_hat_v: Vec<Vec3>,
+    /// True velocity-row lumped disturbance δ_v = (−Π v + d)/m, m/s².
+    pub delta_v: Vec<Vec3>,
+    /// ∫_0^t eᵀQe + uᵀRu (the value function of Figures 9 and 12).
+    pub j_u: Vec<f64>,
+    /// ∫_0^t eᵀQe + u_eᵀRu_e.
+    pub j_e: Vec<f64>,
+    /// Critic weights Ŵ.
+    pub w: Vec<Vec<f64>>,
+    /// Actor weights (ADP2 only).
+    pub w_actor: Vec<Vec<f64>>,
+    /// σ = λ_min(N) (critic only).
+    pub sigma: Vec<f64>,
+}
+
+/// The result of one run.
+#[derive(Clone, Debug)]
+pub struct RunResult {
+    /// What was run.
+    pub spec: RunSpec,
+    /// Integrated indices.
+    pub metrics: Metrics,
+    /// Sampled series.
+    pub trace: Trace,
+}
+
+/// Runs the closed loop of `spec`, recording a trace sample every `trace_period` seconds.
+pub fn simulate(spec: &RunSpec, trace_period: f64) -> Result<RunResult> {
+    let params = Params::default();
+    let dist = spec.disturbance.model();
+    let reference = PaperTrajectory { altitude: ALTITUDE };
+    let mut ctrl = Controller::new(&spec.controller)
+        .with_context(|| format!("controller configuration of {}", spec.key))?;
+    let mut plant = PointMass::at_rest(Vec3::from(P0));
+    ctrl.reset(&MeasuredState {
+        p: plant.p,
+        v: plant.v,
+    });
+
+    let dt = spec.dt;
+    let steps = (spec.horizon / dt).round() as usize;
+    let sample_every = ((trace_period / dt).round() as usize).max(1);
+    let sigma_every = ((0.01 / dt).round() as usize).max(1);
+    let steady_from = (T_STEADY / dt).round() as usize;
+    let after10_from = (10.0 / dt).round() as usize;
+
+    let mut m = Metrics {
+        horizon_s: spec.horizon,
+        dt_s: dt,
+        ..Metrics::default()
+    };
+    let mut trace = Trace::default();
+    // Quadrature: u is held over each step (ZOH), so ∫u² is the exact sum u_k²·dt; the error
+    // e(t) is continuous, so its integrals use the trapezoid rule on the samples t_k = k·dt,
+    // k = 0..=steps (e(T) is taken from the plant after the last step).
+    // For E: weighted Σ e and Σ e² over the steady window (variance form of ∫(e − ē)²).
+    let (mut sum_e, mut sum_e2, mut w_steady) = (Vec3::zeros(), Vec3::zeros(), 0.0);
+    let mut sum_ep2_steady = 0.0;
+    let mut max_after10 = f64::NAN;
+    let mut last_unsettled_t = 0.0;
+    let mut t10 = f64::NAN;
+    let mut ep0_norm = f64::NAN;
+    let mut w_hist: Vec<(f64, Vec<f64>)> = Vec::new();
+    let mut sigma_max = f64::NAN;
+    let has_critic = !ctrl.weights().is_empty();
+
+    for k in 0..steps {
+        let t = k as f64 * dt;
+        let r = reference.sample(t);
+        let x = MeasuredState {
+            p: plant.p,
+            v: plant.v,
+        };
+        let out = ctrl.step(&x, &r, dt);
+        if !out.status.is_ok() {
+            m.held_steps += 1;
+        }
+        if out.weight_clamped {
+            m.weight_clamped_steps += 1;
+        }
+        if k == 0 {
+            m.e0 = out.e.into();
+        }
+        let ep = Vec3::new(out.e[0], out.e[1], out.e[2]);
+        let ee = out.e.norm_squared();
+        let w_e = if k == 0 { 0.5 * dt } else { dt };
+        m.j_e += ee * w_e + out.u_e.norm_squared() * dt;
+        m.j_u += ee * w_e + out.u.norm_squared() * dt;
+        for a in 0..3 {
+            m.u_index[a] += out.u[a] * out.u[a] * dt;
+        }
+        m.max_abs_ue = m.max_abs_ue.max(out.u_e.amax());
+        if k >= steady_from {
+            let w = if k == steady_from { 0.5 * dt } else { dt };
+            sum_e += w * ep;
+            sum_e2 += w * ep.component_mul(&ep);
+            sum_ep2_steady += w * ep.norm_squared();
+            w_steady += w;
+        }
+        if k >= after10_from {
+            max_after10 = max_after10.max(ep.norm());
+        }
+        if k == 0 {
+            ep0_norm = ep.norm();
+        }
+        if t10.is_nan() && ep.norm() <= 0.1 * ep0_norm {
+            t10 = t;
+        }
+        if ep.norm() >= 0.05 {
+            last_unsettled_t = t + dt;
+        }
+        if has_critic && k % sigma_every == 0 {
+            let s = ctrl.sigma();
+            sigma_max = if sigma_max.is_nan() {
+                s
+            } else {
+                sigma_max.max(s)
+            };
+            w_hist.push((t, ctrl.weights().to_vec()));
+        }
+        if k % sample_every == 0 {
+            let d = dist.force(t);
+            trace.t.push(t);
+            trace.p.push(plant.p);
+            trace.p_d.push(r.p);
+            trace.e.push(out.e);
+            trace.u.push(out.u);
+            trace.u_d.push(out.u_d);
+            trace.u_e.push(out.u_e);
+            trace.delta_hat_v.push(Vec3::new(
+                out.delta_hat[3],
+                out.delta_hat[4],
+                out.delta_hat[5],
+            ));
+            trace.delta_v.push(params.lumped_disturbance(&plant.v, &d));
+            trace.j_u.push(m.j_u);
+            trace.j_e.push(m.j_e);
+            trace.w.push(ctrl.weights().to_vec());
+            trace.w_actor.push(
+                ctrl.actor_weights()
+                    .map(<[f64]>::to_vec)
+                    .unwrap_or_default(),
+            );
+            trace
+                .sigma
+                .push(if has_critic { ctrl.sigma() } else { f64::NAN });
+        }
+        let f = params.thrust_force_for(&out.u);
+        plant.step_rk4(&params, &dist, &f, t, dt);
+    }
+
+    // The trapezoid's last half-weight, at t = T.
+    let r_end = reference.sample(steps as f64 * dt);
+    let (ep_end, ev_end) = (plant.p - r_end.p, plant.v - r_end.v);
+    let ee_end = ep_end.norm_squared() + ev_end.norm_squared();
+    m.j_e += 0.5 * dt * ee_end;
+    m.j_u += 0.5 * dt * ee_end;
+    if steps > steady_from {
+        sum_e += 0.5 * dt * ep_end;
+        sum_e2 += 0.5 * dt * ep_end.component_mul(&ep_end);
+        sum_ep2_steady += 0.5 * dt * ep_end.norm_squared();
+        w_steady += 0.5 * dt;
+    }
+    if w_steady > 0.0 {
+        for a in 0..3 {
+            // ∫(e − ē)² dt = ∫e² − (∫e)²/(T − T_i).
+            m.e_index[a] = (sum_e2[a] - sum_e[a] * sum_e[a] / w_steady).max(0.0);
+        }
+        m.rms_pos_error_steady = (sum_ep2_steady / w_steady).sqrt();
+    }
+    m.max_pos_error_after_10s = max_after10;
+    m.t10_s = t10;
+    m.pos_settle_s = if last_unsettled_t >= spec.horizon {
+        f64::NAN
+    } else {
+        last_unsettled_t
+    };
+    m.sigma_final = if has_critic { ctrl.sigma() } else { f64::NAN };
+    m.sigma_max = sigma_max;
+    m.w_settle_s = weight_settling_time(&w_hist);
+    Ok(RunResult {
+        spec: spec.clone(),
+        metrics: m,
+        trace,
+    })
+}
+
+/// The last time ‖Ŵ(t) − Ŵ(T)‖ exceeds 5 % of max_t ‖Ŵ(t)‖; 0 with no or all-zero weights.
+fn weight_settling_time(hist: &[(f64, Vec<f64>)]) -> f64 {
+    let Some((_, last)) = hist.last() else {
+        return 0.0;
+    };
+    let norm = |w: &[f64]| w.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let max_norm = hist.iter().map(|(_, w)| norm(w)).fold(0.0, f64::max);
+    if max_norm == 0.0 {
+        return 0.0;
+    }
+    let tol = 0.05 * max_norm;
+    let mut settle = 0.0;
+    for (t, w) in hist {
+        let d = w
+            .iter()
+            .zip(last)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
+            .sqrt();
+        if d > tol {
+            settle = *t;
+        }
+    }
+    settle
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settling_time_is_the_last_excursion_beyond_five_percent() {
+        let hist: Vec<(f64, Vec<f64>)> = (0..100)
+            .map(|i| {
+                let t = i as f64 * 0.1;
+                (t, vec![if t < 3.0 { t } else { 3.0 }, 0.0])
+            })
+            .collect();
+        // ‖Ŵ(t) − Ŵ(T)‖ = 3 − t for t < 3; 5 % of the max norm (3) is 0.15 → last t with
+        // 3 − t > 0.15 is t = 2.8.
+        let s = weight_settling_time(&hist);
+        assert!((s - 2.8).abs() < 1e-9, "{s}");
+        assert_eq!(weight_settling_time(&[]), 0.0);
+    }
+}

@@ -1,0 +1,297 @@
+//! The paper's claims about Section IV, checked against what we measure, with a plain verdict.
+//!
+//! Each rule is fixed here, before any number is seen, and no parameter is tuned to move a
+//! verdict. A claim is "reproduced" when the measured numbers satisfy the rule stated beside
+//! it, "partly" when the direction holds but the stated magnitude does not, "not reproduced"
+//! otherwise.
+
+use super::closed_loop::RunResult;
+use super::find;
+use crate::control::Vec6;
+use crate::control::lqr;
+use std::fmt;
+
+/// The paper's Table 2, (E_x, E_y, E_z) and (U_x, U_y, U_z), keyed by our run keys.
+pub fn paper_table2(key: &str) -> Option<([f64; 3], [f64; 3])> {
+    match key {
+        "ivb_dr_w10" => Some(([0.0261, 0.0151, 0.0077], [192.45, 97.98, 29.12])),
+        "ivb_dr_w20" => Some(([0.0144, 0.0088, 0.0044], [193.77, 98.99, 29.42])),
+        "ivb_adp1" => Some(([0.0113, 0.0075, 0.0038], [119.99, 59.61, 15.80])),
+        _ => None,
+    }
+}
+
+/// A verdict.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// The measured numbers satisfy the claim's rule.
+    Reproduced,
+    /// The direction holds, the stated magnitude does not.
+    Partly,
+    /// The claim does not hold in our runs.
+    NotReproduced,
+}
+
+impl fmt::Display for Verdict {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Verdict::Reproduced => "reproduced",
+            Verdict::Partly => "partly reproduced",
+            Verdict::NotReproduced => "NOT reproduced",
+        })
+    }
+}
+
+/// One checked claim.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Claim {
+    /// Short id.
+    pub id: &'static str,
+    /// The paper's claim, in its words where possible, and the rule we check.
+    pub claim: String,
+    /// What we measured.
+    pub measured: String,
+    /// The verdict.
+    pub verdict: Verdict,
+    /// Why, when it does not hold (or what explains it).
+    pub why: String,
+}
+
+/// LQR optimal costs from a run's initial error (see [`crate::control::lqr`]).
+#[derive(Clone, Copy, Debug)]
+pub struct LqrBounds {
+    /// Optimal ∫eᵀe + u_eᵀu_e for the critic's error model ė = −K e + g u_e (14).
+    pub error_model: f64,
+    /// Optimal ∫eᵀe + u_eᵀu_e for the true closed-loop error dynamics of the DR reading.
+    pub closed_loop_model: f64,
+    /// Optimal ∫eᵀe + ũᵀũ for the double integrator (ũ = u − a_d + δ_v: the feedback part of
+    /// the total input under perfect compensation). The total J_u also pays the feed-forward
+    /// and disturbance-cancellation effort, which no controller can avoid.
+    pub plant: f64,
+}
+
+/// The LQR bounds for the run's gains and initial error.
+pub fn lqr_bounds(r: &RunResult) -> LqrBounds {
+    let c = &r.spec.controller;
+    let e0 = Vec6::from(r.metrics.e0);
+    LqrBounds {
+        error_model: lqr::critic_model_optimal_cost(&c.kp, &c.kv, &e0),
+        closed_loop_model: lqr::optimal_cost(
+            &lqr::closed_loop_model_riccati(c.reading, &c.kp, &c.kv),
+            &e0,
+        ),
+        plant: lqr::plant_optimal_cost(&e0),
+    }
+}
+
+fn pct(x: f64) -> String {
+    format!("{:.1} %", 100.0 * x)
+}
+
+fn all3(f: impl Fn(usize) -> bool) -> bool {
+    (0..3).all(f)
+}
+
+/// Every claim, checked.
+pub fn claims(runs: &[RunResult]) -> Vec<Claim> {
+    let mut out = Vec::new();
+    let ju = |k: &str| find(runs, k).metrics.j_u;
+    let m = |k: &str| &find(runs, k).metrics;
+
+    // 1. IV.A: ADP1 lowers the value function by 25 % against DR (Figure 9).
+    {
+        let red = 1.0 - ju("iva_adp1") / ju("iva_dr");
+        let abl = 1.0 - ju("iva_dr_adp1_gains") / ju("iva_dr");
+        // The claim credits the learning ("online optimization ability"), so the number alone
+        // is not enough: the learned part must account for at least half of the reduction
+        // (measured against the same gains without u_e).
+        let learning = red - abl;
+        let verdict = if red <= 0.0 {
+            Verdict::NotReproduced
+        } else if (red - 0.25).abs() <= 0.10 && learning >= 0.5 * red {
+            Verdict::Reproduced
+        } else {
+            Verdict::Partly
+        };
+        out.push(Claim {
+            id: "value_25",
+            claim: "IV.A, Fig. 9: ADP1 decreases the value function ∫eᵀQe+uᵀRu by 25 % against DR (rule: reduction within 25 ± 10 %, at least half of it from the learning, i.e. beyond DR with ADP1's gains and u_e = 0)".into(),
+            measured: format!(
+                "J_u DR {:.2}, ADP1 {:.2}: reduction {}; DR with ADP1's gains and no learning {:.2}: reduction {}",
+                ju("iva_dr"),
+                ju("iva_adp1"),
+                pct(red),
+                ju("iva_dr_adp1_gains"),
+                pct(abl)
+            ),
+            verdict,
+            why: format!(
+                "the ablation shows how much comes from the softer gains alone (K = diag(1,1,1,2,2,2) vs DR's diag(1,1,1,4,4,4)): {} of DR's value is saved without any learning; the learning adds {}",
+                pct(abl),
+                pct(red - abl)
+            ),
+        });
+    }
+
+    // 2. IV.A: ADP1 slightly better than ADP2 in value.
+    {
+        let (a1, a2) = (ju("iva_adp1"), ju("iva_adp2"));
+        out.push(Claim {
+            id: "adp1_vs_adp2_value",
+            claim: "IV.A, Fig. 9: ADP1's value is slightly better than ADP2's (rule: J_u(ADP1) < J_u(ADP2))".into(),
+            measured: format!("J_u ADP1 {a1:.2}, ADP2 {a2:.2} ({} difference)", pct(a1 / a2 - 1.0)),
+            verdict: if a1 < a2 { Verdict::Reproduced } else { Verdict::NotReproduced },
+            why: String::new(),
+        });
+    }
+
+    // 3. IV.A: ADP1's critic weights converge in 2 s (Fig. 6).
+    {
+        let s = m("iva_adp1").w_settle_s;
+        let s2 = m("iva_adp2").w_settle_s;
+        out.push(Claim {
+            id: "weights_2s",
+            claim: "IV.A, Fig. 6: the proposed update drives ADP1's critic weights to convergence in 2 s; ADP2's lag (rule: ADP1 settles within 5 % by 2 s, and before ADP2)".into(),
+            measured: format!("weight settling time (5 % band) ADP1 {s:.2} s, ADP2 {s2:.2} s"),
+            verdict: if s <= 2.0 && s < s2 {
+                Verdict::Reproduced
+            } else if s < s2 {
+                Verdict::Partly
+            } else {
+                Verdict::NotReproduced
+            },
+            why: "the finite-time argument (35) needs σ = λ_min(N) > 0 (PE); see the PE claim".into(),
+        });
+    }
+
+    // 4. IV.A: ADP1's transient is faster than ADP2's (Fig. 3).
+    {
+        let (a1, a2) = (m("iva_adp1").t10_s, m("iva_adp2").t10_s);
+        out.push(Claim {
+            id: "adp1_faster_than_adp2",
+            claim: "IV.A, Fig. 3: ADP1's transient tracking is faster than ADP2's (rule: ‖e_p‖ first falls to 10 % of ‖e_p(0)‖ earlier for ADP1)".into(),
+            measured: format!(
+                "time to 10 % of the initial position error: ADP1 {a1:.3} s, ADP2 {a2:.3} s, DR {:.3} s",
+                m("iva_dr").t10_s
+            ),
+            verdict: if a1 < a2 { Verdict::Reproduced } else { Verdict::NotReproduced },
+            why: String::new(),
+        });
+    }
+
+    // 5. PE can be checked online, σ > 0 (Remark 4, Theorem 1's assumption).
+    {
+        let s = m("iva_adp1").sigma_final;
+        let smax = m("iva_adp1").sigma_max;
+        out.push(Claim {
+            id: "pe_sigma",
+            claim: "Remark 4 / Theorem 1: PE holds, i.e. σ = λ_min(N) > 0, so the weights converge in finite time (rule: σ > 1e-6 at T)".into(),
+            measured: format!("σ(T) = {s:.3e}, max_t σ = {smax:.3e} (ADP1, IV.A)"),
+            verdict: if s > 1e-6 { Verdict::Reproduced } else { Verdict::NotReproduced },
+            why: "with 15 Gaussians on one line c_i = s_i·(1,…,1) and a regressor Φ driven by a 6-D error that settles, ΦΦᵀ has rank ≤ 1 per instant and the filtered N never gets full rank: PE does not hold, Theorem 1's finite-time bound does not apply".into(),
+        });
+    }
+
+    // 6–9. IV.B, Table 2 and Fig. 12.
+    let (w10, w20, adp) = (m("ivb_dr_w10"), m("ivb_dr_w20"), m("ivb_adp1"));
+    {
+        let ok = all3(|k| adp.e_index[k] < w10.e_index[k].min(w20.e_index[k]));
+        out.push(Claim {
+            id: "table2_e",
+            claim: "IV.B, Table 2: ADP has the smallest steady tracking index E on every axis (rule: E_k(ADP1) < E_k(DR w0=10), E_k(DR w0=20), k = x, y, z)".into(),
+            measured: format!(
+                "E ADP1 [{:.4}, {:.4}, {:.4}], DR10 [{:.4}, {:.4}, {:.4}], DR20 [{:.4}, {:.4}, {:.4}]",
+                adp.e_index[0], adp.e_index[1], adp.e_index[2],
+                w10.e_index[0], w10.e_index[1], w10.e_index[2],
+                w20.e_index[0], w20.e_index[1], w20.e_index[2]
+            ),
+            verdict: if ok { Verdict::Reproduced } else { Verdict::NotReproduced },
+            why: String::new(),
+        });
+    }
+    {
+        let ok = all3(|k| adp.u_index[k] < w10.u_index[k].min(w20.u_index[k]));
+        let red: Vec<String> = (0..3)
+            .map(|k| pct(1.0 - adp.u_index[k] / w10.u_index[k]))
+            .collect();
+        out.push(Claim {
+            id: "table2_u",
+            claim: "IV.B, Table 2: ADP spends less control, U ≈ 38–46 % below DR's on every axis (rule: lower on every axis than DR, and lower than the same gains without u_e, else partly)".into(),
+            measured: format!(
+                "U ADP1 [{:.2}, {:.2}, {:.2}], DR10 [{:.2}, {:.2}, {:.2}]: reduction x {}, y {}, z {} (paper 37.7 %, 39.2 %, 45.7 %)",
+                adp.u_index[0], adp.u_index[1], adp.u_index[2],
+                w10.u_index[0], w10.u_index[1], w10.u_index[2],
+                red[0], red[1], red[2]
+            ),
+            verdict: {
+                // Credit to the learning: ADP1 must also spend less than the same gains
+                // without u_e on every axis, else the saving is the gains' (partly).
+                let abl = m("ivb_dr_adp1_gains");
+                let learned = all3(|k| adp.u_index[k] < abl.u_index[k]);
+                match (ok, learned) {
+                    (true, true) => Verdict::Reproduced,
+                    (true, false) => Verdict::Partly,
+                    _ => Verdict::NotReproduced,
+                }
+            },
+            why: format!(
+                "the ablation (DR with ADP1's gains, no learning) has U [{:.2}, {:.2}, {:.2}]: compare it with ADP1 to see what the learning itself changes",
+                m("ivb_dr_adp1_gains").u_index[0],
+                m("ivb_dr_adp1_gains").u_index[1],
+                m("ivb_dr_adp1_gains").u_index[2]
+            ),
+        });
+    }
+    {
+        let e_ok = all3(|k| w20.e_index[k] < w10.e_index[k]);
+        let u_close = all3(|k| (w20.u_index[k] / w10.u_index[k] - 1.0).abs() < 0.05);
+        out.push(Claim {
+            id: "bandwidth",
+            claim: "IV.B, Figs. 10–11, Table 2: a higher observer bandwidth lowers the tracking error at about the same control effort (rule: E(w0=20) < E(w0=10) on every axis, U within 5 %)".into(),
+            measured: format!(
+                "E ratio w20/w10 [{:.2}, {:.2}, {:.2}], U ratio [{:.3}, {:.3}, {:.3}]",
+                w20.e_index[0] / w10.e_index[0],
+                w20.e_index[1] / w10.e_index[1],
+                w20.e_index[2] / w10.e_index[2],
+                w20.u_index[0] / w10.u_index[0],
+                w20.u_index[1] / w10.u_index[1],
+                w20.u_index[2] / w10.u_index[2]
+            ),
+            verdict: match (e_ok, u_close) {
+                (true, true) => Verdict::Reproduced,
+                (true, false) => Verdict::Partly,
+                _ => Verdict::NotReproduced,
+            },
+            why: String::new(),
+        });
+    }
+    {
+        let (a, d10, d20, abl) = (
+            ju("ivb_adp1"),
+            ju("ivb_dr_w10"),
+            ju("ivb_dr_w20"),
+            ju("ivb_dr_adp1_gains"),
+        );
+        out.push(Claim {
+            id: "fig12_value",
+            claim: "IV.B, Fig. 12: ADP1 has a lower value function than DR with either bandwidth (rule: J_u(ADP1) < J_u(DR w0=10), J_u(DR w0=20), at least half of the gap from the learning)".into(),
+            measured: format!(
+                "J_u ADP1 {a:.2}, DR10 {d10:.2}, DR20 {d20:.2}, DR with ADP1's gains {abl:.2}"
+            ),
+            verdict: if a >= d10.min(d20) {
+                Verdict::NotReproduced
+            } else if (d10.min(d20) - a) * 0.5 <= abl - a {
+                Verdict::Reproduced
+            } else {
+                // Lower, but not because of the learning: the same gains without u_e do as well.
+                Verdict::Partly
+            },
+            why: format!(
+                "learning's own share: ADP1 vs the same gains without u_e: {}",
+                pct(1.0 - a / abl)
+            ),
+        });
+    }
+    out
+}
