@@ -207,19 +207,20 @@ pub fn report(runs: &[RunResult]) -> String {
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "Every run: J_u = ∫eᵀe+uᵀu, J_e = ∫eᵀe+u_eᵀu_e, LQR bounds from the same e(0) (plant: double integrator; error model: ė = −Ke + g u_e)"
+        "Every run: J_u = ∫eᵀe+uᵀu, J_e = ∫eᵀe+u_eᵀu_e; LQR optima from the same e(0): J_u,LQR on the double integrator (feedback part only), J_e,LQR on the paper's error model ė = −Ke + g u_e (14), J_e,cl on the true closed-loop error dynamics of the DR reading"
     );
     let _ = writeln!(
         s,
-        "{:<20} {:<14} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>9} {:>10} {:>9}",
+        "{:<20} {:<14} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>9} {:>10} {:>9}",
         "key",
         "run",
         "J_u",
         "J_u,LQR",
         "J_e",
         "J_e,LQR",
+        "J_e,cl",
         "w_set s",
-        "e_set s",
+        "t10 s",
         "max|u_e|",
         "σ_final",
         "rms e_p"
@@ -229,15 +230,16 @@ pub fn report(runs: &[RunResult]) -> String {
         let b = verdicts::lqr_bounds(r);
         let _ = writeln!(
             s,
-            "{:<20} {:<14} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>8.2} {:>8.2} {:>9.3} {:>10.2e} {:>9.4}",
+            "{:<20} {:<14} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>8.2} {:>8.2} {:>9.3} {:>10.2e} {:>9.4}",
             r.spec.key,
             r.spec.label,
             m.j_u,
             b.plant,
             m.j_e,
             b.error_model,
+            b.closed_loop_model,
             m.w_settle_s,
-            m.pos_settle_s,
+            m.t10_s,
             m.max_abs_ue,
             m.sigma_final,
             m.rms_pos_error_steady
