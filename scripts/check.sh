@@ -26,7 +26,11 @@ out=$(mktemp -d)
 test -s "$out/reproduce.json"
 rm -rf "$out"
 
-if [ -x scripts/run_missions.sh ]; then
-  step "pymavlink and MAVSDK missions against adp-sim"
-  scripts/run_missions.sh
+step "pymavlink and MAVSDK missions against adp-sim"
+# Python tools for the mission scripts (pymavlink; MAVSDK-Python's classic API, which bundles
+# mavsdk_server), from PyPI into a project-local venv.
+if [ ! -x .venv/bin/python ]; then
+  python3 -m venv .venv
 fi
+.venv/bin/python -m pip install --quiet --disable-pip-version-check -r scripts/requirements.txt
+PYTHON="$PWD/.venv/bin/python" scripts/run_missions.sh

@@ -189,7 +189,7 @@ pub fn claims(runs: &[RunResult]) -> Vec<Claim> {
             claim: "Remark 4 / Theorem 1: PE holds, i.e. σ = λ_min(N) > 0, so the weights converge in finite time (rule: σ > 1e-6 at T)".into(),
             measured: format!("σ(T) = {s:.3e}, max_t σ = {smax:.3e} (ADP1, IV.A)"),
             verdict: if s > 1e-6 { Verdict::Reproduced } else { Verdict::NotReproduced },
-            why: "with 15 Gaussians on one line c_i = s_i·(1,…,1) and a regressor Φ driven by a 6-D error that settles, ΦΦᵀ has rank ≤ 1 per instant and the filtered N never gets full rank: PE does not hold, Theorem 1's finite-time bound does not apply".into(),
+            why: "ΦΦᵀ has rank 1 at each instant, and with centres on one line, c_i = s_i·(1,…,1), Φ_i = φ_i(e)·(α − β s_i) with φ_i ∝ exp(κ s_i − 6 s_i²/b²) for scalars α, β, κ of (e, ė): Φ stays in a family of numerical rank a few out of 15, so the filtered N never becomes positive definite; PE does not hold and Theorem 1's finite-time bound does not apply".into(),
         });
     }
 
