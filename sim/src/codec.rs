@@ -8,7 +8,7 @@ use mavlink::{MavHeader, MavlinkVersion, Message};
 #[derive(Debug)]
 pub enum Frame {
     /// A valid, decoded message.
-    Message(MavHeader, MavMessage, MavlinkVersion),
+    Message(MavHeader, Box<MavMessage>, MavlinkVersion),
     /// Valid framing and CRC but a message id this dialect doesn't know.
     Unknown {
         /// The message id.
@@ -61,7 +61,7 @@ pub fn parse_datagram(buf: &[u8]) -> Vec<Frame> {
 
 fn decode(version: MavlinkVersion, header: MavHeader, msgid: u32, payload: &[u8]) -> Frame {
     match MavMessage::parse(version, msgid, payload) {
-        Ok(m) => Frame::Message(header, m, version),
+        Ok(m) => Frame::Message(header, Box::new(m), version),
         Err(_) => Frame::Malformed,
     }
 }
@@ -179,11 +179,11 @@ mod tests {
         let frames = parse_datagram(&dg);
         assert_eq!(frames.len(), 2);
         assert!(
-            matches!(&frames[0], Frame::Message(hh, MavMessage::PING(p), MavlinkVersion::V1) if hh.system_id == 245 && p.time_usec == 42)
+            matches!(&frames[0], Frame::Message(hh, m, MavlinkVersion::V1) if hh.system_id == 245 && matches!(**m, MavMessage::PING(ref p) if p.time_usec == 42))
         );
         assert!(matches!(
             &frames[1],
-            Frame::Message(_, MavMessage::HEARTBEAT(_), MavlinkVersion::V2)
+            Frame::Message(_, m, MavlinkVersion::V2) if matches!(**m, MavMessage::HEARTBEAT(_))
         ));
         let mut bad = encode_v2(h, &m);
         let n = bad.len();

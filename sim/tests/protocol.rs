@@ -362,7 +362,8 @@ fn foreign_sysid_traffic_is_counted_and_ignored() {
 #[test]
 fn quaternion_roll_right_goes_right_and_pitch_down_goes_forward() {
     // (roll, pitch, yaw) NED, expected sign of (north, east) displacement.
-    let cases: [((f64, f64, f64), (f32, f32)); 4] = [
+    type Rpy = (f64, f64, f64);
+    let cases: [(Rpy, (f32, f32)); 4] = [
         ((0.2, 0.0, 0.0), (0.0, 1.0)),  // facing north, roll right → east
         ((0.0, -0.2, 0.0), (1.0, 0.0)), // facing north, nose down → north
         ((0.2, 0.0, std::f64::consts::FRAC_PI_2), (-1.0, 0.0)), // facing east, roll right → south
