@@ -94,11 +94,85 @@ fn eso_step(cr: &mut Criterion) {
     g.finish();
 }
 
+/// Pieces of the ADP1 step, to see where the time goes.
+fn internals(cr: &mut Criterion) {
+    use adp_bridge::control::critic::{CriticConfig, ErrorDynamics};
+    use adp_bridge::control::{Basis, Critic, Gaussian15, Vec6};
+    let mut g = cr.benchmark_group("internals");
+    let r = PaperTrajectory::default();
+    let mut t = 0.0;
+    g.bench_function("paper_reference_sample", |b| {
+        b.iter(|| {
+            t += DT;
+            black_box(r.sample(black_box(t)))
+        })
+    });
+    let e = Vec6::new(0.3, -0.2, 0.1, 0.05, -0.4, 0.2);
+    g.bench_function("libm_exp", |b| {
+        b.iter(|| black_box(black_box(-0.37f64).exp()))
+    });
+    g.bench_function("libm_sin_cos", |b| {
+        b.iter(|| black_box(black_box(0.37f64).sin_cos()))
+    });
+    let mut m = [[0.5f64; 15]; 15];
+    let v = [0.25f64; 15];
+    g.bench_function("matvec15", |b| {
+        b.iter(|| {
+            let mut p = [0.0f64; 15];
+            let mm = black_box(&mut m);
+            for j in 0..15 {
+                for i in 0..15 {
+                    p[i] += mm[j][i] * v[j];
+                }
+            }
+            black_box(p)
+        })
+    });
+    let mut m16 = [[0.5f64; 16]; 15];
+    g.bench_function("matvec15_padded16", |b| {
+        b.iter(|| {
+            let mut p = [0.0f64; 16];
+            let mm = black_box(&mut m16);
+            for j in 0..15 {
+                let vj = v[j];
+                for i in 0..16 {
+                    p[i] += mm[j][i] * vj;
+                }
+            }
+            black_box(p)
+        })
+    });
+    let gb = Gaussian15::default();
+    g.bench_function("gaussian15_eval", |b| {
+        b.iter(|| black_box(gb.phi(&gb.eval(black_box(&e)))))
+    });
+    let model = ErrorDynamics::paper(&Vec3::repeat(1.0), &Vec3::repeat(2.0));
+    let mut c = Critic::<Gaussian15, 15>::new(&CriticConfig::default(), model).expect("valid");
+    for k in 0..3000 {
+        let ek = e * (1.0 + (k as f64 * 0.01).sin());
+        c.step(&ek, DT);
+    }
+    g.bench_function("critic_g15_evaluate", |b| {
+        b.iter(|| black_box(c.evaluate(black_box(&e))))
+    });
+    let ev = c.evaluate(&e).expect("finite");
+    g.bench_function("critic_g15_commit", |b| {
+        b.iter(|| black_box(c.commit(black_box(&ev), DT)))
+    });
+    g.finish();
+}
+
 /// Reserved for the lead: the whole `reproduce` run is benchmarked here.
 fn reproduce_group(cr: &mut Criterion) {
     let g = cr.benchmark_group("reproduce");
     g.finish();
 }
 
-criterion_group!(benches, eso_step, controller_steps, reproduce_group);
+criterion_group!(
+    benches,
+    eso_step,
+    controller_steps,
+    internals,
+    reproduce_group
+);
 criterion_main!(benches);

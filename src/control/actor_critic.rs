@@ -302,7 +302,7 @@ mod tests {
         let e = Vec6::new(0.5, -1.0, 2.0, 0.3, -0.2, 0.1);
         let dt = 0.001;
         let (u, psi, _) = ac.step(&e, dt).unwrap();
-        let j = Gaussian15.jacobian(&e);
+        let j = Gaussian15::default().jacobian(&e);
         let mut g = SMatrix::<f64, 6, 3>::zeros();
         g.fixed_view_mut::<3, 3>(3, 0)
             .copy_from(&nalgebra::Matrix3::identity());

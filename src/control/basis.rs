@@ -60,25 +60,49 @@ pub const GAUSS_DS: f64 = 10.0 / 14.0;
 /// Note: `∇φ(0) ≠ 0` (every centre but the middle one is off the origin), so a weight vector
 /// that is not symmetric in `s` gives `u_e ≠ 0` at zero error: the basis itself biases `u_e`.
 ///
-/// Fast path: `‖e − s_i 1‖² = ‖e‖² − 2 s_i Σe + 6 s_i²`, so `φ_i = exp(q_i)` with `q_i`
-/// quadratic in `i`; `φ_{i+1} = φ_i r_i`, `r_{i+1} = r_i ρ` with constant `ρ`: two `exp` calls
-/// per evaluation (direct evaluation is used when an end value would underflow).
-/// `∇φ_iᵀ x = −(2/b²) φ_i (eᵀx − s_i Σx)`.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct Gaussian15;
+/// Fast path: `‖e − s_i 1‖² = ‖e‖² − 2 s_i Σe + 6 s_i²`, so `q_i = ln φ_i` is quadratic in `i`:
+/// `q_i = q_0 + i D1 + i(i−1)/2 D2` with `D2 = −12 Δs²/b²` constant. Hence
+/// `φ_i = e^{q_0} · R^i · T_i`, `R = e^{D1}`, `T_i = e^{D2 i(i−1)/2}` precomputed: two `exp`
+/// calls per evaluation, the powers `R^i` by a depth-4 product tree (vectorisable, no long
+/// dependency chain). Direct evaluation is used when an end value would be below `e^{−600}`
+/// (far from every centre), so nothing over- or underflows. `∇φ_iᵀ x = −(2/b²) φ_i (eᵀx − s_i Σx)`.
+#[derive(Clone, Copy, Debug)]
+pub struct Gaussian15 {
+    t: [f64; GAUSS_L],
+}
+
+impl Default for Gaussian15 {
+    fn default() -> Self {
+        let d2 = -12.0 * GAUSS_DS * GAUSS_DS / (GAUSS_WIDTH * GAUSS_WIDTH);
+        Self {
+            t: std::array::from_fn(|i| (d2 * (i * i.saturating_sub(1)) as f64 / 2.0).exp()),
+        }
+    }
+}
+
+/// The centre scalars `s_i`.
+pub const GAUSS_S: [f64; GAUSS_L] = {
+    let mut s = [0.0; GAUSS_L];
+    let mut i = 0;
+    while i < GAUSS_L {
+        s[i] = GAUSS_S0 + GAUSS_DS * i as f64;
+        i += 1;
+    }
+    s
+};
 
 /// Per-`e` data of [`Gaussian15`].
 #[derive(Clone, Copy, Debug)]
 pub struct GaussEval {
     e: Vec6,
-    phi: SVector<f64, GAUSS_L>,
+    phi: [f64; GAUSS_L],
 }
 
 impl Gaussian15 {
     /// `s_i`.
     #[inline]
     pub fn s(i: usize) -> f64 {
-        GAUSS_S0 + GAUSS_DS * i as f64
+        GAUSS_S[i]
     }
 
     /// Plain reference: 15 direct exponentials.
@@ -90,27 +114,37 @@ impl Gaussian15 {
     }
 
     #[inline]
-    fn phi_fast(n2: f64, sum_e: f64) -> SVector<f64, GAUSS_L> {
+    fn phi_fast(&self, n2: f64, sum_e: f64) -> [f64; GAUSS_L] {
         let ib2 = 1.0 / (GAUSS_WIDTH * GAUSS_WIDTH);
         let q = |s: f64| -(n2 - 2.0 * s * sum_e + 6.0 * s * s) * ib2;
-        let q0 = q(GAUSS_S0);
-        let q_last = q(GAUSS_S0 + GAUSS_DS * (GAUSS_L - 1) as f64);
-        let mut out = SVector::<f64, GAUSS_L>::zeros();
-        if q0 < -700.0 || q_last < -700.0 {
+        let q0 = q(GAUSS_S[0]);
+        let q_last = q(GAUSS_S[GAUSS_L - 1]);
+        let mut out = [0.0; GAUSS_L];
+        if q0 < -600.0 || q_last < -600.0 {
             for i in 0..GAUSS_L {
-                out[i] = q(Self::s(i)).exp();
+                out[i] = q(GAUSS_S[i]).exp();
             }
             return out;
         }
         let d = GAUSS_DS;
-        // q_{i+1} − q_i = (2 d Σe − 6 (2 s_i d + d²)) / b²; second difference −12 d²/b².
-        let mut r = ((2.0 * d * sum_e - 6.0 * (2.0 * GAUSS_S0 * d + d * d)) * ib2).exp();
-        let rho = (-12.0 * d * d * ib2).exp();
-        let mut p = q0.exp();
+        let d1 = (2.0 * d * sum_e - 6.0 * (2.0 * GAUSS_S0 * d + d * d)) * ib2;
+        let r = d1.exp();
+        let e0 = q0.exp();
+        // powers R^0..R^15 by a product tree
+        let mut pw = [1.0; 16];
+        pw[1] = r;
+        pw[2] = r * r;
+        pw[3] = pw[2] * r;
+        let r4 = pw[2] * pw[2];
+        for i in 0..4 {
+            pw[4 + i] = pw[i] * r4;
+        }
+        let r8 = r4 * r4;
+        for i in 0..8 {
+            pw[8 + i] = pw[i] * r8;
+        }
         for i in 0..GAUSS_L {
-            out[i] = p;
-            p *= r;
-            r *= rho;
+            out[i] = e0 * self.t[i] * pw[i];
         }
         out
     }
@@ -123,27 +157,27 @@ impl Basis<GAUSS_L> for Gaussian15 {
 
     #[inline]
     fn eval(&self, e: &Vec6) -> GaussEval {
-        let sum_e = e.sum();
         GaussEval {
             e: *e,
-            phi: Self::phi_fast(e.norm_squared(), sum_e),
+            phi: self.phi_fast(e.norm_squared(), e.sum()),
         }
     }
 
     #[inline]
     fn phi(&self, ev: &GaussEval) -> SVector<f64, GAUSS_L> {
-        ev.phi
+        SVector::from(ev.phi)
     }
 
     #[inline]
     fn grad_t(&self, ev: &GaussEval, w: &SVector<f64, GAUSS_L>) -> Vec6 {
         // −(2/b²) Σ w_i φ_i (e − s_i 1) = −(2/b²) [A e − B 1], A = Σ w_i φ_i, B = Σ w_i φ_i s_i.
+        let w = &w.data.0[0];
         let mut a = 0.0;
         let mut b = 0.0;
         for i in 0..GAUSS_L {
             let t = w[i] * ev.phi[i];
             a += t;
-            b += t * Self::s(i);
+            b += t * GAUSS_S[i];
         }
         let k = -2.0 / (GAUSS_WIDTH * GAUSS_WIDTH);
         (ev.e * a - Vec6::repeat(b)) * k
@@ -151,10 +185,14 @@ impl Basis<GAUSS_L> for Gaussian15 {
 
     #[inline]
     fn grad_mul(&self, ev: &GaussEval, x: &Vec6) -> SVector<f64, GAUSS_L> {
-        let ex = ev.e.dot(x);
-        let sx = x.sum();
         let k = -2.0 / (GAUSS_WIDTH * GAUSS_WIDTH);
-        SVector::<f64, GAUSS_L>::from_fn(|i, _| k * ev.phi[i] * (ex - Self::s(i) * sx))
+        let ex = k * ev.e.dot(x);
+        let sx = k * x.sum();
+        let mut o = [0.0; GAUSS_L];
+        for i in 0..GAUSS_L {
+            o[i] = ev.phi[i] * (ex - GAUSS_S[i] * sx);
+        }
+        SVector::from(o)
     }
 
     fn jacobian(&self, e: &Vec6) -> SMatrix<f64, GAUSS_L, 6> {
@@ -368,7 +406,7 @@ mod tests {
     #[test]
     fn gaussian_fast_path_matches_direct() {
         let mut seed = 7;
-        let g = Gaussian15;
+        let g = Gaussian15::default();
         for scale in [1e-3, 0.5, 3.0, 10.0, 40.0, 120.0] {
             for _ in 0..200 {
                 let e = rand6(&mut seed, scale);
@@ -434,14 +472,14 @@ mod tests {
 
     #[test]
     fn gradient_products_match_jacobian() {
-        check_products(&Gaussian15, 3.0);
+        check_products(&Gaussian15::default(), 3.0);
         check_products(&QuadraticPerAxis, 2.0);
         check_products(&QuadraticAll, 2.0);
     }
 
     #[test]
     fn gaussian_gradient_at_zero_is_nonzero() {
-        let g = Gaussian15;
+        let g = Gaussian15::default();
         let j = g.jacobian(&Vec6::zeros());
         assert!(
             j.norm() > 0.1,

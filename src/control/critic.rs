@@ -373,10 +373,14 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             self.decay_b = -(-self.c * dt).exp_m1() / self.c;
         }
         let (a, b) = (self.decay_a, self.decay_b);
+        let w = &mut self.w.data.0[0];
+        let s = &mut self.s.data.0[0];
+        let phi = &ev.phi_f.data.0[0];
+        let gamma = &self.gamma.data.0[0];
         // Pass 1: P = N Ŵ + S (N symmetric, column-major).
-        let mut p = self.s;
+        let mut p = *s;
         for j in 0..L {
-            let wj = self.w[j];
+            let wj = w[j];
             let col = &self.n[j];
             for i in 0..L {
                 p[i] += col[i] * wj;
@@ -384,7 +388,6 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
         }
         // Pass 2: NP = N P with the old N, fused with the rank-1 update N ← aN + bΦΦᵀ.
         let mut np = [0.0; L];
-        let phi = &ev.phi_f;
         for j in 0..L {
             let pj = p[j];
             let bj = b * phi[j];
@@ -395,11 +398,16 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             }
         }
         // (31) with the ‖P‖ guard.
-        let k = dt / (p.norm() + self.eps);
+        let mut pn = 0.0;
         for i in 0..L {
-            self.w[i] -= k * self.gamma[i] * np[i];
+            pn += p[i] * p[i];
         }
-        self.s = self.s * a + phi * (b * ev.psi_f);
+        let k = dt / (pn.sqrt() + self.eps);
+        let bpsi = b * ev.psi_f;
+        for i in 0..L {
+            w[i] -= k * gamma[i] * np[i];
+            s[i] = a * s[i] + bpsi * phi[i];
+        }
         self.sigma_cache = None;
         let wn = self.w.norm();
         if wn > self.bound {
