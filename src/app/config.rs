@@ -128,7 +128,7 @@ pub struct MissionConfig {
     pub duration_s: Option<f64>,
     /// Climb from the ground to the trajectory's start (s).
     pub climb_s: f64,
-    /// Hover on our controller at the end before `end` (s).
+    /// Smooth stop and hover on our controller at the end, before `end` (s).
     pub hold_s: f64,
     /// End of mission: `land` or `hold`.
     pub end: EndAction,
@@ -159,7 +159,7 @@ impl Default for MissionConfig {
             altitude: 9.0,
             duration_s: None,
             climb_s: 8.0,
-            hold_s: 2.0,
+            hold_s: 3.0,
             end: EndAction::Land,
             on_shutdown: EndAction::Land,
             land_timeout_s: 60.0,

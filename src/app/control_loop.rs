@@ -32,6 +32,7 @@ struct Loop {
     m: Metrics,
     dt_min: f64,
     dt_max: f64,
+    /// Mission clock origin (vehicle ms), for rows of every phase.
     observe_t0: Option<u32>,
 }
 
@@ -166,7 +167,6 @@ impl Loop {
         match mode {
             ControlMode::Off => {
                 self.fly = None;
-                self.observe_t0 = None;
             }
             ControlMode::Idle => {
                 self.fly = None;
@@ -190,13 +190,14 @@ impl Loop {
                 }
             }
             ControlMode::Fly(plan) => {
-                self.observe_t0 = None;
                 let fresh = match &self.fly {
                     Some(f) => !Arc::ptr_eq(&f.plan, &plan),
                     None => true,
                 };
                 if fresh {
                     self.ctrl.reset(&x);
+                    // Rows logged after the controller hands over keep the mission clock.
+                    self.observe_t0 = Some(s.time_boot_ms);
                     self.fly = Some(FlyCtx {
                         plan: plan.clone(),
                         t0_ms: s.time_boot_ms,

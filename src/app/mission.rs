@@ -12,40 +12,97 @@ use crate::control::{
 
 use super::config::MissionConfig;
 
-/// Quintic (minimum-jerk family) entry from rest at `p0` to the state `(p1, v1, a1)` in `T`
-/// seconds, per axis: the unique 5th-order polynomial meeting position, velocity and
-/// acceleration at both ends. With `v1 = a1 = 0` this is the classic min-jerk climb.
+/// One axis of a quintic (minimum-jerk family) transfer over `[t0, t1]`: the unique
+/// 5th-order polynomial meeting position, velocity and acceleration at both ends; constant
+/// (at its start state) before `t0`, and extrapolating nothing after `t1` (holds the end).
+#[derive(Clone, Copy, Debug)]
+struct AxisQuintic {
+    t0: f64,
+    t1: f64,
+    c: [f64; 6],
+}
+
+impl AxisQuintic {
+    fn new(t0: f64, t1: f64, s0: (f64, f64, f64), s1: (f64, f64, f64)) -> Self {
+        let t = t1 - t0;
+        let (x0, v0, a0) = s0;
+        let (x1, v1, a1) = s1;
+        let (t2, t3, t4, t5) = (t * t, t * t * t, t.powi(4), t.powi(5));
+        let c3 =
+            (20.0 * (x1 - x0) - (8.0 * v1 + 12.0 * v0) * t - (3.0 * a0 - a1) * t2) / (2.0 * t3);
+        let c4 = (30.0 * (x0 - x1) + (14.0 * v1 + 16.0 * v0) * t + (3.0 * a0 - 2.0 * a1) * t2)
+            / (2.0 * t4);
+        let c5 = (12.0 * (x1 - x0) - 6.0 * (v1 + v0) * t - (a0 - a1) * t2) / (2.0 * t5);
+        AxisQuintic {
+            t0,
+            t1,
+            c: [x0, v0, a0 / 2.0, c3, c4, c5],
+        }
+    }
+
+    fn eval(&self, t: f64) -> (f64, f64, f64) {
+        let c = &self.c;
+        if t <= self.t0 {
+            // Before the start: the start state, moving with v0 (0 for every use here).
+            return (c[0], c[1], 2.0 * c[2]);
+        }
+        let t = t.min(self.t1) - self.t0;
+        let p = c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))));
+        let v = c[1] + t * (2.0 * c[2] + t * (3.0 * c[3] + t * (4.0 * c[4] + t * 5.0 * c[5])));
+        let a = 2.0 * c[2] + t * (6.0 * c[3] + t * (12.0 * c[4] + t * 20.0 * c[5]));
+        (p, v, a)
+    }
+}
+
+/// A 3-axis quintic transfer, used for the climb from the ground into the trajectory (which
+/// may start moving: the paper's starts at 3.14 m/s north) and for the stop at its end.
 #[derive(Clone, Debug)]
 pub struct Entry {
-    c: [[f64; 6]; 3],
+    axes: [AxisQuintic; 3],
     t_end: f64,
     yaw: f64,
 }
 
 impl Entry {
-    /// Build; `duration` > 0.
+    /// Climb from rest at `p0` to the state of `end` in `duration` s: z over the whole
+    /// climb; x and y over its last 60 % (a run-up), so the vehicle first rises, then
+    /// accelerates into the trajectory without a velocity step.
     pub fn new(p0: Vec3, end: &RefSample, duration: f64, yaw: f64) -> Result<Self> {
         if !(duration.is_finite() && duration > 0.0) {
             bail!("climb duration must be > 0");
         }
-        let t = duration;
-        let mut c = [[0.0; 6]; 3];
-        for i in 0..3 {
-            let (x0, v0, a0) = (p0[i], 0.0, 0.0);
-            let (x1, v1, a1) = (end.p[i], end.v[i], end.a[i]);
-            let (t2, t3, t4, t5) = (t * t, t * t * t, t.powi(4), t.powi(5));
-            let c0 = x0;
-            let c1 = v0;
-            let c2 = a0 / 2.0;
-            let c3 =
-                (20.0 * (x1 - x0) - (8.0 * v1 + 12.0 * v0) * t - (3.0 * a0 - a1) * t2) / (2.0 * t3);
-            let c4 = (30.0 * (x0 - x1) + (14.0 * v1 + 16.0 * v0) * t + (3.0 * a0 - 2.0 * a1) * t2)
-                / (2.0 * t4);
-            let c5 = (12.0 * (x1 - x0) - 6.0 * (v1 + v0) * t - (a0 - a1) * t2) / (2.0 * t5);
-            c[i] = [c0, c1, c2, c3, c4, c5];
-        }
+        let half = 0.4 * duration;
+        let ax = |i: usize, t0: f64| {
+            AxisQuintic::new(
+                t0,
+                duration,
+                (p0[i], 0.0, 0.0),
+                (end.p[i], end.v[i], end.a[i]),
+            )
+        };
         Ok(Entry {
-            c,
+            axes: [ax(0, half), ax(1, half), ax(2, 0.0)],
+            t_end: duration,
+            yaw,
+        })
+    }
+
+    /// Stop from the state of `start` to rest in `duration` s, at the point a constant
+    /// deceleration would reach (`p + v·T/2`).
+    pub fn stop(start: &RefSample, duration: f64, yaw: f64) -> Result<Self> {
+        if !(duration.is_finite() && duration > 0.0) {
+            bail!("stop duration must be > 0");
+        }
+        let ax = |i: usize| {
+            AxisQuintic::new(
+                0.0,
+                duration,
+                (start.p[i], start.v[i], start.a[i]),
+                (start.p[i] + start.v[i] * duration / 2.0, 0.0, 0.0),
+            )
+        };
+        Ok(Entry {
+            axes: [ax(0), ax(1), ax(2)],
             t_end: duration,
             yaw,
         })
@@ -59,11 +116,11 @@ impl Reference for Entry {
             yaw: self.yaw,
             ..Default::default()
         };
-        for i in 0..3 {
-            let c = &self.c[i];
-            s.p[i] = c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))));
-            s.v[i] = c[1] + t * (2.0 * c[2] + t * (3.0 * c[3] + t * (4.0 * c[4] + t * 5.0 * c[5])));
-            s.a[i] = 2.0 * c[2] + t * (6.0 * c[3] + t * (12.0 * c[4] + t * 20.0 * c[5]));
+        for (i, a) in self.axes.iter().enumerate() {
+            let (p, v, acc) = a.eval(t);
+            s.p[i] = p;
+            s.v[i] = v;
+            s.a[i] = acc;
         }
         s
     }
@@ -213,12 +270,22 @@ mod tests {
         assert!((s1.p - end.p).norm() < 1e-9);
         assert!((s1.v - end.v).norm() < 1e-9);
         assert!((s1.a - end.a).norm() < 1e-9);
-        // smooth in between: no wild excursion
+        // smooth in between: no wild excursion; rises first, runs up in the second half
         for k in 0..=80 {
             let s = e.sample(k as f64 * 0.1);
             assert!(s.p.z >= -1e-9 && s.p.z <= 9.0 + 1e-9);
             assert!(s.a.norm() < 3.0, "a = {}", s.a.norm());
+            assert!(s.p.y.abs() < 3.5, "y = {}", s.p.y);
+            if k <= 32 {
+                assert!(s.p.xy().norm() < 1e-12);
+            }
         }
+        // and the stop comes to rest at p + v T/2
+        let st = Entry::stop(&end, 2.0, 0.0).unwrap();
+        let s2 = st.sample(2.0);
+        assert!(s2.v.norm() < 1e-9 && s2.a.norm() < 1e-9);
+        assert!((s2.p - (end.p + end.v)).norm() < 1e-9);
+        assert!((st.sample(0.0).v - end.v).norm() < 1e-12);
     }
 
     #[test]
@@ -247,8 +314,10 @@ pub struct FlyPlan {
     pub traj: Trajectory,
     /// Climb length (s).
     pub climb_s: f64,
-    /// End hover (s).
+    /// End: stop smoothly and hover (s).
     pub hold_s: f64,
+    /// The smooth stop at the trajectory's end.
+    pub stop: Option<Entry>,
     /// Heading (rad, ENU).
     pub yaw: f64,
     /// Allocation limits (tilt, thrust).
@@ -267,8 +336,16 @@ impl FlyPlan {
         let mut first = traj.reference.sample(0.0);
         first.yaw = yaw;
         let entry = Entry::new(start, &first, m.climb_s, yaw)?;
+        let mut last = traj.reference.sample(traj.duration);
+        last.yaw = yaw;
+        let stop = if m.hold_s > 0.0 {
+            Some(Entry::stop(&last, m.hold_s, yaw)?)
+        } else {
+            None
+        };
         Ok(FlyPlan {
             entry,
+            stop,
             traj,
             climb_s: m.climb_s,
             hold_s: m.hold_s.max(0.0),
@@ -290,15 +367,19 @@ impl FlyPlan {
         } else if t < self.climb_s + self.traj.duration {
             (Phase::Track, self.traj.reference.sample(t - self.climb_s))
         } else {
-            let end = self.traj.reference.sample(self.traj.duration);
-            (
-                Phase::Hold,
-                RefSample {
-                    v: Vec3::zeros(),
-                    a: Vec3::zeros(),
-                    ..end
-                },
-            )
+            let t_hold = t - self.climb_s - self.traj.duration;
+            let r = match &self.stop {
+                Some(stop) => stop.sample(t_hold),
+                None => {
+                    let end = self.traj.reference.sample(self.traj.duration);
+                    RefSample {
+                        v: Vec3::zeros(),
+                        a: Vec3::zeros(),
+                        ..end
+                    }
+                }
+            };
+            (Phase::Hold, r)
         };
         r.yaw = self.yaw;
         (phase, r)
