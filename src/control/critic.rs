@@ -387,6 +387,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             }
         }
         // Pass 2: NP = N P with the old N, fused with the rank-1 update N ← aN + bΦΦᵀ.
+        // (Two simple loops per column: the fused form runs out of SSE registers.)
         let mut np = [0.0; L];
         for j in 0..L {
             let pj = p[j];
@@ -394,6 +395,8 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             let col = &mut self.n[j];
             for i in 0..L {
                 np[i] += col[i] * pj;
+            }
+            for i in 0..L {
                 col[i] = a * col[i] + bj * phi[i];
             }
         }

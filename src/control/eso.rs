@@ -24,7 +24,7 @@
 //! `w0 · dt_max ≤ 1` is required at construction: the scheme is stable for any step, but an
 //! observer faster than the sampling cannot be supported by the data.
 
-use super::{ControlError, MeasuredState, Vec3, Vec6, positive, stack};
+use super::{ControlError, MeasuredState, Vec3, Vec6, positive};
 
 /// Largest admissible `w0 · dt_max`.
 pub const MAX_W0_DT: f64 = 1.0;
@@ -174,19 +174,29 @@ impl Eso {
             self.c = Coeffs::new(self.w0, dt);
         }
         let c = &self.c;
-        let xn = x.x();
-        let b = stack(&Vec3::zeros(), u_applied);
-        let mut xh = Vec6::zeros();
-        let mut dh = Vec6::zeros();
+        let xn = [x.p.x, x.p.y, x.p.z, x.v.x, x.v.y, x.v.z];
+        let b = [0.0, 0.0, 0.0, u_applied.x, u_applied.y, u_applied.z];
+        let (z0, z1, xk) = (
+            &self.x_hat.data.0[0],
+            &self.d_hat.data.0[0],
+            &self.x_prev.data.0[0],
+        );
+        let mut xh = [0.0; 6];
+        let mut dh = [0.0; 6];
         for i in 0..6 {
-            let (z0, z1) = (self.x_hat[i], self.d_hat[i]);
-            let xk = self.x_prev[i];
-            let dx = xn[i] - xk;
-            xh[i] =
-                c.phi[0][0] * z0 + c.phi[0][1] * z1 + c.g0[0] * xk + c.g1[0] * dx + c.gb[0] * b[i];
-            dh[i] =
-                c.phi[1][0] * z0 + c.phi[1][1] * z1 + c.g0[1] * xk + c.g1[1] * dx + c.gb[1] * b[i];
+            let dx = xn[i] - xk[i];
+            xh[i] = c.phi[0][0] * z0[i]
+                + c.phi[0][1] * z1[i]
+                + c.g0[0] * xk[i]
+                + c.g1[0] * dx
+                + c.gb[0] * b[i];
+            dh[i] = c.phi[1][0] * z0[i]
+                + c.phi[1][1] * z1[i]
+                + c.g0[1] * xk[i]
+                + c.g1[1] * dx
+                + c.gb[1] * b[i];
         }
+        let (xh, dh) = (Vec6::from(xh), Vec6::from(dh));
         Some((xh, dh))
     }
 

@@ -34,7 +34,7 @@ impl Reference for PaperTrajectory {
     #[inline]
     fn sample(&self, t: f64) -> RefSample {
         // One sin_cos: θ = πt/10, and πt/5 = 2θ via the double-angle identities.
-        let (s, c) = (PI * t / 10.0).sin_cos();
+        let (s, c) = sin_cos(PI / 10.0 * t);
         let s2 = 2.0 * s * c;
         let c2 = 1.0 - 2.0 * s * s;
         RefSample {
@@ -43,6 +43,47 @@ impl Reference for PaperTrajectory {
             a: Vec3::new(PI * PI / 10.0 * c, -PI * PI / 5.0 * s2, 0.0),
             yaw: 0.0,
         }
+    }
+}
+
+/// `(sin x, cos x)` to ~1 ulp: Cody–Waite reduction by π/2 and the fdlibm kernel polynomials
+/// on `[−π/4, π/4]`; falls back to the standard library for `|x| ≥ 1e5` or non-finite `x`.
+/// About twice as fast as `f64::sin_cos` here (no general-purpose range reduction).
+#[inline]
+pub fn sin_cos(x: f64) -> (f64, f64) {
+    if !(x.abs() < 1e5) {
+        return x.sin_cos();
+    }
+    const PIO2_1: f64 = 1.570_796_326_734_125_6; // first 33 bits of π/2
+    const PIO2_1T: f64 = 6.077_100_506_506_192e-11; // π/2 − PIO2_1
+    const S: [f64; 6] = [
+        -1.666_666_666_666_663_2e-1,
+        8.333_333_333_322_49e-3,
+        -1.984_126_982_985_795e-4,
+        2.755_731_370_707_007e-6,
+        -2.505_076_025_340_686_3e-8,
+        1.589_690_995_211_550_1e-10,
+    ];
+    const C: [f64; 6] = [
+        4.166_666_666_666_660_2e-2,
+        -1.388_888_888_887_411e-3,
+        2.480_158_728_947_673e-5,
+        -2.755_731_435_139_066_3e-7,
+        2.087_572_321_298_175e-9,
+        -1.135_964_755_778_819_5e-11,
+    ];
+    let k = (x * std::f64::consts::FRAC_2_PI).round();
+    let r = (x - k * PIO2_1) - k * PIO2_1T;
+    let z = r * r;
+    let ps = S[0] + z * (S[1] + z * (S[2] + z * (S[3] + z * (S[4] + z * S[5]))));
+    let pc = C[0] + z * (C[1] + z * (C[2] + z * (C[3] + z * (C[4] + z * C[5]))));
+    let sr = r + r * z * ps;
+    let cr = 1.0 - 0.5 * z + z * z * pc;
+    match (k as i64).rem_euclid(4) {
+        0 => (sr, cr),
+        1 => (cr, -sr),
+        2 => (-sr, -cr),
+        _ => (-cr, sr),
     }
 }
 
@@ -166,7 +207,7 @@ pub struct Circle {
 impl Reference for Circle {
     fn sample(&self, t: f64) -> RefSample {
         let w = 2.0 * PI / self.period;
-        let (s, c) = (w * t + self.phase).sin_cos();
+        let (s, c) = sin_cos(w * t + self.phase);
         let r = self.radius;
         RefSample {
             p: self.centre + Vec3::new(r * c, r * s, 0.0),
@@ -196,8 +237,8 @@ pub struct Figure8 {
 impl Reference for Figure8 {
     fn sample(&self, t: f64) -> RefSample {
         let w = 2.0 * PI / self.period;
-        let (s1, c1) = (w * t).sin_cos();
-        let (s2, c2) = (2.0 * w * t).sin_cos();
+        let (s1, c1) = sin_cos(w * t);
+        let (s2, c2) = sin_cos(2.0 * w * t);
         RefSample {
             p: self.centre + Vec3::new(self.ax * s1, self.ay * s2, 0.0),
             v: Vec3::new(self.ax * w * c1, 2.0 * self.ay * w * c2, 0.0),
@@ -372,6 +413,23 @@ mod tests {
                 s0.a
             );
             assert!(s0.is_finite());
+        }
+    }
+
+    #[test]
+    fn fast_sin_cos_matches_std() {
+        let mut worst: f64 = 0.0;
+        for k in -200_000..200_000 {
+            let x = k as f64 * 0.005_123_7;
+            let (s, c) = sin_cos(x);
+            let (s0, c0) = x.sin_cos();
+            worst = worst.max((s - s0).abs()).max((c - c0).abs());
+        }
+        assert!(worst < 4e-16, "worst abs error {worst}");
+        for x in [f64::NAN, f64::INFINITY, 1e6, -3e7] {
+            let (s, c) = sin_cos(x);
+            let (s0, c0) = x.sin_cos();
+            assert!((s.is_nan() && s0.is_nan()) || (s == s0 && c == c0));
         }
     }
 
