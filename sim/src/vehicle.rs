@@ -495,7 +495,12 @@ impl Vehicle {
                 self.com_disarm_prflt
             };
             if limit > 0.0 && now - since >= limit {
-                self.disarm(out, "Disarmed by auto preflight disarming");
+                let why = if self.has_flown {
+                    "Disarmed by landing"
+                } else {
+                    "Disarmed by auto preflight disarming"
+                };
+                self.disarm(out, why);
             }
         }
         // Offboard loss.
