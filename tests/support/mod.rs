@@ -1,0 +1,160 @@
+//! Shared helpers of the fault, fuzz and security tests: a bridge + in-process adp-sim rig on
+//! loopback (free ports, every wait bounded), with the [`fault_proxy`] in between.
+
+#![allow(dead_code)] // each test binary uses a different part
+
+pub mod fault_proxy;
+
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+use adp_bridge::app::{Config, EndAction, Summary};
+use adp_sim::config::SimConfig;
+use adp_sim::server::{ServerConfig, SimHandle, SimStats};
+use adp_sim::vehicle::TruthRow;
+
+use fault_proxy::FaultProxy;
+
+/// Quiet logging by default (`RUST_LOG=info` to see the bridge).
+pub fn init_tracing() {
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "off".into()),
+        )
+        .with_test_writer()
+        .try_init();
+}
+
+/// A bridge config for `speed` × real time: `trajectory` for `duration_s`, ending with `end`.
+pub fn bridge_config(trajectory: &str, duration_s: f64, end: EndAction, speed: f64) -> Config {
+    let mut cfg = Config::default();
+    cfg.mission.trajectory = trajectory.into();
+    cfg.mission.duration_s = Some(duration_s);
+    cfg.mission.end = end;
+    cfg.mission.on_shutdown = EndAction::Hold;
+    cfg.time_scale = speed;
+    cfg
+}
+
+/// The demo's sim (first-order attitude, Table 1 disturbance, on the ground at the origin).
+pub fn demo_sim() -> SimConfig {
+    adp_bridge::app::demo::demo_sim("first-order", "table1").expect("demo sim")
+}
+
+/// Spawn an adp-sim on a free port sending to `peer`.
+pub fn spawn_sim(peer: SocketAddr, speed: f64, sim: SimConfig) -> SimHandle {
+    adp_sim::server::spawn(ServerConfig {
+        bind: SocketAddr::from(([127, 0, 0, 1], 0)),
+        peer,
+        speed,
+        log: None,
+        log_rate_hz: 50.0,
+        sim,
+    })
+    .expect("spawning adp-sim")
+}
+
+/// Bridge socket + proxy + sim.
+pub struct Rig {
+    /// The bridge's socket (take it with [`Rig::take_socket`]).
+    pub socket: Option<UdpSocket>,
+    /// Its address.
+    pub bridge_addr: SocketAddr,
+    /// The proxy.
+    pub proxy: FaultProxy,
+    /// The sim (None once stopped).
+    pub sim: Option<SimHandle>,
+    /// Sim speed.
+    pub speed: f64,
+}
+
+impl Rig {
+    /// Bind the bridge socket, start the proxy (`seed`) and a sim behind it.
+    pub fn start(speed: f64, seed: u64, sim: SimConfig) -> Rig {
+        let socket = UdpSocket::bind("127.0.0.1:0").expect("bind bridge socket");
+        let bridge_addr = socket.local_addr().unwrap();
+        let proxy = FaultProxy::start(bridge_addr, seed).expect("proxy");
+        let handle = spawn_sim(proxy.sim_side_addr(), speed, sim);
+        proxy.set_sim(handle.local_addr());
+        Rig {
+            socket: Some(socket),
+            bridge_addr,
+            proxy,
+            sim: Some(handle),
+            speed,
+        }
+    }
+
+    /// The bridge's connection.
+    pub async fn connect(&mut self) -> adp_bridge::link::Conn {
+        let s = self.socket.take().expect("socket already taken");
+        adp_bridge::link::connect_udp_socket(s)
+            .await
+            .expect("bridge connection")
+    }
+
+    /// Latest sim truth.
+    pub fn truth(&self) -> Option<TruthRow> {
+        self.sim.as_ref().and_then(|s| s.truth())
+    }
+
+    /// Wait (polling every 5 ms, at most `timeout` wall) until `pred(truth)`.
+    pub async fn wait_truth(
+        &self,
+        timeout: Duration,
+        mut pred: impl FnMut(&TruthRow) -> bool,
+    ) -> Option<TruthRow> {
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if let Some(t) = self.truth()
+                && pred(&t)
+            {
+                return Some(t);
+            }
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        None
+    }
+
+    /// Stop the sim, return its stats.
+    pub fn stop_sim(&mut self) -> SimStats {
+        self.sim
+            .take()
+            .expect("sim running")
+            .stop()
+            .expect("sim stop")
+    }
+}
+
+/// Run the bridge on `conn` with `cfg`, concurrently with `scenario`, both bounded by
+/// `limit` (wall). Returns the bridge's result.
+pub async fn fly_with<F: std::future::Future<Output = ()>>(
+    cfg: Config,
+    conn: adp_bridge::link::Conn,
+    limit: Duration,
+    scenario: F,
+) -> anyhow::Result<Summary> {
+    let bridge = adp_bridge::app::run_on(cfg, conn, std::future::pending::<()>());
+    let both = async { tokio::join!(bridge, scenario).0 };
+    match tokio::time::timeout(limit, both).await {
+        Ok(r) => r,
+        Err(_) => Err(anyhow::anyhow!("test flight exceeded {limit:?}")),
+    }
+}
+
+/// Vehicle-time seconds → wall duration at `speed`.
+pub fn wall(secs: f64, speed: f64) -> Duration {
+    Duration::from_secs_f64(secs / speed)
+}
+
+/// MAVLink ids used by the checks.
+pub mod ids {
+    /// HEARTBEAT.
+    pub const HEARTBEAT: u32 = 0;
+    /// LOCAL_POSITION_NED.
+    pub const LOCAL_POSITION_NED: u32 = 32;
+    /// SET_ATTITUDE_TARGET.
+    pub const SET_ATTITUDE_TARGET: u32 = 82;
+    /// COMMAND_LONG.
+    pub const COMMAND_LONG: u32 = 76;
+}
