@@ -252,8 +252,12 @@ pub struct Critic<B: Basis<L>, const L: usize> {
     basis: B,
     model: ErrorDynamics,
     w: SVector<f64, L>,
-    /// Symmetric `N`, stored as full columns `n[j][i] = N_ij`.
+    /// Symmetric `N = alpha · n`, stored as full columns `n[j][i] = N_ij / alpha` (lazy decay).
     n: [[f64; L]; L],
+    /// Scale of the lazily decayed `n` (see [`Critic::commit`]).
+    alpha: f64,
+    /// `P = NŴ + S` for the current state (computed eagerly at the end of each update).
+    p: SVector<f64, L>,
     s: SVector<f64, L>,
     gamma: SVector<f64, L>,
     eps: f64,
@@ -285,6 +289,8 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             model,
             w: SVector::zeros(),
             n: [[0.0; L]; L],
+            alpha: 1.0,
+            p: SVector::zeros(),
             s: SVector::zeros(),
             gamma,
             eps: cfg.eps,
@@ -306,6 +312,8 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
     pub fn reset(&mut self) {
         self.w = SVector::zeros();
         self.n = [[0.0; L]; L];
+        self.alpha = 1.0;
+        self.p = SVector::zeros();
         self.s = SVector::zeros();
         self.sigma_cache = Some(0.0);
         self.clamp_count = 0;
@@ -365,6 +373,14 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
 
     /// Apply (31) then advance the filters (29) by `dt` (s, must be > 0 and finite: checked by
     /// the caller). Returns `true` if `‖Ŵ‖` was clamped to the bound.
+    ///
+    /// Implementation (same arithmetic as the textbook step, reordered):
+    /// - *lazy decay*: `N = α Ñ`; the decay `N ← aN` is `α ← aα`, so the rank-1 update is
+    ///   `Ñ ← Ñ + (b/α) ΦΦᵀ` with no pass over `N` for the decay (`Ñ` is rescaled when `α` gets
+    ///   below 1e-100, i.e. every ~230/c s);
+    /// - *eager P*: `P_{k+1} = N_{k+1}Ŵ_{k+1} + S_{k+1}` is accumulated in the same pass as the
+    ///   rank-1 update and kept for the next step, so each step makes two passes over `N`
+    ///   (`NP`, then update + next `P`).
     #[inline]
     pub fn commit(&mut self, ev: &CriticEval<L>, dt: f64) -> bool {
         if dt != self.decay_dt {
@@ -373,31 +389,15 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             self.decay_b = -(-self.c * dt).exp_m1() / self.c;
         }
         let (a, b) = (self.decay_a, self.decay_b);
-        let w = &mut self.w.data.0[0];
-        let s = &mut self.s.data.0[0];
-        let phi = &ev.phi_f.data.0[0];
-        let gamma = &self.gamma.data.0[0];
-        // Pass 1: P = N Ŵ + S (N symmetric, column-major).
-        let mut p = *s;
-        for j in 0..L {
-            let wj = w[j];
-            let col = &self.n[j];
-            for i in 0..L {
-                p[i] += col[i] * wj;
-            }
-        }
-        // Pass 2: NP = N P with the old N, fused with the rank-1 update N ← aN + bΦΦᵀ.
-        // (Two simple loops per column: the fused form runs out of SSE registers.)
+        let alpha = self.alpha;
+        let p = self.p.data.0[0];
+        // Pass 1: NP = α Ñ P with the filters at the start of the step.
         let mut np = [0.0; L];
         for j in 0..L {
             let pj = p[j];
-            let bj = b * phi[j];
-            let col = &mut self.n[j];
+            let col = &self.n[j];
             for i in 0..L {
                 np[i] += col[i] * pj;
-            }
-            for i in 0..L {
-                col[i] = a * col[i] + bj * phi[i];
             }
         }
         // (31) with the ‖P‖ guard.
@@ -405,20 +405,73 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
         for i in 0..L {
             pn += p[i] * p[i];
         }
-        let k = dt / (pn.sqrt() + self.eps);
-        let bpsi = b * ev.psi_f;
-        for i in 0..L {
-            w[i] -= k * gamma[i] * np[i];
-            s[i] = a * s[i] + bpsi * phi[i];
+        let k = alpha * dt / (pn.sqrt() + self.eps);
+        let phi = &ev.phi_f.data.0[0];
+        let gamma = &self.gamma.data.0[0];
+        {
+            let w = &mut self.w.data.0[0];
+            for i in 0..L {
+                w[i] -= k * gamma[i] * np[i];
+            }
         }
-        self.sigma_cache = None;
         let wn = self.w.norm();
-        if wn > self.bound {
+        let clamped = wn > self.bound;
+        if clamped {
             self.w *= self.bound / wn;
             self.clamp_count += 1;
-            true
-        } else {
-            false
+        }
+        // S ← aS + bψΦ.
+        let bpsi = b * ev.psi_f;
+        {
+            let s = &mut self.s.data.0[0];
+            for i in 0..L {
+                s[i] = a * s[i] + bpsi * phi[i];
+            }
+        }
+        // Pass 2: Ñ ← Ñ + (b/α') ΦΦᵀ, α' = aα, fused with P' = α' Ñ Ŵ + S.
+        let alpha_n = alpha * a;
+        let cb = b / alpha_n;
+        let w = &self.w.data.0[0];
+        let mut pt = [0.0; L];
+        for j in 0..L {
+            let cj = cb * phi[j];
+            let wj = w[j];
+            let col = &mut self.n[j];
+            for i in 0..L {
+                let v = col[i] + cj * phi[i];
+                col[i] = v;
+                pt[i] += v * wj;
+            }
+        }
+        let s = &self.s.data.0[0];
+        let pnew = &mut self.p.data.0[0];
+        for i in 0..L {
+            pnew[i] = alpha_n * pt[i] + s[i];
+        }
+        self.alpha = alpha_n;
+        if alpha_n < 1e-100 {
+            for col in self.n.iter_mut() {
+                for x in col.iter_mut() {
+                    *x *= alpha_n;
+                }
+            }
+            self.alpha = 1.0;
+        }
+        self.sigma_cache = None;
+        clamped
+    }
+
+    /// Recompute the cached `P = NŴ + S` (after the weights were set from outside).
+    fn refresh_p(&mut self) {
+        let mut pt = [0.0; L];
+        for j in 0..L {
+            let wj = self.w[j];
+            for i in 0..L {
+                pt[i] += self.n[j][i] * wj;
+            }
+        }
+        for i in 0..L {
+            self.p[i] = self.alpha * pt[i] + self.s[i];
         }
     }
 
@@ -447,6 +500,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
     pub fn set_weights(&mut self, w: &SVector<f64, L>) -> bool {
         if w.iter().all(|x| x.is_finite()) {
             self.w = *w;
+            self.refresh_p();
             true
         } else {
             false
@@ -460,7 +514,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
 
     /// The filter matrix N (29).
     pub fn n_matrix(&self) -> SMatrix<f64, L, L> {
-        SMatrix::<f64, L, L>::from_fn(|i, j| self.n[j][i])
+        SMatrix::<f64, L, L>::from_fn(|i, j| self.alpha * self.n[j][i])
     }
 
     /// The filter vector S (29).
@@ -475,7 +529,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             return s;
         }
         // Dynamic-size copy (heap, off the hot path): nalgebra's eigen-solver needs typenum dims.
-        let m = nalgebra::DMatrix::from_fn(L, L, |i, j| self.n[j][i]);
+        let m = nalgebra::DMatrix::from_fn(L, L, |i, j| self.alpha * self.n[j][i]);
         let s = nalgebra::SymmetricEigen::new(m).eigenvalues.min();
         self.sigma_cache = Some(s);
         s
@@ -543,9 +597,10 @@ mod tests {
         u_e
     }
 
-    fn compare_with_plain<B: Basis<L>, const L: usize>(scale: f64) {
+    fn compare_with_plain<B: Basis<L>, const L: usize>(scale: f64, c: f64) {
         let cfg = CriticConfig {
             gamma: Gamma::Scalar(3.0),
+            c,
             ..Default::default()
         };
         let model = ErrorDynamics::paper(&Vec3::repeat(1.0), &Vec3::repeat(2.0));
@@ -572,16 +627,23 @@ mod tests {
             );
             e += model.f(&e, &u) * dt + Vec6::from_fn(|_, _| 0.05 * lcg(&mut seed));
         }
-        assert!(pl.w.norm() > 1e-3, "weights moved");
+        assert!(pl.w.norm() > 1e-4 / cfg.c, "weights moved");
+        if cfg.c > 100.0 {
+            // without rescaling α would be e^{−c Σdt} ≈ 1e-139 here
+            assert!(c.alpha >= 1e-100, "rescaling path taken");
+        }
         assert!((c.n_matrix() - pl.n).norm() <= 1e-9 * (1.0 + pl.n.norm()));
     }
 
     /// The fused O(L²) step with the O(L) basis products equals the textbook dense step.
     #[test]
     fn fast_step_matches_plain_reference() {
-        compare_with_plain::<Gaussian15, 15>(2.0);
-        compare_with_plain::<QuadraticPerAxis, 9>(1.0);
-        compare_with_plain::<QuadraticAll, 21>(1.0);
+        compare_with_plain::<Gaussian15, 15>(2.0, 1.0);
+        compare_with_plain::<QuadraticPerAxis, 9>(1.0, 1.0);
+        compare_with_plain::<QuadraticAll, 21>(1.0, 1.0);
+        // c = 600: the lazy-decay scale α drops below 1e-100 within the run (rescaling path).
+        compare_with_plain::<Gaussian15, 15>(2.0, 600.0);
+        compare_with_plain::<QuadraticAll, 21>(1.0, 600.0);
     }
 
     /// The ‖P‖ guard: at the first step N = S = 0 so P = 0; without the ε guard (31) is 0/0.
