@@ -1,0 +1,463 @@
+//! Test helpers for the bridge: a tiny scripted PX4-like vehicle over UDP (for faults adp-sim
+//! cannot produce), and runners that fly the bridge in-process against it or against adp-sim.
+//! Loopback only, free ports, every wait under a timeout.
+
+#![allow(dead_code)]
+
+use std::net::UdpSocket;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use adp_bridge::app::{self, Config, Summary};
+use mavlink::dialects::common::{self as mav, MavMessage};
+use mavlink::{AsyncMavConnection, MavHeader, MavlinkVersion};
+use nalgebra::{UnitQuaternion, Vector3};
+use tokio_util::sync::CancellationToken;
+
+/// Faults and behaviour of the fake vehicle. Times are vehicle seconds after arming.
+#[derive(Clone, Debug)]
+pub struct FakeOpts {
+    /// Vehicle clock ÷ wall clock.
+    pub speed: f64,
+    /// Refuse the first N OFFBOARD requests (TEMPORARILY_REJECTED).
+    pub refuse_offboard: u32,
+    /// Stop LOCAL_POSITION_NED this long after arming.
+    pub stop_position_after: Option<f64>,
+    /// No HEARTBEAT over (start, length) after arming (positions keep flowing).
+    pub heartbeat_gap: Option<(f64, f64)>,
+    /// NaN positions from this time after arming.
+    pub nan_after: Option<f64>,
+    /// time_boot_ms restarts from 0 at this time after arming.
+    pub reboot_after: Option<f64>,
+    /// A second autopilot (sysid 2) on the same link, with garbage telemetry.
+    pub second_autopilot: bool,
+    /// Talk MAVLink 1.
+    pub mavlink1: bool,
+}
+
+impl Default for FakeOpts {
+    fn default() -> Self {
+        FakeOpts {
+            speed: 5.0,
+            refuse_offboard: 0,
+            stop_position_after: None,
+            heartbeat_gap: None,
+            nan_after: None,
+            reboot_after: None,
+            second_autopilot: false,
+            mavlink1: false,
+        }
+    }
+}
+
+/// What the fake vehicle received and did (wall seconds since its start).
+#[derive(Clone, Debug, Default)]
+pub struct FakeLog {
+    /// SET_ATTITUDE_TARGET received: (wall s, vehicle mode at the time, message).
+    pub setpoints: Vec<(f64, u32, mav::SET_ATTITUDE_TARGET_DATA)>,
+    /// COMMAND_LONGs received: (wall s, message).
+    pub commands: Vec<(f64, mav::COMMAND_LONG_DATA)>,
+    /// Wall time of the last LOCAL_POSITION_NED sent.
+    pub last_position_sent: f64,
+    /// Wall time arming happened.
+    pub armed_at: Option<f64>,
+    /// Final state.
+    pub armed: bool,
+    /// Final custom mode.
+    pub mode: u32,
+    /// Final position NED.
+    pub p_ned: [f64; 3],
+    /// HEARTBEATs from the bridge: (sysid, compid, type, autopilot).
+    pub bridge_heartbeats: Vec<(u8, u8, u8, u8)>,
+}
+
+impl FakeLog {
+    /// Commands with this MAV_CMD id.
+    pub fn commands_of(&self, id: u32) -> Vec<&mav::COMMAND_LONG_DATA> {
+        self.commands
+            .iter()
+            .filter(|(_, c)| c.command as u32 == id)
+            .map(|(_, c)| c)
+            .collect()
+    }
+    /// DO_SET_MODE requests for PX4 main/sub mode.
+    pub fn set_modes(&self, main: f32, sub: f32) -> usize {
+        self.commands_of(176)
+            .iter()
+            .filter(|c| c.param2 == main && c.param3 == sub)
+            .count()
+    }
+}
+
+pub const OFFBOARD: u32 = 6 << 16;
+pub const HOLD: u32 = (4 << 16) | (3 << 24);
+pub const LAND: u32 = (4 << 16) | (6 << 24);
+pub const POSCTL: u32 = 3 << 16;
+
+/// A running fake vehicle.
+pub struct Fake {
+    pub log: Arc<Mutex<FakeLog>>,
+    stop: CancellationToken,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Fake {
+    /// Start it, sending to the bridge at `bridge_port` on 127.0.0.1.
+    pub async fn start(bridge_port: u16, opts: FakeOpts) -> Fake {
+        let mut conn =
+            mavlink::connect_async::<MavMessage>(&format!("udpout:127.0.0.1:{bridge_port}"))
+                .await
+                .expect("fake vehicle socket");
+        conn.set_allow_recv_any_version(true);
+        if opts.mavlink1 {
+            conn.set_protocol_version(MavlinkVersion::V1);
+        }
+        let log = Arc::new(Mutex::new(FakeLog::default()));
+        let stop = CancellationToken::new();
+        let task = tokio::spawn(run_fake(conn, opts, log.clone(), stop.clone()));
+        Fake { log, stop, task }
+    }
+
+    /// Stop it and return its log.
+    pub async fn stop(self) -> FakeLog {
+        self.stop.cancel();
+        tokio::time::timeout(Duration::from_secs(5), self.task)
+            .await
+            .expect("fake vehicle did not stop")
+            .ok();
+        self.log.lock().unwrap().clone()
+    }
+}
+
+struct Vehicle {
+    p: Vector3<f64>,
+    v: Vector3<f64>,
+    q: UnitQuaternion<f64>,
+    armed: bool,
+    mode: u32,
+    last_setpoint: f64,
+    landed_since: Option<f64>,
+    refusals_left: u32,
+    thrust: f64,
+}
+
+const MASS: f64 = 2.0;
+const G: f64 = 9.8;
+const HOVER: f64 = 0.5;
+
+fn hb(sysid_autopilot: bool, mode: u32, armed: bool) -> MavMessage {
+    let mut base = mav::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+    if armed {
+        base |= mav::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+    }
+    let _ = sysid_autopilot;
+    MavMessage::HEARTBEAT(mav::HEARTBEAT_DATA {
+        custom_mode: mode,
+        mavtype: mav::MavType::MAV_TYPE_QUADROTOR,
+        autopilot: mav::MavAutopilot::MAV_AUTOPILOT_PX4,
+        base_mode: base,
+        system_status: if armed {
+            mav::MavState::MAV_STATE_ACTIVE
+        } else {
+            mav::MavState::MAV_STATE_STANDBY
+        },
+        mavlink_version: 3,
+    })
+}
+
+fn ack(cmd: mav::MavCmd, result: mav::MavResult) -> MavMessage {
+    MavMessage::COMMAND_ACK(mav::COMMAND_ACK_DATA {
+        command: cmd,
+        result,
+        progress: 0,
+        result_param2: 0,
+        target_system: 0,
+        target_component: 0,
+    })
+}
+
+async fn run_fake(
+    conn: mavlink::AsyncConnection<MavMessage>,
+    o: FakeOpts,
+    log: Arc<Mutex<FakeLog>>,
+    stop: CancellationToken,
+) {
+    let h1 = MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+    let h2 = MavHeader {
+        system_id: 2,
+        component_id: 1,
+        sequence: 0,
+    };
+    let start = Instant::now();
+    let wall = |_: ()| start.elapsed().as_secs_f64();
+    let dt = 0.01;
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(dt / o.speed));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut t = 0.0f64; // vehicle time
+    let mut boot_offset = 0.0f64;
+    let mut k: u64 = 0;
+    let mut veh = Vehicle {
+        p: Vector3::zeros(),
+        v: Vector3::zeros(),
+        q: UnitQuaternion::identity(),
+        armed: false,
+        mode: HOLD,
+        last_setpoint: -10.0,
+        landed_since: None,
+        refusals_left: o.refuse_offboard,
+        thrust: 0.0,
+    };
+    let mut armed_t: Option<f64> = None;
+    let mut rebooted = false;
+    loop {
+        tokio::select! {
+            () = stop.cancelled() => break,
+            r = conn.recv() => {
+                let Ok((h, msg)) = r else { continue };
+                let now = wall(());
+                let mut out: Vec<MavMessage> = Vec::new();
+                match msg {
+                    MavMessage::HEARTBEAT(b) => {
+                        log.lock().unwrap().bridge_heartbeats.push((
+                            h.system_id as u8, h.component_id, b.mavtype as u8, b.autopilot as u8));
+                    }
+                    MavMessage::SET_ATTITUDE_TARGET(s) => {
+                        log.lock().unwrap().setpoints.push((now, veh.mode, s.clone()));
+                        if s.target_system == 1 {
+                            veh.last_setpoint = t;
+                            if veh.mode == OFFBOARD && veh.armed {
+                                if let Some(q) = adp_bridge::link::frames::from_mavlink_q(s.q) {
+                                    veh.q = q;
+                                }
+                                veh.thrust = s.thrust as f64;
+                            }
+                        }
+                    }
+                    MavMessage::COMMAND_LONG(c) => {
+                        log.lock().unwrap().commands.push((now, c.clone()));
+                        if c.target_system != 1 { continue; }
+                        match c.command {
+                            mav::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                                out.push(ack(c.command, mav::MavResult::MAV_RESULT_ACCEPTED));
+                            }
+                            mav::MavCmd::MAV_CMD_DO_SET_MODE => {
+                                let m = ((c.param2 as u32) << 16) | ((c.param3 as u32) << 24);
+                                let fresh = t - veh.last_setpoint < 1.0;
+                                if m == OFFBOARD && (veh.refusals_left > 0 || !fresh) {
+                                    veh.refusals_left = veh.refusals_left.saturating_sub(1);
+                                    out.push(ack(c.command, mav::MavResult::MAV_RESULT_TEMPORARILY_REJECTED));
+                                } else {
+                                    veh.mode = m;
+                                    out.push(ack(c.command, mav::MavResult::MAV_RESULT_ACCEPTED));
+                                    out.push(hb(true, veh.mode, veh.armed));
+                                }
+                            }
+                            mav::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                                let arm = c.param1 == 1.0;
+                                veh.armed = arm;
+                                if arm {
+                                    armed_t = Some(t);
+                                    log.lock().unwrap().armed_at = Some(now);
+                                }
+                                out.push(ack(c.command, mav::MavResult::MAV_RESULT_ACCEPTED));
+                                out.push(hb(true, veh.mode, veh.armed));
+                            }
+                            mav::MavCmd::MAV_CMD_NAV_LAND => {
+                                veh.mode = LAND;
+                                out.push(ack(c.command, mav::MavResult::MAV_RESULT_ACCEPTED));
+                                out.push(hb(true, veh.mode, veh.armed));
+                            }
+                            _ => out.push(ack(c.command, mav::MavResult::MAV_RESULT_UNSUPPORTED)),
+                        }
+                    }
+                    MavMessage::PARAM_REQUEST_READ(p) if p.target_system == 1 => {
+                        out.push(MavMessage::PARAM_VALUE(mav::PARAM_VALUE_DATA {
+                            param_value: HOVER as f32,
+                            param_count: 1,
+                            param_index: 0,
+                            param_id: p.param_id,
+                            param_type: mav::MavParamType::MAV_PARAM_TYPE_REAL32,
+                        }));
+                    }
+                    _ => {}
+                }
+                for m in out {
+                    conn.send(&h1, &m).await.ok();
+                }
+            }
+            _ = tick.tick() => {
+                t += dt;
+                k += 1;
+                step(&mut veh, t, dt);
+                let since_arm = armed_t.map(|a| t - a);
+                let after = |x: Option<f64>| matches!((x, since_arm), (Some(x), Some(s)) if s >= x);
+                if after(o.reboot_after) && !rebooted {
+                    rebooted = true;
+                    boot_offset = t;
+                }
+                let boot_ms = ((t - boot_offset) * 1000.0).round() as u32;
+                let hb_gap = match (o.heartbeat_gap, since_arm) {
+                    (Some((s0, len)), Some(s)) => s >= s0 && s < s0 + len,
+                    _ => false,
+                };
+                if k % 100 == 1 && !hb_gap {
+                    conn.send(&h1, &hb(true, veh.mode, veh.armed)).await.ok();
+                    if o.second_autopilot && k > 100 {
+                        conn.send(&h2, &hb(true, OFFBOARD, true)).await.ok();
+                    }
+                }
+                if k % 20 == 0 {
+                    let landed = if veh.p.z >= -0.01 && veh.v.z.abs() < 0.1 {
+                        mav::MavLandedState::MAV_LANDED_STATE_ON_GROUND
+                    } else {
+                        mav::MavLandedState::MAV_LANDED_STATE_IN_AIR
+                    };
+                    conn.send(&h1, &MavMessage::EXTENDED_SYS_STATE(mav::EXTENDED_SYS_STATE_DATA {
+                        vtol_state: mav::MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                        landed_state: landed,
+                    })).await.ok();
+                }
+                let q = veh.q;
+                conn.send(&h1, &MavMessage::ATTITUDE_QUATERNION(mav::ATTITUDE_QUATERNION_DATA {
+                    time_boot_ms: boot_ms,
+                    q1: q.w as f32, q2: q.i as f32, q3: q.j as f32, q4: q.k as f32,
+                    rollspeed: 0.0, pitchspeed: 0.0, yawspeed: 0.0,
+                    repr_offset_q: [0.0; 4],
+                })).await.ok();
+                let stopped = after(o.stop_position_after);
+                if !stopped {
+                    let nan = after(o.nan_after);
+                    let f = |x: f64| if nan { f32::NAN } else { x as f32 };
+                    conn.send(&h1, &MavMessage::LOCAL_POSITION_NED(mav::LOCAL_POSITION_NED_DATA {
+                        time_boot_ms: boot_ms,
+                        x: f(veh.p.x), y: f(veh.p.y), z: f(veh.p.z),
+                        vx: f(veh.v.x), vy: f(veh.v.y), vz: f(veh.v.z),
+                    })).await.ok();
+                    log.lock().unwrap().last_position_sent = wall(());
+                }
+                if o.second_autopilot && k > 100 {
+                    conn.send(&h2, &MavMessage::LOCAL_POSITION_NED(mav::LOCAL_POSITION_NED_DATA {
+                        time_boot_ms: 5, x: 1000.0, y: -1000.0, z: 50.0,
+                        vx: 9.0, vy: 9.0, vz: 9.0,
+                    })).await.ok();
+                }
+            }
+        }
+    }
+    let mut l = log.lock().unwrap();
+    l.armed = veh.armed;
+    l.mode = veh.mode;
+    l.p_ned = [veh.p.x, veh.p.y, veh.p.z];
+}
+
+/// Point-mass physics, NED; ideal attitude in OFFBOARD; kinematic hold / land otherwise.
+fn step(v: &mut Vehicle, t: f64, dt: f64) {
+    // Offboard loss → POSCTL (PX4 COM_OF_LOSS_T = 1 s).
+    if v.mode == OFFBOARD && v.armed && t - v.last_setpoint > 1.0 {
+        v.mode = POSCTL;
+    }
+    if !v.armed {
+        v.v = Vector3::zeros();
+        return;
+    }
+    match v.mode {
+        OFFBOARD => {
+            let max = MASS * G / HOVER;
+            let f_body = Vector3::new(0.0, 0.0, -v.thrust * max);
+            let a = v.q * f_body / MASS + Vector3::new(0.0, 0.0, G);
+            v.v += a * dt;
+            v.p += v.v * dt;
+        }
+        LAND => {
+            v.v = Vector3::new(0.0, 0.0, 1.0);
+            v.p += v.v * dt;
+        }
+        _ => {
+            v.v = Vector3::zeros(); // hold / posctl
+        }
+    }
+    if v.p.z > 0.0 {
+        v.p.z = 0.0;
+        v.v = Vector3::zeros();
+    }
+    if v.p.z >= -0.01 && v.mode == LAND {
+        let since = *v.landed_since.get_or_insert(t);
+        if t - since > 2.0 {
+            v.armed = false;
+        }
+    } else {
+        v.landed_since = None;
+    }
+}
+
+/// A bound loopback socket for the bridge and its port.
+pub fn bridge_socket() -> (UdpSocket, u16) {
+    let s = UdpSocket::bind("127.0.0.1:0").expect("bind bridge socket");
+    let port = s.local_addr().unwrap().port();
+    (s, port)
+}
+
+/// A quick hover mission for the fake vehicle.
+pub fn quick_config(speed: f64) -> Config {
+    let mut c = Config::default();
+    c.time_scale = speed;
+    c.mission.trajectory = "hover".into();
+    c.mission.altitude = 3.0;
+    c.mission.climb_s = 3.0;
+    c.mission.duration_s = Some(2.0);
+    c.mission.hold_s = 0.5;
+    c.mission.land_timeout_s = 20.0;
+    c
+}
+
+/// Fly `cfg` against the fake vehicle; `shutdown_after` (vehicle s after arming) cancels the
+/// shutdown future like Ctrl-C. Whole run under a 60 s timeout.
+pub async fn fly_fake(
+    mut cfg: Config,
+    opts: FakeOpts,
+    shutdown_after: Option<f64>,
+) -> (anyhow::Result<Summary>, FakeLog) {
+    let (sock, port) = bridge_socket();
+    cfg.time_scale = opts.speed;
+    let speed = opts.speed;
+    let conn = adp_bridge::link::connect_udp_socket(sock).await.unwrap();
+    let fake = Fake::start(port, opts).await;
+    let flog = fake.log.clone();
+    let shutdown = async move {
+        match shutdown_after {
+            Some(s) => loop {
+                let armed = flog.lock().unwrap().armed_at;
+                if armed.is_some() {
+                    tokio::time::sleep(Duration::from_secs_f64(s / speed)).await;
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            },
+            None => std::future::pending::<()>().await,
+        }
+    };
+    let r = tokio::time::timeout(Duration::from_secs(60), app::run_on(cfg, conn, shutdown))
+        .await
+        .expect("bridge run timed out");
+    let log = fake.stop().await;
+    (r, log)
+}
+
+/// Tilt (rad) of a MAVLink `[w, x, y, z]` attitude.
+pub fn tilt_of(q: [f32; 4]) -> f64 {
+    let q = adp_bridge::link::frames::from_mavlink_q(q).unwrap();
+    let z = q * Vector3::z();
+    z.z.clamp(-1.0, 1.0).acos()
+}
+
+/// A fresh temp directory for one test.
+pub fn temp_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("adp-bridge-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}

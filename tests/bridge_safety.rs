@@ -1,0 +1,263 @@
+//! Safety rules and mission edge cases against a scripted fake vehicle (loopback UDP).
+
+mod bridge_common;
+
+use adp_bridge::app::{EndAction, Outcome};
+use bridge_common::*;
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+fn err_text(r: &anyhow::Result<adp_bridge::app::Summary>) -> String {
+    match r {
+        Ok(s) => panic!("expected a failed flight, got {:?}", s.outcome),
+        Err(e) => format!("{e:#}"),
+    }
+}
+
+#[test]
+fn fake_vehicle_full_sequence_lands_and_disarms() {
+    let (r, log) = rt().block_on(fly_fake(quick_config(5.0), FakeOpts::default(), None));
+    let s = r.expect("flight");
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(!s.armed_at_end && !log.armed, "disarmed at the end");
+    assert_eq!(log.commands_of(21).len(), 1, "one NAV_LAND");
+    assert_eq!(log.commands_of(400).len(), 1, "armed once");
+    assert!(s.metrics.rms() < 0.2, "hover RMS {}", s.metrics.rms());
+    // rates were requested at 100 Hz for LOCAL_POSITION_NED and ATTITUDE_QUATERNION
+    let rates = log.commands_of(511);
+    for id in [32.0, 31.0] {
+        assert!(rates.iter().any(|c| c.param1 == id && c.param2 == 10_000.0));
+    }
+    // our heartbeat: compid 191, ONBOARD_CONTROLLER (18), autopilot INVALID (8)
+    assert!(!log.bridge_heartbeats.is_empty());
+    assert!(
+        log.bridge_heartbeats
+            .iter()
+            .all(|h| h.1 == 191 && h.2 == 18 && h.3 == 8)
+    );
+    // no setpoint before the stream was needed; setpoints stream before OFFBOARD was set
+    let first_offboard = log
+        .commands
+        .iter()
+        .find(|(_, c)| c.command as u32 == 176 && c.param2 == 6.0)
+        .map(|(t, _)| *t)
+        .unwrap();
+    let before: Vec<f64> = log
+        .setpoints
+        .iter()
+        .map(|s| s.0)
+        .filter(|t| *t < first_offboard)
+        .collect();
+    let span = before.last().unwrap() - before.first().unwrap();
+    assert!(
+        span * 5.0 >= 1.0,
+        "≥ 1 s (vehicle) of setpoints before OFFBOARD, got {span}"
+    );
+}
+
+#[test]
+fn mavlink1_vehicle_is_understood() {
+    let opts = FakeOpts {
+        mavlink1: true,
+        ..Default::default()
+    };
+    let (r, _) = rt().block_on(fly_fake(quick_config(5.0), opts, None));
+    assert_eq!(r.expect("flight").outcome, Outcome::Completed);
+}
+
+#[test]
+fn offboard_refused_then_accepted_on_retry() {
+    let opts = FakeOpts {
+        refuse_offboard: 2,
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(quick_config(5.0), opts, None));
+    let s = r.expect("flight");
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert_eq!(s.timeline.offboard_attempts, 3);
+    assert_eq!(log.set_modes(6.0, 0.0), 3);
+}
+
+#[test]
+fn offboard_refused_every_time_fails_cleanly_without_arming() {
+    let opts = FakeOpts {
+        refuse_offboard: 1000,
+        ..Default::default()
+    };
+    let mut cfg = quick_config(5.0);
+    cfg.link.command_retries = 3;
+    let (r, log) = rt().block_on(fly_fake(cfg, opts, None));
+    let e = err_text(&r);
+    assert!(e.contains("OFFBOARD"), "{e}");
+    assert_eq!(log.set_modes(6.0, 0.0), 3);
+    assert!(log.commands_of(400).is_empty(), "never armed");
+}
+
+#[test]
+fn stale_telemetry_stops_controller_and_commands_hold() {
+    let opts = FakeOpts {
+        stop_position_after: Some(1.5),
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(quick_config(5.0), opts, None));
+    let e = err_text(&r);
+    assert!(e.contains("stale telemetry"), "{e}");
+    assert!(log.set_modes(4.0, 3.0) >= 1, "HOLD (AUTO_LOITER) commanded");
+    // nothing streamed after the last position: never a stale attitude
+    let late = log
+        .setpoints
+        .iter()
+        .filter(|s| s.0 > log.last_position_sent + 0.05)
+        .count();
+    assert_eq!(late, 0);
+    assert_eq!(log.mode, HOLD);
+}
+
+#[test]
+fn heartbeat_loss_stops_and_reacquires_without_rearming() {
+    let opts = FakeOpts {
+        heartbeat_gap: Some((1.0, 5.0)),
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(quick_config(5.0), opts, None));
+    let e = err_text(&r);
+    assert!(e.contains("heartbeat lost"), "{e}");
+    assert_eq!(
+        log.commands_of(400).len(),
+        1,
+        "armed exactly once, never re-armed"
+    );
+    assert_eq!(log.set_modes(6.0, 0.0), 1, "OFFBOARD not re-entered");
+    assert_eq!(
+        log.commands_of(21).len(),
+        1,
+        "land commanded after re-acquiring"
+    );
+    let armed_at = log.armed_at.unwrap();
+    // streaming stopped during the gap (1 s after arming + 3 s timeout, vehicle time)
+    let gap_mid = armed_at + (1.0 + 4.5) / 5.0;
+    assert!(
+        !log.setpoints.iter().any(|s| (s.0 - gap_mid).abs() < 0.1),
+        "no setpoints while the heartbeat is lost"
+    );
+}
+
+#[test]
+fn non_finite_state_commands_hold() {
+    let opts = FakeOpts {
+        nan_after: Some(1.5),
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(quick_config(5.0), opts, None));
+    let e = err_text(&r);
+    assert!(e.contains("non-finite"), "{e}");
+    assert!(log.set_modes(4.0, 3.0) >= 1);
+    assert!(
+        log.setpoints
+            .iter()
+            .all(|s| s.2.q.iter().all(|c| c.is_finite()) && s.2.thrust.is_finite())
+    );
+}
+
+#[test]
+fn geofence_breach_commands_hold() {
+    let mut cfg = quick_config(5.0);
+    cfg.geofence.max = [40.0, 40.0, 2.0]; // hover altitude is 3 m
+    let (r, log) = rt().block_on(fly_fake(cfg, FakeOpts::default(), None));
+    let e = err_text(&r);
+    assert!(e.contains("geofence"), "{e}");
+    assert!(log.set_modes(4.0, 3.0) >= 1);
+    assert_eq!(log.mode, HOLD);
+    assert!(
+        -log.p_ned[2] < 2.6,
+        "stopped near the fence, z = {}",
+        -log.p_ned[2]
+    );
+}
+
+#[test]
+fn vehicle_reboot_stops_the_controller() {
+    let opts = FakeOpts {
+        reboot_after: Some(1.5),
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(quick_config(5.0), opts, None));
+    let e = err_text(&r);
+    assert!(e.contains("rebooted"), "{e}");
+    assert!(log.set_modes(4.0, 3.0) >= 1);
+}
+
+#[test]
+fn tilt_and_thrust_limits_hold_in_every_setpoint() {
+    let mut cfg = quick_config(5.0);
+    cfg.mission.trajectory = "circle".into();
+    cfg.mission.circle_radius = 3.0;
+    cfg.mission.circle_period = 5.0; // 3.8 m/s, 4.7 m/s² centripetal: beyond a 10° tilt
+    cfg.mission.duration_s = Some(3.0);
+    cfg.vehicle.max_tilt_deg = 10.0;
+    cfg.vehicle.max_thrust_n = Some(24.0); // hover is 19.6 N, full scale 39.2 N
+    cfg.geofence.enabled = false;
+    let (r, log) = rt().block_on(fly_fake(cfg, FakeOpts::default(), None));
+    let s = r.expect("flight");
+    assert!(s.metrics.tilt_limited > 0, "the limit was exercised");
+    let max_thrust = 24.0 / 39.2 + 1e-5;
+    for (_, _, sp) in &log.setpoints {
+        assert!(
+            tilt_of(sp.q) <= 10f64.to_radians() + 1e-4,
+            "tilt {}",
+            tilt_of(sp.q).to_degrees()
+        );
+        assert!(
+            sp.thrust >= 0.0 && (sp.thrust as f64) <= max_thrust,
+            "thrust {}",
+            sp.thrust
+        );
+    }
+}
+
+#[test]
+fn second_autopilot_on_the_link_is_ignored() {
+    let opts = FakeOpts {
+        second_autopilot: true,
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(quick_config(5.0), opts, None));
+    let s = r.expect("flight");
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(s.metrics.rms() < 0.2);
+    assert!(log.commands.iter().all(|(_, c)| c.target_system == 1));
+    assert!(log.setpoints.iter().all(|(_, _, sp)| sp.target_system == 1));
+}
+
+#[test]
+fn ctrl_c_mid_flight_lands_completes_the_log_and_exits_ok() {
+    let dir = temp_dir("ctrlc-fake");
+    let mut cfg = quick_config(5.0);
+    cfg.mission.duration_s = Some(30.0);
+    cfg.log = Some(dir.join("flight.csv"));
+    let (r, log) = rt().block_on(fly_fake(cfg, FakeOpts::default(), Some(4.0)));
+    let s = r.expect("interrupted flight is not an error");
+    assert_eq!(s.outcome, Outcome::Interrupted(EndAction::Land));
+    assert_eq!(log.commands_of(21).len(), 1, "NAV_LAND sent");
+    let d = adp_bridge::flightlog::read(&dir.join("flight.csv")).unwrap();
+    assert_eq!(d.len() as u64, s.log_rows, "every row written");
+    assert!(d.len() > 100);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn ctrl_c_with_hold_configured_commands_hold() {
+    let mut cfg = quick_config(5.0);
+    cfg.mission.duration_s = Some(30.0);
+    cfg.mission.on_shutdown = EndAction::Hold;
+    let (r, log) = rt().block_on(fly_fake(cfg, FakeOpts::default(), Some(4.0)));
+    assert_eq!(r.unwrap().outcome, Outcome::Interrupted(EndAction::Hold));
+    assert!(log.set_modes(4.0, 3.0) >= 1);
+    assert!(log.commands_of(21).is_empty());
+}
