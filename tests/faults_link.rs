@@ -160,7 +160,7 @@ async fn duplicates_are_harmless() {
     assert!(f.rms < 0.3, "duplicates: RMS {:.3} m", f.rms);
 }
 
-/// 5 % of the datagrams swapped with the next one (UDP reordering). A LOCAL_POSITION_NED
+/// 5 % of the datagrams held back 30 ms (vehicle time), so ~3 newer ones overtake them. A LOCAL_POSITION_NED
 /// that arrives after a newer one has an older `time_boot_ms`; the bridge must drop it, not
 /// take it for a reboot.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -171,6 +171,7 @@ async fn reordering_is_not_a_reboot() {
         5,
         Faults {
             reorder: 0.05,
+            reorder_by: wall(0.030, SPEED),
             ..Faults::default()
         },
         5,

@@ -43,8 +43,10 @@ pub struct Faults {
     pub in_order: bool,
     /// Probability of sending a datagram twice.
     pub duplicate: f64,
-    /// Probability of holding a datagram back behind the next one (a swap).
+    /// Probability of holding a datagram back by `reorder_by` so later ones overtake it.
     pub reorder: f64,
+    /// How long a reordered datagram is held back (wall).
+    pub reorder_by: Duration,
 }
 
 /// What happened to one datagram.
@@ -88,7 +90,7 @@ pub struct Counters {
     pub blackout: AtomicU64,
     /// Extra copies sent.
     pub duplicated: AtomicU64,
-    /// Held behind the next datagram.
+    /// Held back so that later datagrams overtook them.
     pub reordered: AtomicU64,
     /// From an unexpected source.
     pub foreign: AtomicU64,
@@ -321,7 +323,6 @@ impl Drop for FaultProxy {
 fn pump(sh: &Shared, dir: Dir, rx: &UdpSocket, tx: &UdpSocket, mut rng: Rng) {
     let c = &sh.counters[idx(dir)];
     let mut heap: BinaryHeap<Due> = BinaryHeap::new();
-    let mut held: Option<Vec<u8>> = None;
     let mut seq = 0u64;
     let mut last_due = Instant::now();
     let mut buf = vec![0u8; 65536];
@@ -365,15 +366,7 @@ fn pump(sh: &Shared, dir: Dir, rx: &UdpSocket, tx: &UdpSocket, mut rng: Rng) {
                 } else {
                     1
                 };
-                let mut out: Vec<Vec<u8>> = vec![bytes.clone(); copies];
-                // Reorder: hold this one back until the next datagram has been queued.
-                if let Some(h) = held.take() {
-                    out.push(h);
-                } else if rng.chance(f.reorder) {
-                    c.reordered.fetch_add(1, Ordering::Relaxed);
-                    held = Some(out.remove(0));
-                }
-                for b in out {
+                for _ in 0..copies {
                     let jitter = f.jitter.as_secs_f64() * (2.0 * rng.unit() - 1.0);
                     let d = (f.delay.as_secs_f64() + jitter).max(0.0);
                     let mut at = now + Duration::from_secs_f64(d);
@@ -381,8 +374,17 @@ fn pump(sh: &Shared, dir: Dir, rx: &UdpSocket, tx: &UdpSocket, mut rng: Rng) {
                         at = last_due;
                     }
                     last_due = last_due.max(at);
+                    // Reorder: this one is held back (outside the FIFO), later ones overtake.
+                    if rng.chance(f.reorder) {
+                        c.reordered.fetch_add(1, Ordering::Relaxed);
+                        at += f.reorder_by;
+                    }
                     seq += 1;
-                    heap.push(Due { at, seq, bytes: b });
+                    heap.push(Due {
+                        at,
+                        seq,
+                        bytes: bytes.clone(),
+                    });
                 }
                 Fate::Forwarded
             }
