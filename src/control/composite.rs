@@ -371,9 +371,8 @@ impl Controller {
             self.eso.reset(x);
             self.initialized = true;
         }
-        let Some((xh, dh)) = self.eso.propose(x, &self.u_applied, dt) else {
-            return self.held(StepStatus::HeldBadDt);
-        };
+        // Inputs checked above; `u_applied` is finite by construction.
+        let (xh, dh) = self.eso.propose_unchecked(x, &self.u_applied, dt);
         let e = stack(&(x.p - r.p), &(x.v - r.v));
         let u_d = dr_law(
             self.cfg.reading,

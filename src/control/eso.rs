@@ -170,6 +170,17 @@ impl Eso {
         if !ok {
             return None;
         }
+        Some(self.propose_unchecked(x, u_applied, dt))
+    }
+
+    /// [`Eso::propose`] for inputs the caller has already checked (finite, `0 < dt ≤ dt_max`).
+    #[inline]
+    pub(crate) fn propose_unchecked(
+        &mut self,
+        x: &MeasuredState,
+        u_applied: &Vec3,
+        dt: f64,
+    ) -> (Vec6, Vec6) {
         if dt != self.c.dt {
             self.c = Coeffs::new(self.w0, dt);
         }
@@ -196,8 +207,7 @@ impl Eso {
                 + c.g1[1] * dx
                 + c.gb[1] * b[i];
         }
-        let (xh, dh) = (Vec6::from(xh), Vec6::from(dh));
-        Some((xh, dh))
+        (Vec6::from(xh), Vec6::from(dh))
     }
 
     pub(crate) fn commit(&mut self, x: &MeasuredState, xh: Vec6, dh: Vec6) {

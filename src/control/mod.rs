@@ -56,8 +56,9 @@ impl MeasuredState {
         stack(&self.p, &self.v)
     }
     /// True if every component is finite.
+    #[inline]
     pub fn is_finite(&self) -> bool {
-        all_finite3(&self.p) && all_finite3(&self.v)
+        zero_if_finite(&self.p) + zero_if_finite(&self.v) == 0.0
     }
 }
 
@@ -78,8 +79,10 @@ pub struct RefSample {
 
 impl RefSample {
     /// True if every component (including `yaw`) is finite.
+    #[inline]
     pub fn is_finite(&self) -> bool {
-        all_finite3(&self.p) && all_finite3(&self.v) && all_finite3(&self.a) && self.yaw.is_finite()
+        zero_if_finite(&self.p) + zero_if_finite(&self.v) + zero_if_finite(&self.a) + self.yaw * 0.0
+            == 0.0
     }
 }
 
@@ -134,8 +137,16 @@ pub(crate) fn positive(name: &'static str, value: f64) -> Result<(), ControlErro
     }
 }
 
+/// `0` if every component is finite, NaN otherwise (`x·0` is NaN exactly for NaN and ±inf):
+/// a branch-free finiteness test that vectorises.
+#[inline]
+pub(crate) fn zero_if_finite(v: &Vec3) -> f64 {
+    v.x * 0.0 + v.y * 0.0 + v.z * 0.0
+}
+
+#[inline]
 pub(crate) fn all_finite3(v: &Vec3) -> bool {
-    v.x.is_finite() && v.y.is_finite() && v.z.is_finite()
+    zero_if_finite(v) == 0.0
 }
 
 pub(crate) fn all_finite6(v: &Vec6) -> bool {
