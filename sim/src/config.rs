@@ -7,6 +7,8 @@ use crate::poscontrol::PosControlParams;
 use crate::quadrotor::{InitialState, QuadConfig};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::path::PathBuf;
 
 /// The PX4 parameters the emulation reads (names as in PX4; exposed over the PARAM protocol).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -179,5 +181,73 @@ impl SimConfig {
             }
         }
         Ok(())
+    }
+}
+
+/// The `[server]` table of a config file (the UDP shell's settings).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServerSection {
+    /// Local UDP address (PX4 SITL: 127.0.0.1:14580).
+    pub bind: SocketAddr,
+    /// Telemetry destination from the start (PX4 SITL: 127.0.0.1:14540).
+    pub peer: SocketAddr,
+    /// Sim clock speed relative to the wall clock.
+    pub speed: f64,
+    /// Truth-log CSV path.
+    pub log: Option<PathBuf>,
+    /// Truth-log rows per sim second.
+    pub log_rate_hz: f64,
+}
+
+impl Default for ServerSection {
+    fn default() -> Self {
+        ServerSection {
+            bind: SocketAddr::from(([127, 0, 0, 1], 14580)),
+            peer: SocketAddr::from(([127, 0, 0, 1], 14540)),
+            speed: 1.0,
+            log: None,
+            log_rate_hz: 50.0,
+        }
+    }
+}
+
+/// A whole config file (`configs/sim.toml`): `[server]` and `[sim]` with its sub-tables.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FileConfig {
+    /// The UDP shell.
+    pub server: ServerSection,
+    /// The vehicle.
+    pub sim: SimConfig,
+}
+
+impl FileConfig {
+    /// Parses and validates a TOML document; errors name the offending key.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let cfg: FileConfig = toml::from_str(text).map_err(|e| e.to_string())?;
+        cfg.sim.validate()?;
+        if !(cfg.server.speed.is_finite() && cfg.server.speed > 0.0) {
+            return Err(format!(
+                "server.speed must be > 0, got {}",
+                cfg.server.speed
+            ));
+        }
+        if !(cfg.server.log_rate_hz.is_finite() && cfg.server.log_rate_hz > 0.0) {
+            return Err("server.log_rate_hz must be > 0".into());
+        }
+        Ok(cfg)
+    }
+
+    /// The server configuration this file describes.
+    pub fn server_config(&self) -> crate::server::ServerConfig {
+        crate::server::ServerConfig {
+            bind: self.server.bind,
+            peer: self.server.peer,
+            speed: self.server.speed,
+            log: self.server.log.clone(),
+            log_rate_hz: self.server.log_rate_hz,
+            sim: self.sim.clone(),
+        }
     }
 }

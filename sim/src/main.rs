@@ -1,11 +1,10 @@
 //! `adp-sim`: a MAVLink quadrotor that behaves like PX4 SITL (see the crate docs).
 
-use adp_sim::config::{InitialMode, SimConfig};
+use adp_sim::config::{FileConfig, InitialMode};
 use adp_sim::disturbance::Disturbance;
 use adp_sim::quadrotor::AttitudeModelKind;
 use adp_sim::server::{self, ServerConfig};
 use clap::Parser;
-use serde::Deserialize;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -47,42 +46,11 @@ struct Args {
     log: Option<PathBuf>,
 }
 
-/// The config file: `[server]` and `[sim]` (with `[sim.vehicle]`, `[sim.px4]`, …).
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct FileConfig {
-    server: ServerSection,
-    sim: SimConfig,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct ServerSection {
-    bind: SocketAddr,
-    peer: SocketAddr,
-    speed: f64,
-    log: Option<PathBuf>,
-    log_rate_hz: f64,
-}
-
-impl Default for ServerSection {
-    fn default() -> Self {
-        let d = ServerConfig::default();
-        ServerSection {
-            bind: d.bind,
-            peer: d.peer,
-            speed: d.speed,
-            log: d.log,
-            log_rate_hz: d.log_rate_hz,
-        }
-    }
-}
-
 fn build(args: Args) -> Result<ServerConfig, String> {
     let file = match &args.config {
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
-            toml::from_str::<FileConfig>(&text).map_err(|e| format!("{}: {e}", p.display()))?
+            FileConfig::from_toml(&text).map_err(|e| format!("{}: {e}", p.display()))?
         }
         None => FileConfig::default(),
     };
@@ -111,10 +79,14 @@ fn build(args: Args) -> Result<ServerConfig, String> {
         }
     }
     sim.validate()?;
+    let speed = args.speed.unwrap_or(file.server.speed);
+    if !(speed.is_finite() && speed > 0.0) {
+        return Err(format!("--speed must be > 0, got {speed}"));
+    }
     Ok(ServerConfig {
         bind: args.bind.unwrap_or(file.server.bind),
         peer: args.peer.unwrap_or(file.server.peer),
-        speed: args.speed.unwrap_or(file.server.speed),
+        speed,
         log: args.log.or(file.server.log),
         log_rate_hz: file.server.log_rate_hz,
         sim,

@@ -111,18 +111,33 @@ impl PointMass {
         t: f64,
         dt: f64,
     ) {
-        let acc = |v: &Vector3<f64>, t: f64| params.acceleration(v, f_thrust, &dist.force(t));
+        let d = [dist.force(t), dist.force(t + 0.5 * dt), dist.force(t + dt)];
+        self.step_rk4_sampled(params, &d, f_thrust, dt);
+    }
+
+    /// The same RK4 step with the disturbance already sampled at the step's start, middle and
+    /// end, `d = [d(t), d(t + dt/2), d(t + dt)]` (N, ENU): RK4 only ever evaluates d at these
+    /// three times, so a caller stepping a time grid can reuse d(t + dt) as the next d(t).
+    /// Bit-identical to [`PointMass::step_rk4`] given the same samples.
+    pub fn step_rk4_sampled(
+        &mut self,
+        params: &Params,
+        d: &[Vector3<f64>; 3],
+        f_thrust: &Vector3<f64>,
+        dt: f64,
+    ) {
+        let acc = |v: &Vector3<f64>, d: &Vector3<f64>| params.acceleration(v, f_thrust, d);
         let (p0, v0) = (self.p, self.v);
-        let k1v = acc(&v0, t);
+        let k1v = acc(&v0, &d[0]);
         let k1p = v0;
         let v1 = v0 + 0.5 * dt * k1v;
-        let k2v = acc(&v1, t + 0.5 * dt);
+        let k2v = acc(&v1, &d[1]);
         let k2p = v1;
         let v2 = v0 + 0.5 * dt * k2v;
-        let k3v = acc(&v2, t + 0.5 * dt);
+        let k3v = acc(&v2, &d[1]);
         let k3p = v2;
         let v3 = v0 + dt * k3v;
-        let k4v = acc(&v3, t + dt);
+        let k4v = acc(&v3, &d[2]);
         let k4p = v3;
         self.p = p0 + dt / 6.0 * (k1p + 2.0 * k2p + 2.0 * k3p + k4p);
         self.v = v0 + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);

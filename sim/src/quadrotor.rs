@@ -278,6 +278,8 @@ pub struct Quadrotor {
     rate_int: Vector3<f64>,
     steps: u64,
     mixer: Mixer,
+    /// d(t) at the current time, carried over from the previous step's d(t + dt).
+    d_now: Option<(f64, Vector3<f64>)>,
 }
 
 #[derive(Clone, Debug)]
@@ -403,6 +405,7 @@ impl Quadrotor {
             rate_int: Vector3::zeros(),
             steps: 0,
             mixer,
+            d_now: None,
             cfg,
         })
     }
@@ -445,7 +448,10 @@ impl Quadrotor {
 
     /// The disturbance force d(t) at the current time, N, ENU.
     pub fn disturbance_force(&self) -> Vector3<f64> {
-        self.dist.force(self.state.t)
+        match self.d_now {
+            Some((t, d)) if t == self.state.t => d,
+            _ => self.dist.force(self.state.t),
+        }
     }
 
     /// The true lumped disturbance δ_v = (−Π v + d)/m at the current state, m/s², ENU
@@ -480,22 +486,29 @@ impl Quadrotor {
         self.state.thrust_n = thrust_n;
         let f_thrust = self.state.q * Vector3::new(0.0, 0.0, thrust_n);
         let t = self.state.t;
+        let d0 = match self.d_now {
+            Some((td, d)) if td == t => d,
+            _ => self.dist.force(t),
+        };
         let params = &self.cfg.params;
 
         // Ground: stay at rest while the net vertical force does not lift the vehicle.
         let lifts = if self.state.landed {
-            let a = params.acceleration(&Vector3::zeros(), &f_thrust, &self.dist.force(t));
+            let a = params.acceleration(&Vector3::zeros(), &f_thrust, &d0);
             a.z > 0.0
         } else {
             true
         };
+        let t1 = t + dt;
+        let d1 = self.dist.force(t1);
         if lifts {
             self.state.landed = false;
             let mut pm = PointMass {
                 p: self.state.p,
                 v: self.state.v,
             };
-            pm.step_rk4(params, &self.dist, &f_thrust, t, dt);
+            let d = [d0, self.dist.force(t + 0.5 * dt), d1];
+            pm.step_rk4_sampled(params, &d, &f_thrust, dt);
             self.state.p = pm.p;
             self.state.v = pm.v;
             self.step_attitude(&torque, dt);
@@ -508,7 +521,8 @@ impl Quadrotor {
         } else {
             self.touch_down();
         }
-        self.state.t = t + dt;
+        self.state.t = t1;
+        self.d_now = Some((t1, d1));
         self.steps += 1;
     }
 
@@ -540,8 +554,12 @@ impl Quadrotor {
         match self.cfg.attitude {
             AttitudeModelKind::Ideal => {
                 let q_new = self.attitude_target();
-                self.state.omega = body_rate_between(&self.state.q, &q_new, dt);
-                self.state.q = q_new;
+                if q_new != self.state.q {
+                    self.state.omega = body_rate_between(&self.state.q, &q_new, dt);
+                    self.state.q = q_new;
+                } else {
+                    self.state.omega = Vector3::zeros();
+                }
             }
             AttitudeModelKind::FirstOrder => {
                 let target = self.attitude_target();

@@ -157,3 +157,21 @@ fn spawn_serves_udp_clients_and_stops_cleanly() {
     let t_ms: f64 = last[0].parse().unwrap();
     assert!((t_ms / 1000.0 - stats.sim_time_s).abs() < 0.05);
 }
+
+#[test]
+fn configs_sim_toml_parses_to_the_defaults_and_typos_name_the_key() {
+    use adp_sim::config::FileConfig;
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/sim.toml");
+    let text = std::fs::read_to_string(path).unwrap();
+    let cfg = FileConfig::from_toml(&text).unwrap();
+    assert_eq!(
+        cfg,
+        FileConfig::default(),
+        "configs/sim.toml documents the defaults"
+    );
+    let bad = text.replace("MIS_TAKEOFF_ALT = 2.5", "MIS_TAKEOF_ALT = 2.5");
+    let err = FileConfig::from_toml(&bad).unwrap_err();
+    assert!(err.contains("MIS_TAKEOF_ALT"), "{err}");
+    let bad = text.replace("attitude = \"ideal\"", "attitude = \"perfect\"");
+    assert!(FileConfig::from_toml(&bad).unwrap_err().contains("perfect"));
+}
