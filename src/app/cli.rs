@@ -97,12 +97,20 @@ pub async fn shutdown_signal() {
     }
 }
 
-fn runtime() -> Result<tokio::runtime::Runtime> {
-    tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .context("starting the tokio runtime")
+/// The daemon's runtime: `ADP_BRIDGE_RUNTIME=multi` for a 2-worker multi-thread runtime,
+/// else (default) a current-thread runtime: the daemon is IO-bound and light, and keeping
+/// the receive task and the control loop on one thread avoids a cross-thread wake-up per
+/// step (the latency bench measures both).
+pub fn runtime() -> Result<tokio::runtime::Runtime> {
+    let multi = std::env::var("ADP_BRIDGE_RUNTIME").is_ok_and(|v| v == "multi");
+    let mut b = if multi {
+        let mut b = tokio::runtime::Builder::new_multi_thread();
+        b.worker_threads(2);
+        b
+    } else {
+        tokio::runtime::Builder::new_current_thread()
+    };
+    b.enable_all().build().context("starting the tokio runtime")
 }
 
 /// `adp-bridge fly`.

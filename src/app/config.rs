@@ -342,9 +342,7 @@ impl Config {
         if let Some(d) = m.duration_s {
             pos("mission.duration_s", d)?;
         }
-        if !(m.altitude > 0.0) {
-            bail!("config `mission.altitude` must be > 0");
-        }
+        pos("mission.altitude", m.altitude)?;
         let g = &self.geofence;
         if (0..3).any(|i| g.min[i] >= g.max[i]) {
             bail!("config `geofence.min` must be below `geofence.max` on every axis");
@@ -384,8 +382,10 @@ mod tests {
         let mut c = Config::default();
         c.link.setpoint_warmup_s = 0.5;
         assert!(c.validate().is_err());
-        let mut c = Config::default();
-        c.connect = "udp:1".into();
+        let c = Config {
+            connect: "udp:1".into(),
+            ..Default::default()
+        };
         assert!(c.validate().is_err());
         let c = Config::from_toml("[vehicle]\nhover_thrust = 1.5").unwrap();
         assert!(c.validate().is_err());

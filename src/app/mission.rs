@@ -255,57 +255,6 @@ pub fn waypoints_file(path: &Path, speed: f64, yaw: f64) -> Result<Waypoints> {
     w.map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn entry_meets_both_ends() {
-        let traj = PaperTrajectory { altitude: 9.0 };
-        let end = traj.sample(0.0);
-        let e = Entry::new(Vec3::zeros(), &end, 8.0, 0.0).unwrap();
-        let s0 = e.sample(0.0);
-        assert!(s0.p.norm() < 1e-12 && s0.v.norm() < 1e-12 && s0.a.norm() < 1e-12);
-        let s1 = e.sample(8.0);
-        assert!((s1.p - end.p).norm() < 1e-9);
-        assert!((s1.v - end.v).norm() < 1e-9);
-        assert!((s1.a - end.a).norm() < 1e-9);
-        // smooth in between: no wild excursion; rises first, runs up in the second half
-        for k in 0..=80 {
-            let s = e.sample(k as f64 * 0.1);
-            assert!(s.p.z >= -1e-9 && s.p.z <= 9.0 + 1e-9);
-            assert!(s.a.norm() < 3.0, "a = {}", s.a.norm());
-            assert!(s.p.y.abs() < 3.5, "y = {}", s.p.y);
-            if k <= 32 {
-                assert!(s.p.xy().norm() < 1e-12);
-            }
-        }
-        // and the stop comes to rest at p + v T/2
-        let st = Entry::stop(&end, 2.0, 0.0).unwrap();
-        let s2 = st.sample(2.0);
-        assert!(s2.v.norm() < 1e-9 && s2.a.norm() < 1e-9);
-        assert!((s2.p - (end.p + end.v)).norm() < 1e-9);
-        assert!((st.sample(0.0).v - end.v).norm() < 1e-12);
-    }
-
-    #[test]
-    fn waypoint_csv_and_toml() {
-        let dir = std::env::temp_dir().join(format!("adp-wp-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let csv = dir.join("w.csv");
-        std::fs::write(&csv, "x,y,z\n0,0,5\n5,0,5\n# c\n5,5,5\n").unwrap();
-        let w = waypoints_file(&csv, 1.0, 0.0).unwrap();
-        assert!((w.duration().unwrap() - 10.0).abs() < 1e-9);
-        let tml = dir.join("w.toml");
-        std::fs::write(&tml, "points = [[0,0,5],[2,0,5]]\ntimes = [0, 4]\n").unwrap();
-        let w = waypoints_file(&tml, 1.0, 0.0).unwrap();
-        assert!((w.duration().unwrap() - 4.0).abs() < 1e-9);
-        std::fs::write(&csv, "0,0,5\n").unwrap();
-        assert!(waypoints_file(&csv, 1.0, 0.0).is_err());
-        std::fs::remove_dir_all(dir).ok();
-    }
-}
-
 /// Everything the control loop needs to fly: climb, trajectory, end hover, heading, limits.
 pub struct FlyPlan {
     /// Climb from the take-off point to the trajectory's start.
@@ -383,5 +332,56 @@ impl FlyPlan {
         };
         r.yaw = self.yaw;
         (phase, r)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn entry_meets_both_ends() {
+        let traj = PaperTrajectory { altitude: 9.0 };
+        let end = traj.sample(0.0);
+        let e = Entry::new(Vec3::zeros(), &end, 8.0, 0.0).unwrap();
+        let s0 = e.sample(0.0);
+        assert!(s0.p.norm() < 1e-12 && s0.v.norm() < 1e-12 && s0.a.norm() < 1e-12);
+        let s1 = e.sample(8.0);
+        assert!((s1.p - end.p).norm() < 1e-9);
+        assert!((s1.v - end.v).norm() < 1e-9);
+        assert!((s1.a - end.a).norm() < 1e-9);
+        // smooth in between: no wild excursion; rises first, runs up in the second half
+        for k in 0..=80 {
+            let s = e.sample(k as f64 * 0.1);
+            assert!(s.p.z >= -1e-9 && s.p.z <= 9.0 + 1e-9);
+            assert!(s.a.norm() < 3.0, "a = {}", s.a.norm());
+            assert!(s.p.y.abs() < 3.5, "y = {}", s.p.y);
+            if k <= 32 {
+                assert!(s.p.xy().norm() < 1e-12);
+            }
+        }
+        // and the stop comes to rest at p + v T/2
+        let st = Entry::stop(&end, 2.0, 0.0).unwrap();
+        let s2 = st.sample(2.0);
+        assert!(s2.v.norm() < 1e-9 && s2.a.norm() < 1e-9);
+        assert!((s2.p - (end.p + end.v)).norm() < 1e-9);
+        assert!((st.sample(0.0).v - end.v).norm() < 1e-12);
+    }
+
+    #[test]
+    fn waypoint_csv_and_toml() {
+        let dir = std::env::temp_dir().join(format!("adp-wp-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let csv = dir.join("w.csv");
+        std::fs::write(&csv, "x,y,z\n0,0,5\n5,0,5\n# c\n5,5,5\n").unwrap();
+        let w = waypoints_file(&csv, 1.0, 0.0).unwrap();
+        assert!((w.duration().unwrap() - 10.0).abs() < 1e-9);
+        let tml = dir.join("w.toml");
+        std::fs::write(&tml, "points = [[0,0,5],[2,0,5]]\ntimes = [0, 4]\n").unwrap();
+        let w = waypoints_file(&tml, 1.0, 0.0).unwrap();
+        assert!((w.duration().unwrap() - 4.0).abs() < 1e-9);
+        std::fs::write(&csv, "0,0,5\n").unwrap();
+        assert!(waypoints_file(&csv, 1.0, 0.0).is_err());
+        std::fs::remove_dir_all(dir).ok();
     }
 }
