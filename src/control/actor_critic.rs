@@ -108,7 +108,9 @@ pub struct ActorCritic<B: Basis<L>, const L: usize> {
     r_inv: Vec3,
     bound: f64,
     c: f64,
+    /// PE monitor `N = pe_alpha · n_pe` (lazy decay, as in the critic).
     n_pe: [[f64; L]; L],
+    pe_alpha: f64,
     sigma_cache: Option<f64>,
     clamp_count: u64,
 }
@@ -134,6 +136,7 @@ impl<B: Basis<L>, const L: usize> ActorCritic<B, L> {
             bound: critic.weight_bound,
             c: critic.c,
             n_pe: [[0.0; L]; L],
+            pe_alpha: 1.0,
             sigma_cache: Some(0.0),
             clamp_count: 0,
         })
@@ -144,6 +147,7 @@ impl<B: Basis<L>, const L: usize> ActorCritic<B, L> {
         self.wc = SVector::zeros();
         self.wa = SVector::zeros();
         self.n_pe = [[0.0; L]; L];
+        self.pe_alpha = 1.0;
         self.sigma_cache = Some(0.0);
         self.clamp_count = 0;
     }
@@ -201,15 +205,26 @@ impl<B: Basis<L>, const L: usize> ActorCritic<B, L> {
         let dwc = mbar * (-self.cfg.gamma_c * dt * resid);
         self.wc += dwc;
         self.wa += dwa;
-        // PE monitor N' = −cN + σ̄σ̄ᵀ (exact decay).
+        // PE monitor N' = −cN + σ̄σ̄ᵀ (exact decay, applied lazily through pe_alpha).
         let a = (-self.c * dt).exp();
         let b = -(-self.c * dt).exp_m1() / self.c;
+        self.pe_alpha *= a;
+        let cb = b / self.pe_alpha;
+        let sb = &sbar.data.0[0];
         for j in 0..L {
-            let bj = b * sbar[j];
+            let cj = cb * sb[j];
             let col = &mut self.n_pe[j];
             for i in 0..L {
-                col[i] = a * col[i] + bj * sbar[i];
+                col[i] += cj * sb[i];
             }
+        }
+        if self.pe_alpha < 1e-100 {
+            for col in self.n_pe.iter_mut() {
+                for x in col.iter_mut() {
+                    *x *= self.pe_alpha;
+                }
+            }
+            self.pe_alpha = 1.0;
         }
         self.sigma_cache = None;
         let mut clamped = false;
@@ -256,7 +271,7 @@ impl<B: Basis<L>, const L: usize> ActorCritic<B, L> {
         if let Some(s) = self.sigma_cache {
             return s;
         }
-        let m = nalgebra::DMatrix::from_fn(L, L, |i, j| self.n_pe[j][i]);
+        let m = nalgebra::DMatrix::from_fn(L, L, |i, j| self.pe_alpha * self.n_pe[j][i]);
         let s = nalgebra::SymmetricEigen::new(m).eigenvalues.min();
         self.sigma_cache = Some(s);
         s
@@ -324,6 +339,11 @@ mod tests {
         assert!(
             (SVector::<f64, 15>::from_column_slice(ac.actor_weights()) - wa_new).norm() < 1e-12
         );
+        // PE monitor after one step from zero: N = (1 − e^{−c dt})/c · σ̄σ̄ᵀ (c = 1).
+        let b = 1.0 - (-dt).exp();
+        let want = sbar * sbar.transpose() * b;
+        let got = SMatrix::<f64, 15, 15>::from_fn(|i, j| ac.pe_alpha * ac.n_pe[j][i]);
+        assert!((got - want).norm() < 1e-12 * (1.0 + want.norm()));
     }
 
     /// With a quadratic basis and rich excitation the critic's Bellman-residual descent finds

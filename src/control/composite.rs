@@ -260,6 +260,9 @@ fn learn<T: TwoPhase>(
     Ok((u_e, l.apply(&ev, dt)))
 }
 
+// Inline variants on purpose: no heap, and the controller is built once and never moved in the
+// hot loop (the largest variant is ~4.5 kB).
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 enum Learner {
     None,

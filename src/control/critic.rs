@@ -438,9 +438,10 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             let wj = w[j];
             let col = &mut self.n[j];
             for i in 0..L {
-                let v = col[i] + cj * phi[i];
-                col[i] = v;
-                pt[i] += v * wj;
+                col[i] += cj * phi[i];
+            }
+            for i in 0..L {
+                pt[i] += col[i] * wj;
             }
         }
         let s = &self.s.data.0[0];

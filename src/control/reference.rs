@@ -50,8 +50,9 @@ impl Reference for PaperTrajectory {
 /// on `[−π/4, π/4]`; falls back to the standard library for `|x| ≥ 1e5` or non-finite `x`.
 /// About twice as fast as `f64::sin_cos` here (no general-purpose range reduction).
 #[inline]
+#[allow(clippy::excessive_precision)] // fdlibm's kernel constants, kept digit for digit
 pub fn sin_cos(x: f64) -> (f64, f64) {
-    if !(x.abs() < 1e5) {
+    if x.is_nan() || x.abs() >= 1e5 {
         return x.sin_cos();
     }
     const PIO2_1: f64 = 1.570_796_326_734_125_6; // first 33 bits of π/2
