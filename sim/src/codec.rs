@@ -16,6 +16,18 @@ pub enum Frame {
     },
     /// Bad CRC, truncated frame, undecodable payload or junk between frames.
     Malformed,
+    /// A valid COMMAND_LONG/COMMAND_INT whose command id the dialect's `MavCmd` lacks (so it
+    /// can't be decoded into a message) — still to be answered with UNSUPPORTED.
+    UnknownCommand {
+        /// Sender.
+        header: MavHeader,
+        /// The raw command id.
+        command: u16,
+        /// Target system.
+        target_system: u8,
+        /// Target component.
+        target_component: u8,
+    },
 }
 
 /// Parses every frame in `buf`.
@@ -62,6 +74,19 @@ pub fn parse_datagram(buf: &[u8]) -> Vec<Frame> {
 fn decode(version: MavlinkVersion, header: MavHeader, msgid: u32, payload: &[u8]) -> Frame {
     match MavMessage::parse(version, msgid, payload) {
         Ok(m) => Frame::Message(header, Box::new(m), version),
+        // COMMAND_INT (75) and COMMAND_LONG (76) both carry command u16 at payload offset 28
+        // and target system/component at 30/31 (MAVLink 2 may truncate trailing zeros).
+        Err(_) if msgid == 75 || msgid == 76 => {
+            let mut p = [0u8; 32];
+            let n = payload.len().min(32);
+            p[..n].copy_from_slice(&payload[..n]);
+            Frame::UnknownCommand {
+                header,
+                command: u16::from_le_bytes([p[28], p[29]]),
+                target_system: p[30],
+                target_component: p[31],
+            }
+        }
         Err(_) => Frame::Malformed,
     }
 }
@@ -140,6 +165,20 @@ pub fn encode_v2(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
     if mavlink::write_versioned_msg(&mut buf, MavlinkVersion::V2, header, msg).is_err() {
         buf.clear();
     }
+    buf
+}
+
+/// Serializes `msg` as MAVLink 2 with the COMMAND_ACK `command` field replaced by `command`
+/// (for command ids the dialect's enum lacks). `msg` must be a COMMAND_ACK.
+pub fn encode_v2_ack_with_command(header: MavHeader, msg: &MavMessage, command: u16) -> Vec<u8> {
+    let mut buf = encode_v2(header, msg);
+    let len = buf.get(1).copied().unwrap_or(0) as usize;
+    if buf.len() < 12 || len < 2 || buf.len() < 12 + len {
+        return buf;
+    }
+    buf[10..12].copy_from_slice(&command.to_le_bytes());
+    let crc = mavlink::calculate_crc(&buf[1..10 + len], MavMessage::extra_crc(77));
+    buf[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
     buf
 }
 

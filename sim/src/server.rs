@@ -6,7 +6,7 @@
 //! `mavutil.mavlink_connection('udpin:0.0.0.0:14540')` and MAVSDK `udpin://0.0.0.0:14540`
 //! find it. MAVLink 1 and 2 are accepted; everything is sent as MAVLink 2.
 
-use crate::codec::encode_v2;
+use crate::codec::{encode_v2, encode_v2_ack_with_command};
 use crate::config::SimConfig;
 use crate::vehicle::{Outgoing, Route, TruthRow, Vehicle};
 use std::fs::File;
@@ -195,7 +195,10 @@ impl Link {
             let mut h = vehicle.header();
             h.sequence = self.seq;
             self.seq = self.seq.wrapping_add(1);
-            let bytes = encode_v2(h, &o.msg);
+            let bytes = match o.wire_command {
+                Some(c) => encode_v2_ack_with_command(h, &o.msg, c),
+                None => encode_v2(h, &o.msg),
+            };
             if bytes.is_empty() {
                 continue;
             }

@@ -135,6 +135,9 @@ pub struct Outgoing {
     pub route: Route,
     /// The message.
     pub msg: MavMessage,
+    /// For a COMMAND_ACK to a command id this dialect has no enum value for: the id to put in
+    /// the ACK's `command` field on the wire (`msg` then carries a placeholder command).
+    pub wire_command: Option<u16>,
 }
 
 /// Traffic counters.
@@ -454,6 +457,7 @@ impl Vehicle {
                     out.push(Outgoing {
                         route: Route::All,
                         msg: m,
+                        wire_command: None,
                     });
                 }
                 let mut n = due + iv;
@@ -514,6 +518,7 @@ impl Vehicle {
             out.push(Outgoing {
                 route: Route::All,
                 msg: self.heartbeat(),
+                wire_command: None,
             });
         }
     }
@@ -637,6 +642,7 @@ impl Vehicle {
             out.push(Outgoing {
                 route: Route::All,
                 msg: self.heartbeat(),
+                wire_command: None,
             });
         }
     }
@@ -656,6 +662,7 @@ impl Vehicle {
         out.push(Outgoing {
             route: Route::All,
             msg: self.heartbeat(),
+            wire_command: None,
         });
     }
 
@@ -669,6 +676,30 @@ impl Vehicle {
                 Frame::Message(h, m, _) => out.extend(self.handle_message(now, &h, &m)),
                 Frame::Unknown { .. } => self.stats.rx_unknown += 1,
                 Frame::Malformed => self.stats.rx_malformed += 1,
+                Frame::UnknownCommand {
+                    header,
+                    command,
+                    target_system,
+                    target_component,
+                } => {
+                    self.stats.rx_messages += 1;
+                    let ours = (target_system == 0 || target_system == self.cfg.sysid)
+                        && (target_component == 0 || target_component == self.cfg.compid);
+                    if !ours {
+                        self.stats.rx_foreign += 1;
+                        continue;
+                    }
+                    // PX4 answers every command it has no handler for with UNSUPPORTED.
+                    let mut a = ack(
+                        &header,
+                        MavCmd::MAV_CMD_USER_1,
+                        MavResult::MAV_RESULT_UNSUPPORTED,
+                    );
+                    a.wire_command = Some(command);
+                    self.stats.commands_acked += 1;
+                    self.stats.tx_messages += 1;
+                    out.push(a);
+                }
             }
         }
         out
@@ -892,6 +923,7 @@ impl Vehicle {
             out.push(Outgoing {
                 route: Route::All,
                 msg: self.heartbeat(),
+                wire_command: None,
             });
             MAV_RESULT_ACCEPTED
         } else if p1 == 0.0 {
@@ -1310,6 +1342,7 @@ fn reply(msg: MavMessage) -> Outgoing {
     Outgoing {
         route: Route::Reply,
         msg,
+        wire_command: None,
     }
 }
 
@@ -1333,6 +1366,7 @@ fn text(severity: MavSeverity, s: &str) -> Outgoing {
             id: 0,
             chunk_seq: 0,
         }),
+        wire_command: None,
     }
 }
 

@@ -545,3 +545,36 @@ fn requests_params_and_ping_are_answered() {
     g.advance(10.0);
     assert!((g.last_local_position().z + 5.0).abs() < 0.2);
 }
+
+#[test]
+fn command_ids_outside_the_dialect_are_answered_unsupported() {
+    use adp_sim::codec::encode_v2_ack_with_command;
+    let mut g = Gcs::ground();
+    // A COMMAND_LONG for command id 4242 (no MavCmd variant): build it by patching the bytes.
+    let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 1.0,
+        command: MavCmd::MAV_CMD_USER_1,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    let mut buf = encode_v2(GCS, &msg);
+    let len = buf[1] as usize;
+    buf[10 + 28..10 + 30].copy_from_slice(&4242u16.to_le_bytes());
+    let crc = mavlink::calculate_crc(&buf[1..10 + len], 152); // COMMAND_LONG CRC_EXTRA
+    buf[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
+    let out = g.v.handle_datagram(0.0, &buf);
+    let a = out
+        .iter()
+        .find(|o| o.wire_command.is_some())
+        .expect("an ACK");
+    assert_eq!(a.wire_command, Some(4242));
+    assert_eq!(a.route, Route::Reply);
+    // On the wire the ACK carries 4242 and UNSUPPORTED, with a valid CRC.
+    let wire = encode_v2_ack_with_command(g.v.header(), &a.msg, 4242);
+    let n = wire[1] as usize;
+    let crc = mavlink::calculate_crc(&wire[1..10 + n], 143); // COMMAND_ACK CRC_EXTRA
+    assert_eq!(crc.to_le_bytes(), [wire[10 + n], wire[11 + n]]);
+    assert_eq!(u16::from_le_bytes([wire[10], wire[11]]), 4242);
+    assert_eq!(wire[12], MavResult::MAV_RESULT_UNSUPPORTED as u8);
+}
