@@ -261,3 +261,14 @@ fn ctrl_c_with_hold_configured_commands_hold() {
     assert!(log.set_modes(4.0, 3.0) >= 1);
     assert!(log.commands_of(21).is_empty());
 }
+
+#[test]
+fn ardupilot_profile_refuses_without_thrust_as_thrust() {
+    // The fake answers every parameter with 0.5 → GUID_OPTIONS has no bit 3.
+    let mut cfg = quick_config(5.0);
+    cfg.profile = adp_bridge::link::Profile::Ardupilot;
+    let (r, log) = rt().block_on(fly_fake(cfg, FakeOpts::default(), None));
+    let e = err_text(&r);
+    assert!(e.contains("GUID_OPTIONS") && e.contains("bit 3"), "{e}");
+    assert!(log.commands_of(400).is_empty(), "never armed");
+}

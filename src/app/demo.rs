@@ -116,10 +116,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         cfg.mission.duration_s = Some(d);
     }
     let sim = demo_sim(&args.attitude, &args.disturbance)?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
+    let rt = super::cli::runtime()?;
     let t0 = std::time::Instant::now();
     let run = rt.block_on(fly_sim(
         cfg,

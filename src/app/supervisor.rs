@@ -382,11 +382,14 @@ impl Supervisor {
         // Proof of life, then OFFBOARD.
         self.shared.set_mode(ControlMode::Idle);
         let sent0 = self.shared.stats.tx_setpoints.load(Ordering::Relaxed);
+        let p0 = *self.shared.pos.borrow();
         let warm = self.wall(cfg.link.setpoint_warmup_s);
         let _ = self
             .wait(warm, |_| false)
             .await
             .map_err(|i| anyhow!("setpoint warm-up: {i}"))?;
+        let p1 = *self.shared.pos.borrow();
+        self.check_clock_rate(p0, p1);
         let sent = self.shared.stats.tx_setpoints.load(Ordering::Relaxed) - sent0;
         let need = (cfg.link.setpoint_warmup_s * 10.0) as u64;
         if sent < need {
@@ -406,6 +409,30 @@ impl Supervisor {
         self.timeline.armed = Some(self.shared.elapsed());
         tracing::info!("armed");
         Ok(())
+    }
+
+    /// Compare the vehicle clock's rate with `time_scale` over the warm-up and warn when they
+    /// disagree (wall-clock timeouts are scaled by `time_scale`, not by the measurement).
+    fn check_clock_rate(&self, p0: Option<super::PosSample>, p1: Option<super::PosSample>) {
+        let (Some(a), Some(b)) = (p0, p1) else { return };
+        let wall = b
+            .received
+            .saturating_duration_since(a.received)
+            .as_secs_f64();
+        if wall < 0.1 || b.time_boot_ms <= a.time_boot_ms {
+            return;
+        }
+        let rate = (b.time_boot_ms - a.time_boot_ms) as f64 / 1000.0 / wall;
+        let scale = self.shared.cfg.time_scale;
+        if (rate / scale - 1.0).abs() > 0.25 {
+            tracing::warn!(
+                "the vehicle clock runs at {rate:.2}× wall time but time_scale = {scale}: \
+                 timeouts will be off by {:.2}× (set time_scale / --time-scale)",
+                rate / scale
+            );
+        } else {
+            tracing::debug!(rate, scale, "vehicle clock rate");
+        }
     }
 
     async fn hover_thrust(&mut self) -> Result<()> {
