@@ -1,5 +1,5 @@
 //! ADP2 baseline: synchronous actor–critic in the style of Vamvoudakis & Lewis (2010), the
-//! paper's [27] (used through [29] in Section IV), on the same tracking error `e ∈ R⁶`, basis,
+//! paper's \[27\] (used through \[29\] in Section IV), on the same tracking error `e ∈ R⁶`, basis,
 //! error model, `Q`, `R` as the critic-only ADP1 (see [`super::critic`]).
 //!
 //! - Actor (policy): `u_e = −½ R⁻¹ gᵀ ∇φ(e)ᵀ Ŵa` (m/s², ENU).

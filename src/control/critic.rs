@@ -821,6 +821,7 @@ mod tests {
     ) {
         for k in 0..3 {
             let err = (learned[k] - riccati[k]).norm() / riccati[k].norm();
+            eprintln!("axis {k}: relative error to Riccati P = {err:.2e}");
             assert!(
                 err < 0.01,
                 "axis {k}: learned {} vs Riccati {} (rel {err})",
@@ -847,6 +848,42 @@ mod tests {
         let learned = train_per_axis(model, 60.0);
         let riccati = lqr::closed_loop_model_riccati(DrReading::Backstepping, &kp, &kv);
         assert_within_1pct(&learned, &riccati);
+    }
+
+    /// The all-pairs quadratic basis (L = 21) recovers the full 6×6 Riccati matrix, including
+    /// the zero cross-axis blocks.
+    #[test]
+    fn quadratic_all_critic_recovers_6x6_riccati() {
+        let (kp, kv) = (Vec3::new(1.0, 1.5, 2.0), Vec3::new(2.0, 1.0, 3.0));
+        let model = ErrorDynamics::closed_loop(DrReading::Backstepping, &kp, &kv);
+        let cfg = CriticConfig {
+            basis: BasisKind::QuadraticAll,
+            gamma: Gamma::Scalar(100.0),
+            ..Default::default()
+        };
+        let mut c = Critic::<QuadraticAll, 21>::new(&cfg, model).unwrap();
+        let (dt, mut seed) = (0.002, 17);
+        let mut e = Vec6::zeros();
+        for k in 0..(200.0 / dt) as usize {
+            if k % 250 == 0 {
+                e = Vec6::from_fn(|_, _| 2.0 * lcg(&mut seed));
+            }
+            let (u, _, _) = c.step(&e, dt).unwrap();
+            let k1 = model.f(&e, &u);
+            let k2 = model.f(&(e + k1 * dt), &u);
+            e += (k1 + k2) * (dt / 2.0);
+        }
+        let ps = lqr::closed_loop_model_riccati(DrReading::Backstepping, &kp, &kv);
+        let mut want = nalgebra::Matrix6::zeros();
+        for k in 0..3 {
+            for (a, b) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                want[(k + 3 * a, k + 3 * b)] = ps[k][(a, b)];
+            }
+        }
+        let got = QuadraticAll::to_p(c.weight_vector());
+        let rel = (got - want).norm() / want.norm();
+        eprintln!("6x6: relative error to Riccati P = {rel:.2e}");
+        assert!(rel < 0.01, "learned {got} vs Riccati {want} ({rel})");
     }
 
     /// Must-show 5: with the paper's settings (15 Gaussians with collinear centres), N is rank
