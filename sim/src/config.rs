@@ -135,6 +135,20 @@ impl Default for SimConfig {
 }
 
 impl SimConfig {
+    /// The paper's Section IV.A scenario as a running vehicle: Table 1 airframe and wind,
+    /// airborne at p(0) = [−5, 3, 2] m ENU at rest, armed, holding in POSCTL — ready for a
+    /// client to stream setpoints and switch to OFFBOARD.
+    pub fn paper() -> Self {
+        let mut c = SimConfig {
+            disturbance: Disturbance::Table1,
+            armed: true,
+            mode: InitialMode::Posctl,
+            ..SimConfig::default()
+        };
+        c.initial.position = [-5.0, 3.0, 2.0];
+        c
+    }
+
     /// Parses a TOML document; errors name the offending key.
     pub fn from_toml(text: &str) -> Result<Self, String> {
         let cfg: SimConfig = toml::from_str(text).map_err(|e| e.to_string())?;

@@ -578,3 +578,20 @@ fn command_ids_outside_the_dialect_are_answered_unsupported() {
     assert_eq!(u16::from_le_bytes([wire[10], wire[11]]), 4242);
     assert_eq!(wire[12], MavResult::MAV_RESULT_UNSUPPORTED as u8);
 }
+
+#[test]
+fn the_paper_scenario_starts_airborne_armed_and_holding() {
+    let mut g = Gcs::new(SimConfig::paper());
+    g.advance(3.0);
+    let h = g.last_heartbeat();
+    assert_eq!(h.custom_mode, POSCTL);
+    assert!(h.base_mode.bits() & 128 != 0);
+    let p = g.last_local_position();
+    // NED of ENU [-5, 3, 2] is [3, -5, -2]; POSCTL holds it against the Table 1 wind.
+    assert!(
+        (p.x - 3.0).abs() < 1.0 && (p.y + 5.0).abs() < 1.0 && (p.z + 2.0).abs() < 0.5,
+        "{p:?}"
+    );
+    let t = g.v.truth();
+    assert!(t.delta_v.norm() > 0.0, "the lumped disturbance is logged");
+}
