@@ -160,6 +160,8 @@ pub struct FaultProxy {
     shared: Arc<Shared>,
     bridge_side: SocketAddr,
     sim_side: SocketAddr,
+    to_bridge: Arc<UdpSocket>,
+    injected: AtomicU64,
     threads: Vec<JoinHandle<()>>,
 }
 
@@ -235,6 +237,7 @@ impl FaultProxy {
                 pump(&sh, Dir::ToBridge, &rx, &tx, Rng::new(seed))
             }));
         }
+        let to_bridge = a.clone();
         {
             let (sh, rx, tx) = (shared.clone(), a, b);
             threads.push(std::thread::spawn(move || {
@@ -245,6 +248,8 @@ impl FaultProxy {
             shared,
             bridge_side,
             sim_side,
+            to_bridge,
+            injected: AtomicU64::new(0),
             threads,
         })
     }
@@ -262,6 +267,33 @@ impl FaultProxy {
     /// Point the proxy at the (new) sim.
     pub fn set_sim(&self, sim: SocketAddr) {
         *self.shared.sim.lock().unwrap() = sim;
+    }
+
+    /// Send `bytes` to the bridge from the proxy's bridge-side socket, i.e. from the same
+    /// address as the sim's traffic (other systems behind the same router or radio).
+    pub fn inject(&self, bytes: &[u8]) -> bool {
+        let ok = self.to_bridge.send_to(bytes, self.shared_bridge()).is_ok();
+        if ok {
+            self.injected.fetch_add(1, Ordering::Relaxed);
+        }
+        ok
+    }
+
+    /// A `'static` handle that injects like [`FaultProxy::inject`] (for other threads).
+    pub fn injector(&self) -> Injector {
+        Injector {
+            sock: self.to_bridge.clone(),
+            to: self.shared_bridge(),
+        }
+    }
+
+    /// Datagrams injected so far.
+    pub fn injected(&self) -> u64 {
+        self.injected.load(Ordering::Relaxed)
+    }
+
+    fn shared_bridge(&self) -> SocketAddr {
+        self.shared.bridge.lock().unwrap().expect("bridge address")
     }
 
     /// Set the faults of one direction.
@@ -308,6 +340,20 @@ impl FaultProxy {
             f(Dir::ToBridge),
             f(Dir::ToSim)
         )
+    }
+}
+
+/// See [`FaultProxy::injector`].
+#[derive(Clone, Debug)]
+pub struct Injector {
+    sock: Arc<UdpSocket>,
+    to: SocketAddr,
+}
+
+impl Injector {
+    /// Send `bytes` to the bridge from the proxy's bridge-side address.
+    pub fn inject(&self, bytes: &[u8]) -> bool {
+        self.sock.send_to(bytes, self.to).is_ok()
     }
 }
 

@@ -4,6 +4,7 @@
 #![allow(dead_code)] // each test binary uses a different part
 
 pub mod fault_proxy;
+pub mod junk;
 
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};

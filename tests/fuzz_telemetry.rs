@@ -1,0 +1,168 @@
+//! Fuzz of the bridge's telemetry path, in-process: bytes → rust-mavlink's frame decoder
+//! (the one the UDP connection uses, any version) → [`VehicleFilter`] → `messages::decode`.
+//! Every message id of the common dialect with random payloads (NaN/±inf/huge floats, bad
+//! enums), MAVLink 1/2 mixes, bad CRCs, truncated/oversized frames, unknown ids and flags,
+//! random bytes, foreign systems. Nothing may panic; every frame is accounted for; broken
+//! frames never yield a message; foreign systems never get through the filter.
+//!
+//! Case count: `PROPTEST_CASES` (default 20 000 datagrams of up to 8 frames here; a longer run:
+//! `PROPTEST_CASES=200000 cargo test --release --test fuzz_telemetry`).
+
+mod support;
+
+use mavlink::dialects::common::MavMessage;
+use mavlink::error::MessageReadError;
+use mavlink::{MavlinkReader, Message};
+use proptest::prelude::*;
+
+use adp_bridge::link::VehicleFilter;
+use adp_bridge::link::messages::{Telemetry, decode};
+use support::junk::{self, Kind, Spec};
+
+#[derive(Default, Debug)]
+struct Tally {
+    frames: u64,
+    messages: u64,
+    parse_errors: u64,
+    accepted: u64,
+    ignored: u64,
+    decoded: u64,
+    non_finite_positions: u64,
+}
+
+/// Everything the bridge's receive path would do with `bytes`.
+fn feed(filter: &mut VehicleFilter, bytes: &[u8], t: &mut Tally) -> Vec<(u8, MavMessage)> {
+    let mut out = Vec::new();
+    let mut r = MavlinkReader::new(bytes);
+    // Bounded: each successful read consumes ≥ 1 frame of ≥ 8 bytes.
+    for _ in 0..=bytes.len() {
+        match r.read_any_message::<MavMessage>() {
+            Ok((h, m)) => {
+                t.messages += 1;
+                let sysid = h.system_id as u8;
+                if filter.accept(sysid, h.component_id, &m) {
+                    t.accepted += 1;
+                    if let Some(tel) = decode(&m) {
+                        t.decoded += 1;
+                        if let Telemetry::LocalPosition { p_ned, v_ned, .. } = tel
+                            && !p_ned.iter().chain(v_ned.iter()).all(|c| c.is_finite())
+                        {
+                            t.non_finite_positions += 1;
+                        }
+                    }
+                } else {
+                    t.ignored += 1;
+                }
+                out.push((sysid, m));
+            }
+            Err(MessageReadError::Parse(_)) => t.parse_errors += 1,
+            Err(MessageReadError::Io(_)) => break, // end of the datagram
+        }
+    }
+    out
+}
+
+fn locked_filter() -> VehicleFilter {
+    let mut f = VehicleFilter::new(None);
+    let hb = junk::encode(
+        true,
+        1,
+        1,
+        &MavMessage::HEARTBEAT(mavlink::dialects::common::HEARTBEAT_DATA {
+            autopilot: mavlink::dialects::common::MavAutopilot::MAV_AUTOPILOT_PX4,
+            ..Default::default()
+        }),
+    );
+    let mut t = Tally::default();
+    feed(&mut f, &hb, &mut t);
+    assert_eq!(f.target(), Some(1));
+    f
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: 20_000,
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    })]
+
+    /// Any mix of frames from any system, before and after locking onto the autopilot.
+    #[test]
+    fn telemetry_path_never_panics(specs in proptest::collection::vec(junk::spec(0..=255), 1..8)) {
+        for mut filter in [VehicleFilter::new(None), locked_filter()] {
+            let mut t = Tally::default();
+            for s in &specs {
+                t.frames += 1;
+                let got = feed(&mut filter, &s.bytes(), &mut t);
+                // A broken frame yields nothing of its own; the decoder may resync onto bytes
+                // inside it that happen to pass the 16-bit CRC (p ≈ 2⁻¹⁶ per candidate), but
+                // never onto the damaged frame itself.
+                if matches!(s.kind, Kind::BadCrc | Kind::Oversized | Kind::BadFlags | Kind::UnknownId) {
+                    let id = s.msgid();
+                    prop_assert!(
+                        got.iter().all(|(sys, m)| !(*sys == s.sysid && m.message_id() == id) || s.payload.is_empty()),
+                        "{:?} frame decoded as itself: {:?}", s.kind, got
+                    );
+                }
+            }
+            // And all of them in one datagram (frames back to back, like a router sends).
+            let all: Vec<u8> = specs.iter().flat_map(Spec::bytes).collect();
+            feed(&mut filter, &all, &mut t);
+            prop_assert!(t.accepted + t.ignored == t.messages);
+        }
+    }
+
+    /// After locking onto sysid 1, nothing from another system gets through, whatever it is.
+    #[test]
+    fn foreign_systems_never_pass_the_filter(specs in proptest::collection::vec(junk::spec(2..=255), 1..8)) {
+        let mut filter = locked_filter();
+        let mut t = Tally::default();
+        for s in &specs {
+            let mut s = s.clone();
+            s.kind = Kind::Valid;
+            feed(&mut filter, &s.bytes(), &mut t);
+        }
+        prop_assert_eq!(t.accepted, 0);
+        prop_assert_eq!(t.ignored, t.messages);
+    }
+}
+
+/// Every known message id with an all-0xFF and an all-0x7F payload (NaN / huge floats,
+/// out-of-range enums) from the target autopilot, v1 and v2: counted, never a panic.
+#[test]
+fn every_message_id_with_extreme_fields() {
+    let mut t = Tally::default();
+    let mut filter = locked_filter();
+    let ids = junk::known_ids();
+    for &id in ids {
+        for fill in [0xFFu8, 0x7F, 0x80, 0x00] {
+            for v2 in [false, true] {
+                if !v2 && id > 255 {
+                    continue;
+                }
+                t.frames += 1;
+                let b = junk::frame(v2, 0, 1, 1, id, &[fill; 255]);
+                feed(&mut filter, &b, &mut t);
+            }
+        }
+    }
+    println!(
+        "every message id ({} ids, {} frames): {} decoded messages, {} parse errors (counted as \
+         rx_errors by the bridge), {} accepted, {} used as telemetry, {} non-finite positions \
+         (the control loop trips NonFinite on those)",
+        ids.len(),
+        t.frames,
+        t.messages,
+        t.parse_errors,
+        t.accepted,
+        t.decoded,
+        t.non_finite_positions
+    );
+    assert!(ids.len() > 200);
+    assert_eq!(
+        t.messages + t.parse_errors,
+        t.frames,
+        "a frame went missing"
+    );
+    assert!(t.non_finite_positions > 0);
+}
