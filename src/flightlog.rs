@@ -493,6 +493,25 @@ mod tests {
     }
 
     #[test]
+    fn rows_reach_the_file_within_a_second_while_running() {
+        let dir = std::env::temp_dir().join(format!("adp-flightlog-flush-{}", std::process::id()));
+        let path = dir.join("f.csv");
+        let log = FlightLog::create(&path, 0).unwrap();
+        let s = log.sender();
+        s.send(Row::default());
+        let deadline = Instant::now() + Duration::from_secs(1);
+        let mut lines = 0;
+        while Instant::now() < deadline && lines < 2 {
+            std::thread::sleep(Duration::from_millis(50));
+            lines = std::fs::read_to_string(&path).unwrap().lines().count();
+        }
+        assert_eq!(lines, 2, "header + row flushed within 1 s");
+        drop(s);
+        log.finish().unwrap();
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
     fn write_then_read_back() {
         let dir = std::env::temp_dir().join(format!("adp-flightlog-{}", std::process::id()));
         let path = dir.join("f.csv");

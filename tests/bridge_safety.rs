@@ -272,3 +272,15 @@ fn ardupilot_profile_refuses_without_thrust_as_thrust() {
     assert!(e.contains("GUID_OPTIONS") && e.contains("bit 3"), "{e}");
     assert!(log.commands_of(400).is_empty(), "never armed");
 }
+
+#[test]
+fn fixed_rate_trigger_flies_too() {
+    let mut cfg = quick_config(5.0);
+    cfg.control.trigger = adp_bridge::app::config::StepTrigger::FixedRate;
+    cfg.control.rate_hz = 50.0;
+    let (r, log) = rt().block_on(fly_fake(cfg, FakeOpts::default(), None));
+    let s = r.expect("flight");
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(s.metrics.rms() < 0.3, "RMS {}", s.metrics.rms());
+    assert!(!log.setpoints.is_empty());
+}

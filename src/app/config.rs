@@ -377,6 +377,26 @@ mod tests {
     }
 
     #[test]
+    fn every_scenario_parses_and_validates() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/scenarios");
+        let mut n = 0;
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "toml") {
+                let c = Config::load(&p).unwrap_or_else(|e| panic!("{}: {e:#}", p.display()));
+                c.validate()
+                    .unwrap_or_else(|e| panic!("{}: {e:#}", p.display()));
+                n += 1;
+            }
+        }
+        assert!(n >= 5);
+        // the waypoint scenario's file builds a trajectory
+        let wp = std::path::Path::new(dir).join("square.csv");
+        let w = super::super::mission::waypoints_file(&wp, 1.0, 0.0).unwrap();
+        assert!(crate::control::Reference::duration(&w).unwrap() > 15.0);
+    }
+
+    #[test]
     fn unknown_keys_and_bad_values_are_rejected() {
         assert!(Config::from_toml("nonsense = 1").is_err());
         let mut c = Config::default();

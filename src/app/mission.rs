@@ -214,6 +214,7 @@ pub fn waypoints_file(path: &Path, speed: f64, yaw: f64) -> Result<Waypoints> {
     } else {
         let mut pts = Vec::new();
         let mut ts = Vec::new();
+        let mut header_seen = false;
         for (i, line) in text.lines().enumerate() {
             let line = line.trim();
             if line.is_empty() || line.starts_with('#') {
@@ -222,8 +223,9 @@ pub fn waypoints_file(path: &Path, speed: f64, yaw: f64) -> Result<Waypoints> {
             let cells: Vec<&str> = line.split(',').map(str::trim).collect();
             let nums: Result<Vec<f64>, _> = cells.iter().map(|c| c.parse::<f64>()).collect();
             let Ok(nums) = nums else {
-                if i == 0 {
-                    continue; // header
+                if !header_seen && pts.is_empty() {
+                    header_seen = true;
+                    continue; // a header line
                 }
                 bail!("{} line {}: not numbers", path.display(), i + 1);
             };
