@@ -23,9 +23,10 @@ pub struct DemoArgs {
     /// Sim clock ÷ wall clock (e.g. 4 finishes 4× faster than real time).
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
-    /// Trajectory (`paper`, `hover`, `circle`, `figure8`, FILE).
-    #[arg(long, default_value = "paper")]
-    pub trajectory: String,
+    /// Trajectory (`paper`, `hover`, `circle`, `figure8`, FILE); default: the config's
+    /// (`paper` without one).
+    #[arg(long)]
+    pub trajectory: Option<String>,
     /// Trajectory length (s).
     #[arg(long)]
     pub duration: Option<f64>,
@@ -111,7 +112,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         Some(p) => Config::load(p)?,
         None => Config::default(),
     };
-    cfg.mission.trajectory = args.trajectory.clone();
+    if let Some(t) = &args.trajectory {
+        cfg.mission.trajectory = t.clone();
+    }
     if let Some(d) = args.duration {
         cfg.mission.duration_s = Some(d);
     }
