@@ -280,6 +280,8 @@ pub struct Quadrotor {
     mixer: Mixer,
     /// d(t) at the current time, carried over from the previous step's d(t + dt).
     d_now: Option<(f64, Vector3<f64>)>,
+    /// 1 − exp(−dt/τ).
+    k_first_order: f64,
 }
 
 #[derive(Clone, Debug)]
@@ -406,6 +408,7 @@ impl Quadrotor {
             steps: 0,
             mixer,
             d_now: None,
+            k_first_order: 1.0 - (-cfg.dt / cfg.tau).exp(),
             cfg,
         })
     }
@@ -562,11 +565,17 @@ impl Quadrotor {
                 }
             }
             AttitudeModelKind::FirstOrder => {
+                // Exact first-order approach along the geodesic: the body-frame rotation
+                // vector to the target shrinks by exp(−dt/τ) per step.
                 let target = self.attitude_target();
-                let k = 1.0 - (-dt / self.cfg.tau).exp();
-                let q_new = self.state.q.slerp(&target, k);
-                self.state.omega = body_rate_between(&self.state.q, &q_new, dt);
-                self.state.q = q_new;
+                let e = (self.state.q.inverse() * target).scaled_axis();
+                if e.norm_squared() > 0.0 {
+                    let step = e * self.k_first_order;
+                    self.state.q *= UnitQuaternion::from_scaled_axis(step);
+                    self.state.omega = step / dt;
+                } else {
+                    self.state.omega = Vector3::zeros();
+                }
             }
             AttitudeModelKind::RigidBody => {
                 let j = Vector3::from(self.cfg.rigid_body.inertia);
