@@ -93,7 +93,8 @@ async def run(url, grpc_port, alt):
     p2, v2 = await ned(drone)
     dve, dvn = v2.east_m_s - v1.east_m_s, v2.north_m_s - v1.north_m_s
     log(f"set_attitude pitch -5° facing east for 2 s: Δv east {dve:.2f} m/s, north {dvn:.2f} m/s")
-    if not (dve > 1.0 and abs(dvn) < 0.2 * dve):
+    # Expected g·tan(5°)·2 s ≈ 1.7 m/s east without wind; be lenient to gusts.
+    if not (dve > 0.4 and abs(dvn) < 0.5 * dve):
         raise RuntimeError("set_attitude did not accelerate the vehicle forward (east)")
     # Back to a position hold before leaving offboard.
     await drone.offboard.set_position_ned(PositionNedYaw(p2.north_m, p2.east_m, -alt, 90.0))

@@ -7,7 +7,8 @@
 # Env: PYTHON (default .venv/bin/python), ADP_SIM (a prebuilt adp-sim binary; default: cargo
 # build), SIM_PORT / CLIENT_PORT (default 14680 / 14640: PX4's 14580 / 14540 + 100, so a real
 # SITL or another test on the default ports doesn't collide), GRPC_PORT (default 50151),
-# OUT (logs, default target/missions).
+# OUT (logs, default target/missions), SIM_ARGS (extra adp-sim options, e.g.
+# "--attitude rigid-body --disturbance constant:1,0,0").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -16,6 +17,7 @@ SIM_PORT=${SIM_PORT:-14680}
 CLIENT_PORT=${CLIENT_PORT:-14640}
 GRPC_PORT=${GRPC_PORT:-50151}
 OUT=${OUT:-target/missions}
+SIM_ARGS=${SIM_ARGS:-}
 mkdir -p "$OUT"
 
 if [[ ! -x "$PYTHON" ]] && ! command -v "$PYTHON" >/dev/null; then
@@ -44,7 +46,7 @@ run_mission() {
     local name=$1; shift
     echo "=== $name"
     "$ADP_SIM" --bind "127.0.0.1:$SIM_PORT" --peer "127.0.0.1:$CLIENT_PORT" --speed 1 \
-        --log "$OUT/$name-truth.csv" >"$OUT/$name-sim.log" 2>&1 &
+        --log "$OUT/$name-truth.csv" $SIM_ARGS >"$OUT/$name-sim.log" 2>&1 &
     SIM_PID=$!
     sleep 0.3
     if ! kill -0 "$SIM_PID" 2>/dev/null; then
