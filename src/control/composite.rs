@@ -64,7 +64,8 @@ pub struct ControllerConfig {
     pub critic: CriticConfig,
     /// ADP2 parameters.
     pub adp2: ActorCriticConfig,
-    /// Largest accepted step (s); `w0 · dt_max ≤ 1`. Default 0.02.
+    /// Largest accepted step (s); `w0 · dt_max ≤ 1`. Default 0.05 (a 50 Hz loop with jitter
+    /// still passes; longer gaps are held, see the module docs).
     pub dt_max: f64,
 }
 
@@ -84,7 +85,7 @@ impl ControllerConfig {
             reading: DrReading::Backstepping,
             critic: CriticConfig::default(),
             adp2: ActorCriticConfig::default(),
-            dt_max: 0.02,
+            dt_max: 0.05,
         }
     }
 

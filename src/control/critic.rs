@@ -28,8 +28,10 @@
 //! - **PE monitor** `σ = λ_min(N)` (symmetric eigen-decomposition) is computed on demand
 //!   ([`Critic::sigma`]), never in the hot step. With the paper's settings it is ≈ 0.
 //!
-//! Per step cost is O(L²) (two passes over the column-major symmetric `N`, the rank-1 update
-//! fused into the second), the basis products are O(L) (see [`super::basis`]).
+//! Per step cost is O(L²): two passes over the column-major `N` (first `NP`, then the rank-1
+//! update fused with the next step's `P`), the decay applied lazily through a scalar (see
+//! [`Critic::commit`]); the basis products are O(L) (see [`super::basis`]). The textbook dense
+//! step is kept in the tests and the fast path is checked against it to 1e-9.
 
 use super::basis::Basis;
 use super::dr::DrReading;
