@@ -282,6 +282,8 @@ pub struct Quadrotor {
     d_now: Option<(f64, Vector3<f64>)>,
     /// 1 − exp(−dt/τ).
     k_first_order: f64,
+    /// The commanded collective in newtons (cached by `set_command`).
+    thrust_cmd_n: f64,
 }
 
 #[derive(Clone, Debug)]
@@ -409,6 +411,7 @@ impl Quadrotor {
             mixer,
             d_now: None,
             k_first_order: 1.0 - (-cfg.dt / cfg.tau).exp(),
+            thrust_cmd_n: 0.0,
             cfg,
         })
     }
@@ -441,6 +444,7 @@ impl Quadrotor {
         {
             self.cmd.body_rates = Some(Vector3::zeros());
         }
+        self.thrust_cmd_n = self.cfg.thrust_to_newtons(self.cmd.thrust);
         if rates_now && !rates_before {
             self.q_target = self.state.q;
         }
@@ -478,7 +482,7 @@ impl Quadrotor {
         let dt = self.cfg.dt;
         // Controller side (held over the step): collective thrust and, for the rigid body,
         // the torque from the attitude/rate controller and the mixer.
-        let thrust_cmd_n = self.cfg.thrust_to_newtons(self.cmd.thrust);
+        let thrust_cmd_n = self.thrust_cmd_n;
         if let Some(r) = self.cmd.body_rates {
             self.q_target *= UnitQuaternion::from_scaled_axis(r * dt);
         }
