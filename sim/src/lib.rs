@@ -21,4 +21,6 @@ pub mod config;
 #[cfg(feature = "mavlink-shell")]
 pub mod server;
 #[cfg(feature = "mavlink-shell")]
+pub mod signing;
+#[cfg(feature = "mavlink-shell")]
 pub mod vehicle;
