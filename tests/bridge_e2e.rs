@@ -9,7 +9,7 @@ use adp_bridge::link::messages::Landed;
 use bridge_common::temp_dir;
 use std::time::Duration;
 
-const SPEED: f64 = 5.0;
+const SPEED: f64 = 4.0;
 
 fn rt() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread()

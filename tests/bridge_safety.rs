@@ -284,3 +284,20 @@ fn fixed_rate_trigger_flies_too() {
     assert!(s.metrics.rms() < 0.3, "RMS {}", s.metrics.rms());
     assert!(!log.setpoints.is_empty());
 }
+
+#[test]
+fn pilot_mode_switch_stops_the_stream() {
+    let opts = FakeOpts {
+        pilot_takeover_after: Some(1.5),
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(quick_config(5.0), opts, None));
+    let e = err_text(&r);
+    assert!(e.contains("left OFFBOARD"), "{e}");
+    // Streaming stops within ~a heartbeat period of the switch; no OFFBOARD re-request.
+    assert_eq!(log.set_modes(6.0, 0.0), 1);
+    let armed = log.armed_at.unwrap();
+    let switch = armed + 1.5 / 5.0;
+    let late = log.setpoints.iter().filter(|s| s.0 > switch + 0.3).count();
+    assert_eq!(late, 0, "setpoints after the pilot took over");
+}

@@ -554,8 +554,23 @@ impl Supervisor {
         );
         self.shared.set_mode(ControlMode::Fly(plan.clone()));
         let budget = self.wall(plan.end_time() + 30.0);
-        let r = self.wait(budget, |s| s.mission_done).await;
+        let offboard = self.profile().offboard();
+        let r = self
+            .wait(budget, |s| {
+                s.mission_done || !s.view().armed || !s.in_mode(offboard)
+            })
+            .await;
         match r {
+            Ok(Wait::Met) if !self.mission_done => {
+                // Someone else took over (pilot mode switch, failsafe, disarm): stop at once.
+                self.shared.set_mode(ControlMode::Off);
+                let v = self.view();
+                bail!(
+                    "the vehicle left OFFBOARD in flight (custom_mode {}, armed {}): controller stopped",
+                    v.custom_mode,
+                    v.armed
+                );
+            }
             Ok(Wait::Met) => {}
             Ok(Wait::Timeout) => {
                 self.safe_stop(EndAction::Hold).await.ok();

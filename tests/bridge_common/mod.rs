@@ -33,6 +33,8 @@ pub struct FakeOpts {
     pub second_autopilot: bool,
     /// Talk MAVLink 1.
     pub mavlink1: bool,
+    /// Switch to POSCTL (a pilot taking over) at this time after arming.
+    pub pilot_takeover_after: Option<f64>,
 }
 
 impl Default for FakeOpts {
@@ -46,6 +48,7 @@ impl Default for FakeOpts {
             reboot_after: None,
             second_autopilot: false,
             mavlink1: false,
+            pilot_takeover_after: None,
         }
     }
 }
@@ -295,6 +298,9 @@ async fn run_fake(
                 step(&mut veh, t, dt);
                 let since_arm = armed_t.map(|a| t - a);
                 let after = |x: Option<f64>| matches!((x, since_arm), (Some(x), Some(s)) if s >= x);
+                if after(o.pilot_takeover_after) && veh.mode == OFFBOARD {
+                    veh.mode = POSCTL;
+                }
                 if after(o.reboot_after) && !rebooted {
                     rebooted = true;
                     boot_offset = t;
