@@ -313,10 +313,11 @@ fn run(
             }
             last_flush = Instant::now();
         }
-        // Idle until the next sim step is due (or poll again at once when behind).
-        let ahead = vehicle.time() - start.elapsed().as_secs_f64() * cfg.speed;
-        if ahead > -1e-4 {
-            let wait = (ahead.max(0.0) / cfg.speed).clamp(0.0002, 0.001);
+        // Idle until the next sim step is due (it runs once the wall clock reaches
+        // time + dt/2), or poll again at once when behind.
+        let due = vehicle.time() + half_dt - start.elapsed().as_secs_f64() * cfg.speed;
+        if due > 0.0 {
+            let wait = (due / cfg.speed).clamp(0.00005, 0.001);
             std::thread::sleep(Duration::from_secs_f64(wait));
         }
     }
