@@ -9,6 +9,7 @@
 //! 2. rate: streams positions at R Hz for `BENCH_SECONDS` (default 30) s and counts missed
 //!    cycles (a setpoint that did not come back before the next position was sent, or never);
 //!    R = 1000, 2000, 4000 Hz until one misses.
+//!
 //! Prints the figures and the process's peak RSS (VmHWM: bridge + fake vehicle).
 //!
 //! `cargo bench --bench latency` (env `BENCH_SECONDS=5` for a quick run).
@@ -88,11 +89,12 @@ fn receiver(conn: Arc<Conn>, st: Arc<State>) {
         let Ok((_, msg)) = conn.recv() else { continue };
         let now = Instant::now();
         match msg {
-            MavMessage::SET_ATTITUDE_TARGET(_) => {
-                if st.armed.load(Ordering::Relaxed) && st.mode.load(Ordering::Relaxed) == OFFBOARD {
-                    st.arrivals.lock().unwrap().push(now);
-                    st.count.fetch_add(1, Ordering::Release);
-                }
+            MavMessage::SET_ATTITUDE_TARGET(_)
+                if st.armed.load(Ordering::Relaxed)
+                    && st.mode.load(Ordering::Relaxed) == OFFBOARD =>
+            {
+                st.arrivals.lock().unwrap().push(now);
+                st.count.fetch_add(1, Ordering::Release);
             }
             MavMessage::COMMAND_LONG(c) => {
                 match c.command {

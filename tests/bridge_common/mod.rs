@@ -316,7 +316,7 @@ async fn run_fake(
                         conn.send(&h2, &hb(true, OFFBOARD, true)).await.ok();
                     }
                 }
-                if k % 20 == 0 {
+                if k.is_multiple_of(20) {
                     let landed = if veh.p.z >= -0.01 && veh.v.z.abs() < 0.1 {
                         mav::MavLandedState::MAV_LANDED_STATE_ON_GROUND
                     } else {
@@ -409,8 +409,10 @@ pub fn bridge_socket() -> (UdpSocket, u16) {
 
 /// A quick hover mission for the fake vehicle.
 pub fn quick_config(speed: f64) -> Config {
-    let mut c = Config::default();
-    c.time_scale = speed;
+    let mut c = Config {
+        time_scale: speed,
+        ..Default::default()
+    };
     c.mission.trajectory = "hover".into();
     c.mission.altitude = 3.0;
     c.mission.climb_s = 3.0;
