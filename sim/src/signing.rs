@@ -160,6 +160,8 @@ pub enum Rejection {
 pub struct SigningStats {
     /// Frames with a valid, fresh signature.
     pub accepted: u64,
+    /// Unsigned frames let through because unsigned input is allowed (signing not required).
+    pub unsigned_allowed: u64,
     /// Unsigned (MAVLink 2 unsigned or MAVLink 1).
     pub unsigned: u64,
     /// Wrong signature.
@@ -195,18 +197,26 @@ pub struct Verifier {
     key: SigningKey,
     streams: HashMap<(u8, u32, u8), u64>,
     newest: u64,
+    allow_unsigned: bool,
     stats: SigningStats,
 }
 
 impl Verifier {
-    /// A verifier for `key`.
+    /// A verifier for `key` that drops unsigned frames (`--require-signing`).
     pub fn new(key: SigningKey) -> Self {
         Verifier {
             key,
             streams: HashMap::new(),
             newest: 0,
+            allow_unsigned: false,
             stats: SigningStats::default(),
         }
+    }
+
+    /// Let unsigned frames (MAVLink 1 and unsigned 2) through; signed ones must still verify.
+    pub fn allowing_unsigned(mut self, allow: bool) -> Self {
+        self.allow_unsigned = allow;
+        self
     }
 
     /// Counters so far.
@@ -243,6 +253,10 @@ impl Verifier {
                     match self.check(frame, flags) {
                         Ok(()) => {
                             self.stats.accepted += 1;
+                            out.extend_from_slice(frame);
+                        }
+                        Err(Rejection::Unsigned) if self.allow_unsigned => {
+                            self.stats.unsigned_allowed += 1;
                             out.extend_from_slice(frame);
                         }
                         Err(r) => self.reject(r, Some(id)),
@@ -413,5 +427,10 @@ mod tests {
         assert!(v.filter(&t).is_empty());
         assert_eq!(v.stats().bad_signature, 2);
         assert_eq!(v.stats().accepted, 1);
+        // Unsigned allowed (signing not required): unsigned passes, forged signed does not.
+        let mut lax = Verifier::new(key()).allowing_unsigned(true);
+        assert_eq!(lax.filter(&u), u);
+        assert!(lax.filter(&t).is_empty());
+        assert_eq!(lax.stats().unsigned_allowed, 2);
     }
 }

@@ -5,6 +5,7 @@
 pub mod address;
 pub mod frames;
 pub mod messages;
+pub mod signing;
 
 use mavlink::dialects::common::MavMessage;
 use mavlink::{AsyncMavConnection, UdpConfig, UdpMode};
