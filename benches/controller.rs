@@ -3,8 +3,7 @@
 //!
 //! Run: `cargo bench -p adp-bridge --no-default-features --bench controller -- --warm-up-time 1 --measurement-time 3`
 //!
-//! The group "reproduce" is reserved for the whole-reproduction benchmark (added with
-//! `src/reproduce/`); see `reproduce_group`.
+//! The group "reproduce" times the whole reproduction's simulation (see `reproduce_group`).
 
 use adp_bridge::control::{
     BasisKind, Controller, ControllerConfig, Eso, MeasuredState, PaperTrajectory, Reference, Vec3,
@@ -162,9 +161,21 @@ fn internals(cr: &mut Criterion) {
     g.finish();
 }
 
-/// Reserved for the lead: the whole `reproduce` run is benchmarked here.
+/// The whole `reproduce` simulation: the nine Section IV runs of 20 s at dt = 1 ms (threads,
+/// no figures, no files), and one ADP1 run alone.
 fn reproduce_group(cr: &mut Criterion) {
-    let g = cr.benchmark_group("reproduce");
+    let mut g = cr.benchmark_group("reproduce");
+    g.sample_size(10);
+    g.bench_function("all_nine_runs_T20", |b| {
+        b.iter(|| black_box(adp_bridge::reproduce::run_all(20.0, 1e-3, 0.01).unwrap()))
+    });
+    let spec = adp_bridge::reproduce::scenarios(20.0, 1e-3)
+        .into_iter()
+        .find(|s| s.key == "iva_adp1")
+        .unwrap();
+    g.bench_function("iva_adp1_T20", |b| {
+        b.iter(|| black_box(adp_bridge::reproduce::simulate(&spec, 0.01).unwrap()))
+    });
     g.finish();
 }
 
