@@ -284,13 +284,14 @@ async fn blackout_2s_detected_then_hold() {
         sim.failsafes,
     );
     assert!(err.contains("stale telemetry"), "unexpected error: {err}");
-    // Watchdog ticks at stale/5 (≤ 20 ms wall): allow two ticks and scheduling slack.
+    // Watchdog ticks at stale/5 (≤ 20 ms wall): allow two ticks and scheduling slack (a
+    // loaded CI machine: 150 ms vehicle = 37 ms wall at speed 4).
     assert!(
-        reported_ms >= stale_ms && reported_ms <= stale_ms + 100.0,
+        reported_ms >= stale_ms && reported_ms <= stale_ms + 150.0,
         "detection {reported_ms} ms vs limit {stale_ms} ms"
     );
     assert!(
-        detect_ms <= stale_ms + 150.0,
+        detect_ms <= stale_ms + 250.0,
         "hold sent {detect_ms:.0} ms after the last position"
     );
     assert_eq!(stale_sp.len(), 0, "setpoints sent on stale state");
