@@ -38,17 +38,20 @@ fn paper_trajectory_on_adp_sim_tracks_lands_and_disarms() {
     let s = &run.summary;
     let m = &s.metrics;
     println!(
-        "e2e: RMS {:.4} m, max {:.4} m over {} tracked steps; ∫cost {:.3}; max |W| {:.4}",
+        "e2e: RMS {:.4} m, max {:.4} m over {} tracked steps; ∫cost {:.3}; max ‖W‖ {:.4}",
         m.rms(),
         m.max_err,
         m.track_steps,
         m.value_integral,
-        m.max_abs_weight
+        m.max_weight_norm
     );
     assert_eq!(s.outcome, Outcome::Completed);
     assert!(m.track_steps > 1500, "tracked {} steps", m.track_steps);
     assert!(m.rms() < 0.15, "RMS position error {} m", m.rms());
-    assert!(m.max_abs_weight <= bound + 1e-9, "critic weights bounded");
+    assert!(
+        m.max_weight_norm <= bound * (1.0 + 1e-9),
+        "critic weights bounded"
+    );
     assert!(!s.armed_at_end, "disarmed at the end");
     assert_eq!(s.landed_at_end, Landed::OnGround);
     assert!(

@@ -301,3 +301,17 @@ fn pilot_mode_switch_stops_the_stream() {
     let late = log.setpoints.iter().filter(|s| s.0 > switch + 0.3).count();
     assert_eq!(late, 0, "setpoints after the pilot took over");
 }
+
+#[test]
+fn critic_weights_stay_within_their_bound() {
+    let mut cfg = quick_config(5.0);
+    cfg.mission.trajectory = "circle".into();
+    cfg.mission.circle_period = 8.0;
+    cfg.mission.duration_s = Some(4.0);
+    cfg.controller.critic.weight_bound = 1e-4; // tiny: the projection must act
+    let (r, _) = rt().block_on(fly_fake(cfg, FakeOpts::default(), None));
+    let s = r.expect("flight");
+    assert!(s.metrics.weight_clamps > 0, "the bound was exercised");
+    assert!(s.metrics.max_weight_norm <= 1e-4 * (1.0 + 1e-9));
+    assert_eq!(s.outcome, Outcome::Completed);
+}

@@ -262,9 +262,9 @@ impl Loop {
             m.value_integral += out.cost_e * dt;
         }
         let w = self.ctrl.weights();
-        for wi in w {
-            m.max_abs_weight = m.max_abs_weight.max(wi.abs());
-        }
+        let wn = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+        m.max_weight_norm = m.max_weight_norm.max(wn);
+        m.weight_clamps += out.weight_clamped as u64;
         if let Some(l) = &self.log {
             let mut row = self.base_row(s, x, phase, t, dt);
             row.ref_p = [r.p.x, r.p.y, r.p.z];

@@ -175,8 +175,8 @@ pub fn print_summary(s: &Summary, sim: Option<&SimStats>) {
         m.value_integral
     );
     println!(
-        "steps: {} (tilt-limited {}, thrust-limited {}, held {}), max |Ŵ| {:.3}",
-        m.steps, m.tilt_limited, m.thrust_limited, m.held_steps, m.max_abs_weight
+        "steps: {} (tilt-limited {}, thrust-limited {}, held {}), max ‖Ŵ‖ {:.4} ({} clamps)",
+        m.steps, m.tilt_limited, m.thrust_limited, m.held_steps, m.max_weight_norm, m.weight_clamps
     );
     println!(
         "timeline (wall): heartbeat {}, rates {}, offboard {} (attempts {}), armed {}, end commanded {}, landed {}, disarmed {}",

@@ -273,8 +273,10 @@ pub struct Metrics {
     pub max_err: f64,
     /// ∫ (eᵀQe + u_eᵀRu_e) dt over `track`.
     pub value_integral: f64,
-    /// Largest |Ŵ_i| seen.
-    pub max_abs_weight: f64,
+    /// Largest critic weight norm ‖Ŵ‖ seen.
+    pub max_weight_norm: f64,
+    /// Steps where the controller clamped ‖Ŵ‖ to `critic.weight_bound`.
+    pub weight_clamps: u64,
     /// Steps where the allocation hit the tilt limit.
     pub tilt_limited: u64,
     /// Steps where it hit a thrust limit.
