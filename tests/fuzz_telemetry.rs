@@ -81,7 +81,7 @@ fn locked_filter() -> VehicleFilter {
 
 proptest! {
     #![proptest_config(ProptestConfig {
-        cases: 20_000,
+        cases: junk::cases(20_000),
         failure_persistence: None,
         ..ProptestConfig::default()
     })]

@@ -34,7 +34,7 @@ fn finite(v: &Vehicle) -> bool {
 
 fn config() -> ProptestConfig {
     ProptestConfig {
-        cases: 3000,
+        cases: junk::cases(3000),
         failure_persistence: None,
         ..ProptestConfig::default()
     }

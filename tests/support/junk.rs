@@ -12,6 +12,14 @@ use std::sync::OnceLock;
 use mavlink::Message;
 use mavlink::dialects::common::MavMessage;
 
+/// `PROPTEST_CASES` if set (longer runs), else `default` (the CI run).
+pub fn cases(default: u32) -> u32 {
+    std::env::var("PROPTEST_CASES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
 /// Every message id the common dialect knows (scanned once).
 pub fn known_ids() -> &'static [u32] {
     static IDS: OnceLock<Vec<u32>> = OnceLock::new();
