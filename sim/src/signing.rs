@@ -17,7 +17,9 @@ use std::path::{Path, PathBuf};
 use std::time::SystemTime;
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::{MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, SigningConfig, SigningData};
+use mavlink::{
+    MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message, SigningConfig, SigningData,
+};
 
 /// Environment variable holding the key (64 hex characters) when no key file is given.
 pub const KEY_ENV: &str = "ADP_MAVLINK_SIGNING_KEY";
@@ -360,6 +362,28 @@ impl Signer {
         }
         buf
     }
+
+    /// Sign an already serialized, unsigned MAVLink 2 frame (e.g. a hand-built COMMAND_ACK):
+    /// sets the signed flag, recomputes the CRC, appends link id, timestamp and signature.
+    /// Anything else (MAVLink 1, already signed, truncated) comes back empty.
+    pub fn sign_frame(&self, frame: &[u8]) -> Vec<u8> {
+        if frame.len() < 12 || frame[0] != 0xFD || frame[2] != 0 {
+            return Vec::new();
+        }
+        let n = 10 + frame[1] as usize; // up to the CRC
+        if frame.len() != n + 2 {
+            return Vec::new();
+        }
+        let msgid = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
+        let mut buf = [0u8; mavlink::consts::MAX_FRAME_SIZE];
+        buf[..n].copy_from_slice(&frame[..n]);
+        buf[2] = 0x01;
+        let crc = mavlink::calculate_crc(&buf[1..n], MavMessage::extra_crc(msgid));
+        buf[n..n + 2].copy_from_slice(&crc.to_le_bytes());
+        let mut raw = MAVLinkV2MessageRaw::from_bytes_unparsed(buf);
+        self.data.sign_message(&mut raw);
+        raw.as_slice()[..n + 2 + 13].to_vec()
+    }
 }
 
 #[cfg(test)]
@@ -421,12 +445,18 @@ mod tests {
         mavlink::write_versioned_msg(&mut u, MavlinkVersion::V1, h, &m).unwrap();
         assert!(v.filter(&u).is_empty());
         assert_eq!(v.stats().unsigned, 2);
+        // A hand-built frame signed after the fact.
+        let mut plain = Vec::new();
+        mavlink::write_versioned_msg(&mut plain, MavlinkVersion::V2, h, &m).unwrap();
+        let late = signer.sign_frame(&plain);
+        assert_eq!(v.filter(&late), late);
+        assert!(signer.sign_frame(&a).is_empty());
         // Tampered payload.
         let mut t = signer.encode(h, &m);
         t[12] ^= 1;
         assert!(v.filter(&t).is_empty());
         assert_eq!(v.stats().bad_signature, 2);
-        assert_eq!(v.stats().accepted, 1);
+        assert_eq!(v.stats().accepted, 2);
         // Unsigned allowed (signing not required): unsigned passes, forged signed does not.
         let mut lax = Verifier::new(key()).allowing_unsigned(true);
         assert_eq!(lax.filter(&u), u);
