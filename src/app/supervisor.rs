@@ -59,6 +59,8 @@ pub struct Supervisor {
     /// The flight's timeline.
     pub timeline: Timeline,
     armed_by_us: bool,
+    /// While commanding a safe action, further safety trips are logged, not fatal.
+    stopping: bool,
 }
 
 enum Wait {
@@ -80,6 +82,7 @@ impl Supervisor {
             mission_done: false,
             timeline: Timeline::default(),
             armed_by_us: false,
+            stopping: false,
         }
     }
 
@@ -141,6 +144,10 @@ impl Supervisor {
                 param_type,
             } => {
                 self.params.insert(name, (value, param_type));
+                Ok(())
+            }
+            Event::Safety(t) if self.stopping => {
+                tracing::warn!("while stopping: {t}");
                 Ok(())
             }
             Event::Safety(t) => Err(Interrupt::Safety(t)),
@@ -232,7 +239,7 @@ impl Supervisor {
                 .send(messages::set_mode(self.target(), mode.main, mode.sub));
             // Confirmation needs a HEARTBEAT (1 Hz): allow at least 1.5 heartbeat periods.
             let t = self.cmd_timeout().max(self.wall(1.5));
-            let mut requested_hb = false;
+            let mut refused = false;
             let r = self
                 .wait(t, |s| {
                     if s.in_mode(mode) {
@@ -241,7 +248,7 @@ impl Supervisor {
                     matches!(s.acks.get(&id), Some((res, seq)) if *seq > seq0
                         && *res != MAV_RESULT_ACCEPTED && *res != MAV_RESULT_IN_PROGRESS)
                         && {
-                            requested_hb = true;
+                            refused = true;
                             true
                         }
                 })
@@ -250,7 +257,6 @@ impl Supervisor {
             if self.in_mode(mode) {
                 return Ok(attempt);
             }
-            let refused = requested_hb;
             match (r, refused) {
                 (Wait::Met, true) => {
                     let res = self.acks[&id].0;
@@ -638,6 +644,7 @@ impl Supervisor {
 
     /// Command `action` (hold or land) with retries, stop streaming once confirmed.
     async fn safe_stop(&mut self, action: EndAction) -> Result<()> {
+        self.stopping = true;
         let r = match action {
             EndAction::Hold => {
                 let r = self.set_mode_confirmed(self.profile().hold(), "HOLD").await;
@@ -732,6 +739,7 @@ impl Supervisor {
     /// Ctrl-C / SIGTERM: if the vehicle is armed, command `action` (keep streaming until the
     /// autopilot confirms), else just stop.
     pub async fn on_shutdown(&mut self, action: EndAction) -> Result<()> {
+        self.stopping = true;
         if !self.view().armed {
             self.shared.set_mode(ControlMode::Off);
             return Ok(());
