@@ -62,7 +62,7 @@ def udp(keyhex, port):
     c = conn(keyhex, f"udpout:127.0.0.1:{port}")
     hb = 0
     ack = None
-    deadline = time.time() + 10
+    deadline = time.time() + 4
     c.mav.heartbeat_send(6, 8, 0, 0, 0)
     sent_arm = False
     while time.time() < deadline and (hb < 3 or ack is None):
