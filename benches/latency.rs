@@ -8,7 +8,7 @@
 //!    included: an upper bound of the bridge's internal latency); p50, p99, max;
 //! 2. rate: streams positions at R Hz for `BENCH_SECONDS` (default 30) s and counts missed
 //!    cycles (a setpoint that did not come back before the next position was sent, or never);
-//!    R = 1000, 2000, 4000 Hz until one misses.
+//!    R = 1000, 2000, 4000 Hz until one misses (500, 250 Hz if 1 kHz already misses).
 //!
 //! Prints the figures and the process's peak RSS (VmHWM: bridge + fake vehicle).
 //!
@@ -261,7 +261,13 @@ fn main() {
 
     // 2. Sustained rate.
     let mut best = 0.0;
-    for rate in [1000.0, 2000.0, 4000.0] {
+    // Up from 1 kHz while it holds; if 1 kHz misses, down (500, 250 Hz) until one holds.
+    let mut ladder = vec![1000.0, 2000.0, 4000.0];
+    let mut i = 0;
+    let mut going_up = true;
+    while i < ladder.len() {
+        let rate: f64 = ladder[i];
+        i += 1;
         let period = Duration::from_secs_f64(1.0 / rate);
         let base = st.count.load(Ordering::Acquire) as usize;
         let first_arrival = st.arrivals.lock().unwrap().len();
@@ -295,8 +301,15 @@ fn main() {
             "rate {rate:.0} Hz for {secs:.0} s: {total} positions, {got} setpoints ({lost} never answered, {late} answered after the next position): {missed} missed cycles"
         );
         if missed == 0 {
-            best = rate;
-        } else {
+            best = f64::max(best, rate);
+            if !going_up {
+                break;
+            }
+        } else if going_up && best == 0.0 {
+            going_up = false;
+            ladder = vec![500.0, 250.0];
+            i = 0;
+        } else if going_up {
             break;
         }
     }
