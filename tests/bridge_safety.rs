@@ -315,3 +315,25 @@ fn critic_weights_stay_within_their_bound() {
     assert!(s.metrics.max_weight_norm <= 1e-4 * (1.0 + 1e-9));
     assert_eq!(s.outcome, Outcome::Completed);
 }
+
+#[test]
+fn heartbeat_loss_before_arming_restarts_the_preflight() {
+    let opts = FakeOpts {
+        heartbeat_gap_since_boot: Some((0.5, 5.0)),
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(quick_config(5.0), opts, None));
+    let s = r.expect("flight after re-acquiring");
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert_eq!(
+        log.commands_of(400).len(),
+        1,
+        "armed once, after the link came back"
+    );
+    let rates = log
+        .commands_of(511)
+        .iter()
+        .filter(|c| c.param1 == 32.0)
+        .count();
+    assert!(rates >= 2, "pre-flight restarted (rate requests: {rates})");
+}

@@ -35,6 +35,8 @@ pub struct FakeOpts {
     pub mavlink1: bool,
     /// Switch to POSCTL (a pilot taking over) at this time after arming.
     pub pilot_takeover_after: Option<f64>,
+    /// No HEARTBEAT at all (not even in replies) over (start, length), vehicle s since boot.
+    pub heartbeat_gap_since_boot: Option<(f64, f64)>,
 }
 
 impl Default for FakeOpts {
@@ -49,6 +51,7 @@ impl Default for FakeOpts {
             second_autopilot: false,
             mavlink1: false,
             pilot_takeover_after: None,
+            heartbeat_gap_since_boot: None,
         }
     }
 }
@@ -288,7 +291,13 @@ async fn run_fake(
                     }
                     _ => {}
                 }
+                let boot_gap = o
+                    .heartbeat_gap_since_boot
+                    .is_some_and(|(s0, len)| t >= s0 && t < s0 + len);
                 for m in out {
+                    if boot_gap && matches!(m, MavMessage::HEARTBEAT(_)) {
+                        continue;
+                    }
                     conn.send(&h1, &m).await.ok();
                 }
             }
@@ -309,7 +318,9 @@ async fn run_fake(
                 let hb_gap = match (o.heartbeat_gap, since_arm) {
                     (Some((s0, len)), Some(s)) => s >= s0 && s < s0 + len,
                     _ => false,
-                };
+                } || o
+                    .heartbeat_gap_since_boot
+                    .is_some_and(|(s0, len)| t >= s0 && t < s0 + len);
                 if k % 100 == 1 && !hb_gap {
                     conn.send(&h1, &hb(true, veh.mode, veh.armed)).await.ok();
                     if o.second_autopilot && k > 100 {
