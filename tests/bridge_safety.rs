@@ -263,6 +263,23 @@ fn ctrl_c_with_hold_configured_commands_hold() {
 }
 
 #[test]
+fn ardupilot_profile_flies_guided_nogps_with_thrust_as_thrust() {
+    let mut cfg = quick_config(5.0);
+    cfg.profile = adp_bridge::link::Profile::Ardupilot;
+    let opts = FakeOpts {
+        ardupilot_guid_options: Some(8.0),
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(cfg, opts, None));
+    let s = r.expect("flight");
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(!s.armed_at_end);
+    assert_eq!(log.set_modes(20.0, 0.0), 1, "GUIDED_NOGPS requested");
+    assert_eq!(log.set_modes(9.0, 0.0), 1, "LAND by mode");
+    assert!(log.commands_of(21).is_empty(), "no NAV_LAND on ArduPilot");
+}
+
+#[test]
 fn ardupilot_profile_refuses_without_thrust_as_thrust() {
     // The fake answers every parameter with 0.5 → GUID_OPTIONS has no bit 3.
     let mut cfg = quick_config(5.0);

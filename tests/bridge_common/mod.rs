@@ -37,6 +37,8 @@ pub struct FakeOpts {
     pub pilot_takeover_after: Option<f64>,
     /// No HEARTBEAT at all (not even in replies) over (start, length), vehicle s since boot.
     pub heartbeat_gap_since_boot: Option<(f64, f64)>,
+    /// Behave like ArduPilot Copter (mode numbers, autopilot 3) with this GUID_OPTIONS.
+    pub ardupilot_guid_options: Option<f32>,
 }
 
 impl Default for FakeOpts {
@@ -52,6 +54,7 @@ impl Default for FakeOpts {
             mavlink1: false,
             pilot_takeover_after: None,
             heartbeat_gap_since_boot: None,
+            ardupilot_guid_options: None,
         }
     }
 }
@@ -151,16 +154,33 @@ const MASS: f64 = 2.0;
 const G: f64 = 9.8;
 const HOVER: f64 = 0.5;
 
-fn hb(sysid_autopilot: bool, mode: u32, armed: bool) -> MavMessage {
+/// ArduPilot Copter mode number of an (internal, PX4-encoded) mode.
+fn ardupilot_mode(mode: u32) -> u32 {
+    match mode {
+        OFFBOARD => 20, // GUIDED_NOGPS
+        LAND => 9,
+        POSCTL => 2, // ALT_HOLD
+        _ => 5,      // LOITER
+    }
+}
+
+fn hb(ardupilot: bool, mode: u32, armed: bool) -> MavMessage {
     let mut base = mav::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
     if armed {
         base |= mav::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
     }
-    let _ = sysid_autopilot;
     MavMessage::HEARTBEAT(mav::HEARTBEAT_DATA {
-        custom_mode: mode,
+        custom_mode: if ardupilot {
+            ardupilot_mode(mode)
+        } else {
+            mode
+        },
         mavtype: mav::MavType::MAV_TYPE_QUADROTOR,
-        autopilot: mav::MavAutopilot::MAV_AUTOPILOT_PX4,
+        autopilot: if ardupilot {
+            mav::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA
+        } else {
+            mav::MavAutopilot::MAV_AUTOPILOT_PX4
+        },
         base_mode: base,
         system_status: if armed {
             mav::MavState::MAV_STATE_ACTIVE
@@ -218,6 +238,7 @@ async fn run_fake(
         thrust: 0.0,
     };
     let mut armed_t: Option<f64> = None;
+    let ap = o.ardupilot_guid_options.is_some();
     let mut rebooted = false;
     loop {
         tokio::select! {
@@ -251,7 +272,15 @@ async fn run_fake(
                                 out.push(ack(c.command, mav::MavResult::MAV_RESULT_ACCEPTED));
                             }
                             mav::MavCmd::MAV_CMD_DO_SET_MODE => {
-                                let m = ((c.param2 as u32) << 16) | ((c.param3 as u32) << 24);
+                                let m = if ap {
+                                    match c.param2 as u32 {
+                                        20 => OFFBOARD,
+                                        9 => LAND,
+                                        _ => HOLD,
+                                    }
+                                } else {
+                                    ((c.param2 as u32) << 16) | ((c.param3 as u32) << 24)
+                                };
                                 let fresh = t - veh.last_setpoint < 1.0;
                                 if m == OFFBOARD && (veh.refusals_left > 0 || !fresh) {
                                     veh.refusals_left = veh.refusals_left.saturating_sub(1);
@@ -259,7 +288,7 @@ async fn run_fake(
                                 } else {
                                     veh.mode = m;
                                     out.push(ack(c.command, mav::MavResult::MAV_RESULT_ACCEPTED));
-                                    out.push(hb(true, veh.mode, veh.armed));
+                                    out.push(hb(ap, veh.mode, veh.armed));
                                 }
                             }
                             mav::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
@@ -270,19 +299,22 @@ async fn run_fake(
                                     log.lock().unwrap().armed_at = Some(now);
                                 }
                                 out.push(ack(c.command, mav::MavResult::MAV_RESULT_ACCEPTED));
-                                out.push(hb(true, veh.mode, veh.armed));
+                                out.push(hb(ap, veh.mode, veh.armed));
                             }
                             mav::MavCmd::MAV_CMD_NAV_LAND => {
                                 veh.mode = LAND;
                                 out.push(ack(c.command, mav::MavResult::MAV_RESULT_ACCEPTED));
-                                out.push(hb(true, veh.mode, veh.armed));
+                                out.push(hb(ap, veh.mode, veh.armed));
                             }
                             _ => out.push(ack(c.command, mav::MavResult::MAV_RESULT_UNSUPPORTED)),
                         }
                     }
                     MavMessage::PARAM_REQUEST_READ(p) if p.target_system == 1 => {
                         out.push(MavMessage::PARAM_VALUE(mav::PARAM_VALUE_DATA {
-                            param_value: HOVER as f32,
+                            param_value: match (o.ardupilot_guid_options, p.param_id.to_str()) {
+                                (Some(g), Ok("GUID_OPTIONS")) => g,
+                                _ => HOVER as f32,
+                            },
                             param_count: 1,
                             param_index: 0,
                             param_id: p.param_id,
@@ -322,9 +354,9 @@ async fn run_fake(
                     .heartbeat_gap_since_boot
                     .is_some_and(|(s0, len)| t >= s0 && t < s0 + len);
                 if k % 100 == 1 && !hb_gap {
-                    conn.send(&h1, &hb(true, veh.mode, veh.armed)).await.ok();
+                    conn.send(&h1, &hb(ap, veh.mode, veh.armed)).await.ok();
                     if o.second_autopilot && k > 100 {
-                        conn.send(&h2, &hb(true, OFFBOARD, true)).await.ok();
+                        conn.send(&h2, &hb(ap, OFFBOARD, true)).await.ok();
                     }
                 }
                 if k.is_multiple_of(20) {
