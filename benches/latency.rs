@@ -339,7 +339,10 @@ fn main() {
         std::thread::sleep(Duration::from_millis(10));
     }
     let summary = bridge.join().unwrap().expect("bridge run");
-    println!("bridge exit: {:?}", summary.outcome);
+    println!(
+        "bridge exit: {:?}; positions the bridge skipped because a newer one was already queued: {}",
+        summary.outcome, summary.metrics.skipped_positions
+    );
     st.stop.store(true, Ordering::Relaxed);
     rx.join().ok();
 }

@@ -34,6 +34,7 @@ struct Loop {
     dt_max: f64,
     /// Mission clock origin (vehicle ms), for rows of every phase.
     observe_t0: Option<u32>,
+    last_seq: u64,
 }
 
 /// Run until cancelled; returns the metrics.
@@ -58,6 +59,7 @@ pub async fn run(shared: Arc<Shared>, log: Option<LogSender>) -> Metrics {
         dt_min,
         dt_max,
         observe_t0: None,
+        last_seq: 0,
     };
     let mut pos_rx = shared.pos.subscribe();
     match cfg.control.trigger {
@@ -159,6 +161,10 @@ impl Loop {
             None => 0.01,
         };
         self.last_ms = Some(s.time_boot_ms);
+        if self.last_seq != 0 && s.seq > self.last_seq + 1 && fixed_dt.is_none() {
+            self.m.skipped_positions += s.seq - self.last_seq - 1;
+        }
+        self.last_seq = s.seq;
         let dt = fixed_dt.unwrap_or(dt_raw).clamp(self.dt_min, self.dt_max);
         let x = MeasuredState {
             p: enu_from_ned(&s.p_ned),

@@ -190,6 +190,10 @@ pub fn print_summary(s: &Summary, sim: Option<&SimStats>) {
         t(tl.disarmed)
     );
     println!(
+        "positions skipped (a newer one was already there): {}",
+        m.skipped_positions
+    );
+    println!(
         "at the end: armed {}, landed {:?}; flight-log rows {}",
         s.armed_at_end, s.landed_at_end, s.log_rows
     );

@@ -283,6 +283,9 @@ pub struct Metrics {
     pub thrust_limited: u64,
     /// Steps held by the controller (non-OK status).
     pub held_steps: u64,
+    /// Positions never stepped on because a newer one had arrived first (the loop always
+    /// takes the latest sample).
+    pub skipped_positions: u64,
 }
 
 impl Metrics {
