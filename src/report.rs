@@ -1,6 +1,7 @@
 //! `adp-bridge report flight.csv --out DIR`: the paper-style figures of a flight log, drawn
 //! with [`crate::plot`] (embedded font): trajectory XY and altitude, tracking errors, control
-//! inputs, disturbance estimate, critic weights and value function.
+//! inputs, disturbance estimate, critic weights and value function. (Labels avoid combining
+//! accents, which the embedded font cannot place.)
 
 use std::path::{Path, PathBuf};
 
@@ -106,14 +107,14 @@ pub fn figures(d: &LogData, out: &Path) -> Result<Vec<PathBuf>> {
     let p = out.join("disturbance_estimate.png");
     plot::panels(
         &p,
-        "ESO disturbance estimate δ̂",
+        "ESO estimate of the lumped disturbance δ",
         t,
         &[Panel::new(
-            "δ̂ (m/s²)",
+            "δ estimate (m/s²)",
             vec![
-                s(d, "δ̂x", "dhat_x")?,
-                s(d, "δ̂y", "dhat_y")?,
-                s(d, "δ̂z", "dhat_z")?,
+                s(d, "x", "dhat_x")?,
+                s(d, "y", "dhat_y")?,
+                s(d, "z", "dhat_z")?,
             ],
         )],
     )?;
@@ -133,7 +134,7 @@ pub fn figures(d: &LogData, out: &Path) -> Result<Vec<PathBuf>> {
         "Value function and cost",
         t,
         &[
-            Panel::new("V̂(e)", vec![s(d, "V̂", "value")?]),
+            Panel::new("V(e) = Ŵᵀφ(e)", vec![s(d, "critic value", "value")?]),
             Panel::new("cost", vec![s(d, "eᵀQe + u_eᵀRu_e", "cost")?]),
         ],
     )?;
