@@ -9,12 +9,18 @@ use std::time::{Duration, Instant};
 
 use adp_bridge::app::EndAction;
 use support::fault_proxy::{Dir, Fate, Faults};
-use support::{Rig, bridge_config, demo_sim, fly_with, ids, init_tracing, wall};
+use support::{Rig, bridge_config, demo_sim, flight_slot, fly_with, ids, init_tracing, wall};
 
 const SPEED: f64 = 4.0;
 /// Paper trajectory, shortened: the tests are about the link, not the full 20 s flight.
 const PAPER_S: f64 = 10.0;
 const LIMIT: Duration = Duration::from_secs(60);
+/// Stale-telemetry limit for the flights that test something else (loss, delay, duplicates):
+/// at speed 4 the default 200 ms is 50 ms of wall time, which a loaded 2-core CI machine can
+/// starve the rig (sim, proxy, bridge threads) of. 500 ms is still below the sim's
+/// COM_OF_LOSS_T (1 s), so "no failsafe" keeps its meaning; 30 % loss would need 50 positions
+/// lost in a row to reach it. The blackout test uses the default.
+const RIG_STALE_MS: f64 = 500.0;
 
 struct Flown {
     rms: f64,
@@ -27,10 +33,12 @@ struct Flown {
 /// Fly the shortened paper trajectory (end: hold) with `faults` both ways from the start.
 async fn fly_paper(seed: u64, faults: Faults, retries: u32) -> Flown {
     init_tracing();
+    let _slot = flight_slot().await;
     let mut rig = Rig::start(SPEED, seed, demo_sim());
     rig.proxy.set_faults_both(faults);
     let mut cfg = bridge_config("paper", PAPER_S, EndAction::Hold, SPEED);
     cfg.link.command_retries = retries;
+    cfg.link.stale_telemetry_ms = RIG_STALE_MS;
     let conn = rig.connect().await;
     let r = fly_with(cfg, conn, LIMIT, async {}).await;
     let sim = rig.stop_sim();
@@ -189,6 +197,7 @@ async fn reordering_is_not_a_reboot() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn blackout_2s_detected_then_hold() {
     init_tracing();
+    let _slot = flight_slot().await;
     let mut rig = Rig::start(SPEED, 7, demo_sim());
     let cfg = bridge_config("paper", PAPER_S, EndAction::Land, SPEED);
     let stale_ms = cfg.link.stale_telemetry_ms;

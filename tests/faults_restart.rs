@@ -15,6 +15,7 @@ const SPEED: f64 = 4.0;
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sim_reboot_mid_flight_is_detected_and_not_flown() {
     init_tracing();
+    let _slot = support::flight_slot().await;
     let mut rig = Rig::start(SPEED, 3, demo_sim());
     let cfg = bridge_config("paper", 10.0, EndAction::Land, SPEED);
     let climb_s = cfg.mission.climb_s;
@@ -130,6 +131,7 @@ fn runtime() -> tokio::runtime::Runtime {
 #[test]
 fn bridge_killed_mid_flight_sim_failsafe_holds_and_new_bridge_is_safe() {
     init_tracing();
+    let _slot = support::flight_slot_blocking();
     let mut rig = Rig::start(SPEED, 4, demo_sim());
     let cfg = bridge_config("paper", 10.0, EndAction::Land, SPEED);
     let climb_s = cfg.mission.climb_s;

@@ -116,8 +116,11 @@ fn last_log_counters(path: &std::path::Path) -> (Option<u64>, Option<u64>) {
 
 async fn fly(with_flood: bool) -> Flight {
     init_tracing();
+    let _slot = support::flight_slot().await;
     let mut rig = Rig::start(SPEED, 11, demo_sim());
     let mut cfg = bridge_config("paper", PAPER_S, EndAction::Hold, SPEED);
+    // See tests/faults_link.rs RIG_STALE_MS: the rig, not the link, must not trip it.
+    cfg.link.stale_telemetry_ms = 500.0;
     static RUN: AtomicU64 = AtomicU64::new(0);
     let log = std::env::temp_dir().join(format!(
         "adp-flood-{}-{}.csv",
@@ -248,6 +251,7 @@ async fn rejections_are_counted() {
             redirects its setpoints (src/link/mod.rs connect_udp_socket / rust-mavlink UdpRead)"]
 async fn rogue_sender_on_the_bridge_port_does_not_steal_the_stream() {
     init_tracing();
+    let _slot = support::flight_slot().await;
     let mut rig = Rig::start(SPEED, 12, demo_sim());
     let cfg = bridge_config("hover", 8.0, EndAction::Hold, SPEED);
     let bridge_addr = rig.bridge_addr;

@@ -16,6 +16,21 @@ use adp_sim::vehicle::TruthRow;
 
 use fault_proxy::FaultProxy;
 
+/// One flight at a time per test binary: each flight runs a sim, the proxy and a bridge on
+/// the wall clock (at speed 4 the stale-telemetry limit is 50 ms of wall time), so flights
+/// in parallel on a 2-core machine starve each other. Hold the guard for the whole flight.
+static FLIGHT: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+/// See [`FLIGHT`] (async tests).
+pub async fn flight_slot() -> tokio::sync::MutexGuard<'static, ()> {
+    FLIGHT.lock().await
+}
+
+/// See [`FLIGHT`] (plain tests, outside any runtime).
+pub fn flight_slot_blocking() -> tokio::sync::MutexGuard<'static, ()> {
+    FLIGHT.blocking_lock()
+}
+
 /// Quiet logging by default (`RUST_LOG=info` to see the bridge).
 pub fn init_tracing() {
     let _ = tracing_subscriber::fmt()
