@@ -8,6 +8,7 @@
 //!    included: an upper bound of the bridge's internal latency); p50, p99, max;
 //! 2. rate: streams positions at R Hz for `BENCH_SECONDS` (default 30) s and counts missed
 //!    cycles (a setpoint that did not come back before the next position was sent, or never);
+//!    slots the generator thread itself is late for are skipped, not sent in a burst;
 //!    R = 1000, 2000, 4000 Hz until one misses (500, 250 Hz if 1 kHz already misses).
 //!
 //! Prints the figures and the process's peak RSS (VmHWM: bridge + fake vehicle).
@@ -270,35 +271,37 @@ fn main() {
         i += 1;
         let period = Duration::from_secs_f64(1.0 / rate);
         let base = st.count.load(Ordering::Acquire) as usize;
-        let first_arrival = st.arrivals.lock().unwrap().len();
         let total = (rate * secs) as usize;
-        let mut sends = Vec::with_capacity(total);
         let start = Instant::now();
+        // Absolute schedule; a slot the generator itself is late for by more than half a
+        // period is skipped (never sent in a burst), so every position is sent ≥ period/2
+        // after the previous one. Before each send, every earlier position must have been
+        // answered; each shortfall is a missed cycle (the answer was late or never came).
+        let (mut sent, mut expected, mut missed, mut skipped_slots) =
+            (0usize, 0usize, 0usize, 0usize);
         for k in 0..total {
             hb(&conn, &st, &mut last_hb);
-            spin_until(start + period * k as u32);
+            let slot = start + period * k as u32;
+            if Instant::now() > slot + period / 2 {
+                skipped_slots += 1;
+                continue;
+            }
+            spin_until(slot);
+            let answered = st.count.load(Ordering::Acquire) as usize - base;
+            if answered < expected {
+                missed += expected - answered;
+                expected = answered;
+            }
             ms += 1;
-            sends.push(Instant::now());
             conn.send(&H, &position(ms)).ok();
+            sent += 1;
+            expected += 1;
         }
         std::thread::sleep(Duration::from_millis(50));
         let got = st.count.load(Ordering::Acquire) as usize - base;
-        let arrivals = st.arrivals.lock().unwrap()[first_arrival..].to_vec();
-        // k-th answer belongs to the k-th position while nothing is lost; a late answer
-        // (after the next position went out) or a missing one is a missed cycle.
-        let lost = total.saturating_sub(got);
-        let late = if lost == 0 {
-            arrivals
-                .iter()
-                .enumerate()
-                .filter(|(k, a)| k + 1 < total && **a > sends[k + 1])
-                .count()
-        } else {
-            0
-        };
-        let missed = lost + late;
+        missed += expected.saturating_sub(got);
         println!(
-            "rate {rate:.0} Hz for {secs:.0} s: {total} positions, {got} setpoints ({lost} never answered, {late} answered after the next position): {missed} missed cycles"
+            "rate {rate:.0} Hz for {secs:.0} s: {sent} positions sent ({skipped_slots} slots skipped: the generator thread was late), {got} setpoints: {missed} missed cycles"
         );
         if missed == 0 {
             best = f64::max(best, rate);
