@@ -354,3 +354,63 @@ fn heartbeat_loss_before_arming_restarts_the_preflight() {
         .count();
     assert!(rates >= 2, "pre-flight restarted (rate requests: {rates})");
 }
+
+const KEY_HEX: &str = "00112233445566778899aabbccddeeff0123456789abcdef0123456789abcdef";
+
+fn key_bytes() -> [u8; 32] {
+    let mut k = [0u8; 32];
+    for (i, b) in k.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&KEY_HEX[2 * i..2 * i + 2], 16).unwrap();
+    }
+    k
+}
+
+#[test]
+fn signed_link_flies_with_a_signing_vehicle() {
+    let dir = temp_dir("signing-ok");
+    let key = dir.join("key.hex");
+    std::fs::write(&key, KEY_HEX).unwrap();
+    let mut cfg = quick_config(5.0);
+    cfg.link.signing_key_file = Some(key);
+    cfg.link.require_signing = true;
+    let opts = FakeOpts {
+        signing_key: Some(key_bytes()),
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(cfg, opts, None));
+    assert_eq!(r.expect("signed flight").outcome, Outcome::Completed);
+    assert!(
+        !log.setpoints.is_empty(),
+        "the signing vehicle accepted our signed setpoints"
+    );
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn require_signing_ignores_an_unsigned_vehicle() {
+    let dir = temp_dir("signing-unsigned");
+    let key = dir.join("key.hex");
+    std::fs::write(&key, KEY_HEX).unwrap();
+    let mut cfg = quick_config(5.0);
+    cfg.link.signing_key_file = Some(key);
+    cfg.link.require_signing = true;
+    cfg.link.connect_timeout_s = 2.0;
+    let (r, log) = rt().block_on(fly_fake(cfg, FakeOpts::default(), None));
+    let e = err_text(&r);
+    assert!(e.contains("no autopilot HEARTBEAT"), "{e}");
+    assert!(log.commands.is_empty());
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn bad_signing_key_file_fails_closed() {
+    let dir = temp_dir("signing-bad");
+    let key = dir.join("key.hex");
+    std::fs::write(&key, "not a key").unwrap();
+    let mut cfg = quick_config(5.0);
+    cfg.link.signing_key_file = Some(key);
+    let (r, _) = rt().block_on(fly_fake(cfg, FakeOpts::default(), None));
+    let e = err_text(&r);
+    assert!(e.contains("signing"), "{e}");
+    std::fs::remove_dir_all(dir).ok();
+}

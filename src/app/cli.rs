@@ -35,6 +35,12 @@ pub struct FlyArgs {
     /// At the end: `land` or `hold`.
     #[arg(long)]
     pub end: Option<String>,
+    /// MAVLink 2 signing key file (64 hex characters); default `$ADP_MAVLINK_SIGNING_KEY`.
+    #[arg(long)]
+    pub signing_key_file: Option<PathBuf>,
+    /// Drop unsigned input (needs a key).
+    #[arg(long)]
+    pub require_signing: bool,
 }
 
 impl FlyArgs {
@@ -68,6 +74,12 @@ impl FlyArgs {
             cfg.mission.end = toml::Value::String(e.clone())
                 .try_into()
                 .with_context(|| format!("unknown end action `{e}` (land, hold)"))?;
+        }
+        if let Some(k) = &self.signing_key_file {
+            cfg.link.signing_key_file = Some(k.clone());
+        }
+        if self.require_signing {
+            cfg.link.require_signing = true;
         }
         cfg.validate()?;
         Ok(cfg)

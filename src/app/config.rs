@@ -61,6 +61,11 @@ pub struct LinkConfig {
     pub dt_max_ms: f64,
     /// Our system id; default: the vehicle's (a companion on the same system), compid 191.
     pub our_sysid: Option<u8>,
+    /// MAVLink 2 signing key file (64 hex characters); default: `$ADP_MAVLINK_SIGNING_KEY`
+    /// if set, else no signing. See `link::signing` (fails closed on a bad key).
+    pub signing_key_file: Option<PathBuf>,
+    /// Drop unsigned input (the vehicle must sign); requires a key.
+    pub require_signing: bool,
 }
 
 impl Default for LinkConfig {
@@ -77,6 +82,8 @@ impl Default for LinkConfig {
             dt_min_ms: 0.5,
             dt_max_ms: 50.0,
             our_sysid: None,
+            signing_key_file: None,
+            require_signing: false,
         }
     }
 }

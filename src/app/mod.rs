@@ -357,10 +357,19 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> Result<Summ
 /// [`run`] on an already open connection (tests and the demo bind their socket first).
 pub async fn run_on(
     cfg: Config,
-    conn: Conn,
+    mut conn: Conn,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Summary> {
     cfg.validate()?;
+    let signed = crate::link::signing::apply(
+        &mut conn,
+        cfg.link.signing_key_file.as_deref(),
+        cfg.link.require_signing,
+    )
+    .map_err(|e| anyhow::anyhow!("MAVLink signing: {e}"))?;
+    if signed {
+        tracing::info!(require = cfg.link.require_signing, "MAVLink 2 signing on");
+    }
     let log = match &cfg.log {
         Some(p) => Some(
             FlightLog::create(p, crate::flightlog::MAX_WEIGHTS.min(weights_len(&cfg)))

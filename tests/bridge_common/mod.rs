@@ -39,6 +39,8 @@ pub struct FakeOpts {
     pub heartbeat_gap_since_boot: Option<(f64, f64)>,
     /// Behave like ArduPilot Copter (mode numbers, autopilot 3) with this GUID_OPTIONS.
     pub ardupilot_guid_options: Option<f32>,
+    /// Sign everything and accept only signed input with this key.
+    pub signing_key: Option<[u8; 32]>,
 }
 
 impl Default for FakeOpts {
@@ -55,6 +57,7 @@ impl Default for FakeOpts {
             pilot_takeover_after: None,
             heartbeat_gap_since_boot: None,
             ardupilot_guid_options: None,
+            signing_key: None,
         }
     }
 }
@@ -120,6 +123,9 @@ impl Fake {
         conn.set_allow_recv_any_version(true);
         if opts.mavlink1 {
             conn.set_protocol_version(MavlinkVersion::V1);
+        }
+        if let Some(k) = opts.signing_key {
+            conn.setup_signing(Some(mavlink::SigningConfig::new(k, 7, true, false)));
         }
         let log = Arc::new(Mutex::new(FakeLog::default()));
         let stop = CancellationToken::new();
