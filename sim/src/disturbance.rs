@@ -147,18 +147,18 @@ impl DisturbanceModel {
         match &self.kind {
             Disturbance::None => Vector3::zeros(),
             Disturbance::Table1 => {
-                let common = (0.5 * t).sin() - (0.8 * t).cos();
-                Vector3::new(
-                    2.0 * (t.sin() + common),
-                    2.0 * (t.cos() + common),
-                    2.0 * (0.5 * t).sin(),
-                )
+                // Each distinct angle evaluated once (3 trig calls instead of 5).
+                let (s1, c1) = t.sin_cos();
+                let s05 = (0.5 * t).sin();
+                let common = s05 - (0.8 * t).cos();
+                Vector3::new(2.0 * (s1 + common), 2.0 * (c1 + common), 2.0 * s05)
             }
-            Disturbance::Section4b => Vector3::new(
-                (4.0 * t).sin() - t.cos(),
-                2.0 * ((4.0 * t).cos() + (2.0 * t).sin() - t.cos()),
-                (3.0 * t).sin() * (2.0 * t).cos() - t.cos(),
-            ),
+            Disturbance::Section4b => {
+                let (s4, c4) = (4.0 * t).sin_cos();
+                let (s2, c2) = (2.0 * t).sin_cos();
+                let c1 = t.cos();
+                Vector3::new(s4 - c1, 2.0 * (c4 + s2 - c1), (3.0 * t).sin() * c2 - c1)
+            }
             Disturbance::Constant { force } => Vector3::from(*force),
             Disturbance::Gusts { mean, .. } => {
                 let mut d = Vector3::from(*mean);
@@ -195,6 +195,26 @@ mod tests {
         let m = Disturbance::Section4b.model();
         // t = 0: [0 − 1, 2(1 + 0 − 1), 0 − 1] = [−1, 0, −1].
         assert!((m.force(0.0) - Vector3::new(-1.0, 0.0, -1.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn table1_and_section4b_match_the_printed_formulas_at_many_times() {
+        let (a, b) = (Disturbance::Table1.model(), Disturbance::Section4b.model());
+        for k in 0..2000 {
+            let t = k as f64 * 0.0173;
+            let da = Vector3::new(
+                2.0 * (t.sin() + (0.5 * t).sin() - (0.8 * t).cos()),
+                2.0 * (t.cos() + (0.5 * t).sin() - (0.8 * t).cos()),
+                2.0 * (0.5 * t).sin(),
+            );
+            let db = Vector3::new(
+                (4.0 * t).sin() - t.cos(),
+                2.0 * ((4.0 * t).cos() + (2.0 * t).sin() - t.cos()),
+                (3.0 * t).sin() * (2.0 * t).cos() - t.cos(),
+            );
+            assert!((a.force(t) - da).norm() < 1e-14, "table1 at t = {t}");
+            assert!((b.force(t) - db).norm() < 1e-14, "section4b at t = {t}");
+        }
     }
 
     #[test]

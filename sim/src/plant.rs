@@ -126,18 +126,28 @@ impl PointMass {
         f_thrust: &Vector3<f64>,
         dt: f64,
     ) {
-        let acc = |v: &Vector3<f64>, d: &Vector3<f64>| params.acceleration(v, f_thrust, d);
+        // a(v) = (F + d)/m − g e_z − (Π/m) v: the constant part is formed once per distinct d
+        // sample (3, not 4 evaluations) and the drag as one multiply, with 1/m precomputed.
+        let inv_m = 1.0 / params.mass;
+        let k = Vector3::from(params.drag) * inv_m;
+        let g = Vector3::new(0.0, 0.0, params.gravity);
+        let c = [
+            (f_thrust + d[0]) * inv_m - g,
+            (f_thrust + d[1]) * inv_m - g,
+            (f_thrust + d[2]) * inv_m - g,
+        ];
+        let acc = |v: &Vector3<f64>, c: &Vector3<f64>| c - k.component_mul(v);
         let (p0, v0) = (self.p, self.v);
-        let k1v = acc(&v0, &d[0]);
+        let k1v = acc(&v0, &c[0]);
         let k1p = v0;
         let v1 = v0 + 0.5 * dt * k1v;
-        let k2v = acc(&v1, &d[1]);
+        let k2v = acc(&v1, &c[1]);
         let k2p = v1;
         let v2 = v0 + 0.5 * dt * k2v;
-        let k3v = acc(&v2, &d[1]);
+        let k3v = acc(&v2, &c[1]);
         let k3p = v2;
         let v3 = v0 + dt * k3v;
-        let k4v = acc(&v3, &d[2]);
+        let k4v = acc(&v3, &c[2]);
         let k4p = v3;
         self.p = p0 + dt / 6.0 * (k1p + 2.0 * k2p + 2.0 * k3p + k4p);
         self.v = v0 + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
