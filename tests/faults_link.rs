@@ -32,6 +32,16 @@ struct Flown {
 
 /// Fly the shortened paper trajectory (end: hold) with `faults` both ways from the start.
 async fn fly_paper(seed: u64, faults: Faults, retries: u32) -> Flown {
+    fly_paper_hb(seed, faults, retries, None).await
+}
+
+/// As [`fly_paper`], with an explicit heartbeat timeout (vehicle ms) for very lossy links.
+async fn fly_paper_hb(
+    seed: u64,
+    faults: Faults,
+    retries: u32,
+    heartbeat_timeout_ms: Option<f64>,
+) -> Flown {
     init_tracing();
     let _slot = flight_slot().await;
     let mut rig = Rig::start(SPEED, seed, demo_sim());
@@ -39,6 +49,9 @@ async fn fly_paper(seed: u64, faults: Faults, retries: u32) -> Flown {
     let mut cfg = bridge_config("paper", PAPER_S, EndAction::Hold, SPEED);
     cfg.link.command_retries = retries;
     cfg.link.stale_telemetry_ms = RIG_STALE_MS;
+    if let Some(ms) = heartbeat_timeout_ms {
+        cfg.link.heartbeat_timeout_ms = ms;
+    }
     let conn = rig.connect().await;
     let r = fly_with(cfg, conn, LIMIT, async {}).await;
     let sim = rig.stop_sim();
@@ -78,14 +91,18 @@ async fn loss_10_and_30_percent_still_tracks() {
         l10.failsafes,
         l10.report
     );
-    // 30 % each way: a command round trip succeeds with p = 0.49, so allow more retries.
-    let l30 = fly_paper(
+    // 30 % each way: a command round trip succeeds with p = 0.49, so allow more retries. And
+    // PX4 sends HEARTBEAT at 1 Hz: with the default 3 s timeout, three in a row are lost with
+    // p = 0.3³ = 2.7 % per second, i.e. in about 40 % of these flights; a link this lossy needs
+    // `link.heartbeat_timeout_ms` = 8000 (0.3⁸ = 7·10⁻⁵ per second).
+    let l30 = fly_paper_hb(
         30,
         Faults {
             loss: 0.30,
             ..Faults::default()
         },
         12,
+        Some(8000.0),
     )
     .await;
     println!(
