@@ -233,3 +233,274 @@ fn implementations_agree_and_forgeries_are_rejected() {
     assert!(v[1].starts_with("ok COMMAND_LONG"), "{v:?}");
     assert!(v[2].starts_with("bad"), "{v:?}");
 }
+
+// ---------------------------------------------------------------- end to end over UDP
+
+/// A key file in a fresh temp dir (removed by the caller).
+fn key_file(tag: &str, key: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("adp-sign-{}-{tag}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("mavlink.key");
+    std::fs::write(&p, key).unwrap();
+    p
+}
+
+fn command(cmd: mav::MavCmd, p1: f32, p2: f32, p3: f32) -> MavMessage {
+    MavMessage::COMMAND_LONG(mav::COMMAND_LONG_DATA {
+        param1: p1,
+        param2: p2,
+        param3: p3,
+        command: cmd,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    })
+}
+
+/// What a rogue on the sim's UDP port sends: force-DISARM, DO_SET_MODE(AUTO_LAND) and a
+/// zero-thrust attitude setpoint, as a GCS (245/190).
+fn attack() -> [MavMessage; 3] {
+    [
+        command(mav::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0, 0.0),
+        command(mav::MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0, 6.0),
+        MavMessage::SET_ATTITUDE_TARGET(mav::SET_ATTITUDE_TARGET_DATA {
+            q: [1.0, 0.0, 0.0, 0.0],
+            thrust: 0.0,
+            target_system: 1,
+            target_component: 1,
+            type_mask: mav::AttitudeTargetTypemask::from_bits_truncate(7),
+            ..Default::default()
+        }),
+    ]
+}
+
+struct Attack {
+    sent: u64,
+    truth: adp_sim::vehicle::TruthRow,
+    sim: adp_sim::server::SimStats,
+    bridge: Result<adp_bridge::app::Summary, String>,
+    airborne_disarm: bool,
+}
+
+/// Fly a hover with the bridge; once in OFFBOARD, a rogue sends [`attack`] every 10 ms (wall)
+/// for 2 s vehicle time: unsigned, signed with a wrong key, and replays of a genuine bridge
+/// packet captured by the proxy.
+async fn fly_under_attack(signing: bool) -> Attack {
+    use support::fault_proxy::Dir;
+    use support::{Rig, bridge_config, demo_sim, fly_with, wall};
+    const SPEED: f64 = 4.0;
+    support::init_tracing();
+    let path = key_file(if signing { "on" } else { "off" }, KEY);
+    let setup = adp_sim::server::SigningSetup {
+        key: signing.then(|| parse_key(KEY, "test").unwrap()),
+        require: signing,
+    };
+    let mut rig = Rig::start_signed(SPEED, 21, demo_sim(), setup);
+    let mut cfg = bridge_config("hover", 6.0, adp_bridge::app::EndAction::Hold, SPEED);
+    if signing {
+        cfg.link.signing_key_file = Some(path.clone());
+        cfg.link.require_signing = true;
+    }
+    let sim_addr = rig.sim.as_ref().unwrap().local_addr();
+    let conn = rig.connect().await;
+    let rogue = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut sent = 0u64;
+    let mut airborne_disarm = false;
+    let r = fly_with(cfg, conn, std::time::Duration::from_secs(60), async {
+        rig.wait_truth(std::time::Duration::from_secs(30), |t| {
+            t.armed && t.mode.name() == "OFFBOARD" && t.p.z > 2.0
+        })
+        .await
+        .expect("never reached offboard flight");
+        // A genuine packet of the bridge, captured on the wire.
+        let captured = rig
+            .proxy
+            .events()
+            .into_iter()
+            .filter(|e| e.dir == Dir::ToSim)
+            .find_map(|e| e.bytes)
+            .expect("bridge traffic");
+        let wrong = parse_key(OTHER, "t").unwrap();
+        let forger = Signer::new(&wrong, 0);
+        let end = std::time::Instant::now() + wall(2.0, SPEED);
+        while std::time::Instant::now() < end {
+            for m in attack() {
+                let mut plain = Vec::new();
+                mavlink::write_versioned_msg(&mut plain, MavlinkVersion::V2, gcs(), &m).unwrap();
+                for d in [plain, forger.encode(gcs(), &m), captured.clone()] {
+                    rogue.send_to(&d, sim_addr).ok();
+                    sent += 1;
+                }
+            }
+            if let Some(t) = rig.truth()
+                && !t.armed
+                && t.p.z > 1.0
+            {
+                airborne_disarm = true;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+        }
+    })
+    .await;
+    let truth = rig.truth().expect("truth");
+    let sim = rig.stop_sim();
+    std::fs::remove_dir_all(path.parent().unwrap()).ok();
+    Attack {
+        sent,
+        truth,
+        sim,
+        bridge: r.map_err(|e| format!("{e:#}")),
+        airborne_disarm,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rogue_commands_and_setpoints_rejected_when_signing_is_on() {
+    let a = fly_under_attack(true).await;
+    let s = &a.sim.signing;
+    println!(
+        "signing on: rogue sent {} datagrams (DISARM, DO_SET_MODE, attitude setpoint: unsigned, \
+         wrong key, replayed capture); sim dropped {} commands and {} setpoints ({} unsigned, \
+         {} bad signature, {} replayed), accepted {} signed frames; vehicle: mode {}, armed {}, \
+         z {:.2} m; failsafes {}; bridge: {:?}",
+        a.sent,
+        s.rejected_commands,
+        s.rejected_setpoints,
+        s.unsigned,
+        s.bad_signature,
+        s.replayed,
+        s.accepted,
+        a.truth.mode.name(),
+        a.truth.armed,
+        a.truth.p.z,
+        a.sim.failsafes,
+        a.bridge.as_ref().map(|x| x.metrics.rms())
+    );
+    assert!(a.bridge.is_ok(), "flight failed: {:?}", a.bridge.err());
+    assert!(
+        !a.airborne_disarm,
+        "the rogue disarmed the vehicle in the air"
+    );
+    assert!(a.truth.armed && a.truth.p.z > 2.0);
+    assert_eq!(a.sim.failsafes, 0);
+    assert!(s.rejected_commands >= a.sent / 9 * 4, "{s:?}");
+    assert!(s.rejected_setpoints >= a.sent / 9, "{s:?}");
+    assert!(
+        s.replayed >= a.sent / 9,
+        "captured packet replay accepted: {s:?}"
+    );
+    assert!(
+        s.accepted > 100,
+        "the bridge's own traffic was not accepted"
+    );
+}
+
+/// Baseline: the same attack on an unsigned link (what PX4 accepts without signing).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unsigned_link_lets_a_rogue_disarm_in_flight() {
+    let a = fly_under_attack(false).await;
+    println!(
+        "signing off: rogue sent {} datagrams; vehicle disarmed in the air: {}; end: mode {}, \
+         armed {}, z {:.2} m; bridge: {:?}",
+        a.sent,
+        a.airborne_disarm,
+        a.truth.mode.name(),
+        a.truth.armed,
+        a.truth.p.z,
+        a.bridge.as_ref().map(|x| x.metrics.rms())
+    );
+    assert!(
+        a.airborne_disarm,
+        "expected the unsigned link to accept the rogue DISARM"
+    );
+}
+
+/// pymavlink with `setup_signing` (same key) talks to `adp-sim --require-signing` over UDP:
+/// it verifies the sim's signed HEARTBEATs and gets its signed ARM acknowledged; with
+/// another key it gets nothing.
+#[test]
+fn pymavlink_setup_signing_interoperates_with_the_sim() {
+    if py().is_none() {
+        println!("SKIPPED pymavlink interop: .venv/bin/python missing (run scripts/check.sh)");
+        return;
+    }
+    let run = |key: &str| {
+        let peer = std::net::SocketAddr::from(([127, 0, 0, 1], 9));
+        let sim = adp_sim::server::spawn_signed(
+            adp_sim::server::ServerConfig {
+                bind: std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
+                peer,
+                speed: 4.0,
+                ..Default::default()
+            },
+            adp_sim::server::SigningSetup {
+                key: Some(parse_key(KEY, "test").unwrap()),
+                require: true,
+            },
+        )
+        .expect("sim");
+        let port = sim.local_addr().port().to_string();
+        let out = pymavlink(&["udp", key, &port], "").expect("python");
+        let stats = sim.stop().expect("sim stop");
+        (out, stats)
+    };
+    let (good, st) = run(KEY);
+    println!(
+        "pymavlink, same key: {}; sim signing {:?}",
+        good.replace('\n', "; "),
+        st.signing
+    );
+    assert!(good.contains("ack 400 0"), "{good}");
+    assert!(!good.contains("hb 0\n"), "{good}");
+    assert!(
+        st.signing.accepted >= 2 && st.signing.rejected() == 0,
+        "{:?}",
+        st.signing
+    );
+    let (bad, st) = run(OTHER);
+    println!(
+        "pymavlink, other key: {}; sim signing {:?}",
+        bad.replace('\n', "; "),
+        st.signing
+    );
+    assert!(bad.contains("ack 400 -1"), "{bad}");
+    assert_eq!(st.signing.accepted, 0);
+    // It only sends HEARTBEATs (the ARM waits for the vehicle's, which never come).
+    assert!(st.signing.bad_signature >= 1);
+}
+
+/// Both binaries refuse to start with `--require-signing` and no usable key.
+#[test]
+fn bridge_binary_fails_closed() {
+    let exe = env!("CARGO_BIN_EXE_adp-bridge");
+    let zero = key_file("zero", &"0".repeat(64));
+    for args in [
+        vec!["fly", "--require-signing"],
+        vec![
+            "fly",
+            "--require-signing",
+            "--signing-key-file",
+            zero.to_str().unwrap(),
+        ],
+        vec!["fly", "--signing-key-file", "/nonexistent/adp.key"],
+    ] {
+        let out = Command::new(exe)
+            .args(&args)
+            .args(["--connect", "udpin:127.0.0.1:0"])
+            .env_remove(bsign::KEY_ENV)
+            .output()
+            .expect("run adp-bridge");
+        let err = String::from_utf8_lossy(&out.stderr);
+        println!(
+            "adp-bridge {args:?} → exit {:?}: {}",
+            out.status.code(),
+            err.trim()
+        );
+        assert!(!out.status.success());
+        assert!(
+            err.contains("signing key") || err.contains("signing is required"),
+            "{err}"
+        );
+    }
+    std::fs::remove_dir_all(zero.parent().unwrap()).ok();
+}

@@ -3,7 +3,8 @@
 use adp_sim::config::{FileConfig, InitialMode};
 use adp_sim::disturbance::Disturbance;
 use adp_sim::quadrotor::AttitudeModelKind;
-use adp_sim::server::{self, ServerConfig};
+use adp_sim::server::{self, ServerConfig, SigningSetup};
+use adp_sim::signing;
 use clap::Parser;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -44,9 +45,31 @@ struct Args {
     /// Truth log CSV.
     #[arg(long)]
     log: Option<PathBuf>,
+    /// MAVLink 2 signing key file (64 hex characters; or set ADP_MAVLINK_SIGNING_KEY): sign
+    /// everything sent, drop wrongly signed or replayed input.
+    #[arg(long)]
+    signing_key_file: Option<PathBuf>,
+    /// Drop unsigned input too (commands, setpoints, everything) and count it; refuse to
+    /// start without a valid key.
+    #[arg(long)]
+    require_signing: bool,
 }
 
-fn build(args: Args) -> Result<ServerConfig, String> {
+fn signing_setup(args: &Args) -> Result<SigningSetup, String> {
+    let file = args.signing_key_file.as_deref();
+    let key = if args.require_signing {
+        Some(signing::require_key(file, signing::KEY_ENV).map_err(|e| e.to_string())?)
+    } else {
+        signing::load_key(file, signing::KEY_ENV).map_err(|e| e.to_string())?
+    };
+    Ok(SigningSetup {
+        key,
+        require: args.require_signing,
+    })
+}
+
+fn build(args: Args) -> Result<(ServerConfig, SigningSetup), String> {
+    let signing = signing_setup(&args)?;
     let file = match &args.config {
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
@@ -83,14 +106,17 @@ fn build(args: Args) -> Result<ServerConfig, String> {
     if !(speed.is_finite() && speed > 0.0) {
         return Err(format!("--speed must be > 0, got {speed}"));
     }
-    Ok(ServerConfig {
-        bind: args.bind.unwrap_or(file.server.bind),
-        peer: args.peer.unwrap_or(file.server.peer),
-        speed,
-        log: args.log.or(file.server.log),
-        log_rate_hz: file.server.log_rate_hz,
-        sim,
-    })
+    Ok((
+        ServerConfig {
+            bind: args.bind.unwrap_or(file.server.bind),
+            peer: args.peer.unwrap_or(file.server.peer),
+            speed,
+            log: args.log.or(file.server.log),
+            log_rate_hz: file.server.log_rate_hz,
+            sim,
+        },
+        signing,
+    ))
 }
 
 async fn shutdown_signal(handle: &server::SimHandle) {
@@ -124,7 +150,7 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    let cfg = match build(Args::parse()) {
+    let (cfg, signing) = match build(Args::parse()) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("adp-sim: {e}");
@@ -133,14 +159,15 @@ fn main() -> ExitCode {
     };
     let (bind, peer, speed) = (cfg.bind, cfg.peer, cfg.speed);
     let attitude = cfg.sim.vehicle.attitude.name();
-    let handle = match server::spawn(cfg) {
+    let (signed, require) = (signing.key.is_some(), signing.require);
+    let handle = match server::spawn_signed(cfg, signing) {
         Ok(h) => h,
         Err(e) => {
             eprintln!("adp-sim: cannot start: {e}");
             return ExitCode::FAILURE;
         }
     };
-    tracing::info!(%bind, local = %handle.local_addr(), %peer, speed, attitude, "adp-sim running");
+    tracing::info!(%bind, local = %handle.local_addr(), %peer, speed, attitude, signed, require_signing = require, "adp-sim running");
     let rt = match tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -165,6 +192,12 @@ fn main() -> ExitCode {
                 landed = s.final_landed,
                 mode = %s.final_mode,
                 log_rows = s.log_rows,
+                signed_accepted = s.signing.accepted,
+                rejected_unsigned = s.signing.unsigned,
+                rejected_bad_signature = s.signing.bad_signature,
+                rejected_replayed = s.signing.replayed,
+                rejected_commands = s.signing.rejected_commands,
+                rejected_setpoints = s.signing.rejected_setpoints,
                 "adp-sim stopped"
             );
             ExitCode::SUCCESS

@@ -8,6 +8,7 @@
 
 use crate::codec::{encode_v2, encode_v2_ack_with_command};
 use crate::config::SimConfig;
+use crate::signing::{Signer, SigningKey, SigningStats, Verifier};
 use crate::vehicle::{Outgoing, Route, TruthRow, Vehicle};
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
@@ -88,6 +89,17 @@ pub struct SimStats {
     pub final_position_enu: [f64; 3],
     /// Truth-log rows written.
     pub log_rows: u64,
+    /// MAVLink 2 signing: what was accepted and dropped (all zero when signing is off).
+    pub signing: SigningStats,
+}
+
+/// MAVLink 2 signing of the link ([`spawn_signed`]).
+#[derive(Clone, Debug, Default)]
+pub struct SigningSetup {
+    /// Key: sign everything sent, verify signed input (bad signatures and replays dropped).
+    pub key: Option<SigningKey>,
+    /// Drop unsigned input too (`--require-signing`); needs a key.
+    pub require: bool,
 }
 
 /// A running simulator. Dropping it stops it (and completes the truth log).
@@ -141,6 +153,17 @@ impl Drop for SimHandle {
 
 /// Binds the socket, opens the log, and starts the sim on its own thread. Returns once bound.
 pub fn spawn(cfg: ServerConfig) -> io::Result<SimHandle> {
+    spawn_signed(cfg, SigningSetup::default())
+}
+
+/// [`spawn`] with MAVLink 2 signing. Fails closed: `require` without a key is an error.
+pub fn spawn_signed(cfg: ServerConfig, signing: SigningSetup) -> io::Result<SimHandle> {
+    if signing.require && signing.key.is_none() {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            crate::signing::KeyError::Missing.to_string(),
+        ));
+    }
     if !(cfg.speed.is_finite() && cfg.speed > 0.0) {
         return Err(io::Error::new(
             io::ErrorKind::InvalidInput,
@@ -171,7 +194,7 @@ pub fn spawn(cfg: ServerConfig) -> io::Result<SimHandle> {
     let (s2, l2) = (stop.clone(), latest.clone());
     let thread = std::thread::Builder::new()
         .name("adp-sim".into())
-        .spawn(move || run(sock, vehicle, cfg, log, s2, l2))?;
+        .spawn(move || run(sock, vehicle, cfg, signing, log, s2, l2))?;
     Ok(SimHandle {
         addr,
         stop,
@@ -187,6 +210,7 @@ struct Link {
     seq: u8,
     tx: u64,
     tx_err: u64,
+    signer: Option<Signer>,
 }
 
 impl Link {
@@ -198,6 +222,10 @@ impl Link {
             let bytes = match o.wire_command {
                 Some(c) => encode_v2_ack_with_command(h, &o.msg, c),
                 None => encode_v2(h, &o.msg),
+            };
+            let bytes = match &self.signer {
+                Some(s) if !bytes.is_empty() => s.sign_frame(&bytes),
+                _ => bytes,
             };
             if bytes.is_empty() {
                 continue;
@@ -239,6 +267,7 @@ fn run(
     sock: UdpSocket,
     mut vehicle: Vehicle,
     cfg: ServerConfig,
+    signing: SigningSetup,
     mut log: Option<BufWriter<File>>,
     stop: Arc<AtomicBool>,
     latest: Arc<Mutex<Option<TruthRow>>>,
@@ -250,7 +279,11 @@ fn run(
         seq: 0,
         tx: 0,
         tx_err: 0,
+        signer: signing.key.as_ref().map(|k| Signer::new(k, 0)),
     };
+    let mut verifier = signing
+        .key
+        .map(|k| Verifier::new(k).allowing_unsigned(!signing.require));
     let log_period = 1.0 / cfg.log_rate_hz;
     let mut next_log = 0.0;
     let mut log_rows = 0u64;
@@ -294,8 +327,21 @@ fn run(
             match link.sock.recv_from(&mut buf) {
                 Ok((n, from)) => {
                     rx_datagrams += 1;
+                    // With a key, only verified frames (and unsigned ones unless required)
+                    // reach the vehicle, and only their senders get telemetry.
+                    let verified;
+                    let data = match verifier.as_mut() {
+                        Some(v) => {
+                            verified = v.filter(&buf[..n]);
+                            if verified.is_empty() {
+                                continue;
+                            }
+                            &verified[..]
+                        }
+                        None => &buf[..n],
+                    };
                     link.remember(from);
-                    let out = vehicle.handle_datagram(vehicle.time(), &buf[..n]);
+                    let out = vehicle.handle_datagram(vehicle.time(), data);
                     link.send(&vehicle, out, Some(from));
                 }
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock => break,
@@ -345,5 +391,6 @@ fn run(
         final_mode: vehicle.mode().name().to_string(),
         final_position_enu: [s.p.x, s.p.y, s.p.z],
         log_rows,
+        signing: verifier.map(|v| v.stats().clone()).unwrap_or_default(),
     })
 }

@@ -65,3 +65,47 @@ proptest! {
         prop_assert!(s.rejected() >= 3);
     }
 }
+
+/// `adp-sim --require-signing` with no key, an all-zero key or an unreadable key file
+/// refuses to start (exit 2) with a message naming the problem, before binding anything.
+#[test]
+fn sim_binary_fails_closed() {
+    let exe = env!("CARGO_BIN_EXE_adp-sim");
+    let dir = std::env::temp_dir().join(format!("adp-sim-keys-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let zero = dir.join("zero.key");
+    std::fs::write(&zero, "0".repeat(64)).unwrap();
+    let short = dir.join("short.key");
+    std::fs::write(&short, "deadbeef").unwrap();
+    let z = zero.to_str().unwrap();
+    let s = short.to_str().unwrap();
+    let cases: [(Vec<&str>, &str); 4] = [
+        (vec!["--require-signing"], "signing is required"),
+        (
+            vec!["--require-signing", "--signing-key-file", z],
+            "all zeros",
+        ),
+        (vec!["--signing-key-file", s], "64 hex"),
+        (
+            vec!["--require-signing", "--signing-key-file", "/nonexistent/k"],
+            "cannot read",
+        ),
+    ];
+    for (args, needle) in cases {
+        let out = std::process::Command::new(exe)
+            .args(["--bind", "127.0.0.1:0", "--peer", "127.0.0.1:9"])
+            .args(&args)
+            .env_remove(adp_sim::signing::KEY_ENV)
+            .output()
+            .expect("run adp-sim");
+        let err = String::from_utf8_lossy(&out.stderr);
+        println!(
+            "adp-sim {args:?} → exit {:?}: {}",
+            out.status.code(),
+            err.trim()
+        );
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains(needle), "{err:?} lacks {needle:?}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -87,10 +87,31 @@ pub struct Rig {
 impl Rig {
     /// Bind the bridge socket, start the proxy (`seed`) and a sim behind it.
     pub fn start(speed: f64, seed: u64, sim: SimConfig) -> Rig {
+        Rig::start_signed(speed, seed, sim, adp_sim::server::SigningSetup::default())
+    }
+
+    /// [`Rig::start`] with MAVLink 2 signing on the sim.
+    pub fn start_signed(
+        speed: f64,
+        seed: u64,
+        sim: SimConfig,
+        signing: adp_sim::server::SigningSetup,
+    ) -> Rig {
         let socket = UdpSocket::bind("127.0.0.1:0").expect("bind bridge socket");
         let bridge_addr = socket.local_addr().unwrap();
         let proxy = FaultProxy::start(bridge_addr, seed).expect("proxy");
-        let handle = spawn_sim(proxy.sim_side_addr(), speed, sim);
+        let handle = adp_sim::server::spawn_signed(
+            ServerConfig {
+                bind: SocketAddr::from(([127, 0, 0, 1], 0)),
+                peer: proxy.sim_side_addr(),
+                speed,
+                log: None,
+                log_rate_hz: 50.0,
+                sim,
+            },
+            signing,
+        )
+        .expect("spawning adp-sim");
         proxy.set_sim(handle.local_addr());
         Rig {
             socket: Some(socket),
