@@ -100,8 +100,14 @@ pub struct Row {
     pub sent: bool,
     /// Link statistics: messages received, parse errors, setpoints sent.
     pub rx_msgs: u64,
-    /// Parse errors seen.
+    /// Frames rejected as malformed (junk, bad CRC, truncated, undecodable) or of an unknown
+    /// message id.
     pub rx_errors: u64,
+    /// Frames rejected by the link's security: unsigned or wrongly signed (replays included)
+    /// while signing is on, or from an address other than the pinned autopilot.
+    pub rx_rejected: u64,
+    /// Valid frames from other systems or components, ignored.
+    pub rx_ignored: u64,
     /// Setpoints sent so far.
     pub tx_setpoints: u64,
 }
@@ -136,6 +142,8 @@ impl Default for Row {
             sent: false,
             rx_msgs: 0,
             rx_errors: 0,
+            rx_rejected: 0,
+            rx_ignored: 0,
             tx_setpoints: 0,
         }
     }
@@ -201,6 +209,8 @@ pub fn header(n_weights: usize) -> String {
             "sent",
             "rx_msgs",
             "rx_errors",
+            "rx_rejected",
+            "rx_ignored",
             "tx_setpoints",
         ]
         .iter()
@@ -263,12 +273,14 @@ pub fn format_row(r: &Row, n_weights: usize, out: &mut String) {
     f(out, r.thrust_n);
     let _ = write!(
         out,
-        ",{},{},{},{},{},{}",
+        ",{},{},{},{},{},{},{},{}",
         r.tilt_limited as u8,
         r.thrust_limited as u8,
         r.sent as u8,
         r.rx_msgs,
         r.rx_errors,
+        r.rx_rejected,
+        r.rx_ignored,
         r.tx_setpoints
     );
 }

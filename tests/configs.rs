@@ -248,15 +248,46 @@ fn invalid_sim_configs_are_rejected_naming_key_and_reason() {
     println!("{} invalid sim configs rejected", cases.len());
 }
 
-/// Rejections the loaders do not make yet (listed for their owners; each case here is
-/// accepted today).
+/// The sim's position-control gains, limits and disturbance parameters, with the full key path.
 #[test]
-#[ignore = "sim: position-control gains and tilt limit are not validated (sim/src/config.rs)"]
 fn sim_position_control_gains_are_validated() {
-    sim_rejects("[sim.position_control]\nxy_p = -1.0", &["xy_p", "> 0"]);
-    sim_rejects(
-        "[sim.position_control]\ntilt_max_deg = 120.0",
-        &["tilt_max_deg", "90"],
-    );
-    sim_rejects("[sim.disturbance]\nkind = \"constant\"", &["disturbance"]);
+    let cases: &[(&str, &[&str])] = &[
+        (
+            "[sim.position_control]\nxy_p = -1.0",
+            &["sim.position_control.xy_p", "> 0", "-1"],
+        ),
+        (
+            "[sim.position_control]\nz_vel_i = -0.1",
+            &["sim.position_control.z_vel_i", ">= 0"],
+        ),
+        (
+            "[sim.position_control]\ntilt_max_deg = 120.0",
+            &["sim.position_control.tilt_max_deg", "90"],
+        ),
+        (
+            "[sim.position_control]\nthr_min = 0.9\nthr_max = 0.5",
+            &["thr_min", "thr_max"],
+        ),
+        (
+            "[sim.disturbance]\nkind = \"constant\"",
+            &["disturbance", "force"],
+        ),
+        (
+            "[sim.disturbance]\nkind = \"gusts\"\nseed = 1\nrms = 1.0\nmax_freq_hz = 0.01",
+            &["sim.disturbance.max_freq_hz", "0.05"],
+        ),
+        (
+            "[sim.disturbance]\nkind = \"gusts\"\nseed = 1\nrms = -1.0\nmax_freq_hz = 1.0",
+            &["sim.disturbance.rms", ">= 0"],
+        ),
+        ("[sim.vehicle]\ntau = 0.0", &["sim.vehicle.tau", "> 0"]),
+        (
+            "[sim.vehicle.params]\nmass = -1.0",
+            &["sim.vehicle.params.mass", "> 0"],
+        ),
+    ];
+    for (toml, needles) in cases {
+        let msg = sim_rejects(toml, needles);
+        println!("{toml:?} → {msg}");
+    }
 }

@@ -27,6 +27,8 @@ struct Flown {
     max_err: f64,
     failsafes: u64,
     rx_setpoints: u64,
+    /// Positions the bridge dropped as late (reordered).
+    late: u64,
     report: String,
 }
 
@@ -62,6 +64,7 @@ async fn fly_paper_hb(
         max_err: s.metrics.max_err,
         failsafes: sim.failsafes,
         rx_setpoints: sim.rx_setpoints,
+        late: s.link.rx_late,
         report,
     }
 }
@@ -187,10 +190,8 @@ async fn duplicates_are_harmless() {
 
 /// 5 % of the datagrams held back 30 ms (vehicle time), so ~3 newer ones overtake them. A LOCAL_POSITION_NED
 /// that arrives after a newer one has an older `time_boot_ms`; the bridge must drop it, not
-/// take it for a reboot.
+/// take it for a reboot (`link::clock`).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "bridge bug: a reordered LOCAL_POSITION_NED (time_boot_ms a few ms older) trips \
-            SafetyTrip::VehicleReboot and aborts the flight (src/app/control_loop.rs on_sample)"]
 async fn reordering_is_not_a_reboot() {
     let f = fly_paper(
         5,
@@ -203,10 +204,11 @@ async fn reordering_is_not_a_reboot() {
     )
     .await;
     println!(
-        "5 % reordered: RMS {:.3} m, max {:.3} m, failsafes {}; {}",
-        f.rms, f.max_err, f.failsafes, f.report
+        "5 % reordered: RMS {:.3} m, max {:.3} m, failsafes {}, late positions dropped {}; {}",
+        f.rms, f.max_err, f.failsafes, f.late, f.report
     );
     assert_eq!(f.failsafes, 0);
+    assert!(f.late > 0, "no reordered position reached the bridge");
     assert!(f.rms < 0.3);
 }
 

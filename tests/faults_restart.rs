@@ -129,7 +129,7 @@ fn runtime() -> tokio::runtime::Runtime {
 }
 
 #[test]
-fn bridge_killed_mid_flight_sim_failsafe_holds_and_new_bridge_is_safe() {
+fn bridge_killed_mid_flight_sim_failsafe_holds_then_a_new_bridge_refuses_or_takes_over() {
     init_tracing();
     let _slot = support::flight_slot_blocking();
     let mut rig = Rig::start(SPEED, 4, demo_sim());
@@ -216,23 +216,79 @@ fn bridge_killed_mid_flight_sim_failsafe_holds_and_new_bridge_is_safe() {
     drop(rt2);
     let after = rig.truth().expect("truth");
     let new_sp = sp_after_kill(restarted);
-    let sim = rig.stop_sim();
     let err = match r2 {
         Ok(s) => format!("completed: {:?}", s.outcome),
         Err(e) => format!("{e:#}"),
+    };
+
+    // A third bridge, configured to take over (`mission.takeover_armed`): it streams its own
+    // setpoints from where the vehicle holds, switches to OFFBOARD without re-arming, flies a
+    // short hover and lands.
+    let sock3 = poll(Duration::from_secs(2), || {
+        std::net::UdpSocket::bind(rig.bridge_addr).ok()
+    })
+    .expect("rebinding the bridge port");
+    let mut cfg3 = bridge_config("hover", 4.0, EndAction::Land, SPEED);
+    cfg3.mission.takeover_armed = true;
+    let z_hold = after.p.z;
+    let took_over_at = Instant::now();
+    let rt3 = runtime();
+    let bridge3 = rt3.spawn(async move {
+        let conn = adp_bridge::link::connect_udp_socket(sock3).await?;
+        tokio::time::timeout(
+            Duration::from_secs(60),
+            adp_bridge::app::run_on(cfg3, conn, std::future::pending::<()>()),
+        )
+        .await
+        .map_err(|_| anyhow::anyhow!("the taking-over bridge did not finish"))?
+    });
+    // Watch the vehicle through the switch: an idle (zero-thrust) stream would drop it.
+    let mut min_z_switch = f64::INFINITY;
+    let mut offboard_at = None;
+    while !bridge3.is_finished() {
+        if let Some(t) = rig.truth() {
+            if offboard_at.is_none() && t.mode.name() == "OFFBOARD" {
+                offboard_at = Some(t.time_boot_ms);
+            }
+            let in_switch = offboard_at.is_none_or(|t0| t.time_boot_ms < t0 + 2000);
+            if in_switch {
+                min_z_switch = min_z_switch.min(t.p.z);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let r3 = rt3.block_on(bridge3).expect("bridge task");
+    drop(rt3);
+    let end = rig.truth().expect("truth");
+    let takeover_sp = sp_after_kill(took_over_at);
+    let sim = rig.stop_sim();
+    let (r3_text, r3_rms) = match &r3 {
+        Ok(s) => (
+            format!(
+                "completed: {:?}, armed at end {}, landed {:?}",
+                s.outcome, s.armed_at_end, s.landed_at_end
+            ),
+            s.metrics.rms(),
+        ),
+        Err(e) => (format!("{e:#}"), f64::NAN),
     };
     println!(
         "bridge killed at z {:.2} m: sim failsafe {} after {failsafe_s:.2} s (COM_OF_LOSS_T \
          {com_of_loss_t} s), max distance from the hold point over 3 s {max_dev:.2} m (altitude {max_dz:.2} m), speed \
          after {:.2} m/s, setpoints after the kill {zombie_sp}; \
-         new bridge: {err}; its setpoints {new_sp}; vehicle after: mode {}, armed {}, z {:.2} m; \
-         sim failsafes {}; {}",
+         new bridge (default config): {err}; its setpoints {new_sp}; vehicle after: mode {}, armed {}, z {:.2} m; \
+         taking-over bridge: {r3_text}, RMS {r3_rms:.3} m, {takeover_sp} setpoints, lowest \
+         altitude through the switch {min_z_switch:.2} m (held at {z_hold:.2} m), vehicle at \
+         the end: mode {}, armed {}, z {:.2} m; sim failsafes {}; {}",
         at_kill.p.z,
         fs.mode.name(),
         held.v.norm(),
         after.mode.name(),
         after.armed,
         after.p.z,
+        end.mode.name(),
+        end.armed,
+        end.p.z,
         sim.failsafes,
         rig.proxy.report()
     );
@@ -245,9 +301,8 @@ fn bridge_killed_mid_flight_sim_failsafe_holds_and_new_bridge_is_safe() {
         max_dev < 2.0 && max_dz < 0.5,
         "vehicle wandered {max_dev:.2} m (altitude {max_dz:.2} m) in POSCTL"
     );
-    assert_eq!(sim.failsafes, 1);
-    // The new bridge must not fly a vehicle it did not arm: it refuses, sends no setpoint,
-    // and leaves it holding (POSCTL, or AUTO_LOITER if it commanded hold) in the air.
+    // By default a new bridge must not fly a vehicle it did not arm: it refuses, sends no
+    // setpoint, and leaves it holding (POSCTL, or AUTO_LOITER if it commanded hold).
     assert!(
         err.contains("already armed"),
         "new bridge did not refuse: {err}"
@@ -258,4 +313,16 @@ fn bridge_killed_mid_flight_sim_failsafe_holds_and_new_bridge_is_safe() {
         "vehicle not holding"
     );
     assert!(matches!(after.mode.name(), "POSCTL" | "AUTO_LOITER"));
+    // Configured to take over, it does so cleanly: OFFBOARD without a dip, the flight flown,
+    // landed and disarmed, and no further failsafe.
+    let s3 = r3.unwrap_or_else(|e| panic!("takeover failed: {e:#}"));
+    assert!(offboard_at.is_some(), "never switched to OFFBOARD");
+    assert!(takeover_sp > 50, "{takeover_sp} setpoints");
+    assert!(
+        min_z_switch > z_hold - 0.3,
+        "the vehicle dropped to {min_z_switch:.2} m (from {z_hold:.2} m) at the takeover"
+    );
+    assert!(s3.metrics.rms() < 0.3, "RMS {:.3} m", s3.metrics.rms());
+    assert!(!end.armed && end.p.z < 0.1, "not landed and disarmed");
+    assert_eq!(sim.failsafes, 1, "a failsafe during the takeover");
 }

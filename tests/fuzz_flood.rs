@@ -93,6 +93,8 @@ struct Flight {
     injected: u64,
     rx_errors: Option<u64>,
     rx_msgs: Option<u64>,
+    /// The bridge's link counters at the end.
+    link: adp_bridge::app::LinkCounts,
 }
 
 fn last_log_counters(path: &std::path::Path) -> (Option<u64>, Option<u64>) {
@@ -177,6 +179,7 @@ async fn fly(with_flood: bool) -> Flight {
         injected: sent.load(Ordering::Relaxed),
         rx_errors,
         rx_msgs,
+        link: s.link,
     }
 }
 
@@ -188,13 +191,21 @@ async fn flood_50k_msgs_per_s_while_flying() {
     let f = fly(true).await;
     let rss1 = adp_bridge::app::demo::peak_rss_kb();
     let rate = f.injected as f64 / FLOOD.as_secs_f64();
+    let d = adp_bridge::app::LinkCounts {
+        rx_errors: f.link.rx_errors - clean.link.rx_errors,
+        rx_unknown: f.link.rx_unknown - clean.link.rx_unknown,
+        rx_ignored: f.link.rx_ignored - clean.link.rx_ignored,
+        ..Default::default()
+    };
+    let accounted = d.rx_errors + d.rx_unknown + d.rx_ignored;
     println!(
         "clean: RMS {:.3} m, setpoints {:.1}/s (vehicle); flood: {} messages injected \
          ({rate:.0}/s wall, {} datagrams of {PER_DATAGRAM}), RMS {:.3} m ({:.2}× clean), max \
-         {:.3} m, setpoints {:.1}/s, failsafes {}; bridge counted rx_msgs {:?}, rx_errors {:?} \
-         (parse errors; bad CRC / unknown id frames are dropped silently inside rust-mavlink); \
-         peak RSS (VmHWM) {:?} → {:?} (after the clean flight) → {:?} kB (a panicking test in \
-         the same process inflates this: backtrace symbolisation)",
+         {:.3} m, setpoints {:.1}/s, failsafes {}; bridge counted (flood − clean flight): \
+         {} malformed, {} unknown id, {} foreign system/component = {accounted} for {} \
+         injected frames; log rx_msgs {:?}, rx_errors {:?}; peak RSS (VmHWM) {:?} → {:?} \
+         (after the clean flight) → {:?} kB (a panicking test in the same process inflates \
+         this: backtrace symbolisation)",
         clean.rms,
         clean.sp_rate,
         f.injected,
@@ -204,6 +215,10 @@ async fn flood_50k_msgs_per_s_while_flying() {
         f.max_err,
         f.sp_rate,
         f.failsafes,
+        d.rx_errors,
+        d.rx_unknown,
+        d.rx_ignored,
+        f.injected,
         f.rx_msgs,
         f.rx_errors,
         rss0,
@@ -224,31 +239,27 @@ async fn flood_50k_msgs_per_s_while_flying() {
         f.rms,
         clean.rms
     );
-    // Rejections are not counted by the bridge (see `rejections_are_counted`).
-}
-
-/// What the bridge counts of the flood. On UDP rust-mavlink retries every parse error inside
-/// `recv()` (`retry_receive` = true) and drops bad-CRC / unknown-id frames in its frame
-/// decoder, so `Stats::rx_errors` stays 0; foreign systems are counted in `rx_ignored`, which
-/// is not logged or reported.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "bridge gap: no rejection is visible (rx_errors stays 0 on UDP, rx_ignored not \
-            reported); see src/app/rx.rs and the flight log columns"]
-async fn rejections_are_counted() {
-    let f = fly(true).await;
-    println!(
-        "flood: {} injected, bridge rx_errors {:?}",
-        f.injected, f.rx_errors
+    // Every rejection is counted: each injected frame ends in one counter (a junk frame right
+    // after another junk frame merges into one malformed run; junk bytes that look like a
+    // start byte split one), and the flight log carries the counters.
+    assert!(
+        d.rx_errors > 0 && d.rx_unknown > 0 && d.rx_ignored > 0,
+        "{d:?}"
     );
-    assert!(f.rx_errors.is_some_and(|e| e > 0), "no rejection counted");
+    let share = accounted as f64 / f.injected as f64;
+    assert!(
+        (0.8..=1.5).contains(&share),
+        "{accounted} counted for {} injected",
+        f.injected
+    );
+    assert!(f.rx_errors.is_some_and(|e| e >= d.rx_errors + d.rx_unknown));
 }
 
 /// Another host sends one datagram of junk every millisecond (wall) to the bridge's own port.
-/// rust-mavlink's `udpin` replies to the last sender, so the bridge's setpoints follow the
-/// rogue and the vehicle falls into its offboard-loss failsafe.
+/// rust-mavlink's `udpin` would reply to it (it replies to the last sender) and the vehicle
+/// would fall into its offboard-loss failsafe; the bridge's own UDP link is pinned to the
+/// autopilot's address (src/link/udp.rs) and counts the rogue's datagrams.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "bridge bug: udpin sends to whoever sent last; a stray datagram on the bridge port \
-            redirects its setpoints (src/link/mod.rs connect_udp_socket / rust-mavlink UdpRead)"]
 async fn rogue_sender_on_the_bridge_port_does_not_steal_the_stream() {
     init_tracing();
     let _slot = support::flight_slot().await;
@@ -261,6 +272,7 @@ async fn rogue_sender_on_the_bridge_port_does_not_steal_the_stream() {
         .set_read_timeout(Some(Duration::from_millis(1)))
         .unwrap();
     let stolen = AtomicU64::new(0);
+    let rogue_sent = AtomicU64::new(0);
     let r = fly_with(cfg, conn, Duration::from_secs(60), async {
         rig.wait_truth(Duration::from_secs(30), |t| {
             t.armed && t.mode.name() == "OFFBOARD" && t.p.z > 1.0
@@ -270,7 +282,9 @@ async fn rogue_sender_on_the_bridge_port_does_not_steal_the_stream() {
         let end = Instant::now() + wall(4.0, SPEED);
         let mut buf = [0u8; 2048];
         while Instant::now() < end {
-            rogue.send_to(b"\x00junk", bridge_addr).ok();
+            if rogue.send_to(b"\x00junk", bridge_addr).is_ok() {
+                rogue_sent.fetch_add(1, Ordering::Relaxed);
+            }
             while let Ok((n, _)) = rogue.recv_from(&mut buf) {
                 if junk_has(&buf[..n], ids::SET_ATTITUDE_TARGET) {
                     stolen.fetch_add(1, Ordering::Relaxed);
@@ -282,8 +296,11 @@ async fn rogue_sender_on_the_bridge_port_does_not_steal_the_stream() {
     .await;
     let sim = rig.stop_sim();
     println!(
-        "rogue on the bridge port: setpoints received by the rogue {}, sim failsafes {}, \
-         bridge: {:?}, peak RSS {:?} kB",
+        "rogue on the bridge port: {} datagrams sent, {:?} counted by the bridge as from a \
+         foreign address; setpoints received by the rogue {}, sim failsafes {}, bridge: {:?}, \
+         peak RSS {:?} kB",
+        rogue_sent.load(Ordering::Relaxed),
+        r.as_ref().map(|s| s.link.rx_foreign_addr),
         stolen.load(Ordering::Relaxed),
         sim.failsafes,
         r.as_ref()
@@ -297,7 +314,16 @@ async fn rogue_sender_on_the_bridge_port_does_not_steal_the_stream() {
         "setpoints went to the rogue"
     );
     assert_eq!(sim.failsafes, 0);
-    assert!(r.is_ok());
+    let s = r.expect("flight");
+    // Every rogue datagram is counted (loopback loses none; the last few may still be queued
+    // when the flight ends).
+    let sent = rogue_sent.load(Ordering::Relaxed);
+    assert!(sent > 100);
+    assert!(
+        s.link.rx_foreign_addr as f64 >= 0.95 * sent as f64 && s.link.rx_foreign_addr <= sent,
+        "{} counted for {sent} sent",
+        s.link.rx_foreign_addr
+    );
 }
 
 fn junk_has(buf: &[u8], id: u32) -> bool {

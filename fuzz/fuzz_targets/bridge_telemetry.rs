@@ -1,26 +1,33 @@
-//! The bridge's receive path on arbitrary bytes: rust-mavlink's frame decoder (any version)
-//! → `VehicleFilter` → `messages::decode`. Must never panic.
+//! The bridge's receive path on arbitrary datagrams: `link::udp::parse_datagram` (its UDP
+//! transport's frame walker: v1 + v2, signed or not, with and without a key) →
+//! `VehicleFilter` → `messages::decode`, plus the vehicle clock on every position. Must never
+//! panic, and every frame must come out as a message or a counted rejection.
 #![no_main]
 
 use adp_bridge::link::VehicleFilter;
-use adp_bridge::link::messages::decode;
+use adp_bridge::link::clock::VehicleClock;
+use adp_bridge::link::messages::{Telemetry, decode};
+use adp_bridge::link::udp::parse_datagram;
 use libfuzzer_sys::fuzz_target;
-use mavlink::MavlinkReader;
-use mavlink::dialects::common::MavMessage;
-use mavlink::error::MessageReadError;
+use mavlink::{SigningConfig, SigningData};
 
 fuzz_target!(|data: &[u8]| {
-    let mut filter = VehicleFilter::new(None);
-    let mut reader = MavlinkReader::new(data);
-    for _ in 0..=data.len() {
-        match reader.read_any_message::<MavMessage>() {
-            Ok((h, m)) => {
-                if filter.accept(h.system_id as u8, h.component_id, &m) {
-                    let _ = decode(&m);
-                }
+    let signing = SigningData::from_config(SigningConfig::new([7; 32], 1, true, false));
+    for (s, require) in [(None, false), (Some(&signing), true), (Some(&signing), false)] {
+        let mut filter = VehicleFilter::new(None);
+        let mut clock = VehicleClock::default();
+        let mut events = 0usize;
+        parse_datagram(data, s, require, |r| {
+            events += 1;
+            if let Ok((h, m)) = r
+                && let Ok(sysid) = u8::try_from(h.system_id)
+                && filter.accept(sysid, h.component_id, &m)
+                && let Some(Telemetry::LocalPosition { time_boot_ms, .. }) = decode(&m)
+            {
+                let _ = clock.observe(time_boot_ms);
             }
-            Err(MessageReadError::Parse(_)) => {}
-            Err(MessageReadError::Io(_)) => break,
-        }
+        });
+        // Each output consumes at least one byte.
+        assert!(events <= data.len());
     }
 });

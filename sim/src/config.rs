@@ -156,9 +156,18 @@ impl SimConfig {
         Ok(cfg)
     }
 
-    /// Checks values that serde can't.
+    /// Checks values that serde can't. Messages start with the key's path inside this
+    /// table (`vehicle.tau …`, `position_control.xy_p …`).
     pub fn validate(&self) -> Result<(), String> {
-        self.vehicle.validate()?;
+        self.vehicle
+            .validate()
+            .map_err(|e| format!("vehicle.{e}"))?;
+        self.position_control
+            .validate()
+            .map_err(|e| format!("position_control.{e}"))?;
+        self.disturbance
+            .validate()
+            .map_err(|e| format!("disturbance.{e}"))?;
         if self.sysid == 0 {
             return Err("sysid must be 1..=255".into());
         }
@@ -240,7 +249,7 @@ impl FileConfig {
     /// Parses and validates a TOML document; errors name the offending key.
     pub fn from_toml(text: &str) -> Result<Self, String> {
         let cfg: FileConfig = toml::from_str(text).map_err(|e| e.to_string())?;
-        cfg.sim.validate()?;
+        cfg.sim.validate().map_err(|e| format!("sim.{e}"))?;
         if !(cfg.server.speed.is_finite() && cfg.server.speed > 0.0) {
             return Err(format!(
                 "server.speed must be > 0, got {}",

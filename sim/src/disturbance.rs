@@ -103,6 +103,38 @@ impl Disturbance {
         }
     }
 
+    /// Checks the parameters (finite forces; gusts: RMS >= 0, highest frequency above the
+    /// lowest component's 0.05 Hz). Messages name the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let finite = |a: &[f64; 3]| a.iter().all(|x| x.is_finite());
+        match self {
+            Disturbance::None | Disturbance::Table1 | Disturbance::Section4b => Ok(()),
+            Disturbance::Constant { force } if !finite(force) => {
+                Err(format!("force must be finite, got {force:?}"))
+            }
+            Disturbance::Constant { .. } => Ok(()),
+            Disturbance::Gusts {
+                rms,
+                max_freq_hz,
+                mean,
+                ..
+            } => {
+                if !(rms.is_finite() && *rms >= 0.0) {
+                    return Err(format!("rms must be >= 0 N, got {rms}"));
+                }
+                if !(max_freq_hz.is_finite() && *max_freq_hz > 0.05) {
+                    return Err(format!(
+                        "max_freq_hz must be > 0.05 Hz (the lowest gust component), got {max_freq_hz}"
+                    ));
+                }
+                if !finite(mean) {
+                    return Err(format!("mean must be finite, got {mean:?}"));
+                }
+                Ok(())
+            }
+        }
+    }
+
     /// Precomputes what the model needs (the gust components) so that [`DisturbanceModel::force`]
     /// does no allocation and no random draws.
     pub fn model(&self) -> DisturbanceModel {

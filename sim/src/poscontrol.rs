@@ -67,6 +67,56 @@ impl Default for PosControlParams {
     }
 }
 
+impl PosControlParams {
+    /// Checks every gain and limit; messages name the field and the reason.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("xy_p", self.xy_p),
+            ("z_p", self.z_p),
+            ("xy_vel_p", self.xy_vel_p),
+            ("z_vel_p", self.z_vel_p),
+            ("xy_vel_max", self.xy_vel_max),
+            ("z_vel_max_up", self.z_vel_max_up),
+            ("z_vel_max_dn", self.z_vel_max_dn),
+            ("yaw_rate_max_deg", self.yaw_rate_max_deg),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} must be > 0, got {v}"));
+            }
+        }
+        let non_negative = [
+            ("xy_vel_i", self.xy_vel_i),
+            ("xy_vel_d", self.xy_vel_d),
+            ("z_vel_i", self.z_vel_i),
+            ("z_vel_d", self.z_vel_d),
+        ];
+        for (name, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name} must be >= 0, got {v}"));
+            }
+        }
+        if !(self.tilt_max_deg.is_finite() && self.tilt_max_deg > 0.0 && self.tilt_max_deg < 90.0) {
+            return Err(format!(
+                "tilt_max_deg must be in (0, 90) deg, got {}",
+                self.tilt_max_deg
+            ));
+        }
+        if !(self.thr_min.is_finite()
+            && self.thr_max.is_finite()
+            && 0.0 <= self.thr_min
+            && self.thr_min < self.thr_max
+            && self.thr_max <= 1.0)
+        {
+            return Err(format!(
+                "thr_min and thr_max must satisfy 0 <= thr_min < thr_max <= 1, got {} and {}",
+                self.thr_min, self.thr_max
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// A trajectory setpoint, ENU; `None` = not set.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct TrajectorySetpoint {

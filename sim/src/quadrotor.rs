@@ -146,7 +146,7 @@ impl Default for QuadConfig {
 impl QuadConfig {
     /// Checks every parameter.
     pub fn validate(&self) -> Result<(), String> {
-        self.params.validate()?;
+        self.params.validate().map_err(|e| format!("params.{e}"))?;
         if !(self.tau.is_finite() && self.tau > 0.0) {
             return Err(format!("tau must be > 0 s, got {}", self.tau));
         }
@@ -162,10 +162,14 @@ impl QuadConfig {
         let rb = &self.rigid_body;
         let pos = |a: &[f64; 3]| a.iter().all(|x| x.is_finite() && *x > 0.0);
         if !(pos(&rb.inertia) && pos(&rb.att_p) && pos(&rb.rate_max) && pos(&rb.rate_p)) {
-            return Err("rigid_body inertia, att_p, rate_max and rate_p must be > 0".into());
+            return Err(
+                "rigid_body.inertia, att_p, rate_max and rate_p must be > 0 on every axis".into(),
+            );
         }
         if !(rb.arm_length > 0.0 && rb.yaw_moment_coeff > 0.0 && rb.rate_i_limit >= 0.0) {
-            return Err("rigid_body arm_length, yaw_moment_coeff must be > 0".into());
+            return Err(
+                "rigid_body.arm_length and yaw_moment_coeff must be > 0, rate_i_limit >= 0".into(),
+            );
         }
         Ok(())
     }

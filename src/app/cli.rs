@@ -41,6 +41,9 @@ pub struct FlyArgs {
     /// Drop unsigned input (needs a key).
     #[arg(long)]
     pub require_signing: bool,
+    /// Take over an already armed vehicle (`mission.takeover_armed`) instead of refusing it.
+    #[arg(long)]
+    pub takeover: bool,
 }
 
 impl FlyArgs {
@@ -74,6 +77,9 @@ impl FlyArgs {
             cfg.mission.end = toml::Value::String(e.clone())
                 .try_into()
                 .with_context(|| format!("unknown end action `{e}` (land, hold)"))?;
+        }
+        if self.takeover {
+            cfg.mission.takeover_armed = true;
         }
         if let Some(k) = &self.signing_key_file {
             cfg.link.signing_key_file = Some(k.clone());

@@ -157,6 +157,12 @@ pub struct MissionConfig {
     pub figure8_period: f64,
     /// Mean speed between waypoints without times (m/s).
     pub waypoint_speed: f64,
+    /// An already armed vehicle (e.g. holding in its offboard-loss failsafe after a bridge
+    /// restart): `false` (default) refuses it; `true` takes it over — streams the
+    /// controller's own setpoints from where the vehicle is (never the zero-thrust
+    /// proof-of-life stream), switches to OFFBOARD without re-arming, then flies the plan
+    /// from the current position.
+    pub takeover_armed: bool,
 }
 
 impl Default for MissionConfig {
@@ -177,6 +183,7 @@ impl Default for MissionConfig {
             figure8_ay: 2.0,
             figure8_period: 20.0,
             waypoint_speed: 1.0,
+            takeover_armed: false,
         }
     }
 }

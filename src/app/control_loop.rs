@@ -7,7 +7,6 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use mavlink::AsyncMavConnection;
 use nalgebra::UnitQuaternion;
 
 use super::mission::FlyPlan;
@@ -126,7 +125,7 @@ impl Loop {
     }
 
     fn base_row(&self, s: &PosSample, x: &MeasuredState, phase: Phase, t: f64, dt: f64) -> Row {
-        let st = &self.shared.stats;
+        let st = self.shared.stats.snapshot();
         Row {
             time_s: t,
             vehicle_time_ms: s.time_boot_ms,
@@ -134,15 +133,19 @@ impl Loop {
             dt,
             p: [x.p.x, x.p.y, x.p.z],
             v: [x.v.x, x.v.y, x.v.z],
-            rx_msgs: st.rx_msgs.load(Ordering::Relaxed),
-            rx_errors: st.rx_errors.load(Ordering::Relaxed),
-            tx_setpoints: st.tx_setpoints.load(Ordering::Relaxed),
+            rx_msgs: st.rx_msgs,
+            rx_errors: st.errors(),
+            rx_rejected: st.rejected(),
+            rx_ignored: st.rx_ignored,
+            tx_setpoints: st.tx_setpoints,
             ..Row::default()
         }
     }
 
     async fn on_sample(&mut self, s: &PosSample, fixed_dt: Option<f64>) {
-        // Vehicle clock: backwards = reboot (never fly on old state); equal = duplicate.
+        // Vehicle clock: backwards = reboot (never fly on old state); equal = duplicate. The
+        // receive task already dropped late (reordered) samples (`link::clock`), so a sample
+        // older than the last one here is a new boot.
         let mode = self.shared.mode.borrow().clone();
         let active = matches!(mode, ControlMode::Fly(_) | ControlMode::Idle);
         let dt_raw = match self.last_ms {

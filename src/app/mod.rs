@@ -186,15 +186,25 @@ impl ControlMode {
     }
 }
 
-/// Link counters.
+/// Link counters: every received frame ends in exactly one of the `rx_*` counters.
 #[derive(Debug, Default)]
 pub struct Stats {
     /// Messages accepted from the target.
     pub rx_msgs: AtomicU64,
-    /// Parse errors.
+    /// Malformed frames (junk, bad CRC, truncated, undecodable payload).
     pub rx_errors: AtomicU64,
-    /// Messages from other systems, ignored.
+    /// Frames of a message id the dialect lacks.
+    pub rx_unknown: AtomicU64,
+    /// Unsigned frames while signing is required.
+    pub rx_unsigned: AtomicU64,
+    /// Wrongly signed or replayed frames.
+    pub rx_bad_signature: AtomicU64,
+    /// Datagrams from an address other than the pinned autopilot (UDP).
+    pub rx_foreign_addr: AtomicU64,
+    /// Valid messages from other systems or components, ignored.
     pub rx_ignored: AtomicU64,
+    /// Positions older than the newest (reordered by the link), dropped.
+    pub rx_late: AtomicU64,
     /// SET_ATTITUDE_TARGETs sent.
     pub tx_setpoints: AtomicU64,
     /// Other messages sent.
@@ -227,6 +237,61 @@ pub struct Shared {
     pub start: Instant,
     /// Full-scale thrust (N) bits (f64), set by the supervisor before flight.
     pub max_thrust_n_bits: AtomicU64,
+}
+
+impl Stats {
+    /// A snapshot.
+    pub fn snapshot(&self) -> LinkCounts {
+        let l = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        LinkCounts {
+            rx_msgs: l(&self.rx_msgs),
+            rx_errors: l(&self.rx_errors),
+            rx_unknown: l(&self.rx_unknown),
+            rx_unsigned: l(&self.rx_unsigned),
+            rx_bad_signature: l(&self.rx_bad_signature),
+            rx_foreign_addr: l(&self.rx_foreign_addr),
+            rx_ignored: l(&self.rx_ignored),
+            rx_late: l(&self.rx_late),
+            tx_setpoints: l(&self.tx_setpoints),
+            tx_other: l(&self.tx_other),
+        }
+    }
+}
+
+/// The link counters at one moment (see [`Stats`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LinkCounts {
+    /// See [`Stats::rx_msgs`].
+    pub rx_msgs: u64,
+    /// See [`Stats::rx_errors`].
+    pub rx_errors: u64,
+    /// See [`Stats::rx_unknown`].
+    pub rx_unknown: u64,
+    /// See [`Stats::rx_unsigned`].
+    pub rx_unsigned: u64,
+    /// See [`Stats::rx_bad_signature`].
+    pub rx_bad_signature: u64,
+    /// See [`Stats::rx_foreign_addr`].
+    pub rx_foreign_addr: u64,
+    /// See [`Stats::rx_ignored`].
+    pub rx_ignored: u64,
+    /// See [`Stats::rx_late`].
+    pub rx_late: u64,
+    /// SET_ATTITUDE_TARGETs sent.
+    pub tx_setpoints: u64,
+    /// Other messages sent.
+    pub tx_other: u64,
+}
+
+impl LinkCounts {
+    /// Malformed + unknown-id frames (the log's `rx_errors`).
+    pub fn errors(&self) -> u64 {
+        self.rx_errors + self.rx_unknown
+    }
+    /// Frames refused by signing or the pinned address (the log's `rx_rejected`).
+    pub fn rejected(&self) -> u64 {
+        self.rx_unsigned + self.rx_bad_signature + self.rx_foreign_addr
+    }
 }
 
 impl Shared {
@@ -329,6 +394,8 @@ pub struct Summary {
     pub timeline: Timeline,
     /// Flight-log rows written.
     pub log_rows: u64,
+    /// Link counters at the end.
+    pub link: LinkCounts,
     /// How the run ended.
     pub outcome: Outcome,
     /// Vehicle armed at the end (last HEARTBEAT).
@@ -447,6 +514,7 @@ pub async fn run_on(
         metrics,
         timeline: sup.timeline.clone(),
         log_rows,
+        link: shared.stats.snapshot(),
         outcome,
         armed_at_end: view.armed,
         landed_at_end: view.landed,

@@ -1,40 +1,44 @@
-//! Receive task: the only caller of `recv()`. Keeps going on parse errors (MAVLink 1 and 2
-//! accepted), stops on IO errors, ignores every system but the target autopilot.
+//! Receive task: the only caller of `recv()`. Keeps going on bad input (every rejection is
+//! counted in [`super::Stats`]; MAVLink 1 and 2 accepted), stops on IO errors, ignores every
+//! system but the target autopilot, and pins a UDP link to the autopilot's address when it
+//! locks onto it (and again after a heartbeat loss unpinned it).
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Instant;
 
-use mavlink::AsyncMavConnection;
-use mavlink::error::MessageReadError;
-
 use super::{Event, PosSample, Shared};
-use crate::link::VehicleFilter;
+use crate::link::clock::{Tick, VehicleClock};
 use crate::link::messages::{Telemetry, decode};
+use crate::link::{Received, Rejection, VehicleFilter};
 
 /// Run until cancelled or the transport fails.
 pub async fn run(shared: Arc<Shared>) {
     let mut filter = VehicleFilter::new(shared.cfg.target_sysid);
+    let mut clock = VehicleClock::default();
     let mut seq = 0u64;
     loop {
         let r = tokio::select! {
             () = shared.token.cancelled() => break,
             r = shared.conn.recv() => r,
         };
-        let (header, msg) = match r {
-            Ok(v) => v,
-            Err(MessageReadError::Parse(e)) => {
-                shared.stats.rx_errors.fetch_add(1, Ordering::Relaxed);
-                tracing::debug!("parse error: {e}");
+        let (header, msg, from) = match r {
+            Ok(Received::Message { header, msg, from }) => (header, msg, from),
+            Ok(Received::Rejected(why)) => {
+                count_rejection(&shared, why);
                 continue;
             }
-            Err(MessageReadError::Io(e)) => {
+            Err(e) => {
                 tracing::error!("link receive failed: {e}");
                 shared.events.send(Event::LinkFailed(e.to_string())).ok();
                 break;
             }
         };
-        let sysid = header.system_id as u8;
+        let Ok(sysid) = u8::try_from(header.system_id) else {
+            // MAVLink 2's 32-bit system-id extension: never the vehicle.
+            shared.stats.rx_ignored.fetch_add(1, Ordering::Relaxed);
+            continue;
+        };
         if !filter.accept(sysid, header.component_id, &msg) {
             shared.stats.rx_ignored.fetch_add(1, Ordering::Relaxed);
             continue;
@@ -45,6 +49,13 @@ pub async fn run(shared: Arc<Shared>) {
             shared.target.store(t, Ordering::Relaxed);
             tracing::info!(sysid = t, "locked onto autopilot");
         }
+        if let Some(addr) = from
+            && matches!(msg, mavlink::dialects::common::MavMessage::HEARTBEAT(_))
+            && shared.conn.wants_pin()
+        {
+            shared.conn.pin(addr);
+            tracing::info!(%addr, "link pinned to the autopilot's address");
+        }
         shared.stats.rx_msgs.fetch_add(1, Ordering::Relaxed);
         let Some(t) = decode(&msg) else { continue };
         let now = Instant::now();
@@ -54,6 +65,18 @@ pub async fn run(shared: Arc<Shared>) {
                 p_ned,
                 v_ned,
             } => {
+                match clock.observe(time_boot_ms) {
+                    Tick::Late => {
+                        // Reordered by the link: older than what the loop already has.
+                        shared.stats.rx_late.fetch_add(1, Ordering::Relaxed);
+                        continue;
+                    }
+                    Tick::Reboot { was_ms, now_ms } => {
+                        // Passed on: the control loop stops on the clock going backwards.
+                        tracing::warn!(was_ms, now_ms, "vehicle clock restarted");
+                    }
+                    Tick::First | Tick::Fresh(_) | Tick::Duplicate => {}
+                }
                 seq += 1;
                 shared.pos.send_replace(Some(PosSample {
                     time_boot_ms,
@@ -114,6 +137,35 @@ pub async fn run(shared: Arc<Shared>) {
                     tracing::info!(target: "vehicle", "{text}");
                 }
             }
+        }
+    }
+}
+
+fn count_rejection(shared: &Shared, why: Rejection) {
+    let s = &shared.stats;
+    let c = match why {
+        Rejection::Malformed => &s.rx_errors,
+        Rejection::UnknownId(id) => {
+            tracing::trace!(id, "unknown message id");
+            &s.rx_unknown
+        }
+        Rejection::Unsigned => &s.rx_unsigned,
+        Rejection::BadSignature => &s.rx_bad_signature,
+        Rejection::ForeignAddress => &s.rx_foreign_addr,
+    };
+    // Log the first of each kind at warn (a misconfigured peer), then count silently.
+    if c.fetch_add(1, Ordering::Relaxed) == 0 {
+        match why {
+            Rejection::Unsigned => {
+                tracing::warn!("dropping unsigned input (signing required); counting the rest")
+            }
+            Rejection::BadSignature => {
+                tracing::warn!("dropping a wrongly signed or replayed frame; counting the rest")
+            }
+            Rejection::ForeignAddress => tracing::warn!(
+                "dropping a datagram from an address other than the autopilot's; counting the rest"
+            ),
+            _ => tracing::debug!(?why, "rejected input; counting the rest"),
         }
     }
 }

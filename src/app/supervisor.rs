@@ -59,6 +59,9 @@ pub struct Supervisor {
     /// The flight's timeline.
     pub timeline: Timeline,
     armed_by_us: bool,
+    /// Took over an already armed vehicle (`mission.takeover_armed`): the plan streamed
+    /// since before OFFBOARD, kept for the flight.
+    takeover_plan: Option<Arc<FlyPlan>>,
     /// While commanding a safe action, further safety trips are logged, not fatal.
     stopping: bool,
 }
@@ -82,6 +85,7 @@ impl Supervisor {
             mission_done: false,
             timeline: Timeline::default(),
             armed_by_us: false,
+            takeover_plan: None,
             stopping: false,
         }
     }
@@ -338,8 +342,15 @@ impl Supervisor {
             armed = v.armed,
             "autopilot found"
         );
-        if v.armed {
-            bail!("the vehicle is already armed: refusing to take over a flying vehicle");
+        let takeover = v.armed;
+        if takeover && !cfg.mission.takeover_armed {
+            bail!(
+                "the vehicle is already armed: refusing to take over a flying vehicle \
+                 (mission.takeover_armed = true or --takeover to take it over)"
+            );
+        }
+        if takeover {
+            tracing::warn!("the vehicle is already armed: taking it over (mission.takeover_armed)");
         }
         // Telemetry rates.
         let hz = cfg.link.telemetry_rate_hz;
@@ -385,8 +396,17 @@ impl Supervisor {
         if matches!(ok, Wait::Timeout) {
             bail!("no valid LOCAL_POSITION_NED within 5 s");
         }
-        // Proof of life, then OFFBOARD.
-        self.shared.set_mode(ControlMode::Idle);
+        // Proof of life, then OFFBOARD. An armed vehicle must never get the zero-thrust idle
+        // stream (it would apply it the moment OFFBOARD engages): it gets the controller's
+        // own setpoints, flying the plan from where it is.
+        self.takeover_plan = None;
+        if takeover {
+            let plan = Arc::new(self.plan()?);
+            self.shared.set_mode(ControlMode::Fly(plan.clone()));
+            self.takeover_plan = Some(plan);
+        } else {
+            self.shared.set_mode(ControlMode::Idle);
+        }
         let sent0 = self.shared.stats.tx_setpoints.load(Ordering::Relaxed);
         let p0 = *self.shared.pos.borrow();
         let warm = self.wall(cfg.link.setpoint_warmup_s);
@@ -410,6 +430,13 @@ impl Supervisor {
         self.timeline.offboard = Some(self.shared.elapsed());
         self.timeline.offboard_attempts = attempts;
         tracing::info!(attempts, "OFFBOARD confirmed");
+        if takeover {
+            if !self.view().armed {
+                bail!("the vehicle disarmed during the takeover: not re-arming it");
+            }
+            tracing::info!("took over the armed vehicle");
+            return Ok(());
+        }
         self.arm_confirmed(true).await?;
         self.armed_by_us = true;
         self.timeline.armed = Some(self.shared.elapsed());
@@ -551,7 +578,10 @@ impl Supervisor {
                 }
             }
         }
-        let plan = Arc::new(self.plan()?);
+        let plan = match self.takeover_plan.take() {
+            Some(p) => p,
+            None => Arc::new(self.plan()?),
+        };
         tracing::info!(
             trajectory = %plan.traj.name,
             climb_s = plan.climb_s,

@@ -4,7 +4,6 @@
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
-use mavlink::AsyncMavConnection;
 use mavlink::dialects::common::MavMessage;
 use tokio::sync::mpsc;
 

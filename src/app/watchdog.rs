@@ -50,6 +50,9 @@ pub async fn run(shared: Arc<Shared>) {
             let lost = now.saturating_duration_since(t) > hb_timeout;
             if lost && !hb_lost {
                 tracing::error!("autopilot HEARTBEAT lost");
+                // Let the vehicle come back from another address (a restarted SITL, a new
+                // radio route); the receive task pins it again on its next HEARTBEAT.
+                shared.conn.unpin();
                 shared.events.send(Event::HeartbeatLost).ok();
             } else if !lost && hb_lost {
                 tracing::info!("autopilot HEARTBEAT back");

@@ -1,7 +1,8 @@
 //! MAVLink 2 message signing on the bridge's connection: the key (32 bytes, 64 hex
 //! characters from `--signing-key-file FILE` or `$ADP_MAVLINK_SIGNING_KEY`, never logged)
-//! and rust-mavlink's `SigningConfig` on the connection, so that everything the bridge sends
-//! is signed and signed input is verified (bad signatures and replays dropped).
+//! and rust-mavlink's `SigningConfig`/`SigningData` on the connection (the bridge's UDP
+//! transport or rust-mavlink's own), so that everything the bridge sends is signed and signed
+//! input is verified (bad signatures and replays dropped, and counted on UDP).
 //!
 //! Fail closed: a key file that is given but missing, unreadable, malformed or all zeros is an
 //! error, and so is `require_signing` without any key. With `require_signing` the bridge also
@@ -13,7 +14,7 @@
 
 use std::path::Path;
 
-use mavlink::{AsyncMavConnection, SigningConfig};
+use mavlink::SigningConfig;
 
 pub use adp_sim::signing::{KEY_ENV, KeyError, SigningKey, load_key, parse_key, require_key};
 
@@ -42,7 +43,7 @@ pub fn config(key: &SigningKey, require: bool) -> SigningConfig {
 pub fn apply(conn: &mut Conn, key_file: Option<&Path>, require: bool) -> Result<bool, KeyError> {
     match resolve(key_file, require)? {
         Some(key) => {
-            conn.setup_signing(Some(config(&key, require)));
+            conn.setup_signing(Some(&key), require);
             Ok(true)
         }
         None => Ok(false),
