@@ -1,5 +1,5 @@
-//! Fuzz of the bridge's telemetry path, in-process: bytes → rust-mavlink's frame decoder
-//! (the one the UDP connection uses, any version) → [`VehicleFilter`] → `messages::decode`.
+//! Fuzz of the bridge's telemetry path, in-process: datagrams → the bridge's UDP frame walker
+//! (`link::udp::parse_datagram`, any version) → [`VehicleFilter`] → `messages::decode`.
 //! Every message id of the common dialect with random payloads (NaN/±inf/huge floats, bad
 //! enums), MAVLink 1/2 mixes, bad CRCs, truncated/oversized frames, unknown ids and flags,
 //! random bytes, foreign systems. Nothing may panic; every frame is accounted for; broken
@@ -10,12 +10,12 @@
 
 mod support;
 
+use mavlink::Message;
 use mavlink::dialects::common::MavMessage;
-use mavlink::error::MessageReadError;
-use mavlink::{MavlinkReader, Message};
 use proptest::prelude::*;
 
 use adp_bridge::link::VehicleFilter;
+use adp_bridge::link::udp::parse_datagram;
 use adp_bridge::link::messages::{Telemetry, decode};
 use support::junk::{self, Kind, Spec};
 
@@ -30,16 +30,20 @@ struct Tally {
     non_finite_positions: u64,
 }
 
-/// Everything the bridge's receive path would do with `bytes`.
+/// Everything the bridge's receive path does with a datagram `bytes`: its UDP transport's
+/// frame walker (`link::udp::parse_datagram`, no signing) → the filter → the decoder.
 fn feed(filter: &mut VehicleFilter, bytes: &[u8], t: &mut Tally) -> Vec<(u8, MavMessage)> {
     let mut out = Vec::new();
-    let mut r = MavlinkReader::new(bytes);
-    // Bounded: each successful read consumes ≥ 1 frame of ≥ 8 bytes.
-    for _ in 0..=bytes.len() {
-        match r.read_any_message::<MavMessage>() {
+    let mut events = 0usize;
+    parse_datagram(bytes, None, false, |r| {
+        events += 1;
+        match r {
             Ok((h, m)) => {
                 t.messages += 1;
-                let sysid = h.system_id as u8;
+                let Ok(sysid) = u8::try_from(h.system_id) else {
+                    t.ignored += 1;
+                    return;
+                };
                 if filter.accept(sysid, h.component_id, &m) {
                     t.accepted += 1;
                     if let Some(tel) = decode(&m) {
@@ -55,10 +59,11 @@ fn feed(filter: &mut VehicleFilter, bytes: &[u8], t: &mut Tally) -> Vec<(u8, Mav
                 }
                 out.push((sysid, m));
             }
-            Err(MessageReadError::Parse(_)) => t.parse_errors += 1,
-            Err(MessageReadError::Io(_)) => break, // end of the datagram
+            Err(_) => t.parse_errors += 1,
         }
-    }
+    });
+    // Bounded: every event consumes at least one byte.
+    assert!(events <= bytes.len().max(1));
     out
 }
 
@@ -94,9 +99,19 @@ proptest! {
             for s in &specs {
                 t.frames += 1;
                 let got = feed(&mut filter, &s.bytes(), &mut t);
-                // A broken frame yields nothing of its own; the decoder may resync onto bytes
+                // A broken frame yields nothing of its own; the walker may resync onto bytes
                 // inside it that happen to pass the 16-bit CRC (p ≈ 2⁻¹⁶ per candidate), but
-                // never onto the damaged frame itself.
+                // never onto the damaged frame itself. And it is counted: at least one
+                // rejection per broken frame.
+                let bytes = s.bytes();
+                if !bytes.is_empty() {
+                    let mut probe = Tally::default();
+                    feed(&mut filter.clone(), &bytes, &mut probe);
+                    prop_assert!(
+                        probe.parse_errors + probe.messages >= 1,
+                        "{:?} frame left no trace", s.kind
+                    );
+                }
                 if matches!(s.kind, Kind::BadCrc | Kind::Oversized | Kind::BadFlags | Kind::UnknownId) {
                     let id = s.msgid();
                     prop_assert!(
