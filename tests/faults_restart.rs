@@ -120,6 +120,25 @@ fn poll<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> {
     None
 }
 
+/// A bridge on the (re-bound) port `addr`, flying `cfg` to the end, within `limit`.
+async fn new_bridge(
+    addr: std::net::SocketAddr,
+    cfg: adp_bridge::app::Config,
+    limit: Duration,
+) -> anyhow::Result<adp_bridge::app::Summary> {
+    let sock = poll(Duration::from_secs(2), || {
+        std::net::UdpSocket::bind(addr).ok()
+    })
+    .ok_or_else(|| anyhow::anyhow!("rebinding the bridge port {addr}"))?;
+    let conn = adp_bridge::link::connect_udp_socket(sock).await?;
+    tokio::time::timeout(
+        limit,
+        adp_bridge::app::run_on(cfg, conn, std::future::pending::<()>()),
+    )
+    .await
+    .map_err(|_| anyhow::anyhow!("the new bridge did not finish within {limit:?}"))?
+}
+
 fn runtime() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -198,21 +217,9 @@ fn bridge_killed_mid_flight_sim_failsafe_holds_then_a_new_bridge_refuses_or_take
     let zombie_sp = sp_after_kill(killed);
 
     // A new bridge on the same port.
-    let sock2 = poll(Duration::from_secs(2), || {
-        std::net::UdpSocket::bind(rig.bridge_addr).ok()
-    })
-    .expect("rebinding the bridge port");
     let restarted = Instant::now();
     let rt2 = runtime();
-    let r2 = rt2.block_on(async move {
-        let conn = adp_bridge::link::connect_udp_socket(sock2).await?;
-        tokio::time::timeout(
-            Duration::from_secs(30),
-            adp_bridge::app::run_on(cfg, conn, std::future::pending::<()>()),
-        )
-        .await
-        .map_err(|_| anyhow::anyhow!("new bridge did not finish"))?
-    });
+    let r2 = rt2.block_on(new_bridge(rig.bridge_addr, cfg, Duration::from_secs(30)));
     drop(rt2);
     let after = rig.truth().expect("truth");
     let new_sp = sp_after_kill(restarted);
@@ -224,24 +231,12 @@ fn bridge_killed_mid_flight_sim_failsafe_holds_then_a_new_bridge_refuses_or_take
     // A third bridge, configured to take over (`mission.takeover_armed`): it streams its own
     // setpoints from where the vehicle holds, switches to OFFBOARD without re-arming, flies a
     // short hover and lands.
-    let sock3 = poll(Duration::from_secs(2), || {
-        std::net::UdpSocket::bind(rig.bridge_addr).ok()
-    })
-    .expect("rebinding the bridge port");
     let mut cfg3 = bridge_config("hover", 4.0, EndAction::Land, SPEED);
     cfg3.mission.takeover_armed = true;
     let z_hold = after.p.z;
     let took_over_at = Instant::now();
     let rt3 = runtime();
-    let bridge3 = rt3.spawn(async move {
-        let conn = adp_bridge::link::connect_udp_socket(sock3).await?;
-        tokio::time::timeout(
-            Duration::from_secs(60),
-            adp_bridge::app::run_on(cfg3, conn, std::future::pending::<()>()),
-        )
-        .await
-        .map_err(|_| anyhow::anyhow!("the taking-over bridge did not finish"))?
-    });
+    let bridge3 = rt3.spawn(new_bridge(rig.bridge_addr, cfg3, Duration::from_secs(60)));
     // Watch the vehicle through the switch: an idle (zero-thrust) stream would drop it.
     let mut min_z_switch = f64::INFINITY;
     let mut offboard_at = None;

@@ -15,8 +15,8 @@ use mavlink::dialects::common::MavMessage;
 use proptest::prelude::*;
 
 use adp_bridge::link::VehicleFilter;
-use adp_bridge::link::udp::parse_datagram;
 use adp_bridge::link::messages::{Telemetry, decode};
+use adp_bridge::link::udp::parse_datagram;
 use support::junk::{self, Kind, Spec};
 
 #[derive(Default, Debug)]
