@@ -113,6 +113,8 @@ pub struct ActorCritic<B: Basis<L>, const L: usize> {
     pe_alpha: f64,
     sigma_cache: Option<f64>,
     clamp_count: u64,
+    /// `(dt, e^{−c dt}, (1 − e^{−c dt})/c)` for the last step length (recomputed on change).
+    decay: (f64, f64, f64),
 }
 
 impl<B: Basis<L>, const L: usize> ActorCritic<B, L> {
@@ -139,6 +141,7 @@ impl<B: Basis<L>, const L: usize> ActorCritic<B, L> {
             pe_alpha: 1.0,
             sigma_cache: Some(0.0),
             clamp_count: 0,
+            decay: (f64::NAN, 1.0, 0.0),
         })
     }
 
@@ -153,7 +156,7 @@ impl<B: Basis<L>, const L: usize> ActorCritic<B, L> {
     }
 
     /// Evaluate without changing state; `None` on non-finite input/results.
-    #[inline]
+    #[inline(always)]
     pub fn evaluate(&self, e: &Vec6) -> Option<AcEval<L>> {
         if !all_finite6(e) {
             return None;
@@ -187,7 +190,7 @@ impl<B: Basis<L>, const L: usize> ActorCritic<B, L> {
 
     /// Apply the critic and actor updates over `dt` (> 0, checked by the caller). Returns
     /// whether a weight vector was clamped.
-    #[inline]
+    #[inline(always)]
     pub fn commit(&mut self, ev: &AcEval<L>, dt: f64) -> bool {
         let s = &ev.sigma;
         let den = s.norm_squared() + 1.0;
@@ -206,8 +209,10 @@ impl<B: Basis<L>, const L: usize> ActorCritic<B, L> {
         self.wc += dwc;
         self.wa += dwa;
         // PE monitor N' = −cN + σ̄σ̄ᵀ (exact decay, applied lazily through pe_alpha).
-        let a = (-self.c * dt).exp();
-        let b = -(-self.c * dt).exp_m1() / self.c;
+        if dt != self.decay.0 {
+            self.decay = (dt, (-self.c * dt).exp(), -(-self.c * dt).exp_m1() / self.c);
+        }
+        let (_, a, b) = self.decay;
         self.pe_alpha *= a;
         let cb = b / self.pe_alpha;
         let sb = &sbar.data.0[0];

@@ -4,7 +4,7 @@
 //! The hot path never forms `∇φ`: [`Basis::grad_t`] returns `∇φᵀ w` and [`Basis::grad_mul`]
 //! returns `∇φ x`, both O(L). [`Basis::jacobian`] is the plain reference used by tests.
 
-use super::Vec6;
+use super::{Vec6, dot_tree, sum_tree};
 use nalgebra::{Matrix2, Matrix6, SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
@@ -113,7 +113,16 @@ impl Gaussian15 {
         })
     }
 
-    #[inline]
+    /// Direct evaluation far from every centre (see [`Gaussian15`]).
+    #[cold]
+    #[inline(never)]
+    fn phi_far(n2: f64, sum_e: f64) -> [f64; GAUSS_L] {
+        let ib2 = 1.0 / (GAUSS_WIDTH * GAUSS_WIDTH);
+        let q = |s: f64| -(n2 - 2.0 * s * sum_e + 6.0 * s * s) * ib2;
+        std::array::from_fn(|i| q(GAUSS_S[i]).exp())
+    }
+
+    #[inline(always)]
     fn phi_fast(&self, n2: f64, sum_e: f64) -> [f64; GAUSS_L] {
         let ib2 = 1.0 / (GAUSS_WIDTH * GAUSS_WIDTH);
         let q = |s: f64| -(n2 - 2.0 * s * sum_e + 6.0 * s * s) * ib2;
@@ -121,10 +130,7 @@ impl Gaussian15 {
         let q_last = q(GAUSS_S[GAUSS_L - 1]);
         let mut out = [0.0; GAUSS_L];
         if q0 < -600.0 || q_last < -600.0 {
-            for i in 0..GAUSS_L {
-                out[i] = q(GAUSS_S[i]).exp();
-            }
-            return out;
+            return Self::phi_far(n2, sum_e);
         }
         let d = GAUSS_DS;
         let d1 = (2.0 * d * sum_e - 6.0 * (2.0 * GAUSS_S0 * d + d * d)) * ib2;
@@ -155,35 +161,31 @@ impl Basis<GAUSS_L> for Gaussian15 {
     const QUADRATIC: bool = false;
     const NAME: &'static str = "gaussian15";
 
-    #[inline]
+    #[inline(always)]
     fn eval(&self, e: &Vec6) -> GaussEval {
         GaussEval {
             e: *e,
-            phi: self.phi_fast(e.norm_squared(), e.sum()),
+            phi: self.phi_fast(dot_tree(&e.data.0[0], &e.data.0[0]), sum_tree(&e.data.0[0])),
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn phi(&self, ev: &GaussEval) -> SVector<f64, GAUSS_L> {
         SVector::from(ev.phi)
     }
 
-    #[inline]
+    #[inline(always)]
     fn grad_t(&self, ev: &GaussEval, w: &SVector<f64, GAUSS_L>) -> Vec6 {
         // −(2/b²) Σ w_i φ_i (e − s_i 1) = −(2/b²) [A e − B 1], A = Σ w_i φ_i, B = Σ w_i φ_i s_i.
         let w = &w.data.0[0];
-        let mut a = 0.0;
-        let mut b = 0.0;
-        for i in 0..GAUSS_L {
-            let t = w[i] * ev.phi[i];
-            a += t;
-            b += t * GAUSS_S[i];
-        }
+        let t: [f64; GAUSS_L] = std::array::from_fn(|i| w[i] * ev.phi[i]);
+        let a = sum_tree(&t);
+        let b = dot_tree(&t, &GAUSS_S);
         let k = -2.0 / (GAUSS_WIDTH * GAUSS_WIDTH);
         (ev.e * a - Vec6::repeat(b)) * k
     }
 
-    #[inline]
+    #[inline(always)]
     fn grad_mul(&self, ev: &GaussEval, x: &Vec6) -> SVector<f64, GAUSS_L> {
         let k = -2.0 / (GAUSS_WIDTH * GAUSS_WIDTH);
         let ex = k * ev.e.dot(x);

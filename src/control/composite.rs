@@ -211,11 +211,27 @@ trait TwoPhase {
     fn eval(&self, e: &Vec6) -> Option<Self::Ev>;
     fn u_e(ev: &Self::Ev) -> Vec3;
     fn apply(&mut self, ev: &Self::Ev, dt: f64) -> bool;
+    /// Evaluate, check `u = u_d + u_e` is finite, then commit. `Err` leaves `self` untouched.
+    /// `F`: use fused multiply-adds (only inside the AVX2 + FMA build of the step).
+    #[inline(always)]
+    fn learn<const F: bool>(
+        &mut self,
+        e: &Vec6,
+        u_d: &Vec3,
+        dt: f64,
+    ) -> Result<(Vec3, bool), StepStatus> {
+        let ev = self.eval(e).ok_or(StepStatus::HeldNonFiniteOutput)?;
+        let u_e = Self::u_e(&ev);
+        if !all_finite3(&(u_d + u_e)) {
+            return Err(StepStatus::HeldNonFiniteOutput);
+        }
+        Ok((u_e, self.apply(&ev, dt)))
+    }
 }
 
 impl<B: Basis<L>, const L: usize> TwoPhase for Critic<B, L> {
     type Ev = CriticEval<L>;
-    #[inline]
+    #[inline(always)]
     fn eval(&self, e: &Vec6) -> Option<Self::Ev> {
         self.evaluate(e)
     }
@@ -226,12 +242,23 @@ impl<B: Basis<L>, const L: usize> TwoPhase for Critic<B, L> {
     #[inline]
     fn apply(&mut self, ev: &Self::Ev, dt: f64) -> bool {
         self.commit(ev, dt)
+    }
+    #[inline(always)]
+    fn learn<const F: bool>(
+        &mut self,
+        e: &Vec6,
+        u_d: &Vec3,
+        dt: f64,
+    ) -> Result<(Vec3, bool), StepStatus> {
+        Critic::learn::<F>(self, e, u_d, dt)
+            .map(|(ev, clamped)| (ev.u_e, clamped))
+            .ok_or(StepStatus::HeldNonFiniteOutput)
     }
 }
 
 impl<B: Basis<L>, const L: usize> TwoPhase for ActorCritic<B, L> {
     type Ev = AcEval<L>;
-    #[inline]
+    #[inline(always)]
     fn eval(&self, e: &Vec6) -> Option<Self::Ev> {
         self.evaluate(e)
     }
@@ -239,26 +266,10 @@ impl<B: Basis<L>, const L: usize> TwoPhase for ActorCritic<B, L> {
     fn u_e(ev: &Self::Ev) -> Vec3 {
         ev.u_e
     }
-    #[inline]
+    #[inline(always)]
     fn apply(&mut self, ev: &Self::Ev, dt: f64) -> bool {
         self.commit(ev, dt)
     }
-}
-
-/// Evaluate, check `u = u_d + u_e` is finite, then commit. `Err` leaves `l` untouched.
-#[inline]
-fn learn<T: TwoPhase>(
-    l: &mut T,
-    e: &Vec6,
-    u_d: &Vec3,
-    dt: f64,
-) -> Result<(Vec3, bool), StepStatus> {
-    let ev = l.eval(e).ok_or(StepStatus::HeldNonFiniteOutput)?;
-    let u_e = T::u_e(&ev);
-    if !all_finite3(&(u_d + u_e)) {
-        return Err(StepStatus::HeldNonFiniteOutput);
-    }
-    Ok((u_e, l.apply(&ev, dt)))
 }
 
 // Inline variants on purpose: no heap, and the controller is built once and never moved in the
@@ -289,6 +300,170 @@ macro_rules! each_learner {
     };
 }
 
+/// The learner of the DR controller (`u_e = 0`).
+struct NoLearner;
+
+impl TwoPhase for NoLearner {
+    type Ev = ();
+    #[inline(always)]
+    fn eval(&self, _e: &Vec6) -> Option<()> {
+        Some(())
+    }
+    #[inline(always)]
+    fn u_e(_ev: &()) -> Vec3 {
+        Vec3::zeros()
+    }
+    #[inline(always)]
+    fn apply(&mut self, _ev: &(), _dt: f64) -> bool {
+        false
+    }
+    #[inline(always)]
+    fn learn<const F: bool>(
+        &mut self,
+        _e: &Vec6,
+        _u_d: &Vec3,
+        _dt: f64,
+    ) -> Result<(Vec3, bool), StepStatus> {
+        Ok((Vec3::zeros(), false))
+    }
+}
+
+/// The controller's state apart from the learner (disjoint borrows for [`step_with`]).
+struct StepCtx<'a> {
+    cfg: &'a ControllerConfig,
+    eso: &'a mut Eso,
+    u_applied: &'a mut Vec3,
+    last: &'a mut Output,
+    initialized: &'a mut bool,
+    steps: &'a mut u64,
+}
+
+impl StepCtx<'_> {
+    #[inline(always)]
+    fn held(&self, status: StepStatus) -> Output {
+        Output {
+            status,
+            weight_clamped: false,
+            ..*self.last
+        }
+    }
+}
+
+/// [`step_with`] in its AVX2 + FMA build when `avx2` (set only if the CPU has both).
+#[inline(always)]
+fn dispatch<T: TwoPhase>(
+    avx2: bool,
+    ctx: StepCtx<'_>,
+    l: &mut T,
+    x: &MeasuredState,
+    r: &RefSample,
+    dt: f64,
+) -> Output {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: `avx2` is only set when the CPU supports AVX2 and FMA (see
+        // `super::fma_available`, checked in `Controller::new`).
+        #[allow(unsafe_code)]
+        return unsafe { step_avx2(ctx, l, x, r, dt) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = avx2;
+    step_plain(ctx, l, x, r, dt)
+}
+
+/// [`step_with`] for the baseline target (kept out of line so [`Controller::step`] stays a
+/// small dispatcher that inlines into the caller's loop).
+#[inline(never)]
+fn step_plain<T: TwoPhase>(
+    ctx: StepCtx<'_>,
+    l: &mut T,
+    x: &MeasuredState,
+    r: &RefSample,
+    dt: f64,
+) -> Output {
+    step_with::<false, T>(ctx, l, x, r, dt)
+}
+
+/// [`step_with`] compiled for AVX2 + FMA (the same code; only the encoding differs, and the
+/// critic's kernels use fused multiply-adds).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn step_avx2<T: TwoPhase>(
+    ctx: StepCtx<'_>,
+    l: &mut T,
+    x: &MeasuredState,
+    r: &RefSample,
+    dt: f64,
+) -> Output {
+    step_with::<true, T>(ctx, l, x, r, dt)
+}
+
+/// The body of [`Controller::step`] for one learner type (see the module docs for the order
+/// and the invalid-input policy).
+#[inline(always)]
+fn step_with<const F: bool, T: TwoPhase>(
+    ctx: StepCtx<'_>,
+    l: &mut T,
+    x: &MeasuredState,
+    r: &RefSample,
+    dt: f64,
+) -> Output {
+    let cfg = ctx.cfg;
+    if !(dt.is_finite() && dt > 0.0 && dt <= cfg.dt_max) {
+        return ctx.held(StepStatus::HeldBadDt);
+    }
+    if !x.is_finite() || !r.is_finite() {
+        return ctx.held(StepStatus::HeldNonFiniteInput);
+    }
+    if !*ctx.initialized {
+        ctx.eso.reset(x);
+        *ctx.initialized = true;
+    }
+    // Inputs checked above; `u_applied` is finite by construction.
+    let (xh, dh) = ctx.eso.propose_unchecked(x, ctx.u_applied, dt);
+    let e = stack(&(x.p - r.p), &(x.v - r.v));
+    let u_d = dr_law(cfg.reading, &cfg.kp, &cfg.kv, &e, &r.a, &bottom(&dh));
+    if !all_finite3(&u_d) {
+        return ctx.held(StepStatus::HeldNonFiniteOutput);
+    }
+    let (u_e, weight_clamped) = match l.learn::<F>(&e, &u_d, dt) {
+        Ok(v) => v,
+        Err(s) => return ctx.held(s),
+    };
+    ctx.eso.commit(x, xh, dh);
+    let u = u_d + u_e;
+    let q = &cfg.critic.q;
+    let rr = &cfg.critic.r;
+    let eqe = e.component_mul(q).dot(&e);
+    let cost_e = eqe + u_e.component_mul(rr).dot(&u_e);
+    let cost_u = eqe + u.component_mul(rr).dot(&u);
+    *ctx.u_applied = u;
+    // Field by field from the computed values: a whole-struct copy of the returned `Output`
+    // reads back the bytes just written into the return slot (a store-forwarding stall).
+    let last = &mut *ctx.last;
+    last.u = u;
+    last.u_d = u_d;
+    last.u_e = u_e;
+    last.e = e;
+    last.delta_hat = dh;
+    last.cost_e = cost_e;
+    last.cost_u = cost_u;
+    last.status = StepStatus::Ok;
+    last.weight_clamped = weight_clamped;
+    *ctx.steps += 1;
+    Output {
+        u,
+        u_d,
+        u_e,
+        e,
+        delta_hat: dh,
+        cost_e,
+        cost_u,
+        status: StepStatus::Ok,
+        weight_clamped,
+    }
+}
+
 /// The composite controller. See the module docs for the step order and invalid-input policy.
 #[derive(Clone, Debug)]
 pub struct Controller {
@@ -300,6 +475,9 @@ pub struct Controller {
     initialized: bool,
     steps: u64,
     last_sigma: f64,
+    /// Run [`Controller::step`] compiled for AVX2 + FMA (decided once in `new`).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    avx2: bool,
 }
 
 impl Controller {
@@ -339,6 +517,7 @@ impl Controller {
             initialized: false,
             steps: 0,
             last_sigma: 0.0,
+            avx2: super::fma_available(),
         })
     }
 
@@ -353,69 +532,41 @@ impl Controller {
         self.last_sigma = 0.0;
     }
 
-    #[inline]
-    fn held(&self, status: StepStatus) -> Output {
-        Output {
-            status,
-            weight_clamped: false,
-            ..self.last
-        }
-    }
-
     /// One control step of length `dt` (s) at measurement `x` and reference sample `r`.
     #[inline]
     pub fn step(&mut self, x: &MeasuredState, r: &RefSample, dt: f64) -> Output {
-        if !(dt.is_finite() && dt > 0.0 && dt <= self.cfg.dt_max) {
-            return self.held(StepStatus::HeldBadDt);
-        }
-        if !x.is_finite() || !r.is_finite() {
-            return self.held(StepStatus::HeldNonFiniteInput);
-        }
-        if !self.initialized {
-            self.eso.reset(x);
-            self.initialized = true;
-        }
-        // Inputs checked above; `u_applied` is finite by construction.
-        let (xh, dh) = self.eso.propose_unchecked(x, &self.u_applied, dt);
-        let e = stack(&(x.p - r.p), &(x.v - r.v));
-        let u_d = dr_law(
-            self.cfg.reading,
-            &self.cfg.kp,
-            &self.cfg.kv,
-            &e,
-            &r.a,
-            &bottom(&dh),
-        );
-        if !all_finite3(&u_d) {
-            return self.held(StepStatus::HeldNonFiniteOutput);
-        }
-        let res = each_learner!(&mut self.learner, l => learn(l, &e, &u_d, dt),
-            none => Ok((Vec3::zeros(), false)));
-        let (u_e, weight_clamped) = match res {
-            Ok(v) => v,
-            Err(s) => return self.held(s),
+        let Self {
+            cfg,
+            eso,
+            learner,
+            u_applied,
+            last,
+            initialized,
+            steps,
+            avx2,
+            ..
+        } = self;
+        let ctx = StepCtx {
+            cfg,
+            eso,
+            u_applied,
+            last,
+            initialized,
+            steps,
         };
-        self.eso.commit(x, xh, dh);
-        let u = u_d + u_e;
-        let q = &self.cfg.critic.q;
-        let rr = &self.cfg.critic.r;
-        let eqe = e.component_mul(q).dot(&e);
-        let out = Output {
-            u,
-            u_d,
-            u_e,
-            e,
-            delta_hat: dh,
-            cost_e: eqe + u_e.component_mul(rr).dot(&u_e),
-            cost_u: eqe + u.component_mul(rr).dot(&u),
-            status: StepStatus::Ok,
-            weight_clamped,
+        // One monomorphised step per learner (a compact path each), each dispatched to its
+        // AVX2 + FMA build when the CPU has it.
+        let out = match learner {
+            Learner::None => step_with::<false, _>(ctx, &mut NoLearner, x, r, dt),
+            Learner::Adp1G(l) => dispatch(*avx2, ctx, l, x, r, dt),
+            Learner::Adp1Qp(l) => dispatch(*avx2, ctx, l, x, r, dt),
+            Learner::Adp1Qa(l) => dispatch(*avx2, ctx, l, x, r, dt),
+            Learner::Adp2G(l) => dispatch(*avx2, ctx, l, x, r, dt),
+            Learner::Adp2Qp(l) => dispatch(*avx2, ctx, l, x, r, dt),
+            Learner::Adp2Qa(l) => dispatch(*avx2, ctx, l, x, r, dt),
         };
-        self.u_applied = u;
-        self.last = out;
-        self.steps += 1;
         let every = self.cfg.critic.sigma_every as u64;
-        if every > 0 && self.steps.is_multiple_of(every) {
+        if out.status.is_ok() && every > 0 && self.steps.is_multiple_of(every) {
             self.last_sigma = self.sigma();
         }
         out
@@ -510,3 +661,60 @@ impl Controller {
 
 #[cfg(test)]
 mod tests;
+
+#[cfg(test)]
+mod dispatch_tests {
+    use super::*;
+
+    /// The portable build of the step and the AVX2 + FMA one (when this CPU has it) agree to
+    /// round-off for every learner, and both hold on bad input.
+    #[test]
+    fn portable_and_dispatched_steps_agree() {
+        let mut adp1_q = ControllerConfig::paper_adp1();
+        adp1_q.critic.basis = BasisKind::QuadraticAll;
+        for cfg in [
+            ControllerConfig::paper_dr(),
+            ControllerConfig::paper_adp1(),
+            adp1_q,
+            ControllerConfig::paper_adp2(),
+        ] {
+            let x0 = MeasuredState {
+                p: Vec3::new(-5.0, 3.0, 2.0),
+                v: Vec3::zeros(),
+            };
+            let mut fast = Controller::new(&cfg).unwrap();
+            let mut plain = Controller::new(&cfg).unwrap();
+            plain.avx2 = false;
+            fast.reset(&x0);
+            plain.reset(&x0);
+            let (mut xf, mut xp) = (x0, x0);
+            let r = super::super::PaperTrajectory::default();
+            for k in 0..3000 {
+                let t = k as f64 * 1e-3;
+                let rs = super::super::Reference::sample(&r, t);
+                let (of, op) = if k % 997 == 5 {
+                    let bad = MeasuredState {
+                        p: Vec3::new(f64::NAN, 0.0, 0.0),
+                        v: Vec3::zeros(),
+                    };
+                    (fast.step(&bad, &rs, 1e-3), plain.step(&bad, &rs, 1e-3))
+                } else {
+                    (fast.step(&xf, &rs, 1e-3), plain.step(&xp, &rs, 1e-3))
+                };
+                assert_eq!(of.status, op.status, "{:?} k={k}", cfg.kind);
+                assert!(of.u.iter().all(|v| v.is_finite()));
+                assert!(
+                    (of.u - op.u).norm() <= 1e-9 * (1.0 + op.u.norm()),
+                    "{:?} k={k}: {:?} vs {:?}",
+                    cfg.kind,
+                    of.u,
+                    op.u
+                );
+                xf.v += of.u * 1e-3;
+                xf.p += xf.v * 1e-3;
+                xp.v += op.u * 1e-3;
+                xp.p += xp.v * 1e-3;
+            }
+        }
+    }
+}

@@ -32,11 +32,19 @@
 //! update fused with the next step's `P`), the decay applied lazily through a scalar (see
 //! [`Critic::commit`]); the basis products are O(L) (see [`super::basis`]). The textbook dense
 //! step is kept in the tests and the fast path is checked against it to 1e-9.
+//!
+//! The passes are compiled twice: portable, and for AVX2 + FMA (fused multiply-adds), chosen
+//! once at construction by CPU detection (`super::fma_available`), so a given machine always
+//! takes the same path (deterministic); the two agree to round-off (tested). In the composite
+//! controller the read-only first pass is issued before the basis evaluation so the two overlap
+//! (`Critic::learn`). Reductions (`‖P‖²`, `‖Ŵ‖²`, `ΦᵀΦ`) use four interleaved partial sums.
 
 use super::basis::Basis;
 use super::dr::DrReading;
 use super::serde_na;
-use super::{BasisKind, ControlError, Vec3, Vec6, all_finite6, positive, stack};
+use super::{
+    BasisKind, ControlError, Vec3, Vec6, all_finite6, dot_tree, fmadd, positive, stack, wdot6,
+};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
@@ -220,7 +228,7 @@ impl ErrorDynamics {
     }
 
     /// `ė(e, u_e)`.
-    #[inline]
+    #[inline(always)]
     pub fn f(&self, e: &Vec6, u_e: &Vec3) -> Vec6 {
         let ep = super::top(e);
         let ev = super::bottom(e);
@@ -260,6 +268,8 @@ pub struct Critic<B: Basis<L>, const L: usize> {
     alpha: f64,
     /// `P = NŴ + S` for the current state (computed eagerly at the end of each update).
     p: SVector<f64, L>,
+    /// `‖P‖²` of the cached `P`.
+    p_norm2: f64,
     s: SVector<f64, L>,
     gamma: SVector<f64, L>,
     eps: f64,
@@ -274,6 +284,9 @@ pub struct Critic<B: Basis<L>, const L: usize> {
     decay_b: f64,
     sigma_cache: Option<f64>,
     clamp_count: u64,
+    /// Run the AVX2 + FMA kernels (decided once at construction).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    fma: bool,
 }
 
 impl<B: Basis<L>, const L: usize> Critic<B, L> {
@@ -293,6 +306,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             n: [[0.0; L]; L],
             alpha: 1.0,
             p: SVector::zeros(),
+            p_norm2: 0.0,
             s: SVector::zeros(),
             gamma,
             eps: cfg.eps,
@@ -307,6 +321,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             decay_b: 0.0,
             sigma_cache: Some(0.0),
             clamp_count: 0,
+            fma: super::fma_available(),
         })
     }
 
@@ -316,6 +331,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
         self.n = [[0.0; L]; L];
         self.alpha = 1.0;
         self.p = SVector::zeros();
+        self.p_norm2 = 0.0;
         self.s = SVector::zeros();
         self.sigma_cache = Some(0.0);
         self.clamp_count = 0;
@@ -332,7 +348,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
         self.u_e_of(&ev)
     }
 
-    #[inline]
+    #[inline(always)]
     fn u_e_of(&self, ev: &B::Eval) -> Vec3 {
         let gv = self.basis.grad_t(ev, &self.w);
         Vec3::new(gv[3], gv[4], gv[5]).component_mul(&self.r_inv) * -0.5
@@ -340,7 +356,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
 
     /// Evaluate `u_e`, `Φ`, `ψ` at `e` without changing any state. `None` if `e` is non-finite
     /// or the results are non-finite or beyond 1e150 (overflow guard for the filters).
-    #[inline]
+    #[inline(always)]
     pub fn evaluate(&self, e: &Vec6) -> Option<CriticEval<L>> {
         if !all_finite6(e) {
             return None;
@@ -349,8 +365,9 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
         let u_e = self.u_e_of(&ev);
         let f = self.model.f(e, &u_e);
         let mut phi = self.basis.grad_mul(&ev, &f);
-        let psi = e.component_mul(&self.q).dot(e) + u_e.component_mul(&self.r).dot(&u_e);
-        let pp = phi.norm_squared();
+        let psi = wdot6(e, &self.q)
+            + ((u_e.x * self.r.x * u_e.x + u_e.y * self.r.y * u_e.y) + u_e.z * self.r.z * u_e.z);
+        let pp = dot_tree(&phi.data.0[0], &phi.data.0[0]);
         let ok = pp.is_finite()
             && psi.is_finite()
             && pp < 1e150
@@ -385,6 +402,79 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
     ///   (`NP`, then update + next `P`).
     #[inline]
     pub fn commit(&mut self, ev: &CriticEval<L>, dt: f64) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if self.fma {
+            // SAFETY: `fma` is only set when the CPU supports AVX2 and FMA (checked at
+            // construction, see `super::fma_available`).
+            #[allow(unsafe_code)]
+            return unsafe { self.commit_fma(ev, dt) };
+        }
+        self.commit_impl::<false>(ev, dt)
+    }
+
+    /// [`Critic::commit`] compiled for AVX2 + FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn commit_fma(&mut self, ev: &CriticEval<L>, dt: f64) -> bool {
+        self.commit_impl::<true>(ev, dt)
+    }
+
+    #[inline(always)]
+    fn commit_impl<const F: bool>(&mut self, ev: &CriticEval<L>, dt: f64) -> bool {
+        let np = self.pass1::<F>();
+        self.commit_with::<F>(ev, &np, dt)
+    }
+
+    /// Pass 1 of [`Critic::commit`]: `Ñ P` (the caller scales by α) with the filters at the
+    /// start of the step. Read-only, so the fused step issues it before the basis evaluation
+    /// and the two overlap.
+    #[inline(always)]
+    pub(crate) fn pass1<const F: bool>(&self) -> [f64; L] {
+        let p = &self.p.data.0[0];
+        // Two interleaved accumulators (even/odd columns) halve the FMA latency chain.
+        let mut np = [0.0; L];
+        let mut np2 = [0.0; L];
+        for j in (0..L).step_by(2) {
+            let pj = p[j];
+            let col = &self.n[j];
+            for i in 0..L {
+                np[i] = fmadd::<F>(col[i], pj, np[i]);
+            }
+            if j + 1 < L {
+                let pj = p[j + 1];
+                let col = &self.n[j + 1];
+                for i in 0..L {
+                    np2[i] = fmadd::<F>(col[i], pj, np2[i]);
+                }
+            }
+        }
+        for i in 0..L {
+            np[i] += np2[i];
+        }
+        np
+    }
+
+    /// Evaluate at `e`, check `u_d + u_e` is finite, then commit (the composite controller's
+    /// step): `None` leaves the state untouched. Same arithmetic as `evaluate` + `commit`.
+    #[inline(always)]
+    pub(crate) fn learn<const F: bool>(
+        &mut self,
+        e: &Vec6,
+        u_d: &Vec3,
+        dt: f64,
+    ) -> Option<(CriticEval<L>, bool)> {
+        let np = self.pass1::<F>();
+        let ev = self.evaluate(e)?;
+        if !super::all_finite3(&(u_d + ev.u_e)) {
+            return None;
+        }
+        let clamped = self.commit_with::<F>(&ev, &np, dt);
+        Some((ev, clamped))
+    }
+
+    /// [`Critic::commit`] given pass 1's `Ñ P`.
+    #[inline(always)]
+    fn commit_with<const F: bool>(&mut self, ev: &CriticEval<L>, np: &[f64; L], dt: f64) -> bool {
         if dt != self.decay_dt {
             self.decay_dt = dt;
             self.decay_a = (-self.c * dt).exp();
@@ -392,31 +482,17 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
         }
         let (a, b) = (self.decay_a, self.decay_b);
         let alpha = self.alpha;
-        let p = self.p.data.0[0];
-        // Pass 1: NP = α Ñ P with the filters at the start of the step.
-        let mut np = [0.0; L];
-        for j in 0..L {
-            let pj = p[j];
-            let col = &self.n[j];
-            for i in 0..L {
-                np[i] += col[i] * pj;
-            }
-        }
-        // (31) with the ‖P‖ guard.
-        let mut pn = 0.0;
-        for i in 0..L {
-            pn += p[i] * p[i];
-        }
-        let k = alpha * dt / (pn.sqrt() + self.eps);
+        // (31) with the ‖P‖ guard (‖P‖² was formed with P at the end of the last update).
+        let k = alpha * dt / (self.p_norm2.sqrt() + self.eps);
         let phi = &ev.phi_f.data.0[0];
         let gamma = &self.gamma.data.0[0];
         {
             let w = &mut self.w.data.0[0];
             for i in 0..L {
-                w[i] -= k * gamma[i] * np[i];
+                w[i] = fmadd::<F>(-(k * gamma[i]), np[i], w[i]);
             }
         }
-        let wn = self.w.norm();
+        let wn = dot_tree(&self.w.data.0[0], &self.w.data.0[0]).sqrt();
         let clamped = wn > self.bound;
         if clamped {
             self.w *= self.bound / wn;
@@ -427,7 +503,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
         {
             let s = &mut self.s.data.0[0];
             for i in 0..L {
-                s[i] = a * s[i] + bpsi * phi[i];
+                s[i] = fmadd::<F>(a, s[i], bpsi * phi[i]);
             }
         }
         // Pass 2: Ñ ← Ñ + (b/α') ΦΦᵀ, α' = aα, fused with P' = α' Ñ Ŵ + S.
@@ -440,17 +516,18 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             let wj = w[j];
             let col = &mut self.n[j];
             for i in 0..L {
-                col[i] += cj * phi[i];
+                col[i] = fmadd::<F>(cj, phi[i], col[i]);
             }
             for i in 0..L {
-                pt[i] += col[i] * wj;
+                pt[i] = fmadd::<F>(col[i], wj, pt[i]);
             }
         }
         let s = &self.s.data.0[0];
         let pnew = &mut self.p.data.0[0];
         for i in 0..L {
-            pnew[i] = alpha_n * pt[i] + s[i];
+            pnew[i] = fmadd::<F>(alpha_n, pt[i], s[i]);
         }
+        self.p_norm2 = dot_tree(pnew, pnew);
         self.alpha = alpha_n;
         if alpha_n < 1e-100 {
             for col in self.n.iter_mut() {
@@ -476,6 +553,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
         for i in 0..L {
             self.p[i] = self.alpha * pt[i] + self.s[i];
         }
+        self.p_norm2 = dot_tree(&self.p.data.0[0], &self.p.data.0[0]);
     }
 
     /// Evaluate and commit in one call (for use outside the composite controller). Returns
@@ -647,6 +725,31 @@ mod tests {
         // c = 600: the lazy-decay scale α drops below 1e-100 within the run (rescaling path).
         compare_with_plain::<Gaussian15, 15>(2.0, 600.0);
         compare_with_plain::<QuadraticAll, 21>(1.0, 600.0);
+    }
+
+    /// The portable kernels and the AVX2 + FMA ones (when this CPU has them) agree to round-off,
+    /// and each is deterministic.
+    #[test]
+    fn portable_and_fma_kernels_agree() {
+        fn run(fma: bool) -> (SVector<f64, 15>, SMatrix<f64, 15, 15>) {
+            let model = ErrorDynamics::paper(&Vec3::repeat(1.0), &Vec3::repeat(2.0));
+            let mut c = Critic::<Gaussian15, 15>::new(&CriticConfig::default(), model).unwrap();
+            c.fma = fma && super::super::fma_available();
+            let mut seed = 11;
+            let mut e = Vec6::from_fn(|_, _| 2.0 * lcg(&mut seed));
+            for _ in 0..2000 {
+                let (u, _, _) = c.step(&e, 0.001).unwrap();
+                e += model.f(&e, &u) * 0.001 + Vec6::from_fn(|_, _| 0.02 * lcg(&mut seed));
+            }
+            (*c.weight_vector(), c.n_matrix())
+        }
+        let (w0, n0) = run(false);
+        let (w1, n1) = run(true);
+        assert_eq!((w0, n0), run(false), "portable path is deterministic");
+        assert_eq!((w1, n1), run(true), "dispatched path is deterministic");
+        assert!(w0.norm() > 1e-6, "weights moved");
+        assert!((w0 - w1).norm() <= 1e-9 * w0.norm(), "{w0:?} vs {w1:?}");
+        assert!((n0 - n1).norm() <= 1e-12 * (1.0 + n0.norm()));
     }
 
     /// The ‖P‖ guard: at the first step N = S = 0 so P = 0; without the ε guard (31) is 0/0.

@@ -41,7 +41,7 @@ impl DrReading {
 
 /// The disturbance-rejection law (13) in the chosen reading. `e = [p − p_d; v − v_d]`,
 /// `delta_hat_v` = velocity rows of the ESO's `δ̂`. Returns `u_d` (m/s², ENU).
-#[inline]
+#[inline(always)]
 pub fn dr_law(
     reading: DrReading,
     kp: &Vec3,

@@ -174,7 +174,7 @@ impl Eso {
     }
 
     /// [`Eso::propose`] for inputs the caller has already checked (finite, `0 < dt ≤ dt_max`).
-    #[inline]
+    #[inline(always)]
     pub(crate) fn propose_unchecked(
         &mut self,
         x: &MeasuredState,
@@ -210,6 +210,7 @@ impl Eso {
         (Vec6::from(xh), Vec6::from(dh))
     }
 
+    #[inline(always)]
     pub(crate) fn commit(&mut self, x: &MeasuredState, xh: Vec6, dh: Vec6) {
         self.x_hat = xh;
         self.d_hat = dh;

@@ -149,8 +149,11 @@ pub(crate) fn all_finite3(v: &Vec3) -> bool {
     zero_if_finite(v) == 0.0
 }
 
+/// True if every component is finite (branch-free, see [`zero_if_finite`]).
+#[inline]
 pub(crate) fn all_finite6(v: &Vec6) -> bool {
-    v.iter().all(|c| c.is_finite())
+    let v = &v.data.0[0];
+    ((v[0] * 0.0 + v[1] * 0.0) + (v[2] * 0.0 + v[3] * 0.0)) + (v[4] * 0.0 + v[5] * 0.0) == 0.0
 }
 
 /// `[a; b]`.
@@ -169,4 +172,55 @@ pub(crate) fn top(e: &Vec6) -> Vec3 {
 #[inline]
 pub(crate) fn bottom(e: &Vec6) -> Vec3 {
     Vec3::new(e[3], e[4], e[5])
+}
+
+/// Whether the AVX2 + FMA kernels can run on this CPU (checked once, at construction of the
+/// learners; the result is stored so every step of a given controller takes the same path and
+/// is deterministic on a given machine). Always `false` off x86-64.
+#[inline]
+pub(crate) fn fma_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// `a·b + c`, fused (one rounding) when `F` (only instantiated with `F = true` inside functions
+/// compiled with the `fma` target feature, where it is one instruction).
+#[inline(always)]
+pub(crate) fn fmadd<const F: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if F { a.mul_add(b, c) } else { a * b + c }
+}
+
+/// `Σ x_i y_i` with four interleaved partial sums (a short dependency chain that vectorises;
+/// the same products, summed in a different order).
+#[inline(always)]
+pub(crate) fn dot_tree<const N: usize>(x: &[f64; N], y: &[f64; N]) -> f64 {
+    let mut acc = [0.0; 4];
+    for i in 0..N {
+        acc[i % 4] += x[i] * y[i];
+    }
+    (acc[0] + acc[2]) + (acc[1] + acc[3])
+}
+
+/// `Σ x_i` with four interleaved partial sums (see [`dot_tree`]).
+#[inline(always)]
+pub(crate) fn sum_tree<const N: usize>(x: &[f64; N]) -> f64 {
+    let mut acc = [0.0; 4];
+    for i in 0..N {
+        acc[i % 4] += x[i];
+    }
+    (acc[0] + acc[2]) + (acc[1] + acc[3])
+}
+
+/// `eᵀ diag(q) e` for 6-vectors as a short tree.
+#[inline(always)]
+pub(crate) fn wdot6(e: &Vec6, q: &Vec6) -> f64 {
+    let (e, q) = (&e.data.0[0], &q.data.0[0]);
+    let t: [f64; 6] = std::array::from_fn(|i| e[i] * q[i] * e[i]);
+    ((t[0] + t[1]) + (t[2] + t[3])) + (t[4] + t[5])
 }

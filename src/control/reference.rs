@@ -31,7 +31,7 @@ impl Default for PaperTrajectory {
 }
 
 impl Reference for PaperTrajectory {
-    #[inline]
+    #[inline(always)]
     fn sample(&self, t: f64) -> RefSample {
         // One sin_cos: θ = πt/10, and πt/5 = 2θ via the double-angle identities.
         let (s, c) = sin_cos(PI / 10.0 * t);
@@ -73,19 +73,37 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
         2.087_572_321_298_175e-9,
         -1.135_964_755_778_819_5e-11,
     ];
-    let k = (x * std::f64::consts::FRAC_2_PI).round();
+    let k = round_small(x * std::f64::consts::FRAC_2_PI);
     let r = (x - k * PIO2_1) - k * PIO2_1T;
     let z = r * r;
-    let ps = S[0] + z * (S[1] + z * (S[2] + z * (S[3] + z * (S[4] + z * S[5]))));
-    let pc = C[0] + z * (C[1] + z * (C[2] + z * (C[3] + z * (C[4] + z * C[5]))));
+    // Estrin's scheme (the same polynomials, a third of Horner's dependency chain).
+    let z2 = z * z;
+    let ps = (S[0] + z * S[1]) + z2 * ((S[2] + z * S[3]) + z2 * (S[4] + z * S[5]));
+    let pc = (C[0] + z * C[1]) + z2 * ((C[2] + z * C[3]) + z2 * (C[4] + z * C[5]));
     let sr = r + r * z * ps;
-    let cr = 1.0 - 0.5 * z + z * z * pc;
-    match (k as i64).rem_euclid(4) {
+    let cr = 1.0 - 0.5 * z + z2 * pc;
+    // The quadrant k mod 4 from the low mantissa bits of k + 1.5·2⁵² (exact: k is an integer,
+    // |k| < 2⁵¹; the same value as `(k as i64).rem_euclid(4)` without the saturating cast).
+    match ((k + 6_755_399_441_055_744.0).to_bits() & 3) as i64 {
         0 => (sr, cr),
         1 => (cr, -sr),
         2 => (-sr, -cr),
         _ => (-cr, sr),
     }
+}
+
+/// `y.round()` (nearest, ties away from zero) for `|y| < 2⁵¹`, without the libm call that
+/// `f64::round` becomes on baseline x86-64: adding and subtracting 1.5·2⁵² rounds `|y|` to the
+/// nearest integer (ties to even, exact), ties are then moved away from zero.
+#[inline(always)]
+fn round_small(y: f64) -> f64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 · 2⁵²
+    let a = y.abs();
+    let mut r = (a + MAGIC) - MAGIC;
+    if a - r == 0.5 {
+        r += 1.0;
+    }
+    r.copysign(y)
 }
 
 /// Hold a point.
@@ -431,6 +449,32 @@ mod tests {
             let (s, c) = sin_cos(x);
             let (s0, c0) = x.sin_cos();
             assert!((s.is_nan() && s0.is_nan()) || (s == s0 && c == c0));
+        }
+    }
+
+    /// The libm-free rounding used by `sin_cos` is `f64::round` bit for bit (ties included).
+    #[test]
+    fn round_small_equals_round() {
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            2.5,
+            -2.5,
+            0.49999999999999994,
+        ];
+        xs.extend([
+            -0.49999999999999994,
+            2251799813685247.5,
+            -2251799813685246.5,
+        ]);
+        xs.extend((-100_000..100_000).map(|k| k as f64 * 0.25 + 1e-3 * (k % 7) as f64));
+        xs.extend((0..2000).map(|k| 63_661.977_236_758_13 * (k as f64 / 2000.0 - 0.5)));
+        for x in xs {
+            assert_eq!(round_small(x).to_bits(), x.round().to_bits(), "x = {x}");
         }
     }
 
