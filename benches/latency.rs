@@ -11,9 +11,15 @@
 //!    slots the generator thread itself is late for are skipped, not sent in a burst;
 //!    R = 1000, 2000, 4000 Hz until one misses (500, 250 Hz if 1 kHz already misses).
 //!
+//! First, the machine's own baseline: how often a thread sleeping to a 1 kHz schedule wakes
+//! more than 1 ms late (on this 2-core VM, a few times in 30 s under default scheduling;
+//! never under `chrt -f 50`).
+//!
 //! Prints the figures and the process's peak RSS (VmHWM: bridge + fake vehicle).
 //!
-//! `cargo bench --bench latency` (env `BENCH_SECONDS=5` for a quick run).
+//! `cargo bench --bench latency` (env `BENCH_SECONDS=5` for a quick run); real-time
+//! scheduling, as a companion computer would run the daemon:
+//! `chrt -f 50 cargo bench --bench latency` (or `chrt -f 50 target/release/deps/latency-*`).
 
 use std::net::UdpSocket;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
@@ -134,14 +140,21 @@ fn pct(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() as f64 - 1.0) * p).round() as usize]
 }
 
+/// Wait until `t`: sleep to ~150 µs before it, then spin (precise slots), unless
+/// `BENCH_NO_SPIN` is set (sleep only: the generator then leaves the bridge more CPU on a
+/// 2-core machine, at the cost of ~50–100 µs of send jitter).
 fn spin_until(t: Instant) {
+    static NO_SPIN: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let no_spin = *NO_SPIN.get_or_init(|| std::env::var_os("BENCH_NO_SPIN").is_some());
     loop {
         let now = Instant::now();
         if now >= t {
             return;
         }
         let left = t - now;
-        if left > Duration::from_micros(200) {
+        if no_spin {
+            std::thread::sleep(left);
+        } else if left > Duration::from_micros(200) {
             std::thread::sleep(left - Duration::from_micros(150));
         } else {
             std::hint::spin_loop();
@@ -149,11 +162,40 @@ fn spin_until(t: Instant) {
     }
 }
 
+/// The machine's own baseline, cyclictest-style: a thread sleeping to a 1 kHz schedule for
+/// `secs`, counting wake-ups more than 1 ms late. A control loop on this thread's scheduling
+/// class cannot do better than this.
+fn os_wakeup_baseline(secs: f64) {
+    let end = Instant::now() + Duration::from_secs_f64(secs);
+    let (mut n, mut over_1ms, mut max) = (0u64, 0u64, Duration::ZERO);
+    let mut next = Instant::now();
+    while Instant::now() < end {
+        next += Duration::from_millis(1);
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        }
+        let late = Instant::now().saturating_duration_since(next);
+        n += 1;
+        over_1ms += u64::from(late > Duration::from_millis(1));
+        max = max.max(late);
+        if late > Duration::from_millis(5) {
+            next = Instant::now();
+        }
+    }
+    println!(
+        "OS baseline: a thread sleeping to a 1 kHz schedule for {secs:.0} s woke > 1 ms late \
+         {over_1ms} times in {n} (max {:.0} µs)",
+        max.as_secs_f64() * 1e6
+    );
+}
+
 fn main() {
     let secs: f64 = std::env::var("BENCH_SECONDS")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(30.0);
+    os_wakeup_baseline(secs);
     // The bridge, on its own runtime thread.
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     let port = sock.local_addr().unwrap().port();

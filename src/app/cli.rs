@@ -115,18 +115,19 @@ pub async fn shutdown_signal() {
     }
 }
 
-/// The daemon's runtime: `ADP_BRIDGE_RUNTIME=multi` for a 2-worker multi-thread runtime,
-/// else (default) a current-thread runtime: the daemon is IO-bound and light, and keeping
-/// the receive task and the control loop on one thread avoids a cross-thread wake-up per
-/// step (the latency bench measures both).
+/// The daemon's runtime: by default a 2-worker multi-thread runtime; `ADP_BRIDGE_RUNTIME=current`
+/// for a current-thread one. The latency bench measures both: on this 2-core machine the
+/// current-thread runtime misses a few 1 kHz cycles in 30 s (the receive task and the control
+/// loop share the one thread, so a brief hold-up of either delays both), the multi-thread one
+/// none.
 pub fn runtime() -> Result<tokio::runtime::Runtime> {
-    let multi = std::env::var("ADP_BRIDGE_RUNTIME").is_ok_and(|v| v == "multi");
-    let mut b = if multi {
+    let current = std::env::var("ADP_BRIDGE_RUNTIME").is_ok_and(|v| v == "current");
+    let mut b = if current {
+        tokio::runtime::Builder::new_current_thread()
+    } else {
         let mut b = tokio::runtime::Builder::new_multi_thread();
         b.worker_threads(2);
         b
-    } else {
-        tokio::runtime::Builder::new_current_thread()
     };
     b.enable_all().build().context("starting the tokio runtime")
 }
