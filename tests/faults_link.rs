@@ -312,8 +312,9 @@ async fn blackout_2s_detected_then_hold() {
         sim.failsafes,
     );
     assert!(err.contains("stale telemetry"), "unexpected error: {err}");
-    // Watchdog ticks at stale/5 (≤ 20 ms wall): allow two ticks and scheduling slack (a
-    // loaded CI machine: 150 ms vehicle = 37 ms wall at speed 4).
+    // The watchdog wakes when the newest position turns stale (1 ms timer resolution = 4 ms
+    // vehicle at speed 4); allow scheduling slack for a loaded CI machine (150 ms vehicle =
+    // 37 ms wall).
     assert!(
         reported_ms >= stale_ms && reported_ms <= stale_ms + 150.0,
         "detection {reported_ms} ms vs limit {stale_ms} ms"

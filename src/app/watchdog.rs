@@ -1,5 +1,9 @@
 //! Watchdog: stale telemetry (no fresh LOCAL_POSITION_NED for `stale_telemetry_ms` while the
 //! controller flies → stop it at once, then the supervisor commands hold) and heartbeat loss.
+//!
+//! While flying it sleeps until the exact moment the newest position would turn stale (not to
+//! the next periodic tick), so the stale rule trips at the limit plus the timer's resolution
+//! (1 ms); the periodic tick (limit / 5, at most 20 ms) covers mode changes and heartbeats.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -12,16 +16,16 @@ pub async fn run(shared: Arc<Shared>) {
     let stale = cfg.wall(cfg.link.stale_telemetry_ms / 1000.0);
     let hb_timeout = cfg.wall(cfg.link.heartbeat_timeout_ms / 1000.0);
     let period = (stale / 5).clamp(Duration::from_micros(500), Duration::from_millis(20));
-    let mut tick = tokio::time::interval(period);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut hb_lost = false;
     let mut flying_since: Option<Instant> = None;
+    let mut wake = Instant::now() + period;
     loop {
         tokio::select! {
             () = shared.token.cancelled() => break,
-            _ = tick.tick() => {}
+            () = tokio::time::sleep_until(wake.into()) => {}
         }
         let now = Instant::now();
+        wake = now + period;
         let flying = matches!(*shared.mode.borrow(), ControlMode::Fly(_));
         if flying {
             let since = *flying_since.get_or_insert(now);
@@ -31,6 +35,8 @@ pub async fn run(shared: Arc<Shared>) {
                 _ => since,
             };
             let age = now.saturating_duration_since(ref_time);
+            // Next check: when this position turns stale, if that comes before the tick.
+            wake = wake.min(ref_time + stale + Duration::from_micros(100));
             if age > stale {
                 // Stop first (never keep streaming), then tell the supervisor.
                 shared.set_mode(ControlMode::Off);
