@@ -167,9 +167,19 @@ fn reproduce_group(cr: &mut Criterion) {
     let mut g = cr.benchmark_group("reproduce");
     g.sample_size(10);
     g.bench_function("all_nine_runs_T20", |b| {
-        b.iter(|| black_box(adp_bridge::reproduce::run_all(20.0, 1e-3, 0.01).unwrap()))
+        b.iter(|| {
+            black_box(
+                adp_bridge::reproduce::run_all(
+                    20.0,
+                    1e-3,
+                    adp_bridge::reproduce::Hold::Midpoint,
+                    0.01,
+                )
+                .unwrap(),
+            )
+        })
     });
-    let spec = adp_bridge::reproduce::scenarios(20.0, 1e-3)
+    let spec = adp_bridge::reproduce::scenarios(20.0, 1e-3, adp_bridge::reproduce::Hold::Midpoint)
         .into_iter()
         .find(|s| s.key == "iva_adp1")
         .unwrap();

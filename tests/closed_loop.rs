@@ -2,7 +2,7 @@
 //! adp-sim plant, no MAVLink).
 
 use adp_bridge::control::{ControllerConfig, DrReading};
-use adp_bridge::reproduce::{self, RunSpec, simulate};
+use adp_bridge::reproduce::{self, Hold, RunSpec, simulate};
 use adp_sim::disturbance::Disturbance;
 
 fn run(
@@ -18,6 +18,7 @@ fn run(
         disturbance,
         horizon,
         dt,
+        hold: Hold::Midpoint,
     };
     simulate(&spec, 0.1).expect("valid scenario").metrics
 }
@@ -98,69 +99,87 @@ fn the_literal_reading_of_13_does_not_converge_in_position() {
     assert!(backstepping.max_pos_error_after_10s < 0.15);
 }
 
+/// Every index of every run, named: J_u, J_e, E_x..E_z, U_x..U_z.
+fn indices(m: &reproduce::Metrics) -> Vec<(&'static str, f64)> {
+    let mut v = vec![("J_u", m.j_u), ("J_e", m.j_e)];
+    for (k, (e, u)) in [("E_x", "U_x"), ("E_y", "U_y"), ("E_z", "U_z")]
+        .into_iter()
+        .enumerate()
+    {
+        v.push((e, m.e_index[k]));
+        v.push((u, m.u_index[k]));
+    }
+    v
+}
+
 #[test]
 fn reproduction_numbers_are_converged_in_dt() {
-    // Every run's indices at dt = 1 ms and dt = 0.25 ms agree: J_u, J_e, U and E_x, E_z within
-    // 0.5 %. E_y, the steady-state error variance on the fastest reference axis, moves by up to
-    // ~0.7 %: a 1 kHz controller holding u over each step lags by half a step, which a 4 kHz one
-    // does not (the trapezoid quadrature already removes the O(dt) integration error; evaluating
-    // the feed-forward at the mid-step does not change it). E_y is held to 1 %.
+    // Given the nine Section IV runs at dt = 1 ms and dt = 0.25 ms, with the reproduction's
+    // midpoint hold (the sampled controller holds u_k + ½(u_k − u_{k−1}) ≈ u(t_k + dt/2)),
+    // then every index (J_u, J_e, E and U per axis) agrees within 0.5 %.
+    // And the midpoint loop converges to the same continuous-time limit as the plain ZOH loop
+    // (what a flight controller holds, O(dt)): the 1 ms midpoint numbers agree within 0.25 %
+    // with the Richardson extrapolation (4·ZOH(dt/4) − ZOH(dt))/3 of the ZOH runs. Measured
+    // (T = 20 s): midpoint 1 ms vs 0.25 ms ≤ 0.08 % (ADP2's weights, Euler-integrated; DR
+    // ≤ 0.001 %); ZOH 1 ms vs 0.25 ms up to 0.65 % on E_y (printed below for the record).
     let horizon: f64 = std::env::var("ADP_TEST_HORIZON")
         .ok()
         .and_then(|h| h.parse().ok())
         .unwrap_or(20.0);
-    let coarse = reproduce::run_all(horizon, 1e-3, 1.0).unwrap();
-    let fine = reproduce::run_all(horizon, 2.5e-4, 1.0).unwrap();
+    let mid = reproduce::run_all(horizon, 1e-3, Hold::Midpoint, 1.0).unwrap();
+    let mid_fine = reproduce::run_all(horizon, 2.5e-4, Hold::Midpoint, 1.0).unwrap();
+    let zoh = reproduce::run_all(horizon, 1e-3, Hold::Zoh, 1.0).unwrap();
+    let zoh_fine = reproduce::run_all(horizon, 2.5e-4, Hold::Zoh, 1.0).unwrap();
     let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-12);
     let mut failures = Vec::new();
-    for (c, f) in coarse.iter().zip(&fine) {
-        let (mc, mf) = (&c.metrics, &f.metrics);
-        let mut pairs = vec![("J_u", mc.j_u, mf.j_u), ("J_e", mc.j_e, mf.j_e)];
-        for (k, axis) in ["x", "y", "z"].iter().enumerate() {
-            pairs.push((
-                if k == 0 {
-                    "E_x"
-                } else if k == 1 {
-                    "E_y"
-                } else {
-                    "E_z"
-                },
-                mc.e_index[k],
-                mf.e_index[k],
-            ));
-            pairs.push((
-                if k == 0 {
-                    "U_x"
-                } else if k == 1 {
-                    "U_y"
-                } else {
-                    "U_z"
-                },
-                mc.u_index[k],
-                mf.u_index[k],
-            ));
-            let _ = axis;
-        }
-        for (name, a, b) in pairs {
-            let r = rel(a, b);
+    let (mut worst_mid, mut worst_zoh, mut worst_limit) = (0.0f64, 0.0f64, 0.0f64);
+    for (((m, mf), z), zf) in mid.iter().zip(&mid_fine).zip(&zoh).zip(&zoh_fine) {
+        assert_eq!(m.metrics.hold, "midpoint");
+        assert_eq!(z.metrics.hold, "zoh");
+        let key = m.spec.key;
+        let ((im, imf), (iz, izf)) = (
+            (indices(&m.metrics), indices(&mf.metrics)),
+            (indices(&z.metrics), indices(&zf.metrics)),
+        );
+        for i in 0..im.len() {
+            let name = im[i].0;
+            let (a, b) = (im[i].1, imf[i].1);
+            let limit = (4.0 * izf[i].1 - iz[i].1) / 3.0;
+            let (r_mid, r_zoh, r_lim) = (rel(a, b), rel(iz[i].1, izf[i].1), rel(a, limit));
             println!(
-                "{:<20} {name:<4} dt=1ms {a:>12.6} dt=0.25ms {b:>12.6} diff {:.3} %",
-                c.spec.key,
-                100.0 * r
+                "{key:<18} {name:<4} midpoint 1ms {a:>11.6} 0.25ms {b:>11.6} diff {:.3} % | \
+                 zoh diff {:.3} % | midpoint vs ZOH limit {:.3} %",
+                100.0 * r_mid,
+                100.0 * r_zoh,
+                100.0 * r_lim
             );
-            let tol = if name == "E_y" { 1e-2 } else { 5e-3 };
-            if r >= tol {
-                failures.push(format!("{} {name}: {:.3} %", c.spec.key, 100.0 * r));
+            worst_mid = worst_mid.max(r_mid);
+            worst_zoh = worst_zoh.max(r_zoh);
+            worst_limit = worst_limit.max(r_lim);
+            if r_mid >= 5e-3 {
+                failures.push(format!(
+                    "{key} {name}: 1 ms vs 0.25 ms {:.3} %",
+                    100.0 * r_mid
+                ));
+            }
+            if r_lim >= 2.5e-3 {
+                failures.push(format!("{key} {name}: vs ZOH limit {:.3} %", 100.0 * r_lim));
             }
         }
     }
+    println!(
+        "worst: midpoint 1 ms vs 0.25 ms {:.3} %, ZOH {:.3} %, midpoint vs ZOH limit {:.3} %",
+        100.0 * worst_mid,
+        100.0 * worst_zoh,
+        100.0 * worst_limit
+    );
     assert!(failures.is_empty(), "not converged in dt: {failures:?}");
 }
 
 #[test]
 fn the_reproduction_is_deterministic() {
-    let a = reproduce::json(&reproduce::run_all(6.0, 1e-3, 1.0).unwrap());
-    let b = reproduce::json(&reproduce::run_all(6.0, 1e-3, 1.0).unwrap());
+    let a = reproduce::json(&reproduce::run_all(6.0, 1e-3, Hold::Midpoint, 1.0).unwrap());
+    let b = reproduce::json(&reproduce::run_all(6.0, 1e-3, Hold::Midpoint, 1.0).unwrap());
     assert_eq!(a, b);
     for key in [
         "iva_dr",

@@ -5,6 +5,22 @@
 //! Attitude is ideal (the paper's assumption): the virtual acceleration u is applied exactly,
 //! through the thrust force F = m (u + g e_z); no tilt or thrust limit is imposed, as in the
 //! paper's simulation. Everything is in world ENU, z up.
+//!
+//! # Sampling the paper's continuous-time controller ([`Hold`])
+//! The paper's controller is continuous; here it runs as the sampled control core, stepped
+//! every `dt` at the samples `t_k = k·dt`, its output held over `[t_k, t_k + dt]`. Holding the
+//! plain sample `u_k` (zero-order hold, [`Hold::Zoh`], what the bridge does) gives the plant a
+//! step average of `u(t_k)` instead of `u(t_k + dt/2)`: the continuous loop delayed by half a
+//! step, an `O(dt)` error. The observer's disturbance cancellation is where it shows: over a
+//! step the residual `δ(t) − δ̂_k` averages `δ̃ + δ̇·dt/2`, and with `δ̃ ≈ 2δ̇/w0` the
+//! steady-state error variance E moves by ≈ `w0·dt/2` (0.5 % at 1 ms for w0 = 10, measured
+//! 0.4–0.65 % between 1 ms and 0.25 ms). The reproduction therefore holds, by default, the
+//! half-step prediction `ū_k = u_k + ½(u_k − u_{k−1}) = u(t_k + dt/2) + O(dt²)`
+//! ([`Hold::Midpoint`], the midpoint rule applied to the control) and tells the controller's
+//! observer that `ū_k` was applied ([`crate::control::Controller::record_applied`]). The
+//! sampled loop is then a second-order approximation of the continuous one: every index agrees
+//! within 0.1 % between 1 ms and 0.25 ms, and it converges to the same limit as the ZOH loop
+//! (`tests/closed_loop.rs` checks both against a Richardson extrapolation of the ZOH runs).
 
 use crate::control::{
     Controller, ControllerConfig, MeasuredState, PaperTrajectory, Reference, Vec3, Vec6,
@@ -19,6 +35,28 @@ pub const P0: [f64; 3] = [-5.0, 3.0, 2.0];
 pub const T_STEADY: f64 = 4.0;
 /// The paper's altitude of the reference p_d,z, m.
 pub const ALTITUDE: f64 = 9.0;
+
+/// How the sampled controller's output is held over a step (see the module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Hold {
+    /// Hold `ū_k = u_k + ½(u_k − u_{k−1})`, the prediction of `u(t_k + dt/2)`: a second-order
+    /// approximation of the paper's continuous-time loop (the reproduction's default).
+    #[default]
+    Midpoint,
+    /// Hold the sample `u_k` (what a flight controller does; `O(dt)` from the continuous loop).
+    Zoh,
+}
+
+impl Hold {
+    /// The value held over the step, given this step's sample and the previous one.
+    #[inline]
+    pub fn held(self, now: &Vec3, previous: Option<&Vec3>) -> Vec3 {
+        match (self, previous) {
+            (Hold::Midpoint, Some(p)) => now + 0.5 * (now - p),
+            _ => *now,
+        }
+    }
+}
 
 /// Everything that defines one closed-loop run.
 #[derive(Clone, Debug)]
@@ -35,6 +73,8 @@ pub struct RunSpec {
     pub horizon: f64,
     /// Integration and control step, s.
     pub dt: f64,
+    /// How the controller's output is held over a step.
+    pub hold: Hold,
 }
 
 /// Integrated performance indices of one run (Section IV's definitions, Q = R = I).
@@ -74,6 +114,8 @@ pub struct Metrics {
     pub rms_pos_error_steady: f64,
     /// max ‖e_p‖ over [10 s, T], m (NaN if T ≤ 10 s).
     pub max_pos_error_after_10s: f64,
+    /// The hold used (`midpoint` or `zoh`).
+    pub hold: &'static str,
     /// Number of steps whose status was not Ok.
     pub held_steps: u64,
     /// Number of steps in which the weight bound clamped Ŵ.
@@ -149,10 +191,14 @@ pub fn simulate(spec: &RunSpec, trace_period: f64) -> Result<RunResult> {
     let mut m = Metrics {
         horizon_s: spec.horizon,
         dt_s: dt,
+        hold: match spec.hold {
+            Hold::Midpoint => "midpoint",
+            Hold::Zoh => "zoh",
+        },
         ..Metrics::default()
     };
     let mut trace = Trace::default();
-    // Quadrature: u is held over each step (ZOH), so ∫u² is the exact sum u_k²·dt; the error
+    // Quadrature: u is held over each step, so ∫u² is the exact sum ū_k²·dt; the error
     // e(t) is continuous, so its integrals use the trapezoid rule on the samples t_k = k·dt,
     // k = 0..=steps (e(T) is taken from the plant after the last step).
     // For E: weighted Σ e and Σ e² over the steady window (variance form of ∫(e − ē)²).
@@ -165,6 +211,8 @@ pub fn simulate(spec: &RunSpec, trace_period: f64) -> Result<RunResult> {
     let mut w_hist: Vec<(f64, Vec<f64>)> = Vec::new();
     let mut sigma_max = f64::NAN;
     let has_critic = !ctrl.weights().is_empty();
+    // The previous step's samples (u_d, u_e), for the midpoint hold.
+    let mut previous: Option<(Vec3, Vec3)> = None;
 
     for k in 0..steps {
         let t = k as f64 * dt;
@@ -173,9 +221,19 @@ pub fn simulate(spec: &RunSpec, trace_period: f64) -> Result<RunResult> {
             p: plant.p,
             v: plant.v,
         };
-        let out = ctrl.step(&x, &r, dt);
+        let mut out = ctrl.step(&x, &r, dt);
         if !out.status.is_ok() {
             m.held_steps += 1;
+        }
+        if spec.hold != Hold::Zoh {
+            // Hold the prediction of both parts (u = u_d + u_e is linear in them), and tell
+            // the observer what the plant gets.
+            let samples = (out.u_d, out.u_e);
+            out.u_d = spec.hold.held(&samples.0, previous.as_ref().map(|p| &p.0));
+            out.u_e = spec.hold.held(&samples.1, previous.as_ref().map(|p| &p.1));
+            out.u = out.u_d + out.u_e;
+            previous = Some(samples);
+            ctrl.record_applied(&out.u);
         }
         if out.weight_clamped {
             m.weight_clamped_steps += 1;

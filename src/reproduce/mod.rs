@@ -13,7 +13,7 @@ pub mod closed_loop;
 mod figures;
 mod verdicts;
 
-pub use closed_loop::{Metrics, RunResult, RunSpec, Trace, simulate};
+pub use closed_loop::{Hold, Metrics, RunResult, RunSpec, Trace, simulate};
 pub use verdicts::{Claim, Verdict, claims};
 
 use crate::control::ControllerConfig;
@@ -37,13 +37,18 @@ pub struct ReproduceArgs {
     /// Control and integration step, s (the paper's 1 ms by default).
     #[arg(long, default_value_t = 1e-3)]
     pub dt: f64,
+    /// How the sampled controller's output is held over a step: `midpoint` (the half-step
+    /// prediction u_k + (u_k − u_{k−1})/2, second order in dt: the paper's continuous-time
+    /// loop) or `zoh` (the plain sample, as a flight controller holds it; O(dt)).
+    #[arg(long, value_enum, default_value_t = Hold::Midpoint)]
+    pub hold: Hold,
     /// Skip the PNG figures and CSVs (numbers only).
     #[arg(long)]
     pub no_figures: bool,
 }
 
 /// The runs of Section IV, in report order.
-pub fn scenarios(horizon: f64, dt: f64) -> Vec<RunSpec> {
+pub fn scenarios(horizon: f64, dt: f64, hold: Hold) -> Vec<RunSpec> {
     let ablation = ControllerConfig::dr_with_adp1_gains;
     let mut dr_w20 = ControllerConfig::paper_dr();
     dr_w20.w0 = 20.0;
@@ -56,6 +61,7 @@ pub fn scenarios(horizon: f64, dt: f64) -> Vec<RunSpec> {
         disturbance: disturbance.clone(),
         horizon,
         dt,
+        hold,
     };
     vec![
         spec("iva_dr", "DR", ControllerConfig::paper_dr(), &a),
@@ -71,8 +77,8 @@ pub fn scenarios(horizon: f64, dt: f64) -> Vec<RunSpec> {
 }
 
 /// Runs every scenario (each on its own thread: they are independent and deterministic).
-pub fn run_all(horizon: f64, dt: f64, trace_period: f64) -> Result<Vec<RunResult>> {
-    let specs = scenarios(horizon, dt);
+pub fn run_all(horizon: f64, dt: f64, hold: Hold, trace_period: f64) -> Result<Vec<RunResult>> {
+    let specs = scenarios(horizon, dt, hold);
     std::thread::scope(|s| {
         let handles: Vec<_> = specs
             .iter()
@@ -108,7 +114,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         anyhow::bail!("--dt must be in (0, 0.01] s, got {}", args.dt);
     }
     let started = std::time::Instant::now();
-    let runs = run_all(args.horizon, args.dt, 0.01)?;
+    let runs = run_all(args.horizon, args.dt, args.hold, 0.01)?;
     let sim_time = started.elapsed();
     print!("{}", report(&runs));
     if let Some(path) = &args.json {
@@ -130,10 +136,11 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         );
     }
     println!(
-        "simulated {} runs of {} s at dt = {} s in {:.2} s (total {:.2} s)",
+        "simulated {} runs of {} s at dt = {} s ({:?} hold) in {:.2} s (total {:.2} s)",
         runs.len(),
         args.horizon,
         args.dt,
+        args.hold,
         sim_time.as_secs_f64(),
         started.elapsed().as_secs_f64()
     );
@@ -170,9 +177,10 @@ pub fn report(runs: &[RunResult]) -> String {
     let mut s = String::new();
     let t = runs.first().map_or(0.0, |r| r.spec.horizon);
     let dt = runs.first().map_or(0.0, |r| r.spec.dt);
+    let hold = runs.first().map_or("", |r| r.metrics.hold);
     let _ = writeln!(
         s,
-        "== Section IV reproduction (T = {t} s, dt = {dt} s, T_i = 4 s, Q = R = I)"
+        "== Section IV reproduction (T = {t} s, dt = {dt} s, {hold} hold, T_i = 4 s, Q = R = I)"
     );
     let _ = writeln!(s);
     let _ = writeln!(s, "Table 2 (IV.B disturbance): ours | paper");
