@@ -33,7 +33,9 @@ fn dr_and_adp1_track_the_paper_trajectory_under_both_disturbances() {
     // |δ̃/δ| = ω√(ω² + 4w0²)/(ω² + w0²) (0.2 at 1 rad/s, 0.7 at the IV.B's 4 rad/s), and DR's
     // closed loop (s + Kp)(s + Kv) turns that residual into centimetres; ADP1's softer gains
     // (Kv = 2) into more. The bounds below sit ~15 % above the measured values, so a
-    // regression in the ESO, the DR law or the critic fails the test.
+    // regression in the ESO, the DR law or the critic fails the test; the closed-form floor and
+    // the w0 each would need for 5 cm are in
+    // `the_5_cm_bound_is_below_the_observers_floor_with_the_papers_parameters`.
     let mut report = Vec::new();
     for (name, cfg) in [
         ("DR", ControllerConfig::paper_dr()),
@@ -208,5 +210,150 @@ fn the_reproduction_is_deterministic() {
         }
         assert_eq!(run["E"].as_array().map(Vec::len), Some(3), "{key}.E");
         assert_eq!(run["U"].as_array().map(Vec::len), Some(3), "{key}.U");
+    }
+}
+
+/// One sinusoidal component `amp · sin(ω t + phase)` of an acceleration disturbance, m/s².
+#[derive(Clone, Copy)]
+struct Tone {
+    amp: f64,
+    omega: f64,
+    phase: f64,
+}
+
+/// The velocity-row lumped disturbance δ_v = (d(t) − Π v_d(t))/m of the paper's scenario as
+/// sinusoids per axis (m = 2 kg, Π = 0.01 I; drag on the reference velocity only, the drag on
+/// the small error e_v is a 0.5 % feedback the analysis leaves out). The disturbance tones are
+/// checked against adp-sim's own model in the test below.
+fn tones(dist: &Disturbance, with_drag: bool) -> [Vec<Tone>; 3] {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let t = |amp: f64, omega: f64, phase: f64| Tone {
+        amp: amp / 2.0,
+        omega,
+        phase,
+    };
+    let (up, down) = (FRAC_PI_2, -FRAC_PI_2); // cos x = sin(x + π/2), −cos x = sin(x − π/2)
+    let mut axes = match dist {
+        Disturbance::Table1 => [
+            vec![t(2.0, 1.0, 0.0), t(2.0, 0.5, 0.0), t(2.0, 0.8, down)],
+            vec![t(2.0, 1.0, up), t(2.0, 0.5, 0.0), t(2.0, 0.8, down)],
+            vec![t(2.0, 0.5, 0.0)],
+        ],
+        Disturbance::Section4b => [
+            vec![t(1.0, 4.0, 0.0), t(1.0, 1.0, down)],
+            vec![t(2.0, 4.0, up), t(2.0, 2.0, 0.0), t(2.0, 1.0, down)],
+            // sin 3t · cos 2t = ½ (sin 5t + sin t)
+            vec![t(0.5, 5.0, 0.0), t(0.5, 1.0, 0.0), t(1.0, 1.0, down)],
+        ],
+        other => panic!("no decomposition for {other:?}"),
+    };
+    // −Π v_d / m with v_d = [π sin(πt/10), π cos(πt/5), 0]: −0.005π sin(πt/10), −0.005π cos(πt/5).
+    if !with_drag {
+        return axes;
+    }
+    axes[0].push(t(2.0 * 0.005 * PI, PI / 10.0, PI));
+    axes[1].push(t(2.0 * 0.005 * PI, PI / 5.0, up + PI));
+    axes
+}
+
+/// Steady-state position error of the linearised loop, per axis, at time `t`: with exact
+/// feed-forward the error obeys (s + Kp)(s + Kv) e_p = δ̃ (the backstepping reading), and the
+/// ESO (7) leaves δ̃ = s(s + 2w0)/(s + w0)² · δ per channel.
+fn linear_error(axes: &[Vec<Tone>; 3], kp: f64, kv: f64, w0: f64, t: f64) -> [f64; 3] {
+    use nalgebra::Complex;
+    std::array::from_fn(|k| {
+        axes[k]
+            .iter()
+            .map(|c| {
+                let s = Complex::new(0.0, c.omega);
+                let h = s * (s + 2.0 * w0) / ((s + w0) * (s + w0) * (s + kp) * (s + kv));
+                c.amp * h.norm() * (c.omega * t + c.phase + h.arg()).sin()
+            })
+            .sum()
+    })
+}
+
+/// max ‖e_p(t)‖ over t ∈ [10, T] of [`linear_error`], on a 1 ms grid.
+fn linear_max_after_10s(dist: &Disturbance, kp: f64, kv: f64, w0: f64, horizon: f64) -> f64 {
+    let axes = tones(dist, true);
+    let n = ((horizon - 10.0) / 1e-3).round() as usize;
+    (0..=n)
+        .map(|i| {
+            let e = linear_error(&axes, kp, kv, w0, 10.0 + i as f64 * 1e-3);
+            (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt()
+        })
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn the_5_cm_bound_is_below_the_observers_floor_with_the_papers_parameters() {
+    // Why "position error < 0.05 m after 10 s" fails for DR and ADP1: with the paper's
+    // w0 = 10 and K, the ESO's lag alone leaves more than 5 cm. Given the linearised loop (exact
+    // feed-forward, δ̃ = s(s + 2w0)/(s + w0)² δ, (s + Kp)(s + Kv) e_p = δ̃), its steady-state
+    // error is computed in closed form from the disturbance's sinusoids; the simulation matches
+    // it, so the number is the observer's physics and not a defect of the code.
+    let m = adp_sim::plant::Params::default();
+    assert_eq!(
+        (m.mass, m.drag),
+        (2.0, [0.01; 3]),
+        "tones() assumes Table 1"
+    );
+    // The decomposition equals adp-sim's disturbance force d(t) (drag tones aside).
+    for dist in [Disturbance::Table1, Disturbance::Section4b] {
+        let model = dist.model();
+        let axes = tones(&dist, false);
+        for i in 0..200 {
+            let t = 0.173 * i as f64;
+            let f = model.force(t);
+            for k in 0..3 {
+                let a: f64 = axes[k]
+                    .iter()
+                    .map(|c| c.amp * (c.omega * t + c.phase).sin())
+                    .sum();
+                assert!((2.0 * a - f[k]).abs() < 1e-12, "{dist:?} axis {k} t {t}");
+            }
+        }
+    }
+    let horizon = 20.0;
+    let mut lines = Vec::new();
+    for (name, cfg, kv) in [
+        ("DR", ControllerConfig::paper_dr(), 4.0),
+        ("DR, ADP1's K", ControllerConfig::dr_with_adp1_gains(), 2.0),
+        ("ADP1", ControllerConfig::paper_adp1(), 2.0),
+    ] {
+        for dist in [Disturbance::Table1, Disturbance::Section4b] {
+            let predicted = linear_max_after_10s(&dist, 1.0, kv, 10.0, horizon);
+            let measured = run(cfg.clone(), dist.clone(), horizon, 1e-3).max_pos_error_after_10s;
+            // The smallest w0 for which the same gains would stay under 5 cm (bisection).
+            let (mut lo, mut hi) = (10.0, 1000.0);
+            for _ in 0..40 {
+                let mid = 0.5 * (lo + hi);
+                if linear_max_after_10s(&dist, 1.0, kv, mid, horizon) < 0.05 {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            lines.push(format!(
+                "{name:<13} {dist:?}: linear theory {predicted:.4} m, simulated {measured:.4} m; \
+                 < 5 cm needs w0 ≥ {hi:.1}"
+            ));
+            assert!(
+                predicted > 0.05,
+                "{name} {dist:?}: the floor {predicted:.4} m is below 5 cm"
+            );
+            if name != "ADP1" {
+                // u_e = 0: the simulation is the linear loop (plus 0.5 % drag feedback and
+                // the sampled controller), so the two agree closely.
+                let rel = (measured - predicted).abs() / predicted;
+                assert!(
+                    rel < 0.01,
+                    "{name} {dist:?}: simulated {measured:.4} m vs linear {predicted:.4} m"
+                );
+            }
+        }
+    }
+    for l in &lines {
+        println!("{l}");
     }
 }
