@@ -15,6 +15,9 @@ use serde::{Deserialize, Serialize};
 pub trait Basis<const L: usize>: Clone + std::fmt::Debug + Default + Send + Sync + 'static {
     /// Per-`e` precomputed data shared by `phi`, `grad_t`, `grad_mul` within one step.
     type Eval: Copy + std::fmt::Debug;
+    /// Storage of one column of the critic's `L × L` filter `N`: `L` rows padded with zeros to
+    /// a whole number of 256-bit vectors ([`PaddedCol`]).
+    type Col: Column;
     /// Whether the regressors are polynomial of degree 2 (the effective adaptation gain then
     /// grows like |e|⁴, see [`crate::control::critic`]).
     const QUADRATIC: bool;
@@ -30,6 +33,38 @@ pub trait Basis<const L: usize>: Clone + std::fmt::Debug + Default + Send + Sync
     fn grad_mul(&self, ev: &Self::Eval, x: &Vec6) -> SVector<f64, L>;
     /// `∇φ(e)` in full (reference implementation, not for the hot path).
     fn jacobian(&self, e: &Vec6) -> SMatrix<f64, L, 6>;
+}
+
+/// One column of an `L × L` matrix padded to `P ≥ L` rows (a multiple of 4) and aligned to
+/// 32 bytes, so that the critic's O(L²) passes run on whole 256-bit vectors: no scalar tail,
+/// no load split across cache lines. Rows `L..P` stay zero.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(32))]
+pub struct PaddedCol<const P: usize>(pub [f64; P]);
+
+impl<const P: usize> Default for PaddedCol<P> {
+    fn default() -> Self {
+        Self([0.0; P])
+    }
+}
+
+/// A padded column's lanes (see [`PaddedCol`]).
+pub trait Column: Copy + Default + std::fmt::Debug + PartialEq + Send + Sync + 'static {
+    /// All `P` lanes, padding included.
+    fn lanes(&self) -> &[f64];
+    /// All `P` lanes, mutable.
+    fn lanes_mut(&mut self) -> &mut [f64];
+}
+
+impl<const P: usize> Column for PaddedCol<P> {
+    #[inline(always)]
+    fn lanes(&self) -> &[f64] {
+        &self.0
+    }
+    #[inline(always)]
+    fn lanes_mut(&mut self) -> &mut [f64] {
+        &mut self.0
+    }
 }
 
 /// Which basis a critic uses (config-level choice).
@@ -158,6 +193,7 @@ impl Gaussian15 {
 
 impl Basis<GAUSS_L> for Gaussian15 {
     type Eval = GaussEval;
+    type Col = PaddedCol<16>;
     const QUADRATIC: bool = false;
     const NAME: &'static str = "gaussian15";
 
@@ -237,6 +273,7 @@ impl QuadraticPerAxis {
 
 impl Basis<9> for QuadraticPerAxis {
     type Eval = Vec6;
+    type Col = PaddedCol<12>;
     const QUADRATIC: bool = true;
     const NAME: &'static str = "quadratic_per_axis";
 
@@ -333,6 +370,7 @@ impl QuadraticAll {
 
 impl Basis<21> for QuadraticAll {
     type Eval = Vec6;
+    type Col = PaddedCol<24>;
     const QUADRATIC: bool = true;
     const NAME: &'static str = "quadratic_all";
 

@@ -39,7 +39,7 @@
 //! controller the read-only first pass is issued before the basis evaluation so the two overlap
 //! (`Critic::learn`). Reductions (`‖P‖²`, `‖Ŵ‖²`, `ΦᵀΦ`) use four interleaved partial sums.
 
-use super::basis::Basis;
+use super::basis::{Basis, Column};
 use super::dr::DrReading;
 use super::serde_na;
 use super::{
@@ -262,8 +262,9 @@ pub struct Critic<B: Basis<L>, const L: usize> {
     basis: B,
     model: ErrorDynamics,
     w: SVector<f64, L>,
-    /// Symmetric `N = alpha · n`, stored as full columns `n[j][i] = N_ij / alpha` (lazy decay).
-    n: [[f64; L]; L],
+    /// Symmetric `N = alpha · n`, stored as full columns `n[j][i] = N_ij / alpha` (lazy decay),
+    /// each padded with zero rows to whole 256-bit vectors ([`Basis::Col`]).
+    n: [B::Col; L],
     /// Scale of the lazily decayed `n` (see [`Critic::commit`]).
     alpha: f64,
     /// `P = NŴ + S` for the current state (computed eagerly at the end of each update).
@@ -303,7 +304,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             basis: B::default(),
             model,
             w: SVector::zeros(),
-            n: [[0.0; L]; L],
+            n: [B::Col::default(); L],
             alpha: 1.0,
             p: SVector::zeros(),
             p_norm2: 0.0,
@@ -328,7 +329,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
     /// `Ŵ = 0`, `N = S = 0`.
     pub fn reset(&mut self) {
         self.w = SVector::zeros();
-        self.n = [[0.0; L]; L];
+        self.n = [B::Col::default(); L];
         self.alpha = 1.0;
         self.p = SVector::zeros();
         self.p_norm2 = 0.0;
@@ -429,27 +430,17 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
     /// start of the step. Read-only, so the fused step issues it before the basis evaluation
     /// and the two overlap.
     #[inline(always)]
-    pub(crate) fn pass1<const F: bool>(&self) -> [f64; L] {
+    pub(crate) fn pass1<const F: bool>(&self) -> B::Col {
         let p = &self.p.data.0[0];
-        // Two interleaved accumulators (even/odd columns) halve the FMA latency chain.
-        let mut np = [0.0; L];
-        let mut np2 = [0.0; L];
-        for j in (0..L).step_by(2) {
+        // The padding rows are zero in every column, so they stay zero here.
+        let mut np = B::Col::default();
+        let acc = np.lanes_mut();
+        for j in 0..L {
             let pj = p[j];
-            let col = &self.n[j];
-            for i in 0..L {
-                np[i] = fmadd::<F>(col[i], pj, np[i]);
+            let col = self.n[j].lanes();
+            for i in 0..acc.len() {
+                acc[i] = fmadd::<F>(col[i], pj, acc[i]);
             }
-            if j + 1 < L {
-                let pj = p[j + 1];
-                let col = &self.n[j + 1];
-                for i in 0..L {
-                    np2[i] = fmadd::<F>(col[i], pj, np2[i]);
-                }
-            }
-        }
-        for i in 0..L {
-            np[i] += np2[i];
         }
         np
     }
@@ -474,7 +465,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
 
     /// [`Critic::commit`] given pass 1's `Ñ P`.
     #[inline(always)]
-    fn commit_with<const F: bool>(&mut self, ev: &CriticEval<L>, np: &[f64; L], dt: f64) -> bool {
+    fn commit_with<const F: bool>(&mut self, ev: &CriticEval<L>, np: &B::Col, dt: f64) -> bool {
         if dt != self.decay_dt {
             self.decay_dt = dt;
             self.decay_a = (-self.c * dt).exp();
@@ -488,14 +479,16 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
         let gamma = &self.gamma.data.0[0];
         {
             let w = &mut self.w.data.0[0];
+            let np = np.lanes();
             for i in 0..L {
                 w[i] = fmadd::<F>(-(k * gamma[i]), np[i], w[i]);
             }
         }
-        let wn = dot_tree(&self.w.data.0[0], &self.w.data.0[0]).sqrt();
-        let clamped = wn > self.bound;
+        // Compared squared: the square root is only taken when the bound bites.
+        let wn2 = dot_tree(&self.w.data.0[0], &self.w.data.0[0]);
+        let clamped = wn2 > self.bound * self.bound;
         if clamped {
-            self.w *= self.bound / wn;
+            self.w *= self.bound / wn2.sqrt();
             self.clamp_count += 1;
         }
         // S ← aS + bψΦ.
@@ -506,32 +499,34 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
                 s[i] = fmadd::<F>(a, s[i], bpsi * phi[i]);
             }
         }
-        // Pass 2: Ñ ← Ñ + (b/α') ΦΦᵀ, α' = aα, fused with P' = α' Ñ Ŵ + S.
+        // Pass 2: Ñ ← Ñ + (b/α') ΦΦᵀ, α' = aα, fused with P' = α' Ñ Ŵ + S; Φ padded with
+        // zeros like the columns, two accumulators (even/odd columns) for Ñ Ŵ.
         let alpha_n = alpha * a;
         let cb = b / alpha_n;
         let w = &self.w.data.0[0];
-        let mut pt = [0.0; L];
+        let mut phi_p = B::Col::default();
+        phi_p.lanes_mut()[..L].copy_from_slice(phi);
+        let phi_p = phi_p.lanes();
+        let mut pt = B::Col::default();
+        let acc = pt.lanes_mut();
         for j in 0..L {
-            let cj = cb * phi[j];
-            let wj = w[j];
-            let col = &mut self.n[j];
-            for i in 0..L {
-                col[i] = fmadd::<F>(cj, phi[i], col[i]);
-            }
-            for i in 0..L {
-                pt[i] = fmadd::<F>(col[i], wj, pt[i]);
+            let (cj, wj) = (cb * phi[j], w[j]);
+            let col = self.n[j].lanes_mut();
+            for i in 0..col.len() {
+                col[i] = fmadd::<F>(cj, phi_p[i], col[i]);
+                acc[i] = fmadd::<F>(col[i], wj, acc[i]);
             }
         }
         let s = &self.s.data.0[0];
         let pnew = &mut self.p.data.0[0];
         for i in 0..L {
-            pnew[i] = fmadd::<F>(alpha_n, pt[i], s[i]);
+            pnew[i] = fmadd::<F>(alpha_n, acc[i], s[i]);
         }
         self.p_norm2 = dot_tree(pnew, pnew);
         self.alpha = alpha_n;
         if alpha_n < 1e-100 {
             for col in self.n.iter_mut() {
-                for x in col.iter_mut() {
+                for x in col.lanes_mut() {
                     *x *= alpha_n;
                 }
             }
@@ -547,7 +542,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
         for j in 0..L {
             let wj = self.w[j];
             for i in 0..L {
-                pt[i] += self.n[j][i] * wj;
+                pt[i] += self.n[j].lanes()[i] * wj;
             }
         }
         for i in 0..L {
@@ -595,7 +590,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
 
     /// The filter matrix N (29).
     pub fn n_matrix(&self) -> SMatrix<f64, L, L> {
-        SMatrix::<f64, L, L>::from_fn(|i, j| self.alpha * self.n[j][i])
+        SMatrix::<f64, L, L>::from_fn(|i, j| self.alpha * self.n[j].lanes()[i])
     }
 
     /// The filter vector S (29).
@@ -610,7 +605,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             return s;
         }
         // Dynamic-size copy (heap, off the hot path): nalgebra's eigen-solver needs typenum dims.
-        let m = nalgebra::DMatrix::from_fn(L, L, |i, j| self.alpha * self.n[j][i]);
+        let m = nalgebra::DMatrix::from_fn(L, L, |i, j| self.alpha * self.n[j].lanes()[i]);
         let s = nalgebra::SymmetricEigen::new(m).eigenvalues.min();
         self.sigma_cache = Some(s);
         s

@@ -52,6 +52,7 @@ pub struct MeasuredState {
 
 impl MeasuredState {
     /// `X = [p; v]` of the paper's (43).
+    #[inline]
     pub fn x(&self) -> Vec6 {
         stack(&self.p, &self.v)
     }
