@@ -19,9 +19,9 @@
 //! succeeded). The caller (the daemon) must fail safe on a persistent non-`Ok` status and should
 //! [`Controller::reset`] after long gaps.
 
-use super::actor_critic::{AcEval, ActorCritic, ActorCriticConfig};
+use super::actor_critic::{ActorCritic, ActorCriticConfig};
 use super::basis::{Basis, BasisKind, Gaussian15, QuadraticAll, QuadraticPerAxis};
-use super::critic::{Critic, CriticConfig, CriticEval, ErrorDynamics, Gamma};
+use super::critic::{Critic, CriticConfig, ErrorDynamics, Gamma};
 use super::dr::{DrReading, dr_law};
 use super::eso::{Eso, MAX_W0_DT};
 use super::serde_na;
@@ -205,44 +205,19 @@ impl Output {
     }
 }
 
-/// Evaluate/commit split shared by the learners (so a failed step changes nothing).
-trait TwoPhase {
-    type Ev;
-    fn eval(&self, e: &Vec6) -> Option<Self::Ev>;
-    fn u_e(ev: &Self::Ev) -> Vec3;
-    fn apply(&mut self, ev: &Self::Ev, dt: f64) -> bool;
-    /// Evaluate, check `u = u_d + u_e` is finite, then commit. `Err` leaves `self` untouched.
-    /// `F`: use fused multiply-adds (only inside the AVX2 + FMA build of the step).
-    #[inline(always)]
+/// The learned part of a step, shared by the learners: evaluate `u_e`, check `u = u_d + u_e` is
+/// finite, then commit. `Err` leaves the learner untouched (so a failed step changes nothing).
+/// `F`: use fused multiply-adds (only inside the AVX2 + FMA build of the step).
+trait Learn {
     fn learn<const F: bool>(
         &mut self,
         e: &Vec6,
         u_d: &Vec3,
         dt: f64,
-    ) -> Result<(Vec3, bool), StepStatus> {
-        let ev = self.eval(e).ok_or(StepStatus::HeldNonFiniteOutput)?;
-        let u_e = Self::u_e(&ev);
-        if !all_finite3(&(u_d + u_e)) {
-            return Err(StepStatus::HeldNonFiniteOutput);
-        }
-        Ok((u_e, self.apply(&ev, dt)))
-    }
+    ) -> Result<(Vec3, bool), StepStatus>;
 }
 
-impl<B: Basis<L>, const L: usize> TwoPhase for Critic<B, L> {
-    type Ev = CriticEval<L>;
-    #[inline(always)]
-    fn eval(&self, e: &Vec6) -> Option<Self::Ev> {
-        self.evaluate(e)
-    }
-    #[inline]
-    fn u_e(ev: &Self::Ev) -> Vec3 {
-        ev.u_e
-    }
-    #[inline]
-    fn apply(&mut self, ev: &Self::Ev, dt: f64) -> bool {
-        self.commit(ev, dt)
-    }
+impl<B: Basis<L>, const L: usize> Learn for Critic<B, L> {
     #[inline(always)]
     fn learn<const F: bool>(
         &mut self,
@@ -250,25 +225,26 @@ impl<B: Basis<L>, const L: usize> TwoPhase for Critic<B, L> {
         u_d: &Vec3,
         dt: f64,
     ) -> Result<(Vec3, bool), StepStatus> {
+        // The critic's own fused form (its first pass over N overlaps the evaluation).
         Critic::learn::<F>(self, e, u_d, dt)
             .map(|(ev, clamped)| (ev.u_e, clamped))
             .ok_or(StepStatus::HeldNonFiniteOutput)
     }
 }
 
-impl<B: Basis<L>, const L: usize> TwoPhase for ActorCritic<B, L> {
-    type Ev = AcEval<L>;
+impl<B: Basis<L>, const L: usize> Learn for ActorCritic<B, L> {
     #[inline(always)]
-    fn eval(&self, e: &Vec6) -> Option<Self::Ev> {
-        self.evaluate(e)
-    }
-    #[inline]
-    fn u_e(ev: &Self::Ev) -> Vec3 {
-        ev.u_e
-    }
-    #[inline(always)]
-    fn apply(&mut self, ev: &Self::Ev, dt: f64) -> bool {
-        self.commit(ev, dt)
+    fn learn<const F: bool>(
+        &mut self,
+        e: &Vec6,
+        u_d: &Vec3,
+        dt: f64,
+    ) -> Result<(Vec3, bool), StepStatus> {
+        let ev = self.evaluate(e).ok_or(StepStatus::HeldNonFiniteOutput)?;
+        if !all_finite3(&(u_d + ev.u_e)) {
+            return Err(StepStatus::HeldNonFiniteOutput);
+        }
+        Ok((ev.u_e, self.commit(&ev, dt)))
     }
 }
 
@@ -303,20 +279,7 @@ macro_rules! each_learner {
 /// The learner of the DR controller (`u_e = 0`).
 struct NoLearner;
 
-impl TwoPhase for NoLearner {
-    type Ev = ();
-    #[inline(always)]
-    fn eval(&self, _e: &Vec6) -> Option<()> {
-        Some(())
-    }
-    #[inline(always)]
-    fn u_e(_ev: &()) -> Vec3 {
-        Vec3::zeros()
-    }
-    #[inline(always)]
-    fn apply(&mut self, _ev: &(), _dt: f64) -> bool {
-        false
-    }
+impl Learn for NoLearner {
     #[inline(always)]
     fn learn<const F: bool>(
         &mut self,
@@ -351,7 +314,7 @@ impl StepCtx<'_> {
 
 /// [`step_with`] in its AVX2 + FMA build when `avx2` (set only if the CPU has both).
 #[inline(always)]
-fn dispatch<T: TwoPhase>(
+fn dispatch<T: Learn>(
     avx2: bool,
     ctx: StepCtx<'_>,
     l: &mut T,
@@ -374,7 +337,7 @@ fn dispatch<T: TwoPhase>(
 /// [`step_with`] for the baseline target (kept out of line so [`Controller::step`] stays a
 /// small dispatcher that inlines into the caller's loop).
 #[inline(never)]
-fn step_plain<T: TwoPhase>(
+fn step_plain<T: Learn>(
     ctx: StepCtx<'_>,
     l: &mut T,
     x: &MeasuredState,
@@ -388,7 +351,7 @@ fn step_plain<T: TwoPhase>(
 /// critic's kernels use fused multiply-adds).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn step_avx2<T: TwoPhase>(
+fn step_avx2<T: Learn>(
     ctx: StepCtx<'_>,
     l: &mut T,
     x: &MeasuredState,
@@ -401,7 +364,7 @@ fn step_avx2<T: TwoPhase>(
 /// The body of [`Controller::step`] for one learner type (see the module docs for the order
 /// and the invalid-input policy).
 #[inline(always)]
-fn step_with<const F: bool, T: TwoPhase>(
+fn step_with<const F: bool, T: Learn>(
     ctx: StepCtx<'_>,
     l: &mut T,
     x: &MeasuredState,
