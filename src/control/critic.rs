@@ -500,7 +500,8 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             }
         }
         // Pass 2: Ñ ← Ñ + (b/α') ΦΦᵀ, α' = aα, fused with P' = α' Ñ Ŵ + S; Φ padded with
-        // zeros like the columns, two accumulators (even/odd columns) for Ñ Ŵ.
+        // zeros like the columns. One accumulator: a second one (even/odd columns) spills
+        // registers and measured slower (347 vs 318 ns per ADP1 step).
         let alpha_n = alpha * a;
         let cb = b / alpha_n;
         let w = &self.w.data.0[0];
