@@ -136,8 +136,8 @@ fn reproduction_numbers_are_converged_in_dt() {
     let mut failures = Vec::new();
     let (mut worst_mid, mut worst_zoh, mut worst_limit) = (0.0f64, 0.0f64, 0.0f64);
     for (((m, mf), z), zf) in mid.iter().zip(&mid_fine).zip(&zoh).zip(&zoh_fine) {
-        assert_eq!(m.metrics.hold, "midpoint");
-        assert_eq!(z.metrics.hold, "zoh");
+        assert_eq!(m.metrics.hold, Hold::Midpoint);
+        assert_eq!(z.metrics.hold, Hold::Zoh);
         let key = m.spec.key;
         let ((im, imf), (iz, izf)) = (
             (indices(&m.metrics), indices(&mf.metrics)),

@@ -37,7 +37,8 @@ pub const T_STEADY: f64 = 4.0;
 pub const ALTITUDE: f64 = 9.0;
 
 /// How the sampled controller's output is held over a step (see the module docs).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Hold {
     /// Hold `ū_k = u_k + ½(u_k − u_{k−1})`, the prediction of `u(t_k + dt/2)`: a second-order
     /// approximation of the paper's continuous-time loop (the reproduction's default).
@@ -45,6 +46,15 @@ pub enum Hold {
     Midpoint,
     /// Hold the sample `u_k` (what a flight controller does; `O(dt)` from the continuous loop).
     Zoh,
+}
+
+impl std::fmt::Display for Hold {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Hold::Midpoint => "midpoint",
+            Hold::Zoh => "zoh",
+        })
+    }
 }
 
 impl Hold {
@@ -114,8 +124,8 @@ pub struct Metrics {
     pub rms_pos_error_steady: f64,
     /// max ‖e_p‖ over [10 s, T], m (NaN if T ≤ 10 s).
     pub max_pos_error_after_10s: f64,
-    /// The hold used (`midpoint` or `zoh`).
-    pub hold: &'static str,
+    /// The hold used (`midpoint` or `zoh` in the JSON).
+    pub hold: Hold,
     /// Number of steps whose status was not Ok.
     pub held_steps: u64,
     /// Number of steps in which the weight bound clamped Ŵ.
@@ -191,10 +201,7 @@ pub fn simulate(spec: &RunSpec, trace_period: f64) -> Result<RunResult> {
     let mut m = Metrics {
         horizon_s: spec.horizon,
         dt_s: dt,
-        hold: match spec.hold {
-            Hold::Midpoint => "midpoint",
-            Hold::Zoh => "zoh",
-        },
+        hold: spec.hold,
         ..Metrics::default()
     };
     let mut trace = Trace::default();

@@ -136,7 +136,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         );
     }
     println!(
-        "simulated {} runs of {} s at dt = {} s ({:?} hold) in {:.2} s (total {:.2} s)",
+        "simulated {} runs of {} s at dt = {} s ({} hold) in {:.2} s (total {:.2} s)",
         runs.len(),
         args.horizon,
         args.dt,
@@ -177,7 +177,7 @@ pub fn report(runs: &[RunResult]) -> String {
     let mut s = String::new();
     let t = runs.first().map_or(0.0, |r| r.spec.horizon);
     let dt = runs.first().map_or(0.0, |r| r.spec.dt);
-    let hold = runs.first().map_or("", |r| r.metrics.hold);
+    let hold = runs.first().map_or(Hold::default(), |r| r.metrics.hold);
     let _ = writeln!(
         s,
         "== Section IV reproduction (T = {t} s, dt = {dt} s, {hold} hold, T_i = 4 s, Q = R = I)"
