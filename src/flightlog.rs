@@ -110,6 +110,12 @@ pub struct Row {
     pub rx_ignored: u64,
     /// Setpoints sent so far.
     pub tx_setpoints: u64,
+    /// Measured attitude (ATTITUDE_QUATERNION) at this step, `[w, x, y, z]` body FRD → NED
+    /// (NaN if none yet).
+    pub q_meas: [f64; 4],
+    /// The acceleration the observer was told acted over this step (m/s², ENU; see
+    /// `control::inner_loop`).
+    pub u_applied: [f64; 3],
 }
 
 impl Default for Row {
@@ -145,6 +151,8 @@ impl Default for Row {
             rx_rejected: 0,
             rx_ignored: 0,
             tx_setpoints: 0,
+            q_meas: [f64::NAN; 4],
+            u_applied: [f64::NAN; 3],
         }
     }
 }
@@ -212,6 +220,13 @@ pub fn header(n_weights: usize) -> String {
             "rx_rejected",
             "rx_ignored",
             "tx_setpoints",
+            "qm_w",
+            "qm_x",
+            "qm_y",
+            "qm_z",
+            "ua_x",
+            "ua_y",
+            "ua_z",
         ]
         .iter()
         .map(|s| s.to_string()),
@@ -283,6 +298,9 @@ pub fn format_row(r: &Row, n_weights: usize, out: &mut String) {
         r.rx_ignored,
         r.tx_setpoints
     );
+    for v in r.q_meas.iter().chain(&r.u_applied) {
+        f(out, *v);
+    }
 }
 
 /// Handle to the writer thread. Cloneable sender side: [`FlightLog::sender`].

@@ -107,6 +107,14 @@ pub struct VehicleConfig {
     pub min_thrust_n: f64,
     /// Upper limit (N); omit for full scale.
     pub max_thrust_n: Option<f64>,
+    /// Time constant of the motors' response to a thrust command (s): the observer is told
+    /// the thrust through this first-order lag (`control::inner_loop`). PX4 SIH: 0.05
+    /// (`configs/px4-sih-identified.json`).
+    pub thrust_tau_s: f64,
+    /// Effective lag of the autopilot's attitude loop (s): dead time + 2ζ/ω_n of its step
+    /// response. Used to bound the observer's bandwidth when it has to be told the commanded
+    /// attitude (`control.observer_input = "command"`). PX4 SIH: 0.23.
+    pub attitude_lag_s: f64,
 }
 
 impl Default for VehicleConfig {
@@ -119,6 +127,8 @@ impl Default for VehicleConfig {
             max_tilt_deg: 35.0,
             min_thrust_n: 0.0,
             max_thrust_n: None,
+            thrust_tau_s: 0.05,
+            attitude_lag_s: 0.23,
         }
     }
 }
@@ -217,6 +227,20 @@ impl Geofence {
     }
 }
 
+/// What the observer (ESO) is told was applied over each step (`control::inner_loop`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ObserverInput {
+    /// The acceleration reconstructed from the measured attitude (ATTITUDE_QUATERNION) and the
+    /// thrust command through the motor lag `vehicle.thrust_tau_s` (default): the observer
+    /// estimates the disturbance, not the inner loop's lag.
+    #[default]
+    Measured,
+    /// The acceleration of the commanded attitude and thrust (the inner loop assumed
+    /// instantaneous); the ESO bandwidth is then capped by `vehicle.attitude_lag_s`.
+    Command,
+}
+
 /// Control loop.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -225,6 +249,8 @@ pub struct ControlConfig {
     pub trigger: StepTrigger,
     /// Rate for `fixed_rate` (Hz).
     pub rate_hz: f64,
+    /// What the observer is told was applied: `measured` (default) or `command`.
+    pub observer_input: ObserverInput,
 }
 
 impl Default for ControlConfig {
@@ -232,6 +258,7 @@ impl Default for ControlConfig {
         ControlConfig {
             trigger: StepTrigger::OnPosition,
             rate_hz: 50.0,
+            observer_input: ObserverInput::Measured,
         }
     }
 }
@@ -277,7 +304,7 @@ impl Default for Config {
             mission: MissionConfig::default(),
             geofence: Geofence::default(),
             control: ControlConfig::default(),
-            controller: ControllerConfig::paper_adp1(),
+            controller: ControllerConfig::flight(),
         }
     }
 }
@@ -349,6 +376,12 @@ impl Config {
         }
         if let Some(m) = v.max_thrust_n {
             pos("vehicle.max_thrust_n", m)?;
+        }
+        if !(v.thrust_tau_s.is_finite() && (0.0..=1.0).contains(&v.thrust_tau_s)) {
+            bail!("config `vehicle.thrust_tau_s` must be in [0, 1] s");
+        }
+        if !(v.attitude_lag_s.is_finite() && (0.0..=2.0).contains(&v.attitude_lag_s)) {
+            bail!("config `vehicle.attitude_lag_s` must be in [0, 2] s");
         }
         let m = &self.mission;
         pos("mission.climb_s", m.climb_s)?;

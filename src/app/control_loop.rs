@@ -9,9 +9,13 @@ use std::time::Duration;
 
 use nalgebra::UnitQuaternion;
 
+use super::config::{Config, ObserverInput, StepTrigger};
 use super::mission::FlyPlan;
-use super::{ControlMode, Event, Metrics, PosSample, SafetyTrip, Shared, config::StepTrigger};
-use crate::control::{Controller, MeasuredState, StepStatus, Vec3, acceleration_from, allocate};
+use super::{ControlMode, Event, Metrics, PosSample, SafetyTrip, Shared};
+use crate::control::inner_loop::{AppliedAcceleration, max_observer_bandwidth};
+use crate::control::{
+    Controller, ControllerConfig, MeasuredState, StepStatus, Vec3, acceleration_from, allocate,
+};
 use crate::flightlog::{LogSender, MAX_WEIGHTS, Phase, Row};
 use crate::link::frames::{self, enu_from_ned};
 use crate::link::messages;
@@ -34,11 +38,49 @@ struct Loop {
     /// Mission clock origin (vehicle ms), for rows of every phase.
     observe_t0: Option<u32>,
     last_seq: u64,
+    /// The acceleration really applied, from the measured attitude (`control::inner_loop`).
+    applied: AppliedAcceleration,
+}
+
+/// Loop gain the observer may have through what its input misses (`control::inner_loop`: 0.5
+/// leaves room for the outer loop's sensitivity peak of about 2).
+pub const OBSERVER_MARGIN: f64 = 0.5;
+
+/// The controller configuration flown: `controller`, with the ESO bandwidth w0 capped at what
+/// the inner loop allows ([`max_observer_bandwidth`] of the lag the observer's input misses:
+/// one telemetry period plus the motor lag when it is told the measured attitude; the
+/// attitude loop's lag and the motor lag when it is told the command).
+pub fn flown_controller(cfg: &Config) -> ControllerConfig {
+    let mut c = cfg.controller.clone();
+    let v = &cfg.vehicle;
+    let residual = match cfg.control.observer_input {
+        ObserverInput::Measured => v.thrust_tau_s + 1.0 / cfg.link.telemetry_rate_hz,
+        ObserverInput::Command => v.attitude_lag_s + v.thrust_tau_s,
+    };
+    let limit = max_observer_bandwidth(residual, OBSERVER_MARGIN);
+    if c.w0 > limit {
+        tracing::warn!(
+            "ESO bandwidth w0 = {:.2} rad/s capped at {limit:.2}: the observer's input misses \
+             {:.0} ms of the inner loop (control.observer_input = {:?})",
+            c.w0,
+            residual * 1e3,
+            cfg.control.observer_input
+        );
+        c.w0 = limit;
+    } else {
+        tracing::info!(
+            w0 = c.w0,
+            limit = format!("{limit:.1}"),
+            residual_ms = format!("{:.0}", residual * 1e3),
+            "ESO bandwidth within the inner loop's limit"
+        );
+    }
+    c
 }
 
 /// Run until cancelled; returns the metrics.
 pub async fn run(shared: Arc<Shared>, log: Option<LogSender>) -> Metrics {
-    let ctrl = match Controller::new(&shared.cfg.controller) {
+    let ctrl = match Controller::new(&flown_controller(&shared.cfg)) {
         Ok(c) => c,
         Err(e) => {
             tracing::error!("controller config: {e}");
@@ -59,6 +101,11 @@ pub async fn run(shared: Arc<Shared>, log: Option<LogSender>) -> Metrics {
         dt_max,
         observe_t0: None,
         last_seq: 0,
+        applied: AppliedAcceleration::new(
+            cfg.vehicle.thrust_tau_s,
+            cfg.vehicle.mass_kg,
+            cfg.vehicle.gravity,
+        ),
     };
     let mut pos_rx = shared.pos.subscribe();
     match cfg.control.trigger {
@@ -121,6 +168,19 @@ impl Loop {
                     .fetch_add(1, Ordering::Relaxed);
             }
             Err(e) => tracing::warn!("setpoint send failed: {e}"),
+        }
+    }
+
+    /// The latest measured attitude (body FRD → NED), if it is fresher than the stale limit.
+    fn measured_attitude(&self) -> Option<UnitQuaternion<f64>> {
+        let v = self.shared.vehicle.borrow();
+        let stale = self
+            .shared
+            .cfg
+            .wall(self.shared.cfg.link.stale_telemetry_ms / 1000.0);
+        match (v.q_ned_frd, v.q_received) {
+            (Some(q), Some(at)) if at.elapsed() <= stale => frames::from_mavlink_q(q),
+            _ => None,
         }
     }
 
@@ -205,6 +265,7 @@ impl Loop {
                 };
                 if fresh {
                     self.ctrl.reset(&x);
+                    self.applied.reset();
                     // Rows logged after the controller hands over keep the mission clock.
                     self.observe_t0 = Some(s.time_boot_ms);
                     self.fly = Some(FlyCtx {
@@ -232,6 +293,22 @@ impl Loop {
             return;
         }
         let (phase, r) = plan.sample(t);
+        // What acted over the step that ends now: from the measured attitude (the observer
+        // must not book the inner loop's lag as disturbance), else what was commanded.
+        let q_meas = self.measured_attitude();
+        let mut u_applied = None;
+        if self.shared.cfg.control.observer_input == ObserverInput::Measured {
+            u_applied = q_meas
+                .as_ref()
+                .and_then(|q| self.applied.applied(&frames::q_enu_flu_from_ned_frd(q)));
+            match u_applied {
+                Some(a) => {
+                    self.ctrl.record_applied(&a);
+                }
+                None => self.m.observer_fallback_steps += 1,
+            }
+        }
+        let u_told = u_applied.unwrap_or_else(|| self.ctrl.applied());
         let out = self.ctrl.step(x, &r, dt);
         match out.status {
             StepStatus::Ok => {}
@@ -249,6 +326,7 @@ impl Loop {
         let att = allocate(&out.u, plan.yaw, lim);
         let applied = acceleration_from(&att, lim.mass, lim.gravity);
         self.ctrl.record_applied(&applied);
+        self.applied.commanded(att.thrust_n, dt);
         let q = frames::to_mavlink_q(&frames::q_ned_frd_from_enu_flu(&att.q_enu_flu));
         let max_thrust = self.shared.max_thrust_n();
         let thrust = frames::normalized_thrust(att.thrust_n, max_thrust);
@@ -297,6 +375,11 @@ impl Loop {
             row.thrust_limited = att.thrust_limited;
             row.sent = true;
             row.tx_setpoints = self.shared.stats.tx_setpoints.load(Ordering::Relaxed);
+            if let Some(q) = q_meas {
+                let c = frames::to_mavlink_q(&q);
+                row.q_meas = c.map(f64::from);
+            }
+            row.u_applied = [u_told.x, u_told.y, u_told.z];
             l.send(row);
         }
         if let Some(f) = &mut self.fly

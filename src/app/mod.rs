@@ -76,6 +76,8 @@ pub struct VehicleView {
     pub landed: Landed,
     /// Attitude body FRD → NED `[w, x, y, z]`.
     pub q_ned_frd: Option<[f32; 4]>,
+    /// When it arrived (wall).
+    pub q_received: Option<Instant>,
 }
 
 impl Default for VehicleView {
@@ -88,6 +90,7 @@ impl Default for VehicleView {
             autopilot: 0,
             landed: Landed::Undefined,
             q_ned_frd: None,
+            q_received: None,
         }
     }
 }
@@ -351,6 +354,9 @@ pub struct Metrics {
     /// Positions never stepped on because a newer one had arrived first (the loop always
     /// takes the latest sample).
     pub skipped_positions: u64,
+    /// Steps where the observer had to be told the commanded acceleration because no fresh
+    /// measured attitude was there (`control.observer_input = "measured"`).
+    pub observer_fallback_steps: u64,
 }
 
 impl Metrics {

@@ -103,6 +103,7 @@ pub async fn run(shared: Arc<Shared>) {
             Telemetry::Attitude { q, .. } => {
                 shared.vehicle.send_if_modified(|v| {
                     v.q_ned_frd = Some(q);
+                    v.q_received = Some(now);
                     false // attitude alone does not wake the supervisor
                 });
             }

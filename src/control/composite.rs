@@ -26,7 +26,7 @@ use super::dr::{DrReading, dr_law};
 use super::eso::{Eso, MAX_W0_DT};
 use super::serde_na;
 use super::{
-    ControlError, MeasuredState, RefSample, Vec3, Vec6, all_finite3, bottom, positive, stack,
+    ControlError, MeasuredState, RefSample, Vec3, Vec6, all_finite3, positive, stack,
 };
 use serde::{Deserialize, Serialize};
 
@@ -70,8 +70,9 @@ pub struct ControllerConfig {
 }
 
 impl Default for ControllerConfig {
+    /// What flies: [`ControllerConfig::flight`].
     fn default() -> Self {
-        Self::paper_adp1()
+        Self::flight()
     }
 }
 
@@ -98,6 +99,16 @@ impl ControllerConfig {
     /// The paper does not state w0 for ADP1; we use the DR value `w0 = 10`.
     pub fn paper_adp1() -> Self {
         Self::base(ControllerKind::Adp1, 2.0)
+    }
+
+    /// What the bridge flies: the paper's ADP1 with the full backstepping reading of (13)
+    /// ([`DrReading::BacksteppingFull`]: the ESO's position rows too, since a real vehicle's
+    /// position and velocity estimates disagree). The reproduction uses [`Self::paper_adp1`].
+    pub fn flight() -> Self {
+        Self {
+            reading: DrReading::BacksteppingFull,
+            ..Self::paper_adp1()
+        }
     }
 
     /// ADP2: ADP1's K, `w0 = 10`, `Γc = Γa = I` (F1, F2: see [`super::actor_critic`]).
@@ -385,7 +396,7 @@ fn step_with<const F: bool, T: Learn>(
     // Inputs checked above; `u_applied` is finite by construction.
     let (xh, dh) = ctx.eso.propose_unchecked(x, ctx.u_applied, dt);
     let e = stack(&(x.p - r.p), &(x.v - r.v));
-    let u_d = dr_law(cfg.reading, &cfg.kp, &cfg.kv, &e, &r.a, &bottom(&dh));
+    let u_d = dr_law(cfg.reading, &cfg.kp, &cfg.kv, &e, &r.a, &dh);
     if !all_finite3(&u_d) {
         return ctx.held(StepStatus::HeldNonFiniteOutput);
     }
@@ -448,7 +459,8 @@ impl Controller {
     /// (or call [`Controller::reset`]).
     pub fn new(cfg: &ControllerConfig) -> Result<Self, ControlError> {
         cfg.validate()?;
-        let eso = Eso::new(cfg.w0, cfg.dt_max)?;
+        let mut eso = Eso::new(cfg.w0, cfg.dt_max)?;
+        eso.set_known_velocity(cfg.reading == DrReading::BacksteppingFull);
         let model =
             ErrorDynamics::from_model(cfg.critic.error_model, cfg.reading, &cfg.kp, &cfg.kv);
         let c = &cfg.critic;

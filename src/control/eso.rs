@@ -98,6 +98,8 @@ pub struct Eso {
     /// Previous measurement (start of the FOH interval).
     x_prev: Vec6,
     c: Coeffs,
+    /// The position rows are told the measured velocity (see [`Eso::set_known_velocity`]).
+    known_velocity: bool,
 }
 
 impl Eso {
@@ -121,7 +123,17 @@ impl Eso {
             d_hat: Vec6::zeros(),
             x_prev: Vec6::zeros(),
             c: Coeffs::new(w0, dt_max),
+            known_velocity: false,
         })
+    }
+
+    /// Tell the position rows the measured velocity as their input (`b_p = v`, the mean of the
+    /// step's two velocity samples, held over the step): `p̂' = δ̂_p + v + 2w0 (p − p̂)`, so
+    /// `δ̂_p` estimates `ṗ − v` — what the measured velocity does not explain of the measured
+    /// position — instead of `v` itself (the paper's (7), where `f = [v; …]` is all unknown).
+    /// The velocity rows are unchanged. Used by [`super::DrReading::BacksteppingFull`].
+    pub fn set_known_velocity(&mut self, on: bool) {
+        self.known_velocity = on;
     }
 
     /// `x̂(0) = x(0)`, `δ̂(0) = 0`. A non-finite `x0` resets to zero instead.
@@ -186,7 +198,13 @@ impl Eso {
         }
         let c = &self.c;
         let xn = [x.p.x, x.p.y, x.p.z, x.v.x, x.v.y, x.v.z];
-        let b = [0.0, 0.0, 0.0, u_applied.x, u_applied.y, u_applied.z];
+        let mut b = [0.0, 0.0, 0.0, u_applied.x, u_applied.y, u_applied.z];
+        if self.known_velocity {
+            let vk = &self.x_prev.data.0[0][3..6];
+            for i in 0..3 {
+                b[i] = 0.5 * (xn[3 + i] + vk[i]);
+            }
+        }
         let (z0, z1, xk) = (
             &self.x_hat.data.0[0],
             &self.d_hat.data.0[0],

@@ -21,6 +21,7 @@ pub mod composite;
 pub mod critic;
 pub mod dr;
 pub mod eso;
+pub mod inner_loop;
 pub mod lqr;
 pub mod reference;
 mod serde_na;
@@ -32,6 +33,7 @@ pub use composite::{Controller, ControllerConfig, ControllerKind, Output, StepSt
 pub use critic::{Critic, CriticConfig, ErrorModel, Gamma, PhiNormalization};
 pub use dr::{DrReading, dr_law};
 pub use eso::Eso;
+pub use inner_loop::{AppliedAcceleration, max_observer_bandwidth};
 pub use reference::{
     Circle, Climb, Figure8, Hover, MinJerk, PaperTrajectory, Reference, Sequence, Waypoints,
 };

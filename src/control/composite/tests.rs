@@ -181,7 +181,14 @@ fn paper_configs_are_valid_and_as_printed() {
         assert_eq!(ctl.kind(), c.kind);
         assert_eq!(ctl.config(), &c);
     }
-    assert_eq!(ControllerConfig::default(), ControllerConfig::paper_adp1());
+    assert_eq!(ControllerConfig::default(), ControllerConfig::flight());
+    assert_eq!(
+        ControllerConfig {
+            reading: DrReading::Backstepping,
+            ..ControllerConfig::flight()
+        },
+        ControllerConfig::paper_adp1()
+    );
 }
 
 #[test]
