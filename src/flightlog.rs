@@ -116,6 +116,9 @@ pub struct Row {
     /// The acceleration the observer was told acted over this step (m/s², ENU; see
     /// `control::inner_loop`).
     pub u_applied: [f64; 3],
+    /// The acceleration commanded (m/s², ENU): `u` through the inner-loop lead
+    /// (`control::LeadCompensation`), before the tilt and thrust limits.
+    pub u_cmd: [f64; 3],
 }
 
 impl Default for Row {
@@ -153,6 +156,7 @@ impl Default for Row {
             tx_setpoints: 0,
             q_meas: [f64::NAN; 4],
             u_applied: [f64::NAN; 3],
+            u_cmd: [f64::NAN; 3],
         }
     }
 }
@@ -227,6 +231,9 @@ pub fn header(n_weights: usize) -> String {
             "ua_x",
             "ua_y",
             "ua_z",
+            "uc_x",
+            "uc_y",
+            "uc_z",
         ]
         .iter()
         .map(|s| s.to_string()),
@@ -298,7 +305,7 @@ pub fn format_row(r: &Row, n_weights: usize, out: &mut String) {
         r.rx_ignored,
         r.tx_setpoints
     );
-    for v in r.q_meas.iter().chain(&r.u_applied) {
+    for v in r.q_meas.iter().chain(&r.u_applied).chain(&r.u_cmd) {
         f(out, *v);
     }
 }

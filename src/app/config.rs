@@ -251,6 +251,10 @@ pub struct ControlConfig {
     pub rate_hz: f64,
     /// What the observer is told was applied: `measured` (default) or `command`.
     pub observer_input: ObserverInput,
+    /// Lead through the inner loop (s): the command is `u + τ u̇` so the applied acceleration
+    /// follows the law despite the autopilot's attitude lag (`control::LeadCompensation`);
+    /// default `vehicle.attitude_lag_s`; 0 = off.
+    pub lead_s: Option<f64>,
 }
 
 impl Default for ControlConfig {
@@ -259,6 +263,7 @@ impl Default for ControlConfig {
             trigger: StepTrigger::OnPosition,
             rate_hz: 50.0,
             observer_input: ObserverInput::Measured,
+            lead_s: None,
         }
     }
 }
@@ -395,10 +400,20 @@ impl Config {
             bail!("config `geofence.min` must be below `geofence.max` on every axis");
         }
         pos("control.rate_hz", self.control.rate_hz)?;
+        if let Some(h) = self.control.lead_s
+            && !(h.is_finite() && (0.0..=1.0).contains(&h))
+        {
+            bail!("config `control.lead_s` must be in [0, 1] s, got {h}");
+        }
         self.controller
             .validate()
             .map_err(|e| anyhow::anyhow!("config `controller`: {e}"))?;
         Ok(())
+    }
+
+    /// The lead through the inner loop (s): `control.lead_s`, default the attitude loop's lag.
+    pub fn lead_s(&self) -> f64 {
+        self.control.lead_s.unwrap_or(self.vehicle.attitude_lag_s)
     }
 
     /// A wall-clock duration for `secs` of vehicle time.

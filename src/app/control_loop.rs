@@ -12,7 +12,7 @@ use nalgebra::UnitQuaternion;
 use super::config::{Config, ObserverInput, StepTrigger};
 use super::mission::FlyPlan;
 use super::{ControlMode, Event, Metrics, PosSample, SafetyTrip, Shared};
-use crate::control::inner_loop::{AppliedAcceleration, max_observer_bandwidth};
+use crate::control::inner_loop::{AppliedAcceleration, LeadCompensation, max_observer_bandwidth};
 use crate::control::{
     Controller, ControllerConfig, MeasuredState, StepStatus, Vec3, acceleration_from, allocate,
 };
@@ -40,6 +40,8 @@ struct Loop {
     last_seq: u64,
     /// The acceleration really applied, from the measured attitude (`control::inner_loop`).
     applied: AppliedAcceleration,
+    /// Backstepping through the inner loop's lag.
+    lead: LeadCompensation,
 }
 
 /// Loop gain the observer may have through what its input misses (`control::inner_loop`: 0.5
@@ -80,7 +82,9 @@ pub fn flown_controller(cfg: &Config) -> ControllerConfig {
 
 /// Run until cancelled; returns the metrics.
 pub async fn run(shared: Arc<Shared>, log: Option<LogSender>) -> Metrics {
-    let ctrl = match Controller::new(&flown_controller(&shared.cfg)) {
+    let flown = flown_controller(&shared.cfg);
+    let lead = LeadCompensation::new(shared.cfg.lead_s(), 1.0 / flown.w0);
+    let ctrl = match Controller::new(&flown) {
         Ok(c) => c,
         Err(e) => {
             tracing::error!("controller config: {e}");
@@ -106,6 +110,7 @@ pub async fn run(shared: Arc<Shared>, log: Option<LogSender>) -> Metrics {
             cfg.vehicle.mass_kg,
             cfg.vehicle.gravity,
         ),
+        lead,
     };
     let mut pos_rx = shared.pos.subscribe();
     match cfg.control.trigger {
@@ -266,6 +271,7 @@ impl Loop {
                 if fresh {
                     self.ctrl.reset(&x);
                     self.applied.reset();
+                    self.lead.reset();
                     // Rows logged after the controller hands over keep the mission clock.
                     self.observe_t0 = Some(s.time_boot_ms);
                     self.fly = Some(FlyCtx {
@@ -322,8 +328,15 @@ impl Loop {
                 return;
             }
         }
+        // The feed-forward through the inner loop's lag (the reference's jerk by central
+        // difference).
+        let eps = 1e-3;
+        let j_d = (plan.sample(t + eps).1.a - plan.sample((t - eps).max(0.0)).1.a)
+            / (t + eps - (t - eps).max(0.0));
+        let dh_v = Vec3::new(out.delta_hat[3], out.delta_hat[4], out.delta_hat[5]);
+        let u_cmd = self.lead.command(&out.u, &dh_v, &j_d, dt);
         let lim = &plan.limits;
-        let att = allocate(&out.u, plan.yaw, lim);
+        let att = allocate(&u_cmd, plan.yaw, lim);
         let applied = acceleration_from(&att, lim.mass, lim.gravity);
         self.ctrl.record_applied(&applied);
         self.applied.commanded(att.thrust_n, dt);
@@ -380,6 +393,7 @@ impl Loop {
                 row.q_meas = c.map(f64::from);
             }
             row.u_applied = [u_told.x, u_told.y, u_told.z];
+            row.u_cmd = [u_cmd.x, u_cmd.y, u_cmd.z];
             l.send(row);
         }
         if let Some(f) = &mut self.fly

@@ -25,9 +25,7 @@ use super::critic::{Critic, CriticConfig, ErrorDynamics, Gamma};
 use super::dr::{DrReading, dr_law};
 use super::eso::{Eso, MAX_W0_DT};
 use super::serde_na;
-use super::{
-    ControlError, MeasuredState, RefSample, Vec3, Vec6, all_finite3, positive, stack,
-};
+use super::{ControlError, MeasuredState, RefSample, Vec3, Vec6, all_finite3, positive, stack};
 use serde::{Deserialize, Serialize};
 
 /// Which controller runs.

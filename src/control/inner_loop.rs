@@ -69,7 +69,11 @@ impl AppliedAcceleration {
     /// first-order time constant `tau_s` (s, ≥ 0; 0 = the thrust is applied at once).
     pub fn new(tau_s: f64, mass: f64, gravity: f64) -> Self {
         Self {
-            tau_s: if tau_s.is_finite() { tau_s.max(0.0) } else { 0.0 },
+            tau_s: if tau_s.is_finite() {
+                tau_s.max(0.0)
+            } else {
+                0.0
+            },
             mass,
             gravity,
             thrust_n: None,
@@ -132,6 +136,78 @@ impl AppliedAcceleration {
     /// it (N).
     pub fn thrust_n(&self) -> Option<(f64, f64)> {
         Some((self.thrust_n?, self.thrust_mean_n?))
+    }
+}
+
+/// The feed-forward through the inner loop: the autopilot follows every command with its lag
+/// τ, so the parts of the composite law known ahead of time — the reference's acceleration
+/// `a_d` and the observer's disturbance cancellation `−δ̂_v` — are sent τ early:
+///
+/// ```text
+///   u_cmd = u + τ (j_d − δ̂̇_v)      ≈  a_d(t + τ) − δ̂_v(t + τ) + (feedback at t),
+/// ```
+///
+/// i.e. the first-order inversion `u + τ u̇` of a lag `1/(τ s + 1)` applied to the feed-forward
+/// path only. `j_d` is the reference's jerk, `δ̂̇_v` the observer's rate (its step's finite
+/// difference, low-passed at the observer's own time constant `1/w0`: it holds no information
+/// above w0). The feedback terms are not led: their loop keeps its phase margin through the lag
+/// (module docs), and leading them would only add the velocity estimate's noise. Without it the
+/// drag cancellation reaches the vehicle late by the observer's `2/w0` plus the inner loop's
+/// lag, which is most of the tracking error on PX4. `tau = 0` passes `u` through.
+#[derive(Clone, Debug)]
+pub struct LeadCompensation {
+    tau: f64,
+    filter_tau: f64,
+    prev_dh: Option<Vec3>,
+    dh_rate: Vec3,
+}
+
+impl LeadCompensation {
+    /// Lead over `tau` s (≥ 0), `δ̂̇` low-passed with time constant `filter_tau` s (≥ 0).
+    pub fn new(tau: f64, filter_tau: f64) -> Self {
+        let nn = |x: f64| if x.is_finite() { x.max(0.0) } else { 0.0 };
+        Self {
+            tau: nn(tau),
+            filter_tau: nn(filter_tau),
+            prev_dh: None,
+            dh_rate: Vec3::zeros(),
+        }
+    }
+
+    /// The lead time τ (s).
+    pub fn tau(&self) -> f64 {
+        self.tau
+    }
+
+    /// Forget the observer's history (a new flight).
+    pub fn reset(&mut self) {
+        self.prev_dh = None;
+        self.dh_rate = Vec3::zeros();
+    }
+
+    /// The command for this step: `u + τ (j_d − δ̂̇_v)`. `u` is the composite law's output,
+    /// `delta_hat_v` the observer's δ̂_v of this step, `j_d` the reference's jerk (m/s³), `dt`
+    /// the step (s). Non-finite results return `u` unchanged.
+    pub fn command(&mut self, u: &Vec3, delta_hat_v: &Vec3, j_d: &Vec3, dt: f64) -> Vec3 {
+        if let Some(prev) = self.prev_dh
+            && dt > 0.0
+        {
+            let raw = (delta_hat_v - prev) / dt;
+            let k = if self.filter_tau > 0.0 {
+                1.0 - (-dt / self.filter_tau).exp()
+            } else {
+                1.0
+            };
+            self.dh_rate += (raw - self.dh_rate) * k;
+        }
+        self.prev_dh = Some(*delta_hat_v);
+        let out = u + (j_d - self.dh_rate) * self.tau;
+        if all_finite3(&out) { out } else { *u }
+    }
+
+    /// The observer's filtered rate δ̂̇_v (m/s³).
+    pub fn disturbance_rate(&self) -> Vec3 {
+        self.dh_rate
     }
 }
 
@@ -221,8 +297,14 @@ mod tests {
             // mean over [t0, t0 + dt] of 20 − 10 e^{−t/τ}
             let exact_mean =
                 20.0 - 10.0 * (tau / dt) * ((-t0 / tau).exp() - (-(t0 + dt) / tau).exp());
-            assert!((end - exact_end).abs() < 1e-9, "k={k}: {end} vs {exact_end}");
-            assert!((mean - exact_mean).abs() < 1e-9, "k={k}: {mean} vs {exact_mean}");
+            assert!(
+                (end - exact_end).abs() < 1e-9,
+                "k={k}: {end} vs {exact_end}"
+            );
+            assert!(
+                (mean - exact_mean).abs() < 1e-9,
+                "k={k}: {mean} vs {exact_mean}"
+            );
         }
         for _ in 0..100 {
             a.commanded(20.0, dt);
@@ -249,6 +331,33 @@ mod tests {
         // non-finite attitude is refused
         let bad = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(f64::NAN, 0.0, 0.0, 0.0));
         assert!(a.applied(&bad).is_none());
+    }
+
+    #[test]
+    fn the_lead_sends_the_feed_forward_early() {
+        // δ̂ rising at 1 m/s³ and a reference jerk of 0.5: the command leads by τ (0.5 − 1).
+        let mut l = LeadCompensation::new(0.2, 0.05);
+        let u = Vec3::new(1.0, 0.0, 0.0);
+        let j = Vec3::new(0.5, 0.0, 0.0);
+        let mut out = Vec3::zeros();
+        for k in 0..200 {
+            let dh = Vec3::new(0.01 * k as f64, 0.0, 0.0);
+            out = l.command(&u, &dh, &j, 0.01);
+        }
+        assert!((l.disturbance_rate().x - 1.0).abs() < 1e-6);
+        assert!((out.x - (1.0 + 0.2 * (0.5 - 1.0))).abs() < 1e-6, "{out:?}");
+        // no lead: passes through; the first step has no rate yet
+        let mut off = LeadCompensation::new(0.0, 0.05);
+        assert_eq!(off.command(&u, &Vec3::zeros(), &j, 0.01), u);
+        let mut first = LeadCompensation::new(0.2, 0.05);
+        let o = first.command(&u, &Vec3::repeat(3.0), &Vec3::zeros(), 0.01);
+        assert_eq!(o, u);
+        // non-finite input leaves u
+        let mut bad = LeadCompensation::new(0.2, 0.05);
+        assert_eq!(
+            bad.command(&u, &Vec3::zeros(), &Vec3::repeat(f64::NAN), 0.01),
+            u
+        );
     }
 
     #[test]

@@ -33,7 +33,7 @@ pub use composite::{Controller, ControllerConfig, ControllerKind, Output, StepSt
 pub use critic::{Critic, CriticConfig, ErrorModel, Gamma, PhiNormalization};
 pub use dr::{DrReading, dr_law};
 pub use eso::Eso;
-pub use inner_loop::{AppliedAcceleration, max_observer_bandwidth};
+pub use inner_loop::{AppliedAcceleration, LeadCompensation, max_observer_bandwidth};
 pub use reference::{
     Circle, Climb, Figure8, Hover, MinJerk, PaperTrajectory, Reference, Sequence, Waypoints,
 };
