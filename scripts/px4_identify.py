@@ -331,42 +331,52 @@ def fit(args):
     import numpy as np
     from scipy.optimize import least_squares
 
-    data, meta = load(args.dir)
-    to_ms, clock_rate = wall_to_vehicle(data)
-    att, pos, imu = data["att"], data["pos"], data.get("imu")
-    t_att = att[:, 1] / 1000.0
-    t_pos = pos[:, 1] / 1000.0
-    # Vertical acceleration (up) from the EKF velocity: central differences.
-    vz_up = -pos[:, 7]
+    att_sets, thr_sets, imu_sets = [], [], []
+    metas = []
+    for dirname in args.dir:
+        data, meta = load(dirname)
+        metas.append(meta)
+        to_ms, clock_rate = wall_to_vehicle(data)
+        att, pos, imu = data["att"], data["pos"], data.get("imu")
+        t_att = att[:, 1] / 1000.0
+        t_pos = pos[:, 1] / 1000.0
+        vz_up = -pos[:, 7]
+        edges = []
+        for s in meta["steps"]:
+            t0 = to_ms(s["wall_on"]) / 1000.0
+            # the step on, and the step back (an edge of the opposite sign), each observed for
+            # hold_s
+            edges.append((dict(s), t0))
+            back = dict(s)
+            back["amplitude"] = -s["amplitude"]
+            back["edge"] = "off"
+            edges.append((back, t0 + s["hold_s"]))
+        for s, t_on in edges:
+            hold = s["hold_s"]
+            if s["axis"] in ("roll", "pitch"):
+                col = 2 if s["axis"] == "roll" else 3
+                sel = (t_att >= t_on - 0.2) & (t_att <= t_on + hold)
+                t = t_att[sel] - t_on
+                base = np.mean(att[(t_att >= t_on - 0.3) & (t_att < t_on), col])
+                y = (att[sel, col] - base) / s["amplitude"]
+                att_sets.append((s, t, y))
+            else:
+                sel = (t_pos >= t_on) & (t_pos <= t_on + hold)
+                t = t_pos[sel] - t_on
+                pre = (t_pos >= t_on - 0.3) & (t_pos < t_on)
+                # velocity change relative to the pre-step trend (the hold was settled)
+                slope, icpt = np.polyfit(t_pos[pre] - t_on, vz_up[pre], 1)
+                y = (vz_up[sel] - (icpt + slope * t)) / s["amplitude"]
+                thr_sets.append((s, t, y))
+                if imu is not None and len(imu):
+                    t_imu = imu[:, 1] / 1000.0
+                    acc_up = -imu[:, 4]
+                    sel = (t_imu >= t_on - 0.1) & (t_imu <= t_on + 0.3)
+                    ti = t_imu[sel] - t_on
+                    base = np.mean(acc_up[(t_imu >= t_on - 0.3) & (t_imu < t_on)])
+                    imu_sets.append((s, ti, (acc_up[sel] - base) / s["amplitude"]))
     out = {"source": "scripts/px4_identify.py on ../shared/px4-sih (PX4 v1.17 SITL, SIH quadx)",
-           "hover_param": meta["hover_param"], "clock_rate": clock_rate, "steps": []}
-    att_sets, thr_sets = [], []
-    edges = []
-    for s in meta["steps"]:
-        t0 = to_ms(s["wall_on"]) / 1000.0
-        # the step on, and the step back (an edge of the opposite sign), each observed for hold_s
-        edges.append((dict(s), t0))
-        back = dict(s)
-        back["amplitude"] = -s["amplitude"]
-        back["edge"] = "off"
-        edges.append((back, t0 + s["hold_s"]))
-    for s, t_on in edges:
-        hold = s["hold_s"]
-        if s["axis"] in ("roll", "pitch"):
-            col = 2 if s["axis"] == "roll" else 3
-            sel = (t_att >= t_on - 0.2) & (t_att <= t_on + hold)
-            t = t_att[sel] - t_on
-            base = np.mean(att[(t_att >= t_on - 0.3) & (t_att < t_on), col])
-            y = (att[sel, col] - base) / s["amplitude"]
-            att_sets.append((s, t, y))
-        else:
-            sel = (t_pos >= t_on) & (t_pos <= t_on + hold)
-            t = t_pos[sel] - t_on
-            pre = (t_pos >= t_on - 0.3) & (t_pos < t_on)
-            # velocity change relative to the pre-step trend (the hold was settled)
-            slope, icpt = np.polyfit(t_pos[pre] - t_on, vz_up[pre], 1)
-            y = (vz_up[sel] - (icpt + slope * t)) / s["amplitude"]
-            thr_sets.append((s, t, y))
+           "flights": len(metas), "hover_param": metas[0]["hover_param"], "steps": []}
 
     def fit_att(sets):
         def res(p):
@@ -411,7 +421,7 @@ def fit(args):
         per_att.append(m)
         out["steps"].append({"axis": s["axis"], "amplitude": s["amplitude"], **m})
     def med(ms, key):
-        return float(np.median([m[key] for m in ms]))
+        return float(np.nanmedian([m[key] for m in ms]))
 
     out["attitude"] = {
         "model": "wn^2 e^{-Ls} / (s^2 + 2 zeta wn s + wn^2), roll and pitch setpoint -> angle",
@@ -426,28 +436,25 @@ def fit(args):
         "drag_per_s": float(drag), "implied_hover_thrust": float(GRAVITY / k),
         "model_metrics": model_thr,
     }
-    if imu is not None and len(imu):
-        t_imu = imu[:, 1] / 1000.0
-        acc_up = -imu[:, 4]
-        sets = []
-        for s in meta["steps"]:
-            if s["axis"] != "thrust":
-                continue
-            t_on = to_ms(s["wall_on"]) / 1000.0
-            sel = (t_imu >= t_on - 0.1) & (t_imu <= t_on + 0.3)
-            t = t_imu[sel] - t_on
-            base = np.mean(acc_up[(t_imu >= t_on - 0.3) & (t_imu < t_on)])
-            sets.append((s, t, (acc_up[sel] - base) / s["amplitude"]))
-        if sets:
-            def res(p):
-                ki, taui, di = p
-                return np.concatenate([ki * first_order_delay(t, taui, di) - y for _, t, y in sets])
+    if imu_sets:
+        def res_imu(p):
+            ki, taui, di = p
+            return np.concatenate([ki * first_order_delay(t, taui, di) - y for _, t, y in imu_sets])
 
-            ki, taui, di = least_squares(res, [19.6, 0.03, 0.01],
-                                         bounds=([1.0, 0.002, 0.0], [60.0, 1.0, 0.3])).x
-            out["thrust_imu"] = {"model": "the same, fitted to HIGHRES_IMU's specific force (first 0.3 s)",
-                                 "gain_m_s2_per_unit": float(ki), "tau_s": float(taui), "delay_s": float(di)}
-    text = json.dumps(out, indent=1)
+        ki, taui, di = least_squares(res_imu, [19.6, 0.03, 0.01],
+                                     bounds=([1.0, 0.002, 0.0], [60.0, 1.0, 0.3])).x
+        out["thrust_imu"] = {"model": "the same, fitted to HIGHRES_IMU's specific force (first 0.3 s)",
+                             "gain_m_s2_per_unit": float(ki), "tau_s": float(taui), "delay_s": float(di)}
+    def clean(v):  # JSON has no NaN: a metric a step never reached is null
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [clean(x) for x in v]
+        return v
+
+    text = json.dumps(clean(out), indent=1, allow_nan=False)
     if args.json:
         with open(args.json, "w") as f:
             f.write(text + "\n")
@@ -495,7 +502,7 @@ def main():
     f.add_argument("--altitude", type=float, default=5.0)
     f.add_argument("--repeats", type=int, default=2)
     g = sub.add_parser("fit")
-    g.add_argument("dir")
+    g.add_argument("dir", nargs="+")
     g.add_argument("--json")
     g.add_argument("--png")
     a = ap.parse_args()

@@ -4,6 +4,7 @@
 #[cfg(feature = "daemon")]
 pub mod app;
 pub mod control;
+pub mod diagnose;
 pub mod flightlog;
 #[cfg(feature = "daemon")]
 pub mod link;

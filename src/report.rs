@@ -20,6 +20,133 @@ pub fn run(log: &Path, out: &Path) -> Result<Vec<PathBuf>> {
     figures(&d, out)
 }
 
+/// The rows of the `track` phase (the bridge flying the trajectory).
+fn track_rows(d: &LogData) -> Vec<usize> {
+    (0..d.len()).filter(|&i| d.phase[i] == "track").collect()
+}
+
+/// A column if the log has it (older logs lack the newer ones), else NaN per row.
+fn col_or_nan(d: &LogData, name: &str) -> Vec<f64> {
+    d.col(name)
+        .map(|c| c.to_vec())
+        .unwrap_or_else(|_| vec![f64::NAN; d.len()])
+}
+
+/// The horizontal command per row: the commanded acceleration after the inner-loop lead
+/// (`uc_*`) when the log has it, else the law's `u_*`.
+fn command_xy(d: &LogData) -> Result<(Vec<f64>, Vec<f64>, &'static str)> {
+    let ucx = col_or_nan(d, "uc_x");
+    if ucx.iter().any(|v| v.is_finite()) {
+        Ok((ucx, col_or_nan(d, "uc_y"), "uc"))
+    } else {
+        Ok((d.col("u_x")?.to_vec(), d.col("u_y")?.to_vec(), "u"))
+    }
+}
+
+/// The oscillation diagnosis of the `track` phase ([`crate::diagnose`]).
+pub fn diagnosis(d: &LogData) -> Result<Diagnosis> {
+    let rows = track_rows(d);
+    let t = d.col("time_s")?;
+    let (ux, uy, which) = command_xy(d)?;
+    let lim = d.col("tilt_limited")?;
+    let q_cmd = [d.col("q_w")?, d.col("q_x")?, d.col("q_y")?, d.col("q_z")?];
+    let q_meas = [
+        col_or_nan(d, "qm_w"),
+        col_or_nan(d, "qm_x"),
+        col_or_nan(d, "qm_y"),
+        col_or_nan(d, "qm_z"),
+    ];
+    let tilt = |q: [f64; 4]| crate::diagnose::tilt_of_q(&q);
+    let ts: Vec<f64> = rows.iter().map(|&i| t[i]).collect();
+    let u: Vec<[f64; 2]> = rows.iter().map(|&i| [ux[i], uy[i]]).collect();
+    let l: Vec<bool> = rows.iter().map(|&i| lim[i] > 0.5).collect();
+    let tc: Vec<f64> = rows
+        .iter()
+        .map(|&i| tilt([q_cmd[0][i], q_cmd[1][i], q_cmd[2][i], q_cmd[3][i]]))
+        .collect();
+    let tm: Vec<f64> = rows
+        .iter()
+        .map(|&i| tilt([q_meas[0][i], q_meas[1][i], q_meas[2][i], q_meas[3][i]]))
+        .collect();
+    Ok(Diagnosis {
+        osc: crate::diagnose::oscillation(&ts, &u, &l, &tc, &tm),
+        command: which,
+    })
+}
+
+/// [`diagnosis`]'s result and which command column it used.
+#[derive(Clone, Copy, Debug)]
+pub struct Diagnosis {
+    /// The numbers.
+    pub osc: crate::diagnose::Oscillation,
+    /// `uc` (commanded after the lead) or `u` (the law's output, older logs).
+    pub command: &'static str,
+}
+
+impl std::fmt::Display for Diagnosis {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let o = &self.osc;
+        writeln!(f, "oscillation (track phase, {} steps):", o.steps)?;
+        writeln!(
+            f,
+            "  horizontal {} about its 1 s average: {:.3} m/s² RMS",
+            self.command, o.fluctuation
+        )?;
+        writeln!(
+            f,
+            "  dominant frequency {:.2} Hz, amplitude {:.2} m/s² ({:.0} % of the fluctuation's power)",
+            o.dominant_hz,
+            o.amplitude,
+            100.0 * o.tone_share
+        )?;
+        writeln!(f, "  tilt-limited steps: {:.1} %", 100.0 * o.tilt_limited)?;
+        if o.tilt_meas_deg.is_finite() {
+            writeln!(
+                f,
+                "  tilt commanded {:.1}° RMS, achieved {:.1}° RMS, difference {:.1}° RMS",
+                o.tilt_cmd_deg, o.tilt_meas_deg, o.tilt_err_deg
+            )?;
+        } else {
+            writeln!(
+                f,
+                "  tilt commanded {:.1}° RMS (no measured attitude in this log)",
+                o.tilt_cmd_deg
+            )?;
+        }
+        if o.limit_cycle {
+            write!(
+                f,
+                "  WARNING: limit cycle at {:.2} Hz: the horizontal command swings by {:.1} m/s² \
+                 ({:.0} % of steps at the tilt limit) instead of following the trajectory",
+                o.dominant_hz,
+                o.amplitude,
+                100.0 * o.tilt_limited
+            )
+        } else {
+            write!(f, "  no limit cycle")
+        }
+    }
+}
+
+/// δ̂ against a known linear drag `−k v` over the `track` phase: the RMS of `δ̂ − (−k v)` over
+/// the RMS of `−k v`, horizontal axes together.
+pub fn drag_mismatch(d: &LogData, k: f64) -> Result<f64> {
+    let rows = track_rows(d);
+    let (dx, dy, vx, vy) = (
+        d.col("dhat_x")?,
+        d.col("dhat_y")?,
+        d.col("vx")?,
+        d.col("vy")?,
+    );
+    let (mut num, mut den) = (0.0, 0.0);
+    for &i in &rows {
+        let (ex, ey) = (dx[i] + k * vx[i], dy[i] + k * vy[i]);
+        num += ex * ex + ey * ey;
+        den += k * k * (vx[i] * vx[i] + vy[i] * vy[i]);
+    }
+    Ok((num / den).sqrt())
+}
+
 fn s(d: &LogData, label: &str, col: &str) -> Result<Series> {
     Ok(Series::new(
         label,
@@ -159,7 +286,94 @@ pub fn figures(d: &LogData, out: &Path) -> Result<Vec<PathBuf>> {
         ],
     )?;
     files.push(p);
+
+    // Oscillation: the horizontal command with its 1 s average, and the tilt commanded vs
+    // achieved, over the whole log.
+    let (ux, uy, which) = command_xy(d)?;
+    let tt = d.col("time_s")?.to_vec();
+    let avg = |x: &[f64]| -> Vec<f64> {
+        let ok: Vec<usize> = (0..x.len()).filter(|&i| x[i].is_finite()).collect();
+        let t: Vec<f64> = ok.iter().map(|&i| tt[i]).collect();
+        let v: Vec<f64> = ok.iter().map(|&i| x[i]).collect();
+        let m = crate::diagnose::moving_average(&t, &v, 1.0);
+        let mut out = vec![f64::NAN; x.len()];
+        for (k, &i) in ok.iter().enumerate() {
+            out[i] = m[k];
+        }
+        out
+    };
+    let tilt_col = |prefix: &str| -> Vec<f64> {
+        let c: Vec<Vec<f64>> = ["w", "x", "y", "z"]
+            .iter()
+            .map(|k| col_or_nan(d, &format!("{prefix}_{k}")))
+            .collect();
+        (0..d.len())
+            .map(|i| crate::diagnose::tilt_of_q(&[c[0][i], c[1][i], c[2][i], c[3][i]]).to_degrees())
+            .collect()
+    };
+    let p = out.join("oscillation.png");
+    plot::panels(
+        &p,
+        "Oscillation: horizontal command and tilt",
+        t,
+        &[
+            Panel::new(
+                format!("{which}_x (m/s²)"),
+                vec![
+                    Series::new(which, tt.clone(), ux.clone()),
+                    Series::new("1 s average", tt.clone(), avg(&ux)),
+                ],
+            ),
+            Panel::new(
+                format!("{which}_y (m/s²)"),
+                vec![
+                    Series::new(which, tt.clone(), uy.clone()),
+                    Series::new("1 s average", tt.clone(), avg(&uy)),
+                ],
+            ),
+            Panel::new(
+                "tilt (deg)",
+                vec![
+                    Series::new("commanded", tt.clone(), tilt_col("q")),
+                    Series::new("achieved", tt.clone(), tilt_col("qm")),
+                ],
+            ),
+        ],
+    )?;
+    files.push(p);
     Ok(files)
+}
+
+/// δ̂ against `−k v` (the known linear drag of a simulator, e.g. PX4 SIH's SIH_KDV/SIH_MASS).
+pub fn drag_figure(d: &LogData, k: f64, out: &Path) -> Result<PathBuf> {
+    let rows = track_rows(d);
+    let t = d.col("time_s")?;
+    let pick = |c: &[f64]| -> Vec<f64> { rows.iter().map(|&i| c[i]).collect() };
+    let tt = pick(t);
+    let neg = |c: &[f64]| -> Vec<f64> { rows.iter().map(|&i| -k * c[i]).collect() };
+    let p = out.join("disturbance_vs_drag.png");
+    plot::panels(
+        &p,
+        &format!("ESO estimate vs the drag -{k} v (track phase)"),
+        "time (s)",
+        &[
+            Panel::new(
+                "x east (m/s²)",
+                vec![
+                    Series::new("δ estimate", tt.clone(), pick(d.col("dhat_x")?)),
+                    Series::new("-k v", tt.clone(), neg(d.col("vx")?)),
+                ],
+            ),
+            Panel::new(
+                "y north (m/s²)",
+                vec![
+                    Series::new("δ estimate", tt.clone(), pick(d.col("dhat_y")?)),
+                    Series::new("-k v", tt.clone(), neg(d.col("vy")?)),
+                ],
+            ),
+        ],
+    )?;
+    Ok(p)
 }
 
 /// `adp-bridge report`.
@@ -170,11 +384,38 @@ pub struct ReportArgs {
     /// Output directory for the PNGs.
     #[arg(long, default_value = "report")]
     pub out: PathBuf,
+    /// A known linear drag (1/s, e.g. PX4 SIH's SIH_KDV / SIH_MASS = 1): plot δ̂ against −k v
+    /// and print their RMS mismatch.
+    #[arg(long)]
+    pub drag_per_s: Option<f64>,
 }
 
-/// Run `report` from the CLI.
+/// Run `report` from the CLI: the figures, the oscillation diagnosis (a warning when a limit
+/// cycle is present) and, with `--drag-per-s`, δ̂ against the drag.
 pub fn run_cli(args: &ReportArgs) -> Result<()> {
-    let files = run(&args.log, &args.out)?;
+    let d = flightlog::read(&args.log)?;
+    if d.is_empty() {
+        anyhow::bail!("{} has no rows", args.log.display());
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let mut files = figures(&d, &args.out)?;
+    let diag = diagnosis(&d)?;
+    if diag.osc.limit_cycle {
+        tracing::warn!(
+            "limit cycle at {:.2} Hz in {}",
+            diag.osc.dominant_hz,
+            args.log.display()
+        );
+    }
+    println!("{diag}");
+    if let Some(k) = args.drag_per_s {
+        files.push(drag_figure(&d, k, &args.out)?);
+        println!(
+            "δ estimate vs the drag -{k} v (track phase, horizontal): RMS mismatch {:.1} % of the drag",
+            100.0 * drag_mismatch(&d, k)?
+        );
+    }
     for f in files {
         println!("{}", f.display());
     }

@@ -85,6 +85,20 @@ fn every_file_in_configs_loads() {
                 plan(&cfg).unwrap_or_else(|e| panic!("{name}: {e:#}"));
                 data += 1;
             }
+            // Identified inner-loop models (scripts/px4_identify.py fit): the numbers the
+            // bridge's and the sim's defaults come from.
+            Some("json") => {
+                let text = std::fs::read_to_string(p).expect("read");
+                let v: serde_json::Value =
+                    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{name}: {e}"));
+                for key in ["wn_rad_s", "zeta", "delay_s"] {
+                    assert!(
+                        v["attitude"][key].as_f64().is_some_and(f64::is_finite),
+                        "{name}: attitude.{key}"
+                    );
+                }
+                data += 1;
+            }
             _ => panic!("{name}: unknown kind of file in configs/ (teach tests/configs.rs)"),
         }
     }

@@ -11,7 +11,11 @@
 //! 3. the attitude is advanced by its model: `ideal` (q = q_cmd), `first-order` (exact
 //!    exponential approach with time constant τ along the geodesic), or `rigid-body` (Euler's
 //!    equations with inertia J, a PX4-like attitude P → rate PI controller at the step rate and a
-//!    quad-X mixer with per-motor thrust limits; RK4 on (q, ω));
+//!    quad-X mixer with per-motor thrust limits; RK4 on (q, ω)), or `px4` (PX4 v1.17's inner loop
+//!    as an offboard client sees it, identified on real PX4 SITL by `scripts/px4_identify.py`:
+//!    the attitude follows the command, `delay_s` late, as the second-order response
+//!    `ω_n² / (s² + 2ζω_n s + ω_n²)` on the rotation vector to the target, and the collective
+//!    thrust follows as a first-order lag `thrust_tau_s`; see [`Px4InnerLoop`]);
 //! 4. ground contact at z = 0: the vehicle can't sink; it is *landed* (at rest, level) while the
 //!    net vertical force does not lift it.
 
@@ -32,6 +36,8 @@ pub enum AttitudeModelKind {
     FirstOrder,
     /// Rigid body with inertia and a PX4-like attitude/rate controller with motor limits.
     RigidBody,
+    /// PX4 v1.17 SIH's inner loop as identified from outside ([`Px4InnerLoop`]).
+    Px4,
 }
 
 impl AttitudeModelKind {
@@ -41,8 +47,9 @@ impl AttitudeModelKind {
             "ideal" => Ok(Self::Ideal),
             "first-order" | "first_order" => Ok(Self::FirstOrder),
             "rigid-body" | "rigid_body" => Ok(Self::RigidBody),
+            "px4" => Ok(Self::Px4),
             _ => Err(format!(
-                "unknown attitude model {s:?}: expected ideal, first-order or rigid-body"
+                "unknown attitude model {s:?}: expected ideal, first-order, rigid-body or px4"
             )),
         }
     }
@@ -53,6 +60,7 @@ impl AttitudeModelKind {
             Self::Ideal => "ideal",
             Self::FirstOrder => "first-order",
             Self::RigidBody => "rigid-body",
+            Self::Px4 => "px4",
         }
     }
 }
@@ -109,6 +117,37 @@ impl Default for RigidBodyParams {
     }
 }
 
+/// PX4's inner loop as an offboard client sees it: attitude setpoint → attitude and thrust
+/// setpoint → collective, identified on PX4 v1.17 SITL (SIH quadx) by `scripts/px4_identify.py`
+/// (`configs/px4-sih-identified.json`, 64 roll/pitch step edges of ±4° and ±8°, 16 thrust
+/// edges of ±0.08, two flights).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Px4InnerLoop {
+    /// Natural frequency ω_n of the attitude response, rad/s.
+    pub wn: f64,
+    /// Damping ratio ζ of the attitude response.
+    pub zeta: f64,
+    /// Dead time before the attitude responds, s.
+    pub delay_s: f64,
+    /// Time constant of the collective thrust's first-order response, s (SIH_T_TAU).
+    pub thrust_tau_s: f64,
+}
+
+impl Default for Px4InnerLoop {
+    /// The identified PX4 SIH values (`configs/px4-sih-identified.json`): ω_n 10.1 rad/s,
+    /// ζ 1.01, no dead time beyond one telemetry sample; the thrust lag is SIH_T_TAU's 0.05 s
+    /// (the thrust steps, fitted on the accelerometer, give 0.01–0.05 s).
+    fn default() -> Self {
+        Px4InnerLoop {
+            wn: 10.1,
+            zeta: 1.01,
+            delay_s: 0.0,
+            thrust_tau_s: 0.05,
+        }
+    }
+}
+
 /// Everything that defines a quadrotor model (not its state).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -125,6 +164,8 @@ pub struct QuadConfig {
     pub thrust_curve: ThrustCurve,
     /// Rigid-body parameters (used by `rigid-body` only).
     pub rigid_body: RigidBodyParams,
+    /// PX4 inner-loop parameters (used by `px4` only).
+    pub px4: Px4InnerLoop,
     /// Integration step, s (1 kHz by default).
     pub dt: f64,
 }
@@ -138,6 +179,7 @@ impl Default for QuadConfig {
             hover_thrust: 0.5,
             thrust_curve: ThrustCurve::Linear,
             rigid_body: RigidBodyParams::default(),
+            px4: Px4InnerLoop::default(),
             dt: 1e-3,
         }
     }
@@ -158,6 +200,25 @@ impl QuadConfig {
         }
         if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 0.02) {
             return Err(format!("dt must be in (0, 0.02] s, got {}", self.dt));
+        }
+        let p4 = &self.px4;
+        if !(p4.wn.is_finite() && p4.wn > 0.0 && p4.zeta.is_finite() && p4.zeta > 0.0) {
+            return Err(format!(
+                "px4.wn and px4.zeta must be > 0, got {} and {}",
+                p4.wn, p4.zeta
+            ));
+        }
+        if !(p4.delay_s.is_finite() && (0.0..=1.0).contains(&p4.delay_s)) {
+            return Err(format!(
+                "px4.delay_s must be in [0, 1] s, got {}",
+                p4.delay_s
+            ));
+        }
+        if !(p4.thrust_tau_s.is_finite() && (0.0..=1.0).contains(&p4.thrust_tau_s)) {
+            return Err(format!(
+                "px4.thrust_tau_s must be in [0, 1] s, got {}",
+                p4.thrust_tau_s
+            ));
         }
         let rb = &self.rigid_body;
         let pos = |a: &[f64; 3]| a.iter().all(|x| x.is_finite() && *x > 0.0);
@@ -288,6 +349,12 @@ pub struct Quadrotor {
     k_first_order: f64,
     /// The commanded collective in newtons (cached by `set_command`).
     thrust_cmd_n: f64,
+    /// `px4`: commands with the sim time they were set, for the dead time (oldest first).
+    delayed: std::collections::VecDeque<(f64, UnitQuaternion<f64>, f64)>,
+    /// `px4`: the delayed target attitude and collective (N) acting now.
+    px4_target: (UnitQuaternion<f64>, f64),
+    /// `px4`: the collective the motors deliver now (N).
+    px4_thrust_n: f64,
 }
 
 #[derive(Clone, Debug)]
@@ -416,6 +483,9 @@ impl Quadrotor {
             d_now: None,
             k_first_order: 1.0 - (-cfg.dt / cfg.tau).exp(),
             thrust_cmd_n: 0.0,
+            delayed: std::collections::VecDeque::new(),
+            px4_target: (q, 0.0),
+            px4_thrust_n: 0.0,
             cfg,
         })
     }
@@ -455,6 +525,10 @@ impl Quadrotor {
         if !rates_now {
             self.q_target = cmd.q;
         }
+        if self.cfg.attitude == AttitudeModelKind::Px4 {
+            self.delayed
+                .push_back((self.state.t, self.cmd.q, self.thrust_cmd_n));
+        }
     }
 
     /// The disturbance force d(t) at the current time, N, ENU.
@@ -492,6 +566,7 @@ impl Quadrotor {
         }
         let (thrust_n, torque) = match self.cfg.attitude {
             AttitudeModelKind::RigidBody => self.rigid_body_wrench(thrust_cmd_n, dt),
+            AttitudeModelKind::Px4 => (self.px4_thrust(dt), Vector3::zeros()),
             _ => (thrust_cmd_n, Vector3::zeros()),
         };
         self.state.thrust_n = thrust_n;
@@ -585,6 +660,24 @@ impl Quadrotor {
                     self.state.omega = Vector3::zeros();
                 }
             }
+            AttitudeModelKind::Px4 => {
+                // θ̈ = ω_n² e − 2ζω_n θ̇ on the body rotation vector e to the (delayed)
+                // target, semi-implicit Euler at the 1 kHz step (ω_n dt ≈ 0.01).
+                let p = &self.cfg.px4;
+                let target = if self.cmd.body_rates.is_some() {
+                    self.q_target
+                } else {
+                    self.px4_target.0
+                };
+                let mut e = (self.state.q.inverse() * target).scaled_axis();
+                if !e.iter().all(|x| x.is_finite()) {
+                    e = Vector3::zeros();
+                }
+                let w = self.state.omega;
+                let wd = e * (p.wn * p.wn) - w * (2.0 * p.zeta * p.wn);
+                self.state.omega = w + wd * dt;
+                self.state.q *= UnitQuaternion::from_scaled_axis(self.state.omega * dt);
+            }
             AttitudeModelKind::RigidBody => {
                 let j = Vector3::from(self.cfg.rigid_body.inertia);
                 let deriv = |q: &UnitQuaternion<f64>, w: &Vector3<f64>| {
@@ -608,6 +701,27 @@ impl Quadrotor {
                 self.state.omega = w0 + (k1w + k2w * 2.0 + k3w * 2.0 + k4w) * (dt / 6.0);
             }
         }
+    }
+
+    /// `px4`: releases the commands older than the dead time, and advances the motors'
+    /// first-order response to the delayed collective. Returns the collective (N) for this step.
+    fn px4_thrust(&mut self, dt: f64) -> f64 {
+        let due = self.state.t - self.cfg.px4.delay_s + 1e-12;
+        while let Some(&(t, q, f)) = self.delayed.front() {
+            if t > due {
+                break;
+            }
+            self.px4_target = (q, f);
+            self.delayed.pop_front();
+        }
+        let tau = self.cfg.px4.thrust_tau_s;
+        let k = if tau > 0.0 {
+            1.0 - (-dt / tau).exp()
+        } else {
+            1.0
+        };
+        self.px4_thrust_n += (self.px4_target.1 - self.px4_thrust_n) * k;
+        self.px4_thrust_n
     }
 
     /// PX4-like attitude P → rate PI → mixer with motor limits. Returns (collective N, torque).

@@ -227,19 +227,7 @@ impl Geofence {
     }
 }
 
-/// What the observer (ESO) is told was applied over each step (`control::inner_loop`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum ObserverInput {
-    /// The acceleration reconstructed from the measured attitude (ATTITUDE_QUATERNION) and the
-    /// thrust command through the motor lag `vehicle.thrust_tau_s` (default): the observer
-    /// estimates the disturbance, not the inner loop's lag.
-    #[default]
-    Measured,
-    /// The acceleration of the commanded attitude and thrust (the inner loop assumed
-    /// instantaneous); the ESO bandwidth is then capped by `vehicle.attitude_lag_s`.
-    Command,
-}
+pub use crate::control::ObserverInput;
 
 /// Control loop.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -9,13 +9,11 @@ use std::time::Duration;
 
 use nalgebra::UnitQuaternion;
 
-use super::config::{Config, ObserverInput, StepTrigger};
+use super::config::{Config, StepTrigger};
 use super::mission::FlyPlan;
 use super::{ControlMode, Event, Metrics, PosSample, SafetyTrip, Shared};
-use crate::control::inner_loop::{AppliedAcceleration, LeadCompensation, max_observer_bandwidth};
-use crate::control::{
-    Controller, ControllerConfig, MeasuredState, StepStatus, Vec3, acceleration_from, allocate,
-};
+use crate::control::flight::{FlightLaw, FlightLawConfig};
+use crate::control::{MeasuredState, StepStatus, Vec3};
 use crate::flightlog::{LogSender, MAX_WEIGHTS, Phase, Row};
 use crate::link::frames::{self, enu_from_ned};
 use crate::link::messages;
@@ -29,7 +27,7 @@ struct FlyCtx {
 struct Loop {
     shared: Arc<Shared>,
     log: Option<LogSender>,
-    ctrl: Controller,
+    law: FlightLaw,
     last_ms: Option<u32>,
     fly: Option<FlyCtx>,
     m: Metrics,
@@ -38,66 +36,59 @@ struct Loop {
     /// Mission clock origin (vehicle ms), for rows of every phase.
     observe_t0: Option<u32>,
     last_seq: u64,
-    /// The acceleration really applied, from the measured attitude (`control::inner_loop`).
-    applied: AppliedAcceleration,
-    /// Backstepping through the inner loop's lag.
-    lead: LeadCompensation,
 }
 
-/// Loop gain the observer may have through what its input misses (`control::inner_loop`: 0.5
-/// leaves room for the outer loop's sensitivity peak of about 2).
-pub const OBSERVER_MARGIN: f64 = 0.5;
-
-/// The controller configuration flown: `controller`, with the ESO bandwidth w0 capped at what
-/// the inner loop allows ([`max_observer_bandwidth`] of the lag the observer's input misses:
-/// one telemetry period plus the motor lag when it is told the measured attitude; the
-/// attitude loop's lag and the motor lag when it is told the command).
-pub fn flown_controller(cfg: &Config) -> ControllerConfig {
-    let mut c = cfg.controller.clone();
-    let v = &cfg.vehicle;
-    let residual = match cfg.control.observer_input {
-        ObserverInput::Measured => v.thrust_tau_s + 1.0 / cfg.link.telemetry_rate_hz,
-        ObserverInput::Command => v.attitude_lag_s + v.thrust_tau_s,
-    };
-    let limit = max_observer_bandwidth(residual, OBSERVER_MARGIN);
-    if c.w0 > limit {
-        tracing::warn!(
-            "ESO bandwidth w0 = {:.2} rad/s capped at {limit:.2}: the observer's input misses \
-             {:.0} ms of the inner loop (control.observer_input = {:?})",
-            c.w0,
-            residual * 1e3,
-            cfg.control.observer_input
-        );
-        c.w0 = limit;
-    } else {
-        tracing::info!(
-            w0 = c.w0,
-            limit = format!("{limit:.1}"),
-            residual_ms = format!("{:.0}", residual * 1e3),
-            "ESO bandwidth within the inner loop's limit"
-        );
+/// The flight law's configuration from the daemon's: the controller, what the observer is
+/// told, the inner-loop model (`vehicle.thrust_tau_s`, `vehicle.attitude_lag_s`), the lead and
+/// the telemetry period.
+pub fn flight_law_config(cfg: &Config) -> FlightLawConfig {
+    FlightLawConfig {
+        controller: cfg.controller.clone(),
+        observer_input: cfg.control.observer_input,
+        thrust_tau_s: cfg.vehicle.thrust_tau_s,
+        attitude_lag_s: cfg.vehicle.attitude_lag_s,
+        lead_s: cfg.lead_s(),
+        telemetry_period_s: 1.0 / cfg.link.telemetry_rate_hz,
+        mass: cfg.vehicle.mass_kg,
+        gravity: cfg.vehicle.gravity,
     }
-    c
 }
 
 /// Run until cancelled; returns the metrics.
 pub async fn run(shared: Arc<Shared>, log: Option<LogSender>) -> Metrics {
-    let flown = flown_controller(&shared.cfg);
-    let lead = LeadCompensation::new(shared.cfg.lead_s(), 1.0 / flown.w0);
-    let ctrl = match Controller::new(&flown) {
+    let lc = flight_law_config(&shared.cfg);
+    let law = match FlightLaw::new(&lc) {
         Ok(c) => c,
         Err(e) => {
             tracing::error!("controller config: {e}");
             return Metrics::default();
         }
     };
+    let bw = law.bandwidth();
+    if bw.configured > bw.limit {
+        tracing::warn!(
+            "ESO bandwidth w0 = {:.2} rad/s capped at {:.2}: the observer's input misses \
+             {:.0} ms of the inner loop (control.observer_input = {:?})",
+            bw.configured,
+            bw.limit,
+            bw.residual_lag_s * 1e3,
+            lc.observer_input
+        );
+    } else {
+        tracing::info!(
+            w0 = bw.configured,
+            limit = format!("{:.1}", bw.limit),
+            residual_ms = format!("{:.0}", bw.residual_lag_s * 1e3),
+            "ESO bandwidth within the inner loop's limit"
+        );
+    }
     let cfg = &shared.cfg;
     let dt_min = cfg.link.dt_min_ms / 1000.0;
     let dt_max = (cfg.link.dt_max_ms / 1000.0).min(cfg.controller.dt_max);
     let mut lp = Loop {
         shared: shared.clone(),
         log,
-        ctrl,
+        law,
         last_ms: None,
         fly: None,
         m: Metrics::default(),
@@ -105,12 +96,6 @@ pub async fn run(shared: Arc<Shared>, log: Option<LogSender>) -> Metrics {
         dt_max,
         observe_t0: None,
         last_seq: 0,
-        applied: AppliedAcceleration::new(
-            cfg.vehicle.thrust_tau_s,
-            cfg.vehicle.mass_kg,
-            cfg.vehicle.gravity,
-        ),
-        lead,
     };
     let mut pos_rx = shared.pos.subscribe();
     match cfg.control.trigger {
@@ -269,9 +254,7 @@ impl Loop {
                     None => true,
                 };
                 if fresh {
-                    self.ctrl.reset(&x);
-                    self.applied.reset();
-                    self.lead.reset();
+                    self.law.reset(&x);
                     // Rows logged after the controller hands over keep the mission clock.
                     self.observe_t0 = Some(s.time_boot_ms);
                     self.fly = Some(FlyCtx {
@@ -299,23 +282,19 @@ impl Loop {
             return;
         }
         let (phase, r) = plan.sample(t);
-        // What acted over the step that ends now: from the measured attitude (the observer
-        // must not book the inner loop's lag as disturbance), else what was commanded.
+        // The reference's jerk by central difference (the feed-forward lead).
+        let eps = 1e-3;
+        let t_lo = (t - eps).max(0.0);
+        let j_d = (plan.sample(t + eps).1.a - plan.sample(t_lo).1.a) / (t + eps - t_lo);
         let q_meas = self.measured_attitude();
-        let mut u_applied = None;
-        if self.shared.cfg.control.observer_input == ObserverInput::Measured {
-            u_applied = q_meas
-                .as_ref()
-                .and_then(|q| self.applied.applied(&frames::q_enu_flu_from_ned_frd(q)));
-            match u_applied {
-                Some(a) => {
-                    self.ctrl.record_applied(&a);
-                }
-                None => self.m.observer_fallback_steps += 1,
-            }
+        let q_meas_enu = q_meas.as_ref().map(frames::q_enu_flu_from_ned_frd);
+        let st = self
+            .law
+            .step(x, q_meas_enu.as_ref(), &r, &j_d, plan.yaw, &plan.limits, dt);
+        let out = st.out;
+        if st.observer_fallback {
+            self.m.observer_fallback_steps += 1;
         }
-        let u_told = u_applied.unwrap_or_else(|| self.ctrl.applied());
-        let out = self.ctrl.step(x, &r, dt);
         match out.status {
             StepStatus::Ok => {}
             StepStatus::HeldBadDt => self.m.held_steps += 1,
@@ -328,18 +307,7 @@ impl Loop {
                 return;
             }
         }
-        // The feed-forward through the inner loop's lag (the reference's jerk by central
-        // difference).
-        let eps = 1e-3;
-        let j_d = (plan.sample(t + eps).1.a - plan.sample((t - eps).max(0.0)).1.a)
-            / (t + eps - (t - eps).max(0.0));
-        let dh_v = Vec3::new(out.delta_hat[3], out.delta_hat[4], out.delta_hat[5]);
-        let u_cmd = self.lead.command(&out.u, &dh_v, &j_d, dt);
-        let lim = &plan.limits;
-        let att = allocate(&u_cmd, plan.yaw, lim);
-        let applied = acceleration_from(&att, lim.mass, lim.gravity);
-        self.ctrl.record_applied(&applied);
-        self.applied.commanded(att.thrust_n, dt);
+        let att = st.att;
         let q = frames::to_mavlink_q(&frames::q_ned_frd_from_enu_flu(&att.q_enu_flu));
         let max_thrust = self.shared.max_thrust_n();
         let thrust = frames::normalized_thrust(att.thrust_n, max_thrust);
@@ -348,6 +316,8 @@ impl Loop {
             return;
         }
         self.send_setpoint(q, thrust).await;
+        let u_told = st.u_told;
+        let u_cmd = st.u_cmd;
 
         // Off the critical path: metrics and the log row.
         let ep = Vec3::new(out.e[0], out.e[1], out.e[2]).norm();
@@ -361,7 +331,7 @@ impl Loop {
             m.max_err = m.max_err.max(ep);
             m.value_integral += out.cost_e * dt;
         }
-        let w = self.ctrl.weights();
+        let w = self.law.controller().weights();
         let wn = w.iter().map(|x| x * x).sum::<f64>().sqrt();
         m.max_weight_norm = m.max_weight_norm.max(wn);
         m.weight_clamps += out.weight_clamped as u64;
@@ -377,10 +347,10 @@ impl Loop {
             let n = w.len().min(MAX_WEIGHTS);
             row.weights[..n].copy_from_slice(&w[..n]);
             row.n_weights = n;
-            row.sigma = self.ctrl.last_sigma();
+            row.sigma = self.law.controller().last_sigma();
             row.cost_e = out.cost_e;
             row.cost_u = out.cost_u;
-            row.value = self.ctrl.value(&out.e);
+            row.value = self.law.controller().value(&out.e);
             row.q = [q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64];
             row.thrust = thrust as f64;
             row.thrust_n = att.thrust_n;

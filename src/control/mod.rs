@@ -21,6 +21,7 @@ pub mod composite;
 pub mod critic;
 pub mod dr;
 pub mod eso;
+pub mod flight;
 pub mod inner_loop;
 pub mod lqr;
 pub mod reference;
@@ -33,6 +34,7 @@ pub use composite::{Controller, ControllerConfig, ControllerKind, Output, StepSt
 pub use critic::{Critic, CriticConfig, ErrorModel, Gamma, PhiNormalization};
 pub use dr::{DrReading, dr_law};
 pub use eso::Eso;
+pub use flight::{FlightLaw, FlightLawConfig, FlightStep, ObserverInput};
 pub use inner_loop::{AppliedAcceleration, LeadCompensation, max_observer_bandwidth};
 pub use reference::{
     Circle, Climb, Figure8, Hover, MinJerk, PaperTrajectory, Reference, Sequence, Waypoints,

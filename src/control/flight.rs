@@ -1,0 +1,213 @@
+//! The composite law as it flies a real autopilot: what the observer is told, the feed-forward
+//! through the inner loop, and the allocation, in one sans-IO step (the daemon's control loop
+//! and the closed-loop tests run the same code). See [`super::inner_loop`] for the derivation.
+//!
+//! One [`FlightLaw::step`], at a fresh measurement:
+//! 1. the observer is told the acceleration that acted over the step just flown: reconstructed
+//!    from the measured attitude ([`AppliedAcceleration`]) when
+//!    [`ObserverInput::Measured`] and an attitude is there, else the commanded one;
+//! 2. the composite controller (12) steps ([`Controller::step`]);
+//! 3. its feed-forward is led through the inner loop's lag ([`LeadCompensation`]);
+//! 4. allocation to attitude and collective thrust with the tilt and thrust limits
+//!    ([`allocate`]); the commanded acceleration of the result is recorded as the fallback for
+//!    the next step, and the thrust enters the motor-lag model.
+//!
+//! ENU / body FLU, SI units.
+
+use nalgebra::UnitQuaternion;
+use serde::{Deserialize, Serialize};
+
+use super::inner_loop::{AppliedAcceleration, LeadCompensation, max_observer_bandwidth};
+use super::{
+    AllocationLimits, AttitudeThrust, ControlError, Controller, ControllerConfig, MeasuredState,
+    Output, RefSample, Vec3, acceleration_from, allocate,
+};
+
+/// What the observer (ESO) is told was applied over each step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ObserverInput {
+    /// The acceleration reconstructed from the measured attitude and the thrust command through
+    /// the motor lag (default): the observer estimates the disturbance, not the inner loop's lag.
+    #[default]
+    Measured,
+    /// The acceleration of the commanded attitude and thrust (the inner loop taken as
+    /// instantaneous, as the paper's model has it); the bandwidth is then capped by the
+    /// attitude loop's lag.
+    Command,
+}
+
+/// Loop gain the observer may have through what its input misses ([`super::inner_loop`]: 0.5
+/// leaves room for the outer loop's sensitivity peak of about 2).
+pub const OBSERVER_MARGIN: f64 = 0.5;
+
+/// Everything [`FlightLaw`] needs besides the controller's own configuration.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FlightLawConfig {
+    /// The composite controller (its `w0` is an upper bound, see [`Self::flown_controller`]).
+    pub controller: ControllerConfig,
+    /// What the observer is told.
+    pub observer_input: ObserverInput,
+    /// The motors' first-order time constant (s).
+    pub thrust_tau_s: f64,
+    /// The attitude loop's effective lag (s): dead time + 2ζ/ω_n.
+    pub attitude_lag_s: f64,
+    /// Lead of the feed-forward through the inner loop (s); 0 = none.
+    pub lead_s: f64,
+    /// Period of the attitude telemetry the reconstruction uses (s).
+    pub telemetry_period_s: f64,
+    /// Vehicle mass (kg) and gravity (m/s²) of the thrust model.
+    pub mass: f64,
+    /// Gravity (m/s²).
+    pub gravity: f64,
+}
+
+/// The bandwidth rule's outcome: the w0 flown and why.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bandwidth {
+    /// The configured w0 (rad/s).
+    pub configured: f64,
+    /// The largest w0 the inner loop allows (rad/s).
+    pub limit: f64,
+    /// The lag the observer's input misses (s).
+    pub residual_lag_s: f64,
+}
+
+impl Bandwidth {
+    /// The w0 flown: `min(configured, limit)`.
+    pub fn flown(&self) -> f64 {
+        self.configured.min(self.limit)
+    }
+}
+
+impl FlightLawConfig {
+    /// The lag the observer's input misses: one telemetry period plus the motor lag when it is
+    /// told the measured attitude; the attitude loop's lag plus the motor lag when it is told
+    /// the command.
+    pub fn residual_lag_s(&self) -> f64 {
+        match self.observer_input {
+            ObserverInput::Measured => self.thrust_tau_s + self.telemetry_period_s,
+            ObserverInput::Command => self.attitude_lag_s + self.thrust_tau_s,
+        }
+    }
+
+    /// The bandwidth rule ([`max_observer_bandwidth`] of [`Self::residual_lag_s`]).
+    pub fn bandwidth(&self) -> Bandwidth {
+        let residual = self.residual_lag_s();
+        Bandwidth {
+            configured: self.controller.w0,
+            limit: max_observer_bandwidth(residual, OBSERVER_MARGIN),
+            residual_lag_s: residual,
+        }
+    }
+
+    /// The controller configuration flown: `controller` with w0 capped by [`Self::bandwidth`].
+    pub fn flown_controller(&self) -> ControllerConfig {
+        let mut c = self.controller.clone();
+        c.w0 = self.bandwidth().flown();
+        c
+    }
+}
+
+/// One step's result.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FlightStep {
+    /// The composite controller's output (status, u = u_d + u_e, error, δ̂, costs).
+    pub out: Output,
+    /// The acceleration the observer was told acted over the step just flown (m/s², ENU).
+    pub u_told: Vec3,
+    /// The acceleration commanded after the feed-forward lead (m/s², ENU).
+    pub u_cmd: Vec3,
+    /// The attitude and collective sent.
+    pub att: AttitudeThrust,
+    /// The observer had to be told the command (no measured attitude or motor history).
+    pub observer_fallback: bool,
+}
+
+/// The composite law with what a real inner loop needs. See the module docs.
+#[derive(Clone, Debug)]
+pub struct FlightLaw {
+    ctrl: Controller,
+    applied: AppliedAcceleration,
+    lead: LeadCompensation,
+    input: ObserverInput,
+    bandwidth: Bandwidth,
+}
+
+impl FlightLaw {
+    /// Validate and build (the controller with the bandwidth rule applied).
+    pub fn new(cfg: &FlightLawConfig) -> Result<Self, ControlError> {
+        let bandwidth = cfg.bandwidth();
+        let flown = cfg.flown_controller();
+        let ctrl = Controller::new(&flown)?;
+        Ok(Self {
+            ctrl,
+            applied: AppliedAcceleration::new(cfg.thrust_tau_s, cfg.mass, cfg.gravity),
+            lead: LeadCompensation::new(cfg.lead_s, 1.0 / flown.w0),
+            input: cfg.observer_input,
+            bandwidth,
+        })
+    }
+
+    /// Start a flight at `x0` (observer, learner, motor model and lead forgotten).
+    pub fn reset(&mut self, x0: &MeasuredState) {
+        self.ctrl.reset(x0);
+        self.applied.reset();
+        self.lead.reset();
+    }
+
+    /// One step at the measurement `x` with the attitude measured now (`q_meas`, body FLU →
+    /// ENU, if any), the reference `r` and its jerk `j_d` (m/s³), heading `yaw` (rad, ENU),
+    /// the allocation limits and the step `dt` (s).
+    #[allow(clippy::too_many_arguments)]
+    pub fn step(
+        &mut self,
+        x: &MeasuredState,
+        q_meas: Option<&UnitQuaternion<f64>>,
+        r: &RefSample,
+        j_d: &Vec3,
+        yaw: f64,
+        limits: &AllocationLimits,
+        dt: f64,
+    ) -> FlightStep {
+        let mut observer_fallback = false;
+        if self.input == ObserverInput::Measured {
+            match q_meas.and_then(|q| self.applied.applied(q)) {
+                Some(a) => {
+                    self.ctrl.record_applied(&a);
+                }
+                None => observer_fallback = true,
+            }
+        }
+        let u_told = self.ctrl.applied();
+        let out = self.ctrl.step(x, r, dt);
+        let dh_v = Vec3::new(out.delta_hat[3], out.delta_hat[4], out.delta_hat[5]);
+        let u_cmd = self.lead.command(&out.u, &dh_v, j_d, dt);
+        let att = allocate(&u_cmd, yaw, limits);
+        self.ctrl
+            .record_applied(&acceleration_from(&att, limits.mass, limits.gravity));
+        self.applied.commanded(att.thrust_n, dt);
+        FlightStep {
+            out,
+            u_told,
+            u_cmd,
+            att,
+            observer_fallback,
+        }
+    }
+
+    /// The composite controller (weights, σ, value).
+    pub fn controller(&self) -> &Controller {
+        &self.ctrl
+    }
+
+    /// The composite controller, mutably (σ is computed on demand).
+    pub fn controller_mut(&mut self) -> &mut Controller {
+        &mut self.ctrl
+    }
+
+    /// The bandwidth rule's outcome.
+    pub fn bandwidth(&self) -> Bandwidth {
+        self.bandwidth
+    }
+}
