@@ -388,6 +388,29 @@ pub struct ReportArgs {
     /// and print their RMS mismatch.
     #[arg(long)]
     pub drag_per_s: Option<f64>,
+    /// Also write the track phase's numbers as JSON (tracking RMS/max, the oscillation
+    /// diagnosis, the drag mismatch) to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// Tracking over the `track` phase: RMS and max of ‖e_p‖ (m) against the vehicle's estimate.
+pub fn tracking(d: &LogData) -> Result<(f64, f64)> {
+    let rows = track_rows(d);
+    let (ex, ey, ez) = (d.col("e_x")?, d.col("e_y")?, d.col("e_z")?);
+    let (mut ss, mut mx, mut n) = (0.0, 0.0f64, 0usize);
+    for &i in &rows {
+        let e2 = ex[i] * ex[i] + ey[i] * ey[i] + ez[i] * ez[i];
+        if e2.is_finite() {
+            ss += e2;
+            mx = mx.max(e2.sqrt());
+            n += 1;
+        }
+    }
+    if n == 0 {
+        anyhow::bail!("the log has no tracked rows");
+    }
+    Ok(((ss / n as f64).sqrt(), mx))
 }
 
 /// Run `report` from the CLI: the figures, the oscillation diagnosis (a warning when a limit
@@ -415,6 +438,33 @@ pub fn run_cli(args: &ReportArgs) -> Result<()> {
             "δ estimate vs the drag -{k} v (track phase, horizontal): RMS mismatch {:.1} % of the drag",
             100.0 * drag_mismatch(&d, k)?
         );
+    }
+    let (rms, max) = tracking(&d)?;
+    println!("tracking (track phase): RMS {rms:.3} m, max {max:.3} m");
+    if let Some(path) = &args.json {
+        let o = &diag.osc;
+        let drag = match args.drag_per_s {
+            Some(k) => serde_json::json!({"per_s": k, "mismatch": drag_mismatch(&d, k)?}),
+            None => serde_json::Value::Null,
+        };
+        let num = |x: f64| if x.is_finite() { serde_json::json!(x) } else { serde_json::Value::Null };
+        let v = serde_json::json!({
+            "log": args.log.display().to_string(),
+            "track_steps": o.steps,
+            "rms_m": num(rms),
+            "max_m": num(max),
+            "command": diag.command,
+            "fluctuation_m_s2": num(o.fluctuation),
+            "dominant_hz": num(o.dominant_hz),
+            "amplitude_m_s2": num(o.amplitude),
+            "tilt_limited_share": num(o.tilt_limited),
+            "tilt_cmd_deg": num(o.tilt_cmd_deg),
+            "tilt_meas_deg": num(o.tilt_meas_deg),
+            "limit_cycle": o.limit_cycle,
+            "drag": drag,
+        });
+        std::fs::write(path, serde_json::to_string_pretty(&v)? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     for f in files {
         println!("{}", f.display());

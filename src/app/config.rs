@@ -113,7 +113,8 @@ pub struct VehicleConfig {
     pub thrust_tau_s: f64,
     /// Effective lag of the autopilot's attitude loop (s): dead time + 2ζ/ω_n of its step
     /// response. Used to bound the observer's bandwidth when it has to be told the commanded
-    /// attitude (`control.observer_input = "command"`). PX4 SIH: 0.23.
+    /// attitude (`control.observer_input = "command"`), and the feed-forward lead
+    /// (`control.lead_s`). PX4 SIH: 2ζ/ω_n = 0.20 (`configs/px4-sih-identified.json`).
     pub attitude_lag_s: f64,
 }
 
@@ -128,7 +129,7 @@ impl Default for VehicleConfig {
             min_thrust_n: 0.0,
             max_thrust_n: None,
             thrust_tau_s: 0.05,
-            attitude_lag_s: 0.23,
+            attitude_lag_s: 0.20,
         }
     }
 }

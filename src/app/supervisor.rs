@@ -64,6 +64,8 @@ pub struct Supervisor {
     takeover_plan: Option<Arc<FlyPlan>>,
     /// While commanding a safe action, further safety trips are logged, not fatal.
     stopping: bool,
+    /// The vehicle's own tilt limit (deg: PX4 MPC_TILTMAX_AIR, ArduPilot ANGLE_MAX), if read.
+    vehicle_tilt_deg: Option<f64>,
 }
 
 enum Wait {
@@ -87,6 +89,7 @@ impl Supervisor {
             armed_by_us: false,
             takeover_plan: None,
             stopping: false,
+            vehicle_tilt_deg: None,
         }
     }
 
@@ -215,7 +218,13 @@ impl Supervisor {
 
     /// Read a parameter by name; retried; `None` if the vehicle never answers.
     async fn read_param(&mut self, name: &str) -> Result<Option<(f32, u8)>> {
-        for _ in 0..self.shared.cfg.link.command_retries {
+        self.read_param_tries(name, self.shared.cfg.link.command_retries)
+            .await
+    }
+
+    /// [`Self::read_param`] with `tries` attempts.
+    async fn read_param_tries(&mut self, name: &str, tries: u32) -> Result<Option<(f32, u8)>> {
+        for _ in 0..tries {
             self.params.remove(name);
             self.shared
                 .send(messages::param_request_read(self.target(), name));
@@ -515,6 +524,27 @@ impl Supervisor {
         self.shared
             .max_thrust_n_bits
             .store(max.to_bits(), Ordering::Relaxed);
+        // The vehicle's own tilt limit: fly with the smaller of it and ours.
+        let (name, scale) = match self.profile() {
+            Profile::Px4 => ("MPC_TILTMAX_AIR", 1.0),
+            Profile::Ardupilot => ("ANGLE_MAX", 0.01),
+        };
+        // Best effort, one attempt: a vehicle without the parameter keeps ours.
+        match self.read_param_tries(name, 1).await? {
+            Some((val, _)) if val.is_finite() && val > 0.0 => {
+                let deg = val as f64 * scale;
+                let flown = deg.min(v.max_tilt_deg);
+                tracing::info!(
+                    "{name} = {deg:.1}°: tilt limit {flown:.1}° (vehicle.max_tilt_deg {:.1}°)",
+                    v.max_tilt_deg
+                );
+                self.vehicle_tilt_deg = Some(deg);
+            }
+            other => tracing::warn!(
+                "{name} unreadable ({other:?}): tilt limit vehicle.max_tilt_deg = {:.1}°",
+                v.max_tilt_deg
+            ),
+        }
         Ok(())
     }
 
@@ -540,7 +570,10 @@ impl Supervisor {
         let limits = AllocationLimits {
             mass: v.mass_kg,
             gravity: v.gravity,
-            max_tilt_rad: v.max_tilt_deg.to_radians(),
+            max_tilt_rad: self
+                .vehicle_tilt_deg
+                .map_or(v.max_tilt_deg, |d| d.min(v.max_tilt_deg))
+                .to_radians(),
             min_thrust_n: v.min_thrust_n,
             max_thrust_n: v.max_thrust_n.map_or(full, |m| m.min(full)),
         };
