@@ -13,7 +13,8 @@
 //!
 //! A **limit cycle** is reported when the fluctuation exceeds [`LIMIT_CYCLE_FLUCT`] and at least
 //! half of its power sits within ±25 % of the dominant frequency (one tone, not broadband
-//! noise), or when more than 10 % of the steps are tilt-limited.
+//! noise). Steps at the tilt limit are reported on their own ([`Oscillation::saturated`]): a
+//! trajectory that needs more tilt than allowed saturates without cycling.
 
 /// Fluctuation (m/s² RMS) above which a dominant tone is called a limit cycle.
 pub const LIMIT_CYCLE_FLUCT: f64 = 1.0;
@@ -42,6 +43,8 @@ pub struct Oscillation {
     pub tilt_err_deg: f64,
     /// The verdict (see the module docs).
     pub limit_cycle: bool,
+    /// More than 10 % of the steps at the tilt limit.
+    pub saturated: bool,
 }
 
 /// Centred moving average over `window` s (the samples within ±window/2 of each); `t`
@@ -121,6 +124,7 @@ pub fn oscillation(
         tilt_meas_deg: nan,
         tilt_err_deg: nan,
         limit_cycle: false,
+        saturated: false,
     };
     if n < 10 || t[n - 1] - t[0] < 2.0 {
         return d;
@@ -172,8 +176,8 @@ pub fn oscillation(
         .iter()
         .zip(tilt_meas)
         .map(|(c, m)| (c - m).to_degrees()));
-    d.limit_cycle =
-        (d.fluctuation > LIMIT_CYCLE_FLUCT && d.tone_share >= 0.5) || d.tilt_limited > 0.10;
+    d.limit_cycle = d.fluctuation > LIMIT_CYCLE_FLUCT && d.tone_share >= 0.5;
+    d.saturated = d.tilt_limited > 0.10;
     d
 }
 
@@ -241,13 +245,13 @@ mod tests {
         assert!(d.fluctuation < 0.5, "{d:?}");
         assert!(!d.limit_cycle, "{d:?}");
         assert!(d.tilt_cmd_deg.is_nan());
-        // tilt-limited for a fifth of the flight is a cycle whatever the spectrum
+        // tilt-limited for a fifth of the flight is saturation, not a cycle
         let mut lim = vec![false; n];
         for l in lim.iter_mut().step_by(5) {
             *l = true;
         }
         let d = oscillation(&t, &u, &lim, &vec![0.0; n], &vec![0.0; n]);
-        assert!(d.limit_cycle && (d.tilt_limited - 0.2).abs() < 0.01);
+        assert!(d.saturated && !d.limit_cycle && (d.tilt_limited - 0.2).abs() < 0.01);
     }
 
     #[test]

@@ -122,6 +122,13 @@ impl std::fmt::Display for Diagnosis {
                 o.amplitude,
                 100.0 * o.tilt_limited
             )
+        } else if o.saturated {
+            write!(
+                f,
+                "  no limit cycle; WARNING: {:.0} % of steps at the tilt limit (the trajectory \
+                 asks for more tilt than allowed)",
+                100.0 * o.tilt_limited
+            )
         } else {
             write!(f, "  no limit cycle")
         }
@@ -447,7 +454,13 @@ pub fn run_cli(args: &ReportArgs) -> Result<()> {
             Some(k) => serde_json::json!({"per_s": k, "mismatch": drag_mismatch(&d, k)?}),
             None => serde_json::Value::Null,
         };
-        let num = |x: f64| if x.is_finite() { serde_json::json!(x) } else { serde_json::Value::Null };
+        let num = |x: f64| {
+            if x.is_finite() {
+                serde_json::json!(x)
+            } else {
+                serde_json::Value::Null
+            }
+        };
         let v = serde_json::json!({
             "log": args.log.display().to_string(),
             "track_steps": o.steps,
@@ -461,6 +474,7 @@ pub fn run_cli(args: &ReportArgs) -> Result<()> {
             "tilt_cmd_deg": num(o.tilt_cmd_deg),
             "tilt_meas_deg": num(o.tilt_meas_deg),
             "limit_cycle": o.limit_cycle,
+            "saturated": o.saturated,
             "drag": drag,
         });
         std::fs::write(path, serde_json::to_string_pretty(&v)? + "\n")

@@ -101,7 +101,8 @@ pub struct VehicleConfig {
     pub hover_thrust: Option<f64>,
     /// Used when the parameter cannot be read.
     pub hover_thrust_fallback: f64,
-    /// Tilt limit (deg).
+    /// Tilt limit (deg); the bridge flies with the smaller of it and the vehicle's own
+    /// (PX4 MPC_TILTMAX_AIR, default 45°; ArduPilot ANGLE_MAX, default 30°).
     pub max_tilt_deg: f64,
     /// Collective thrust limits (N); the upper one is also capped by full scale m·g/hover.
     pub min_thrust_n: f64,
@@ -125,7 +126,7 @@ impl Default for VehicleConfig {
             gravity: 9.8,
             hover_thrust: None,
             hover_thrust_fallback: 0.5,
-            max_tilt_deg: 35.0,
+            max_tilt_deg: 45.0,
             min_thrust_n: 0.0,
             max_thrust_n: None,
             thrust_tau_s: 0.05,
