@@ -26,6 +26,11 @@ out=$(mktemp -d)
 test -s "$out/reproduce.json"
 rm -rf "$out"
 
+step "real PX4 SITL: the paper trajectory on ../shared/px4-sih, bounds of issue 10"
+px4out=$(mktemp -d)
+scripts/px4_sitl_flight.sh "$px4out/px4"   # on failure its logs stay in $px4out
+rm -rf "$px4out"
+
 step "pymavlink and MAVSDK missions against adp-sim"
 # Python tools for the mission scripts (pymavlink; MAVSDK-Python's classic API, which bundles
 # mavsdk_server), from PyPI into a project-local venv.

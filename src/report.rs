@@ -485,3 +485,30 @@ pub fn run_cli(args: &ReportArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The bridge's own log of a 20 s hover on PX4 SITL before the inner-loop fix (issue 10;
+    /// track phase kept): the diagnosis names the limit cycle.
+    #[test]
+    fn the_old_px4_hover_log_is_diagnosed_as_a_limit_cycle() {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/logs/px4_hover_limit_cycle.csv");
+        let d = flightlog::read(&path).unwrap();
+        let diag = diagnosis(&d).unwrap();
+        let o = diag.osc;
+        assert!(o.limit_cycle, "{o:?}");
+        assert!((0.7..1.0).contains(&o.dominant_hz), "{o:?}");
+        assert!(o.fluctuation > 5.0 && o.tilt_limited > 0.8, "{o:?}");
+        let text = diag.to_string();
+        assert!(
+            text.contains("WARNING: limit cycle at 0.8")
+                || text.contains("WARNING: limit cycle at 0.9"),
+            "{text}"
+        );
+        let (rms, _) = tracking(&d).unwrap();
+        assert!((rms - 0.611).abs() < 0.01, "{rms}");
+    }
+}

@@ -1,4 +1,4 @@
-//! `adp-bridge demo`: start `adp-sim` in-process (real UDP on loopback, free ports; first-order
+//! `adp-bridge demo`: start `adp-sim` in-process (real UDP on loopback, free ports; PX4-like
 //! attitude, Table 1 disturbance, on the ground at the origin), fly the paper's trajectory from
 //! the ground, write the flight log, the sim's truth log and the plots, print a summary.
 
@@ -33,8 +33,9 @@ pub struct DemoArgs {
     /// Bridge config file (the connection and time scale are set by the demo).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Sim attitude model: `first-order` (default), `ideal`, `rigid-body`.
-    #[arg(long, default_value = "first-order")]
+    /// Sim attitude model: `px4` (default: PX4 SITL's inner loop as identified), `first-order`,
+    /// `ideal`, `rigid-body`.
+    #[arg(long, default_value = "px4")]
     pub attitude: String,
     /// Sim disturbance (`table1`, `none`, `section4b`, `constant:FX,FY,FZ`, `gusts:SEED`).
     #[arg(long, default_value = "table1")]
@@ -98,7 +99,7 @@ pub async fn fly_sim(
     })
 }
 
-/// The demo's sim: first-order attitude, the given disturbance, on the ground at the origin.
+/// The demo's sim: the given attitude model and disturbance, on the ground at the origin.
 pub fn demo_sim(attitude: &str, disturbance: &str) -> Result<adp_sim::config::SimConfig> {
     let mut sim = adp_sim::config::SimConfig::default();
     sim.vehicle.attitude = AttitudeModelKind::parse(attitude).map_err(anyhow::Error::msg)?;
