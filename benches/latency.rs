@@ -26,7 +26,7 @@ use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use adp_bridge::app::{self, Config};
+use adp_bridge::app::{self, RawConfig};
 use mavlink::dialects::common::{self as mav, MavMessage};
 use mavlink::{Connectable, MavConnection, MavHeader, UdpConfig, UdpMode};
 
@@ -199,7 +199,7 @@ fn main() {
     // The bridge, on its own runtime thread.
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     let port = sock.local_addr().unwrap().port();
-    let mut cfg = Config::default();
+    let mut cfg = RawConfig::default();
     cfg.mission.trajectory = "hover".into();
     cfg.mission.altitude = 3.0;
     cfg.mission.climb_s = 1.0;
@@ -212,7 +212,7 @@ fn main() {
         let rt = adp_bridge::app::cli::runtime().unwrap();
         rt.block_on(async move {
             let conn = adp_bridge::link::connect_udp_socket(sock).await.unwrap();
-            app::run_on(cfg, conn, async {
+            app::run_on(cfg.try_into().unwrap(), conn, async {
                 stop_rx.await.ok();
             })
             .await

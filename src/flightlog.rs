@@ -354,6 +354,29 @@ impl FlightLog {
         })
     }
 
+    /// Check, before a flight, that `path` can be written: its directory is created if
+    /// missing, and the file opened for writing (created empty if it does not exist; an existing
+    /// file is left as it is until [`FlightLog::create`] truncates it).
+    pub fn check_writable(path: &Path) -> Result<()> {
+        let check = || -> Result<()> {
+            if path.is_dir() {
+                bail!("it is a directory");
+            }
+            if let Some(dir) = path.parent()
+                && !dir.as_os_str().is_empty()
+            {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating its directory {}", dir.display()))?;
+            }
+            std::fs::OpenOptions::new()
+                .append(true)
+                .create(true)
+                .open(path)?;
+            Ok(())
+        };
+        check().with_context(|| format!("cannot write the flight log {}", path.display()))
+    }
+
     /// A sender for the control loop.
     pub fn sender(&self) -> LogSender {
         LogSender(self.tx.clone().expect("log not finished"))

@@ -90,3 +90,113 @@ fn report_on_a_missing_log_fails() {
         .unwrap();
     assert!(!out.status.success());
 }
+
+/// `adp-bridge fly ARGS --connect udpin:127.0.0.1:PORT` against the scripted fake vehicle, which
+/// is already sending heartbeats to PORT when the bridge starts. `until_sent`: stop the bridge
+/// with SIGINT once the vehicle has received a COMMAND_LONG (else wait for it to exit).
+/// Returns (exited successfully, stderr, what the vehicle received).
+fn fly_bin_against_fake(args: &[&str], until_sent: bool) -> (bool, String, bridge_common::FakeLog) {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let (sock, port) = bridge_common::bridge_socket();
+    drop(sock); // the bridge binds it itself
+    let fake = rt.block_on(bridge_common::Fake::start(
+        port,
+        bridge_common::FakeOpts::default(),
+    ));
+    let log = fake.log.clone();
+    // Heard before the bridge starts: a bridge that sent anything would be seen.
+    std::thread::sleep(Duration::from_millis(300));
+    let mut child = Command::new(BIN)
+        .args(["fly", "--time-scale", "5", "--connect"])
+        .arg(format!("udpin:127.0.0.1:{port}"))
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn adp-bridge fly");
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if until_sent && !log.lock().unwrap().commands.is_empty() {
+            Command::new("kill")
+                .args(["-INT", &child.id().to_string()])
+                .status()
+                .unwrap();
+        }
+        if Instant::now() > deadline {
+            child.kill().ok();
+            panic!("adp-bridge fly {args:?} did not exit within 20 s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    // Anything still in flight arrives.
+    std::thread::sleep(Duration::from_millis(300));
+    let flog = rt.block_on(fake.stop());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    (status.success(), stderr, flog)
+}
+
+#[test]
+fn input_errors_exit_before_anything_reaches_the_vehicle() {
+    let dir = bridge_common::temp_dir("cli-validate");
+    let one_row = dir.join("one.csv");
+    std::fs::write(&one_row, "0,0,5\n").unwrap();
+    let malformed = dir.join("bad.csv");
+    std::fs::write(&malformed, "x,y,z\n0,0,5\n1,oops,5\n").unwrap();
+    let not_a_dir = dir.join("file");
+    std::fs::write(&not_a_dir, "").unwrap();
+    let unwritable = not_a_dir.join("flight.csv");
+    let cases: Vec<(Vec<String>, Vec<&str>)> = vec![
+        (
+            vec!["--trajectory".into(), "spiral".into()],
+            vec!["`spiral`", "paper, hover, circle, figure8"],
+        ),
+        (
+            vec!["--trajectory".into(), one_row.display().to_string()],
+            vec!["at least 2 waypoints"],
+        ),
+        (
+            vec!["--trajectory".into(), malformed.display().to_string()],
+            vec!["line 3", "not numbers"],
+        ),
+        (
+            vec!["--log".into(), unwritable.display().to_string()],
+            vec!["log", "flight.csv"],
+        ),
+    ];
+    for (args, needles) in &cases {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let (ok, stderr, log) = fly_bin_against_fake(&args, false);
+        assert!(!ok, "{args:?} must fail\n{stderr}");
+        for n in needles {
+            assert!(
+                stderr.contains(n),
+                "{args:?}: stderr lacks {n:?}:\n{stderr}"
+            );
+        }
+        assert_eq!(
+            (log.commands.len(), log.setpoints.len()),
+            (0, 0),
+            "{args:?}: the vehicle received COMMAND_LONGs / SET_ATTITUDE_TARGETs\n{stderr}"
+        );
+        let printed = stderr
+            .lines()
+            .filter(|l| l.starts_with("error:") || l.contains(" ERROR "))
+            .count();
+        assert_eq!(printed, 1, "{args:?}: the error is printed once:\n{stderr}");
+    }
+    // The same harness sees what a valid bridge sends (so the zeros above can fail).
+    let (_, stderr, log) = fly_bin_against_fake(&["--trajectory", "hover"], true);
+    assert!(
+        !log.commands.is_empty(),
+        "a valid bridge sends commands:\n{stderr}"
+    );
+    std::fs::remove_dir_all(dir).ok();
+}

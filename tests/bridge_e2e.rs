@@ -4,7 +4,7 @@
 mod bridge_common;
 
 use adp_bridge::app::demo::{demo_sim, fly_sim};
-use adp_bridge::app::{Config, EndAction, Outcome};
+use adp_bridge::app::{EndAction, Outcome, RawConfig};
 use adp_bridge::link::messages::Landed;
 use bridge_common::temp_dir;
 use std::time::Duration;
@@ -22,7 +22,7 @@ fn rt() -> tokio::runtime::Runtime {
 #[test]
 fn paper_trajectory_on_adp_sim_tracks_lands_and_disarms() {
     let dir = temp_dir("e2e");
-    let cfg = Config::default(); // paper trajectory, z = 9 m, ADP1, land at the end
+    let cfg = RawConfig::default(); // paper trajectory, z = 9 m, ADP1, land at the end
     let bound = cfg.controller.critic.weight_bound;
     let sim = demo_sim("first-order", "table1").unwrap();
     let run = rt()
@@ -98,7 +98,7 @@ fn paper_trajectory_on_adp_sim_tracks_lands_and_disarms() {
 #[test]
 fn ctrl_c_mid_flight_on_adp_sim_lands_and_exits_ok() {
     let dir = temp_dir("e2e-ctrlc");
-    let mut cfg = Config::default();
+    let mut cfg = RawConfig::default();
     cfg.mission.on_shutdown = EndAction::Land;
     let sim = demo_sim("first-order", "table1").unwrap();
     // "Ctrl-C" 12 s (vehicle) into the run: climbing or tracking by then.

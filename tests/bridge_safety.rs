@@ -167,18 +167,33 @@ fn non_finite_state_commands_hold() {
 
 #[test]
 fn geofence_breach_commands_hold() {
+    // The plan (a hover 3 m above the origin) lies inside the fence, so it is accepted; then
+    // the vehicle is pushed 8 m north, past the fence's 5 m.
     let mut cfg = quick_config(5.0);
-    cfg.geofence.max = [40.0, 40.0, 2.0]; // hover altitude is 3 m
+    cfg.geofence.max = [5.0, 5.0, 30.0];
+    let opts = FakeOpts {
+        position_jump_after: Some((2.0, [8.0, 0.0, 0.0])),
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(cfg, opts, None));
+    let e = err_text(&r);
+    assert!(e.contains("geofence breach"), "{e}");
+    assert!(log.set_modes(4.0, 3.0) >= 1);
+    assert_eq!(log.mode, HOLD);
+    let breach = log.armed_at.unwrap() + 2.0 / 5.0;
+    let after = log.setpoints.iter().filter(|s| s.0 > breach + 0.05).count();
+    assert_eq!(after, 0, "no setpoint once the vehicle is outside");
+}
+
+#[test]
+fn a_plan_that_leaves_the_geofence_is_refused_before_arming() {
+    // Hover at 3 m but the fence ends at 2 m: refused at validation, nothing sent.
+    let mut cfg = quick_config(5.0);
+    cfg.geofence.max = [40.0, 40.0, 2.0];
     let (r, log) = rt().block_on(fly_fake(cfg, FakeOpts::default(), None));
     let e = err_text(&r);
     assert!(e.contains("geofence"), "{e}");
-    assert!(log.set_modes(4.0, 3.0) >= 1);
-    assert_eq!(log.mode, HOLD);
-    assert!(
-        -log.p_ned[2] < 2.6,
-        "stopped near the fence, z = {}",
-        -log.p_ned[2]
-    );
+    assert!(log.commands.is_empty() && log.setpoints.is_empty());
 }
 
 #[test]

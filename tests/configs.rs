@@ -1,12 +1,12 @@
-//! Every file in `configs/` goes through the real loaders (bridge: `Config::load` +
-//! `validate` + the mission plan it describes; sim: `FileConfig::from_toml`), and every invalid
+//! Every file in `configs/` goes through the real loaders (bridge: `RawConfig::load` +
+//! `Config::try_from` + the mission plan it describes; sim: `FileConfig::from_toml`), and every invalid
 //! config is rejected with a message that names the key and the reason.
 
 use std::path::{Path, PathBuf};
 
-use adp_bridge::app::Config;
 use adp_bridge::app::mission::FlyPlan;
-use adp_bridge::control::{AllocationLimits, Vec3};
+use adp_bridge::app::{Config, RawConfig, config};
+use adp_bridge::control::Vec3;
 use adp_sim::config::FileConfig;
 
 fn files(dir: &Path, out: &mut Vec<PathBuf>) {
@@ -30,30 +30,23 @@ fn is_sim(p: &Path) -> bool {
         .is_some_and(|n| n.starts_with("sim"))
 }
 
-/// The plan a bridge config would fly, from the ground at the origin, heading north.
+/// The plan a validated bridge config would fly, from the ground at the origin, heading north.
 fn plan(cfg: &Config) -> anyhow::Result<FlyPlan> {
     let v = &cfg.vehicle;
-    let full = adp_bridge::link::frames::max_thrust_from_hover(
-        v.mass_kg,
-        v.gravity,
-        v.hover_thrust.unwrap_or(v.hover_thrust_fallback),
-    );
-    let limits = AllocationLimits {
-        mass: v.mass_kg,
-        gravity: v.gravity,
-        max_tilt_rad: v.max_tilt_deg.to_radians(),
-        min_thrust_n: v.min_thrust_n,
-        max_thrust_n: v.max_thrust_n.map_or(full, |m| m.min(full)),
-    };
-    limits
-        .validate()
+    let limits = config::limits(v, config::max_thrust_from_hover(v, v.hover_thrust))
         .map_err(|e| anyhow::anyhow!("allocation limits: {e}"))?;
     FlyPlan::new(
         &cfg.mission,
+        &cfg.trajectory,
         Vec3::zeros(),
         std::f64::consts::FRAC_PI_2,
         limits,
     )
+}
+
+/// Load and validate (the daemon's one step).
+fn load(p: &Path) -> anyhow::Result<Config> {
+    Config::try_from(RawConfig::load(p)?)
 }
 
 #[test]
@@ -71,8 +64,7 @@ fn every_file_in_configs_loads() {
                 sim += 1;
             }
             Some("toml") => {
-                let cfg = Config::load(p).unwrap_or_else(|e| panic!("{name}: {e:#}"));
-                cfg.validate().unwrap_or_else(|e| panic!("{name}: {e:#}"));
+                let cfg = load(p).unwrap_or_else(|e| panic!("{name}: {e:#}"));
                 // The mission it describes must build (trajectory files resolve from the
                 // package root, like `adp-bridge fly` run from the repository).
                 plan(&cfg).unwrap_or_else(|e| panic!("{name}: mission: {e:#}"));
@@ -80,8 +72,9 @@ fn every_file_in_configs_loads() {
             }
             // Waypoint files: loaded through a mission that names them.
             Some("csv") => {
-                let mut cfg = Config::default();
-                cfg.mission.trajectory = p.display().to_string();
+                let mut raw = RawConfig::default();
+                raw.mission.trajectory = p.display().to_string();
+                let cfg = Config::try_from(raw).unwrap_or_else(|e| panic!("{name}: {e:#}"));
                 plan(&cfg).unwrap_or_else(|e| panic!("{name}: {e:#}"));
                 data += 1;
             }
@@ -111,14 +104,11 @@ fn every_file_in_configs_loads() {
 
 /// Bridge: `toml` is rejected (parse or validate) with a message containing every `needle`.
 fn bridge_rejects(toml: &str, needles: &[&str]) -> String {
-    let msg = match Config::from_toml(toml) {
+    let msg = match RawConfig::from_toml(toml).and_then(Config::try_from) {
         Err(e) => format!("{e:#}"),
-        Ok(c) => match c.validate() {
+        Ok(c) => match plan(&c) {
             Err(e) => format!("{e:#}"),
-            Ok(()) => match plan(&c) {
-                Err(e) => format!("{e:#}"),
-                Ok(_) => panic!("accepted: {toml:?}"),
-            },
+            Ok(_) => panic!("accepted: {toml:?}"),
         },
     };
     for n in needles {

@@ -123,7 +123,7 @@ fn poll<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> {
 /// A bridge on the (re-bound) port `addr`, flying `cfg` to the end, within `limit`.
 async fn new_bridge(
     addr: std::net::SocketAddr,
-    cfg: adp_bridge::app::Config,
+    cfg: adp_bridge::app::RawConfig,
     limit: Duration,
 ) -> anyhow::Result<adp_bridge::app::Summary> {
     let sock = poll(Duration::from_secs(2), || {
@@ -133,7 +133,7 @@ async fn new_bridge(
     let conn = adp_bridge::link::connect_udp_socket(sock).await?;
     tokio::time::timeout(
         limit,
-        adp_bridge::app::run_on(cfg, conn, std::future::pending::<()>()),
+        adp_bridge::app::run_on(cfg.try_into()?, conn, std::future::pending::<()>()),
     )
     .await
     .map_err(|_| anyhow::anyhow!("the new bridge did not finish within {limit:?}"))?
@@ -160,7 +160,7 @@ fn bridge_killed_mid_flight_sim_failsafe_holds_then_a_new_bridge_refuses_or_take
     let cfg1 = cfg.clone();
     let bridge1 = rt.spawn(async move {
         let conn = adp_bridge::link::connect_udp_socket(sock).await?;
-        adp_bridge::app::run_on(cfg1, conn, std::future::pending::<()>()).await
+        adp_bridge::app::run_on(cfg1.try_into()?, conn, std::future::pending::<()>()).await
     });
     let t = poll(Duration::from_secs(30), || {
         rig.truth()

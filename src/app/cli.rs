@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 
-use super::{Config, Summary};
+use super::{Config, RawConfig, Summary};
 
 /// `adp-bridge fly`.
 #[derive(Args, Debug, Clone)]
@@ -47,11 +47,16 @@ pub struct FlyArgs {
 }
 
 impl FlyArgs {
-    /// Config file, then flags.
+    /// Config file, then flags, then the one validation step.
     pub fn config(&self) -> Result<Config> {
+        Config::try_from(self.raw_config()?)
+    }
+
+    /// Config file, then flags; not yet checked.
+    pub fn raw_config(&self) -> Result<RawConfig> {
         let mut cfg = match &self.config {
-            Some(p) => Config::load(p)?,
-            None => Config::default(),
+            Some(p) => RawConfig::load(p)?,
+            None => RawConfig::default(),
         };
         if let Some(c) = &self.connect {
             cfg.connect = c.clone();
@@ -87,7 +92,6 @@ impl FlyArgs {
         if self.require_signing {
             cfg.link.require_signing = true;
         }
-        cfg.validate()?;
         Ok(cfg)
     }
 }

@@ -1,17 +1,24 @@
-//! Daemon configuration: `configs/bridge.toml` (serde, unknown keys rejected, every key
-//! optional with the defaults below), then CLI overrides, then [`Config::validate`].
+//! Daemon configuration in two forms: [`RawConfig`] as written (`configs/bridge.toml`, serde,
+//! unknown keys rejected, every key optional with the defaults below, then CLI overrides), and
+//! [`Config`], the only form the daemon runs on, made once by `Config::try_from(raw)`: every
+//! range checked, the trajectory named or its waypoint file parsed, the plan checked against the
+//! geofence where it does not depend on the start, the flight-log path writable, the signing key
+//! read. So no input error can surface after the first command is sent.
 //!
 //! Durations are **vehicle time**. The daemon divides every wall-clock timeout by
 //! `time_scale` (the vehicle clock's rate relative to the wall clock: 1 for a real vehicle or
 //! SITL in real time, N for `adp-sim --speed N`), so the same config works at any sim speed.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
-use crate::control::ControllerConfig;
+use super::mission::{self, TrajectorySpec};
+use crate::control::{AllocationLimits, ControllerConfig};
+use crate::flightlog::FlightLog;
 use crate::link::Profile;
+use crate::link::signing::SigningKey;
 
 /// What to do at the end of the trajectory, or on Ctrl-C / SIGTERM in flight.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -258,10 +265,11 @@ impl Default for ControlConfig {
     }
 }
 
-/// Everything `adp-bridge fly` needs.
+/// Everything `adp-bridge fly` needs, as written (file, defaults, flags): nothing checked yet.
+/// The daemon takes a [`Config`] (`Config::try_from(raw)`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct Config {
+pub struct RawConfig {
     /// Connection address (rust-mavlink or MAVSDK style).
     pub connect: String,
     /// `px4` or `ardupilot`.
@@ -286,9 +294,9 @@ pub struct Config {
     pub controller: ControllerConfig,
 }
 
-impl Default for Config {
+impl Default for RawConfig {
     fn default() -> Self {
-        Config {
+        RawConfig {
             connect: crate::link::address::DEFAULT_ADDRESS.into(),
             profile: Profile::Px4,
             target_sysid: None,
@@ -312,25 +320,62 @@ fn pos(name: &str, v: f64) -> Result<()> {
     }
 }
 
-impl Config {
+impl RawConfig {
     /// Parse TOML text.
     pub fn from_toml(text: &str) -> Result<Self> {
-        let cfg: Config = toml::from_str(text).context("parsing the bridge config")?;
-        Ok(cfg)
+        toml::from_str(text).context("parsing the bridge config")
     }
 
     /// Read a TOML file.
-    pub fn load(path: &std::path::Path) -> Result<Self> {
+    pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("reading config {}", path.display()))?;
         Self::from_toml(&text).with_context(|| format!("in {}", path.display()))
     }
+}
 
-    /// Check ranges and consistency; errors name the key.
-    pub fn validate(&self) -> Result<()> {
-        crate::link::address::normalize(&self.connect)?;
-        pos("time_scale", self.time_scale)?;
-        let l = &self.link;
+/// A checked configuration: made only by `Config::try_from(RawConfig)` (see the module docs),
+/// the one form `app::run` takes. The sections are the raw ones, every value checked; the
+/// trajectory and the signing key are parsed.
+#[derive(Clone, Debug)]
+pub struct Config {
+    /// Connection address (as given; it normalizes).
+    pub connect: String,
+    /// `px4` or `ardupilot`.
+    pub profile: Profile,
+    /// Talk only to this system id; default: the first autopilot seen.
+    pub target_sysid: Option<u8>,
+    /// Vehicle clock rate ÷ wall clock rate (sim `--speed`), scales every wall timeout.
+    pub time_scale: f64,
+    /// Flight log CSV path (checked writable).
+    pub log: Option<PathBuf>,
+    /// Link and timing.
+    pub link: LinkConfig,
+    /// Vehicle model.
+    pub vehicle: VehicleConfig,
+    /// Mission (`mission.trajectory` as written; parsed: [`Config::trajectory`]).
+    pub mission: MissionConfig,
+    /// Geofence.
+    pub geofence: Geofence,
+    /// Control loop trigger.
+    pub control: ControlConfig,
+    /// The composite controller.
+    pub controller: ControllerConfig,
+    /// `mission.trajectory`, parsed (a waypoint file read and checked).
+    pub trajectory: TrajectorySpec,
+    /// The MAVLink 2 signing key (`link.signing_key_file` or `$ADP_MAVLINK_SIGNING_KEY`), read.
+    pub signing_key: Option<SigningKey>,
+}
+
+impl TryFrom<RawConfig> for Config {
+    type Error = anyhow::Error;
+
+    /// Check ranges and consistency (errors name the key), parse the trajectory, check the plan
+    /// against the geofence, the log path and the signing key.
+    fn try_from(raw: RawConfig) -> Result<Self> {
+        crate::link::address::normalize(&raw.connect)?;
+        pos("time_scale", raw.time_scale)?;
+        let l = &raw.link;
         pos("link.telemetry_rate_hz", l.telemetry_rate_hz)?;
         pos("link.stale_telemetry_ms", l.stale_telemetry_ms)?;
         pos("link.heartbeat_timeout_ms", l.heartbeat_timeout_ms)?;
@@ -350,17 +395,23 @@ impl Config {
         if l.telemetry_rate_hz < 50.0 {
             bail!("config `link.telemetry_rate_hz` must be ≥ 50 Hz");
         }
-        let w0_dt = self.controller.w0 / l.telemetry_rate_hz;
+        let w0_dt = raw.controller.w0 / l.telemetry_rate_hz;
         if w0_dt > 0.5 {
             bail!(
                 "controller.w0 · dt = {w0_dt:.2} at {} Hz: raise the telemetry rate",
                 l.telemetry_rate_hz
             );
         }
-        let v = &self.vehicle;
+        let v = &raw.vehicle;
         pos("vehicle.mass_kg", v.mass_kg)?;
         pos("vehicle.gravity", v.gravity)?;
         pos("vehicle.hover_thrust_fallback", v.hover_thrust_fallback)?;
+        if v.hover_thrust_fallback >= 1.0 {
+            bail!(
+                "config `vehicle.hover_thrust_fallback` must be in (0, 1), got {}",
+                v.hover_thrust_fallback
+            );
+        }
         if let Some(h) = v.hover_thrust
             && !(h > 0.0 && h < 1.0)
         {
@@ -369,8 +420,20 @@ impl Config {
         if !(v.max_tilt_deg > 0.0 && v.max_tilt_deg < 90.0) {
             bail!("config `vehicle.max_tilt_deg` must be in (0, 90)");
         }
+        let weight = v.mass_kg * v.gravity;
+        if !(v.min_thrust_n.is_finite() && v.min_thrust_n >= 0.0 && v.min_thrust_n < weight) {
+            bail!(
+                "config `vehicle.min_thrust_n` must be in [0, m·g = {weight:.1} N), got {}",
+                v.min_thrust_n
+            );
+        }
         if let Some(m) = v.max_thrust_n {
             pos("vehicle.max_thrust_n", m)?;
+            if m <= weight {
+                bail!(
+                    "config `vehicle.max_thrust_n` = {m} N cannot lift the vehicle: it must exceed m·g = {weight:.1} N"
+                );
+            }
         }
         if !(v.thrust_tau_s.is_finite() && (0.0..=1.0).contains(&v.thrust_tau_s)) {
             bail!("config `vehicle.thrust_tau_s` must be in [0, 1] s");
@@ -378,29 +441,104 @@ impl Config {
         if !(v.attitude_lag_s.is_finite() && (0.0..=2.0).contains(&v.attitude_lag_s)) {
             bail!("config `vehicle.attitude_lag_s` must be in [0, 2] s");
         }
-        let m = &self.mission;
+        let m = &raw.mission;
         pos("mission.climb_s", m.climb_s)?;
         pos("mission.land_timeout_s", m.land_timeout_s)?;
         if let Some(d) = m.duration_s {
             pos("mission.duration_s", d)?;
         }
+        if !(m.hold_s.is_finite() && m.hold_s >= 0.0) {
+            bail!(
+                "config `mission.hold_s` must be finite and ≥ 0, got {}",
+                m.hold_s
+            );
+        }
         pos("mission.altitude", m.altitude)?;
-        let g = &self.geofence;
-        if (0..3).any(|i| g.min[i] >= g.max[i]) {
+        pos("mission.waypoint_speed", m.waypoint_speed)?;
+        pos("mission.circle_radius", m.circle_radius)?;
+        pos("mission.figure8_ax", m.figure8_ax)?;
+        pos("mission.figure8_ay", m.figure8_ay)?;
+        pos("mission.figure8_period", m.figure8_period)?;
+        if !(m.circle_period.is_finite() && m.circle_period != 0.0) {
+            bail!(
+                "config `mission.circle_period` must be finite and ≠ 0 (negative runs clockwise)"
+            );
+        }
+        if let Some(y) = m.yaw_enu
+            && !y.is_finite()
+        {
+            bail!("config `mission.yaw_enu` must be finite");
+        }
+        let g = &raw.geofence;
+        if (0..3).any(|i| !(g.min[i].is_finite() && g.max[i].is_finite() && g.min[i] < g.max[i])) {
             bail!("config `geofence.min` must be below `geofence.max` on every axis");
         }
-        pos("control.rate_hz", self.control.rate_hz)?;
-        if let Some(h) = self.control.lead_s
+        pos("control.rate_hz", raw.control.rate_hz)?;
+        if let Some(h) = raw.control.lead_s
             && !(h.is_finite() && (0.0..=1.0).contains(&h))
         {
             bail!("config `control.lead_s` must be in [0, 1] s, got {h}");
         }
-        self.controller
+        raw.controller
             .validate()
             .map_err(|e| anyhow::anyhow!("config `controller`: {e}"))?;
-        Ok(())
+        let trajectory = TrajectorySpec::parse(&m.trajectory, m.waypoint_speed)
+            .context("config `mission.trajectory`")?;
+        let limits = limits(v, max_thrust_from_hover(v, v.hover_thrust))
+            .map_err(|e| anyhow::anyhow!("config `vehicle`: {e}"))?;
+        mission::check_plan_geofence(&trajectory, m, g, limits)?;
+        if let Some(p) = &raw.log {
+            FlightLog::check_writable(p).context("config `log`")?;
+        }
+        let signing_key = crate::link::signing::resolve(
+            raw.link.signing_key_file.as_deref(),
+            raw.link.require_signing,
+        )
+        .map_err(|e| anyhow::anyhow!("MAVLink signing: {e}"))?;
+        Ok(Config {
+            connect: raw.connect,
+            profile: raw.profile,
+            target_sysid: raw.target_sysid,
+            time_scale: raw.time_scale,
+            log: raw.log,
+            link: raw.link,
+            vehicle: raw.vehicle,
+            mission: raw.mission,
+            geofence: raw.geofence,
+            control: raw.control,
+            controller: raw.controller,
+            trajectory,
+            signing_key,
+        })
     }
+}
 
+/// Full-scale thrust (N) for a hover thrust `hover` (else the configured fallback).
+pub fn max_thrust_from_hover(v: &VehicleConfig, hover: Option<f64>) -> f64 {
+    crate::link::frames::max_thrust_from_hover(
+        v.mass_kg,
+        v.gravity,
+        hover.unwrap_or(v.hover_thrust_fallback),
+    )
+}
+
+/// The allocation limits of `v` with full-scale thrust `full_scale_n`.
+pub fn limits(
+    v: &VehicleConfig,
+    full_scale_n: f64,
+) -> Result<AllocationLimits, crate::control::ControlError> {
+    let l = AllocationLimits {
+        mass: v.mass_kg,
+        gravity: v.gravity,
+        max_tilt_rad: v.max_tilt_deg.to_radians(),
+        min_thrust_n: v.min_thrust_n,
+        max_thrust_n: v.max_thrust_n.map_or(full_scale_n, |m| m.min(full_scale_n)),
+    };
+    l.validate()?;
+    Ok(l)
+}
+
+impl Config {
     /// The lead through the inner loop (s): `control.lead_s`, default the attitude loop's lag.
     pub fn lead_s(&self) -> f64 {
         self.control.lead_s.unwrap_or(self.vehicle.attitude_lag_s)
@@ -416,16 +554,19 @@ impl Config {
 mod tests {
     use super::*;
 
+    fn check(raw: RawConfig) -> Result<Config> {
+        Config::try_from(raw)
+    }
+
     #[test]
     fn defaults_validate() {
-        Config::default().validate().unwrap();
+        check(RawConfig::default()).unwrap();
     }
 
     #[test]
     fn shipped_config_parses_and_validates() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bridge.toml");
-        let cfg = Config::load(std::path::Path::new(path)).unwrap();
-        cfg.validate().unwrap();
+        check(RawConfig::load(Path::new(path)).unwrap()).unwrap();
     }
 
     #[test]
@@ -435,40 +576,99 @@ mod tests {
         for e in std::fs::read_dir(dir).unwrap() {
             let p = e.unwrap().path();
             if p.extension().is_some_and(|x| x == "toml") {
-                let c = Config::load(&p).unwrap_or_else(|e| panic!("{}: {e:#}", p.display()));
-                c.validate()
-                    .unwrap_or_else(|e| panic!("{}: {e:#}", p.display()));
+                let c = RawConfig::load(&p).unwrap_or_else(|e| panic!("{}: {e:#}", p.display()));
+                check(c).unwrap_or_else(|e| panic!("{}: {e:#}", p.display()));
                 n += 1;
             }
         }
         assert!(n >= 5);
         // the waypoint scenario's file builds a trajectory
-        let wp = std::path::Path::new(dir).join("square.csv");
+        let wp = Path::new(dir).join("square.csv");
         let w = super::super::mission::waypoints_file(&wp, 1.0, 0.0).unwrap();
         assert!(crate::control::Reference::duration(&w).unwrap() > 15.0);
     }
 
     #[test]
     fn unknown_keys_and_bad_values_are_rejected() {
-        assert!(Config::from_toml("nonsense = 1").is_err());
-        let mut c = Config::default();
+        assert!(RawConfig::from_toml("nonsense = 1").is_err());
+        let mut c = RawConfig::default();
         c.link.setpoint_warmup_s = 0.5;
-        assert!(c.validate().is_err());
-        let c = Config {
+        assert!(check(c).is_err());
+        let c = RawConfig {
             connect: "udp:1".into(),
             ..Default::default()
         };
-        assert!(c.validate().is_err());
-        let c = Config::from_toml("[vehicle]\nhover_thrust = 1.5").unwrap();
-        assert!(c.validate().is_err());
+        assert!(check(c).is_err());
+        let c = RawConfig::from_toml("[vehicle]\nhover_thrust = 1.5").unwrap();
+        assert!(check(c).is_err());
+    }
+
+    fn err(raw: RawConfig) -> String {
+        format!("{:#}", check(raw).expect_err("must be rejected"))
+    }
+
+    #[test]
+    fn an_unknown_trajectory_lists_the_valid_names() {
+        let mut c = RawConfig::default();
+        c.mission.trajectory = "spiral".into();
+        let e = err(c);
+        assert!(e.contains("`spiral`"), "{e}");
+        assert!(e.contains("paper, hover, circle, figure8"), "{e}");
+    }
+
+    #[test]
+    fn bad_waypoint_files_are_rejected_with_the_line() {
+        let dir = std::env::temp_dir().join(format!("adp-cfg-wp-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (name, text, want) in [
+            ("one.csv", "0,0,5\n", "at least 2 waypoints"),
+            ("bad.csv", "0,0,5\n1,x,5\n", "line 2"),
+            ("short.csv", "0,0,5\n1,1\n", "line 2"),
+            ("bad.toml", "points = 3\n", "parsing"),
+        ] {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            let mut c = RawConfig::default();
+            c.mission.trajectory = p.display().to_string();
+            let e = err(c);
+            assert!(e.contains(want), "{name}: {e}");
+        }
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn limits_geofence_log_and_key_are_checked() {
+        let mut c = RawConfig::default();
+        c.vehicle.max_thrust_n = Some(15.0); // below m·g = 19.6 N
+        assert!(err(c).contains("max_thrust_n"));
+        let mut c = RawConfig::default();
+        c.geofence.max[2] = 5.0; // the paper's trajectory flies at 9 m
+        assert!(err(c).contains("geofence"));
+        let mut c = RawConfig::default();
+        c.mission.trajectory = "hover".into();
+        c.mission.altitude = 50.0;
+        assert!(err(c).contains("geofence"));
+        let mut c = RawConfig::default();
+        c.mission.trajectory = "circle".into();
+        c.mission.circle_radius = 50.0;
+        assert!(err(c).contains("does not fit"));
+        let c = RawConfig {
+            log: Some("/proc/adp-bridge-nope/flight.csv".into()),
+            ..Default::default()
+        };
+        assert!(err(c).contains("log"));
+        let mut c = RawConfig::default();
+        c.link.signing_key_file = Some("/nonexistent/key.hex".into());
+        assert!(err(c).contains("signing"));
     }
 
     #[test]
     fn wall_time_scales() {
-        let c = Config {
+        let c = check(RawConfig {
             time_scale: 4.0,
             ..Default::default()
-        };
+        })
+        .unwrap();
         assert_eq!(c.wall(1.0), std::time::Duration::from_millis(250));
     }
 

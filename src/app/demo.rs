@@ -12,7 +12,7 @@ use adp_sim::disturbance::Disturbance;
 use adp_sim::quadrotor::AttitudeModelKind;
 use adp_sim::server::{ServerConfig, SimStats};
 
-use super::{Config, Summary};
+use super::{Config, RawConfig, Summary};
 
 /// `adp-bridge demo`.
 #[derive(Args, Debug, Clone)]
@@ -58,9 +58,10 @@ pub struct DemoRun {
 }
 
 /// Fly `cfg` against an in-process adp-sim. `cfg.connect`, `time_scale` and `log` are set
-/// here. `shutdown` is raced against the mission like Ctrl-C.
+/// here, then the config is validated, before the sim starts. `shutdown` is raced against the
+/// mission like Ctrl-C.
 pub async fn fly_sim(
-    mut cfg: Config,
+    mut cfg: RawConfig,
     sim: adp_sim::config::SimConfig,
     speed: f64,
     out: &std::path::Path,
@@ -71,6 +72,10 @@ pub async fn fly_sim(
     let bridge_addr = sock.local_addr()?;
     let flight_log = out.join("flight.csv");
     let truth_log = out.join("sim_truth.csv");
+    cfg.connect = format!("udpin:{bridge_addr}");
+    cfg.time_scale = speed;
+    cfg.log = Some(flight_log.clone());
+    let cfg = Config::try_from(cfg)?;
     let handle = adp_sim::server::spawn(ServerConfig {
         bind: SocketAddr::from(([127, 0, 0, 1], 0)),
         peer: bridge_addr,
@@ -81,9 +86,6 @@ pub async fn fly_sim(
     })
     .context("starting adp-sim")?;
     tracing::info!(sim = %handle.local_addr(), bridge = %bridge_addr, speed, "adp-sim started");
-    cfg.connect = format!("udpin:{bridge_addr}");
-    cfg.time_scale = speed;
-    cfg.log = Some(flight_log.clone());
     let conn = crate::link::connect_udp_socket(sock).await?;
     let result = super::run_on(cfg, conn, shutdown).await;
     let sim_stats = tokio::task::spawn_blocking(move || handle.stop())
@@ -110,8 +112,8 @@ pub fn demo_sim(attitude: &str, disturbance: &str) -> Result<adp_sim::config::Si
 /// `adp-bridge demo`.
 pub fn run(args: &DemoArgs) -> Result<()> {
     let mut cfg = match &args.config {
-        Some(p) => Config::load(p)?,
-        None => Config::default(),
+        Some(p) => RawConfig::load(p)?,
+        None => RawConfig::default(),
     };
     if let Some(t) = &args.trajectory {
         cfg.mission.trajectory = t.clone();

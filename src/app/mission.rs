@@ -2,7 +2,7 @@
 //! (matching its position, velocity and acceleration there, so tracking starts without a
 //! step), followed by the trajectory. ENU, m, s.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 
@@ -10,7 +10,7 @@ use crate::control::{
     Circle, Figure8, Hover, PaperTrajectory, RefSample, Reference, Vec3, Waypoints,
 };
 
-use super::config::MissionConfig;
+use super::config::{Geofence, MissionConfig};
 
 /// One axis of a quintic (minimum-jerk family) transfer over `[t0, t1]`: the unique
 /// 5th-order polynomial meeting position, velocity and acceleration at both ends; constant
@@ -129,6 +129,66 @@ impl Reference for Entry {
     }
 }
 
+/// The trajectory names `mission.trajectory` takes besides a waypoint file.
+pub const TRAJECTORY_NAMES: [&str; 4] = ["paper", "hover", "circle", "figure8"];
+
+/// `mission.trajectory`, parsed once, before anything is sent: a named trajectory, or the
+/// waypoints of a file (read and checked).
+#[derive(Clone, Debug, PartialEq)]
+pub enum TrajectorySpec {
+    /// The paper's trajectory (43) at `mission.altitude` (absolute, about the local origin).
+    Paper,
+    /// Hold `mission.altitude` above the take-off point.
+    Hover,
+    /// `mission.circle_*` about the take-off point at `mission.altitude`.
+    Circle,
+    /// `mission.figure8_*` about the take-off point at `mission.altitude`.
+    Figure8,
+    /// Waypoints from a file (absolute ENU, about the local origin).
+    Waypoints {
+        /// The file.
+        path: PathBuf,
+        /// Its waypoints (heading: the plan's, set when flown).
+        waypoints: Waypoints,
+    },
+}
+
+impl TrajectorySpec {
+    /// `paper`, `hover`, `circle`, `figure8`, or a waypoint file (see [`waypoints_file`]; times
+    /// from `waypoint_speed` where the file gives none). A name that is neither lists the valid
+    /// ones.
+    pub fn parse(text: &str, waypoint_speed: f64) -> Result<Self> {
+        Ok(match text {
+            "paper" => TrajectorySpec::Paper,
+            "hover" => TrajectorySpec::Hover,
+            "circle" => TrajectorySpec::Circle,
+            "figure8" => TrajectorySpec::Figure8,
+            file => {
+                let path = Path::new(file);
+                if !path.is_file() {
+                    bail!(
+                        "unknown trajectory `{file}`: not one of {} and not a waypoint file \
+                         (CSV `x,y,z[,t]` or TOML `points = [[x,y,z], …]`)",
+                        TRAJECTORY_NAMES.join(", ")
+                    );
+                }
+                TrajectorySpec::Waypoints {
+                    path: path.to_path_buf(),
+                    waypoints: waypoints_file(path, waypoint_speed, 0.0)?,
+                }
+            }
+        })
+    }
+
+    /// Whether it is flown about the take-off point (so only known once the vehicle is heard).
+    pub fn is_relative(&self) -> bool {
+        matches!(
+            self,
+            TrajectorySpec::Hover | TrajectorySpec::Circle | TrajectorySpec::Figure8
+        )
+    }
+}
+
 /// The trajectory part, relative to the local origin (ENU), and its length (s).
 pub struct Trajectory {
     /// The reference.
@@ -139,52 +199,105 @@ pub struct Trajectory {
     pub name: String,
 }
 
-/// Build the trajectory named in `m` (`paper`, `hover`, `circle`, `figure8` or a file).
-/// `start` is where the vehicle is (ENU) — `hover` holds above it.
-pub fn trajectory(m: &MissionConfig, start: Vec3, yaw: f64) -> Result<Trajectory> {
+/// Build the trajectory `spec` with the parameters of `m`. `start` is where the vehicle is
+/// (ENU) — `hover`, `circle` and `figure8` are flown about it.
+pub fn trajectory(spec: &TrajectorySpec, m: &MissionConfig, start: Vec3, yaw: f64) -> Trajectory {
     let alt = m.altitude;
-    let (reference, natural): (Box<dyn Reference + Send + Sync>, Option<f64>) =
-        match m.trajectory.as_str() {
-            "paper" => (Box::new(PaperTrajectory { altitude: alt }), None),
-            "hover" => (
-                Box::new(Hover {
-                    p: Vec3::new(start.x, start.y, alt),
-                    yaw,
-                }),
-                None,
-            ),
-            "circle" => (
-                Box::new(Circle {
-                    centre: Vec3::new(start.x, start.y, alt),
-                    radius: m.circle_radius,
-                    period: m.circle_period,
-                    phase: 0.0,
-                    yaw,
-                }),
-                None,
-            ),
-            "figure8" => (
-                Box::new(Figure8 {
-                    centre: Vec3::new(start.x, start.y, alt),
-                    ax: m.figure8_ax,
-                    ay: m.figure8_ay,
-                    period: m.figure8_period,
-                    yaw,
-                }),
-                None,
-            ),
-            file => {
-                let w = waypoints_file(Path::new(file), m.waypoint_speed, yaw)?;
-                let d = w.duration();
-                (Box::new(w), d)
-            }
-        };
+    let (reference, natural): (Box<dyn Reference + Send + Sync>, Option<f64>) = match spec {
+        TrajectorySpec::Paper => (Box::new(PaperTrajectory { altitude: alt }), None),
+        TrajectorySpec::Hover => (
+            Box::new(Hover {
+                p: Vec3::new(start.x, start.y, alt),
+                yaw,
+            }),
+            None,
+        ),
+        TrajectorySpec::Circle => (
+            Box::new(Circle {
+                centre: Vec3::new(start.x, start.y, alt),
+                radius: m.circle_radius,
+                period: m.circle_period,
+                phase: 0.0,
+                yaw,
+            }),
+            None,
+        ),
+        TrajectorySpec::Figure8 => (
+            Box::new(Figure8 {
+                centre: Vec3::new(start.x, start.y, alt),
+                ax: m.figure8_ax,
+                ay: m.figure8_ay,
+                period: m.figure8_period,
+                yaw,
+            }),
+            None,
+        ),
+        TrajectorySpec::Waypoints { waypoints, .. } => {
+            let d = waypoints.duration();
+            (Box::new(waypoints.clone()), d)
+        }
+    };
     let duration = m.duration_s.or(natural).unwrap_or(20.0);
-    Ok(Trajectory {
+    Trajectory {
         reference,
         duration,
         name: m.trajectory.clone(),
-    })
+    }
+}
+
+/// Check the plan against the geofence before anything is sent, as far as it does not depend on
+/// the take-off point: every point of an absolute trajectory (paper, waypoints) and its end
+/// stop; for one flown about the take-off point, its altitude and whether its extent fits in
+/// the fence at all. (The whole plan, climb included, is checked again once the start is
+/// known: [`FlyPlan::first_breach`].)
+pub fn check_plan_geofence(
+    spec: &TrajectorySpec,
+    m: &MissionConfig,
+    fence: &Geofence,
+    limits: crate::control::AllocationLimits,
+) -> Result<()> {
+    if !fence.enabled {
+        return Ok(());
+    }
+    let width = |i: usize| fence.max[i] - fence.min[i];
+    let (ex, ey) = match spec {
+        TrajectorySpec::Circle => (m.circle_radius, m.circle_radius),
+        TrajectorySpec::Figure8 => (m.figure8_ax, m.figure8_ay),
+        _ => (0.0, 0.0),
+    };
+    if spec.is_relative() {
+        if !(m.altitude >= fence.min[2] && m.altitude <= fence.max[2]) {
+            bail!(
+                "mission.altitude = {} m is outside the geofence (z in [{}, {}] m)",
+                m.altitude,
+                fence.min[2],
+                fence.max[2]
+            );
+        }
+        if 2.0 * ex > width(0) || 2.0 * ey > width(1) {
+            bail!(
+                "the {} trajectory ({:.1} × {:.1} m) does not fit in the geofence ({:.1} × {:.1} m)",
+                m.trajectory,
+                2.0 * ex,
+                2.0 * ey,
+                width(0),
+                width(1)
+            );
+        }
+        return Ok(());
+    }
+    let plan = FlyPlan::new(m, spec, Vec3::zeros(), 0.0, limits)?;
+    if let Some((t, p)) = plan.first_breach(fence, plan.climb_s) {
+        bail!(
+            "the {} trajectory leaves the geofence at ENU ({:.2}, {:.2}, {:.2}) m, {:.1} s into it",
+            m.trajectory,
+            p[0],
+            p[1],
+            p[2],
+            t - plan.climb_s
+        );
+    }
+    Ok(())
 }
 
 /// Waypoints from a file: CSV lines `x,y,z` or `x,y,z,t` (ENU m; `t` = arrival time s,
@@ -276,14 +389,15 @@ pub struct FlyPlan {
 }
 
 impl FlyPlan {
-    /// Build from the mission config, the take-off point and heading.
+    /// Build from the mission config, its parsed trajectory, the take-off point and heading.
     pub fn new(
         m: &MissionConfig,
+        spec: &TrajectorySpec,
         start: Vec3,
         yaw: f64,
         limits: crate::control::AllocationLimits,
     ) -> Result<Self> {
-        let traj = trajectory(m, start, yaw)?;
+        let traj = trajectory(spec, m, start, yaw);
         let mut first = traj.reference.sample(0.0);
         first.yaw = yaw;
         let entry = Entry::new(start, &first, m.climb_s, yaw)?;
@@ -308,6 +422,20 @@ impl FlyPlan {
     /// Climb + trajectory + end hover (s).
     pub fn end_time(&self) -> f64 {
         self.climb_s + self.traj.duration + self.hold_s
+    }
+
+    /// The first sample of the plan from mission time `from` on (every 50 ms, and the end) that
+    /// lies outside `fence`: (mission time s, ENU position m).
+    pub fn first_breach(&self, fence: &Geofence, from: f64) -> Option<(f64, [f64; 3])> {
+        let end = self.end_time();
+        let n = ((end - from) / 0.05).ceil().max(0.0) as usize;
+        (0..=n)
+            .map(|k| (from + k as f64 * 0.05).min(end))
+            .map(|t| {
+                let p = self.sample(t).1.p;
+                (t, [p.x, p.y, p.z])
+            })
+            .find(|(_, p)| !fence.contains(p))
     }
 
     /// Phase and reference at mission time `t` (s since the climb started).

@@ -36,7 +36,7 @@ use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 
-pub use config::{Config, EndAction};
+pub use config::{Config, EndAction, RawConfig};
 
 use crate::flightlog::{FlightLog, LogSender, Phase};
 use crate::link::frames::V3;
@@ -422,7 +422,6 @@ pub enum Outcome {
 /// Run the daemon until the mission ends or `shutdown` resolves. `Err` = the flight failed
 /// (clear message; the caller exits non-zero).
 pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> Result<Summary> {
-    cfg.validate()?;
     let conn = crate::link::connect(&cfg.connect).await?;
     run_on(cfg, conn, shutdown).await
 }
@@ -433,14 +432,8 @@ pub async fn run_on(
     mut conn: Conn,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Summary> {
-    cfg.validate()?;
-    let signed = crate::link::signing::apply(
-        &mut conn,
-        cfg.link.signing_key_file.as_deref(),
-        cfg.link.require_signing,
-    )
-    .map_err(|e| anyhow::anyhow!("MAVLink signing: {e}"))?;
-    if signed {
+    if let Some(key) = &cfg.signing_key {
+        conn.setup_signing(Some(key), cfg.link.require_signing);
         tracing::info!(require = cfg.link.require_signing, "MAVLink 2 signing on");
     }
     let log = match &cfg.log {

@@ -20,7 +20,7 @@ use tokio::time::Instant;
 use super::config::EndAction;
 use super::mission::FlyPlan;
 use super::{ControlMode, Event, SafetyTrip, Shared, Timeline, VehicleView};
-use crate::control::{AllocationLimits, Vec3};
+use crate::control::Vec3;
 use crate::flightlog::Phase;
 use crate::link::frames::{self, enu_from_ned};
 use crate::link::messages::{self, Landed, cmd_id};
@@ -59,9 +59,9 @@ pub struct Supervisor {
     /// The flight's timeline.
     pub timeline: Timeline,
     armed_by_us: bool,
-    /// Took over an already armed vehicle (`mission.takeover_armed`): the plan streamed
-    /// since before OFFBOARD, kept for the flight.
-    takeover_plan: Option<Arc<FlyPlan>>,
+    /// The plan, built (and checked against the geofence) from the vehicle's position before
+    /// OFFBOARD and arming; a taken-over vehicle flies it from before OFFBOARD.
+    plan: Option<Arc<FlyPlan>>,
     /// While commanding a safe action, further safety trips are logged, not fatal.
     stopping: bool,
     /// The vehicle's own tilt limit (deg: PX4 MPC_TILTMAX_AIR, ArduPilot ANGLE_MAX), if read.
@@ -87,7 +87,7 @@ impl Supervisor {
             mission_done: false,
             timeline: Timeline::default(),
             armed_by_us: false,
-            takeover_plan: None,
+            plan: None,
             stopping: false,
             vehicle_tilt_deg: None,
         }
@@ -408,11 +408,10 @@ impl Supervisor {
         // Proof of life, then OFFBOARD. An armed vehicle must never get the zero-thrust idle
         // stream (it would apply it the moment OFFBOARD engages): it gets the controller's
         // own setpoints, flying the plan from where it is.
-        self.takeover_plan = None;
+        let plan = Arc::new(self.plan()?);
+        self.plan = Some(plan.clone());
         if takeover {
-            let plan = Arc::new(self.plan()?);
-            self.shared.set_mode(ControlMode::Fly(plan.clone()));
-            self.takeover_plan = Some(plan);
+            self.shared.set_mode(ControlMode::Fly(plan));
         } else {
             self.shared.set_mode(ControlMode::Idle);
         }
@@ -548,6 +547,7 @@ impl Supervisor {
         Ok(())
     }
 
+    /// The plan from where the vehicle is now, checked against the geofence (climb included).
     fn plan(&self) -> Result<FlyPlan> {
         let cfg = &self.shared.cfg;
         let pos = self
@@ -565,27 +565,33 @@ impl Supervisor {
                 .map(|q| frames::yaw_of_enu_flu(&frames::q_enu_flu_from_ned_frd(&q)))
                 .unwrap_or(std::f64::consts::FRAC_PI_2),
         };
-        let full = self.shared.max_thrust_n();
-        let v = &cfg.vehicle;
-        let limits = AllocationLimits {
-            mass: v.mass_kg,
-            gravity: v.gravity,
-            max_tilt_rad: self
-                .vehicle_tilt_deg
-                .map_or(v.max_tilt_deg, |d| d.min(v.max_tilt_deg))
-                .to_radians(),
-            min_thrust_n: v.min_thrust_n,
-            max_thrust_n: v.max_thrust_n.map_or(full, |m| m.min(full)),
-        };
-        limits
-            .validate()
+        let mut limits = super::config::limits(&cfg.vehicle, self.shared.max_thrust_n())
             .map_err(|e| anyhow!("allocation limits: {e}"))?;
-        FlyPlan::new(
+        // The vehicle's own tilt limit, if tighter.
+        if let Some(d) = self.vehicle_tilt_deg {
+            limits.max_tilt_rad = limits.max_tilt_rad.min(d.to_radians());
+        }
+        let plan = FlyPlan::new(
             &cfg.mission,
+            &cfg.trajectory,
             Vec3::new(start.x, start.y, start.z),
             yaw,
             limits,
-        )
+        )?;
+        if cfg.geofence.enabled
+            && let Some((t, p)) = plan.first_breach(&cfg.geofence, 0.0)
+        {
+            bail!(
+                "the plan from ENU ({:.2}, {:.2}, {:.2}) m leaves the geofence at ({:.2}, {:.2}, {:.2}) m, {t:.1} s into the flight",
+                start.x,
+                start.y,
+                start.z,
+                p[0],
+                p[1],
+                p[2]
+            );
+        }
+        Ok(plan)
     }
 
     /// The whole mission. `Err` = failed (message says why).
@@ -611,7 +617,7 @@ impl Supervisor {
                 }
             }
         }
-        let plan = match self.takeover_plan.take() {
+        let plan = match self.plan.take() {
             Some(p) => p,
             None => Arc::new(self.plan()?),
         };

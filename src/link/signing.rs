@@ -18,8 +18,6 @@ use mavlink::SigningConfig;
 
 pub use adp_sim::signing::{KEY_ENV, KeyError, SigningKey, load_key, parse_key, require_key};
 
-use super::Conn;
-
 /// Link id the bridge signs with (one link).
 pub const LINK_ID: u8 = 1;
 
@@ -37,15 +35,4 @@ pub fn resolve(key_file: Option<&Path>, require: bool) -> Result<Option<SigningK
 /// when signing is not `require`d.
 pub fn config(key: &SigningKey, require: bool) -> SigningConfig {
     SigningConfig::new(*key.bytes(), LINK_ID, true, !require)
-}
-
-/// Turn signing on for `conn` (see [`resolve`]); returns whether it is on.
-pub fn apply(conn: &mut Conn, key_file: Option<&Path>, require: bool) -> Result<bool, KeyError> {
-    match resolve(key_file, require)? {
-        Some(key) => {
-            conn.setup_signing(Some(&key), require);
-            Ok(true)
-        }
-        None => Ok(false),
-    }
 }

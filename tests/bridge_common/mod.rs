@@ -8,7 +8,7 @@ use std::net::UdpSocket;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use adp_bridge::app::{self, Config, Summary};
+use adp_bridge::app::{self, Config, RawConfig, Summary};
 use mavlink::dialects::common::{self as mav, MavMessage};
 use mavlink::{AsyncMavConnection, MavHeader, MavlinkVersion};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -41,6 +41,9 @@ pub struct FakeOpts {
     pub ardupilot_guid_options: Option<f32>,
     /// Sign everything and accept only signed input with this key.
     pub signing_key: Option<[u8; 32]>,
+    /// The vehicle is displaced by this NED offset (m) at this time after arming (a gust, an
+    /// estimator reset).
+    pub position_jump_after: Option<(f64, [f64; 3])>,
 }
 
 impl Default for FakeOpts {
@@ -58,6 +61,7 @@ impl Default for FakeOpts {
             heartbeat_gap_since_boot: None,
             ardupilot_guid_options: None,
             signing_key: None,
+            position_jump_after: None,
         }
     }
 }
@@ -246,6 +250,7 @@ async fn run_fake(
     let mut armed_t: Option<f64> = None;
     let ap = o.ardupilot_guid_options.is_some();
     let mut rebooted = false;
+    let mut jumped = false;
     loop {
         tokio::select! {
             () = stop.cancelled() => break,
@@ -347,6 +352,13 @@ async fn run_fake(
                 let after = |x: Option<f64>| matches!((x, since_arm), (Some(x), Some(s)) if s >= x);
                 if after(o.pilot_takeover_after) && veh.mode == OFFBOARD {
                     veh.mode = POSCTL;
+                }
+                if let Some((at, d)) = o.position_jump_after
+                    && after(Some(at))
+                    && !jumped
+                {
+                    jumped = true;
+                    veh.p += Vector3::new(d[0], d[1], d[2]);
                 }
                 if after(o.reboot_after) && !rebooted {
                     rebooted = true;
@@ -457,8 +469,8 @@ pub fn bridge_socket() -> (UdpSocket, u16) {
 }
 
 /// A quick hover mission for the fake vehicle.
-pub fn quick_config(speed: f64) -> Config {
-    let mut c = Config {
+pub fn quick_config(speed: f64) -> RawConfig {
+    let mut c = RawConfig {
         time_scale: speed,
         ..Default::default()
     };
@@ -474,7 +486,7 @@ pub fn quick_config(speed: f64) -> Config {
 /// Fly `cfg` against the fake vehicle; `shutdown_after` (vehicle s after arming) cancels the
 /// shutdown future like Ctrl-C. Whole run under a 60 s timeout.
 pub async fn fly_fake(
-    mut cfg: Config,
+    mut cfg: RawConfig,
     opts: FakeOpts,
     shutdown_after: Option<f64>,
 ) -> (anyhow::Result<Summary>, FakeLog) {
@@ -496,6 +508,10 @@ pub async fn fly_fake(
             },
             None => std::future::pending::<()>().await,
         }
+    };
+    let cfg = match Config::try_from(cfg) {
+        Ok(c) => c,
+        Err(e) => return (Err(e), fake.stop().await),
     };
     let r = tokio::time::timeout(Duration::from_secs(60), app::run_on(cfg, conn, shutdown))
         .await

@@ -9,7 +9,7 @@ pub mod junk;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
-use adp_bridge::app::{Config, EndAction, Summary};
+use adp_bridge::app::{Config, EndAction, RawConfig, Summary};
 use adp_sim::config::SimConfig;
 use adp_sim::server::{ServerConfig, SimHandle, SimStats};
 use adp_sim::vehicle::TruthRow;
@@ -42,8 +42,8 @@ pub fn init_tracing() {
 }
 
 /// A bridge config for `speed` × real time: `trajectory` for `duration_s`, ending with `end`.
-pub fn bridge_config(trajectory: &str, duration_s: f64, end: EndAction, speed: f64) -> Config {
-    let mut cfg = Config::default();
+pub fn bridge_config(trajectory: &str, duration_s: f64, end: EndAction, speed: f64) -> RawConfig {
+    let mut cfg = RawConfig::default();
     cfg.mission.trajectory = trajectory.into();
     cfg.mission.duration_s = Some(duration_s);
     cfg.mission.end = end;
@@ -166,11 +166,12 @@ impl Rig {
 /// Run the bridge on `conn` with `cfg`, concurrently with `scenario`, both bounded by
 /// `limit` (wall). Returns the bridge's result.
 pub async fn fly_with<F: std::future::Future<Output = ()>>(
-    cfg: Config,
+    cfg: RawConfig,
     conn: adp_bridge::link::Conn,
     limit: Duration,
     scenario: F,
 ) -> anyhow::Result<Summary> {
+    let cfg = Config::try_from(cfg)?;
     let bridge = adp_bridge::app::run_on(cfg, conn, std::future::pending::<()>());
     let both = async { tokio::join!(bridge, scenario).0 };
     match tokio::time::timeout(limit, both).await {
