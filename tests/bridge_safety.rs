@@ -29,6 +29,19 @@ fn fake_vehicle_full_sequence_lands_and_disarms() {
     assert_eq!(log.commands_of(21).len(), 1, "one NAV_LAND");
     assert_eq!(log.commands_of(400).len(), 1, "armed once");
     assert!(s.metrics.rms() < 0.2, "hover RMS {}", s.metrics.rms());
+    // Unused parameters are 0; NaN only in NAV_LAND's yaw and position (the current ones).
+    for (_, c) in &log.commands {
+        let p = [
+            c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+        ];
+        let nan_ok = |i: usize| c.command as u32 == 21 && i >= 3;
+        assert!(
+            p.iter()
+                .enumerate()
+                .all(|(i, x)| x.is_finite() || nan_ok(i)),
+            "{c:?}"
+        );
+    }
     // rates were requested at 100 Hz for LOCAL_POSITION_NED and ATTITUDE_QUATERNION
     let rates = log.commands_of(511);
     for id in [32.0, 31.0] {
@@ -292,6 +305,14 @@ fn ardupilot_profile_flies_guided_nogps_with_thrust_as_thrust() {
     assert_eq!(log.set_modes(20.0, 0.0), 1, "GUIDED_NOGPS requested");
     assert_eq!(log.set_modes(9.0, 0.0), 1, "LAND by mode");
     assert!(log.commands_of(21).is_empty(), "no NAV_LAND on ArduPilot");
+    // ArduPilot SITL traps the floating-point exception of a NaN parameter: none is sent.
+    assert!(log.commands.len() >= 6);
+    for (_, c) in &log.commands {
+        let p = [
+            c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+        ];
+        assert!(p.iter().all(|x| x.is_finite()), "{c:?}");
+    }
 }
 
 #[test]

@@ -23,7 +23,7 @@ use super::{ControlMode, Event, SafetyTrip, Shared, Timeline, VehicleView};
 use crate::control::Vec3;
 use crate::flightlog::Phase;
 use crate::link::frames::{self, enu_from_ned};
-use crate::link::messages::{self, Landed, cmd_id};
+use crate::link::messages::{self, Command, Landed, cmd_id};
 use crate::link::{Mode, Profile, ardupilot};
 
 const MAV_RESULT_ACCEPTED: u8 = 0;
@@ -249,7 +249,7 @@ impl Supervisor {
         for attempt in 1..=retries {
             let seq0 = self.ack_seq;
             self.shared
-                .send(messages::set_mode(self.target(), mode.main, mode.sub));
+                .send(Command::SetMode(mode).message(self.target()));
             // Confirmation needs a HEARTBEAT (1 Hz): allow at least 1.5 heartbeat periods.
             let t = self.cmd_timeout().max(self.wall(1.5));
             let mut refused = false;
@@ -293,7 +293,7 @@ impl Supervisor {
         let id = cmd_id(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM);
         for attempt in 1..=retries {
             let seq0 = self.ack_seq;
-            self.shared.send(messages::arm_disarm(self.target(), arm));
+            self.shared.send(Command::Arm(arm).message(self.target()));
             let t = self.cmd_timeout().max(self.wall(1.5));
             let _ = self
                 .wait(t, |s| {
@@ -369,7 +369,7 @@ impl Supervisor {
         ] {
             let res = self
                 .command_acked(
-                    |t| messages::set_message_interval(t, id, hz),
+                    |t| Command::SetMessageInterval { id, hz }.message(t),
                     MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
                     &format!("SET_MESSAGE_INTERVAL {name} {hz} Hz"),
                 )
@@ -384,11 +384,13 @@ impl Supervisor {
             }
         }
         // Landed state at 5 Hz: best effort.
-        self.shared.send(messages::set_message_interval(
-            self.target(),
-            messages::MSG_EXTENDED_SYS_STATE,
-            5.0,
-        ));
+        self.shared.send(
+            Command::SetMessageInterval {
+                id: messages::MSG_EXTENDED_SYS_STATE,
+                hz: 5.0,
+            }
+            .message(self.target()),
+        );
         self.timeline.rates.get_or_insert(self.shared.elapsed());
         self.hover_thrust().await?;
         // A valid position.
@@ -730,14 +732,8 @@ impl Supervisor {
         let land_mode = self.profile().land();
         let retries = self.shared.cfg.link.command_retries;
         for attempt in 1..=retries {
-            match self.profile() {
-                Profile::Px4 => self.shared.send(messages::nav_land(self.target())),
-                Profile::Ardupilot => self.shared.send(messages::set_mode(
-                    self.target(),
-                    land_mode.main,
-                    land_mode.sub,
-                )),
-            }
+            self.shared
+                .send(self.profile().land_command().message(self.target()));
             let t = self.cmd_timeout().max(self.wall(1.5));
             let r = self.wait(t, |s| s.in_mode(land_mode)).await;
             match r {

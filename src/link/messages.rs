@@ -2,8 +2,9 @@
 //! what the bridge sends. Pure functions, no IO; frames stay NED/FRD here (see `frames`).
 
 use mavlink::MavHeader;
-use mavlink::dialects::common::{self as mav, MavMessage};
+use mavlink::dialects::common::{self as mav, MavCmd, MavMessage};
 
+use super::Mode;
 use super::frames::V3;
 
 /// Our component id: MAV_COMP_ID_ONBOARD_COMPUTER.
@@ -187,57 +188,83 @@ pub fn heartbeat() -> MavMessage {
     })
 }
 
-/// A COMMAND_LONG to (sysid, compid 1); unused params NaN like MAVSDK.
-pub fn command_long(target: u8, command: mav::MavCmd, p: [f32; 7]) -> MavMessage {
-    MavMessage::COMMAND_LONG(mav::COMMAND_LONG_DATA {
-        param1: p[0],
-        param2: p[1],
-        param3: p[2],
-        param4: p[3],
-        param5: p[4],
-        param6: p[5],
-        param7: p[6],
-        command,
-        target_system: target,
-        target_component: AUTOPILOT_COMPID,
-        confirmation: 0,
-    })
+/// Every command the bridge sends, as one COMMAND_LONG each ([`Command::message`]).
+///
+/// Parameters are valid for PX4 and ArduPilot alike: every parameter a command does not use is
+/// **0**, never NaN. ArduPilot reads some "unused" parameters (SET_MESSAGE_INTERVAL's 3–6 must
+/// be 0 or it answers DENIED), and its SITL traps the floating-point exception a NaN raises in
+/// a comparison ("Floating point exception – aborting"). NaN appears only where the MAVLink
+/// spec gives it a meaning and the autopilot that receives the command takes it: NAV_LAND's
+/// yaw (param 4, "NaN: the current heading mode") and position (5–7, the current position),
+/// sent to PX4 only (ArduPilot lands by mode: [`super::Profile::land_command`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Command {
+    /// MAV_CMD_SET_MESSAGE_INTERVAL: stream message `id` at `hz`, to the flight stack's
+    /// default target.
+    SetMessageInterval {
+        /// Message id.
+        id: u32,
+        /// Rate (Hz, > 0).
+        hz: f64,
+    },
+    /// MAV_CMD_DO_SET_MODE with the custom-mode flag: param 2 = main mode (PX4) or mode number
+    /// (ArduPilot), param 3 = sub mode.
+    SetMode(Mode),
+    /// MAV_CMD_COMPONENT_ARM_DISARM: arm (`true`) or disarm, never forced.
+    Arm(bool),
+    /// MAV_CMD_NAV_LAND at the current position, keeping the heading (PX4).
+    Land,
 }
 
-const N: f32 = f32::NAN;
+impl Command {
+    /// Its MAV_CMD.
+    pub fn id(&self) -> MavCmd {
+        match self {
+            Command::SetMessageInterval { .. } => MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            Command::SetMode(_) => MavCmd::MAV_CMD_DO_SET_MODE,
+            Command::Arm(_) => MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            Command::Land => MavCmd::MAV_CMD_NAV_LAND,
+        }
+    }
 
-/// MAV_CMD_SET_MESSAGE_INTERVAL(msg_id, 1e6/hz µs), response to the requester.
-pub fn set_message_interval(target: u8, msg_id: u32, hz: f64) -> MavMessage {
-    let us = (1e6 / hz).round() as f32;
-    command_long(
-        target,
-        mav::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-        [msg_id as f32, us, N, N, N, N, 0.0],
-    )
-}
+    /// Its seven parameters (see the type's docs for the rule on unused ones).
+    pub fn params(&self) -> [f32; 7] {
+        match *self {
+            Command::SetMessageInterval { id, hz } => {
+                let interval_us = (1e6 / hz).round() as f32;
+                [id as f32, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0]
+            }
+            Command::SetMode(m) => [
+                mav::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() as f32,
+                m.main as f32,
+                m.sub as f32,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ],
+            Command::Arm(arm) => [f32::from(u8::from(arm)), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            Command::Land => [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN],
+        }
+    }
 
-/// MAV_CMD_DO_SET_MODE with the custom-mode flag: param2 = main mode (PX4) or mode number
-/// (ArduPilot), param3 = sub mode.
-pub fn set_mode(target: u8, main: u8, sub: u8) -> MavMessage {
-    command_long(
-        target,
-        mav::MavCmd::MAV_CMD_DO_SET_MODE,
-        [1.0, main as f32, sub as f32, N, N, N, N],
-    )
-}
-
-/// MAV_CMD_COMPONENT_ARM_DISARM (no force).
-pub fn arm_disarm(target: u8, arm: bool) -> MavMessage {
-    command_long(
-        target,
-        mav::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [if arm { 1.0 } else { 0.0 }, 0.0, N, N, N, N, N],
-    )
-}
-
-/// MAV_CMD_NAV_LAND at the current position (all NaN).
-pub fn nav_land(target: u8) -> MavMessage {
-    command_long(target, mav::MavCmd::MAV_CMD_NAV_LAND, [N; 7])
+    /// The COMMAND_LONG to (`target`, compid 1), first transmission.
+    pub fn message(&self, target: u8) -> MavMessage {
+        let p = self.params();
+        MavMessage::COMMAND_LONG(mav::COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command: self.id(),
+            target_system: target,
+            target_component: AUTOPILOT_COMPID,
+            confirmation: 0,
+        })
+    }
 }
 
 /// PARAM_REQUEST_READ by name.
@@ -276,6 +303,7 @@ pub fn cmd_id(c: mav::MavCmd) -> u32 {
 
 #[cfg(test)]
 mod tests {
+    use super::super::Profile;
     use super::*;
 
     #[test]
@@ -290,7 +318,8 @@ mod tests {
 
     #[test]
     fn px4_offboard_set_mode_encoding() {
-        let MavMessage::COMMAND_LONG(c) = set_mode(1, 6, 0) else {
+        let MavMessage::COMMAND_LONG(c) = Command::SetMode(Mode { main: 6, sub: 0 }).message(1)
+        else {
             panic!()
         };
         assert_eq!(c.command as u32, 176);
@@ -300,11 +329,100 @@ mod tests {
 
     #[test]
     fn message_interval_in_microseconds() {
-        let MavMessage::COMMAND_LONG(c) = set_message_interval(1, 32, 100.0) else {
+        let MavMessage::COMMAND_LONG(c) =
+            Command::SetMessageInterval { id: 32, hz: 100.0 }.message(1)
+        else {
             panic!()
         };
         assert_eq!(c.command as u32, 511);
         assert_eq!((c.param1, c.param2), (32.0, 10_000.0));
+    }
+
+    /// Every command either profile sends, with its exact parameters (`NAN` where NaN is
+    /// sent). Rows come from the profiles' own choices (the supervisor sends exactly these).
+    fn command_table() -> Vec<(Profile, Command, [f32; 7])> {
+        use super::super::{ardupilot, px4};
+        const N: f32 = f32::NAN;
+        let mut t = Vec::new();
+        for p in [Profile::Px4, Profile::Ardupilot] {
+            for (id, hz, us) in [
+                (MSG_LOCAL_POSITION_NED, 100.0, 10_000.0),
+                (MSG_ATTITUDE_QUATERNION, 100.0, 10_000.0),
+                (MSG_EXTENDED_SYS_STATE, 5.0, 200_000.0),
+            ] {
+                let c = Command::SetMessageInterval { id, hz };
+                t.push((p, c, [id as f32, us, 0.0, 0.0, 0.0, 0.0, 0.0]));
+            }
+            for m in [p.offboard(), p.hold(), p.land()] {
+                let c = Command::SetMode(m);
+                t.push((p, c, [1.0, m.main as f32, m.sub as f32, 0.0, 0.0, 0.0, 0.0]));
+            }
+            t.push((p, Command::Arm(true), [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]));
+            t.push((p, Command::Arm(false), [0.0; 7]));
+            let land = match p {
+                Profile::Px4 => [0.0, 0.0, 0.0, N, N, N, N],
+                Profile::Ardupilot => [1.0, ardupilot::LAND.main as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
+            };
+            t.push((p, p.land_command(), land));
+        }
+        assert_eq!(px4::OFFBOARD, Profile::Px4.offboard());
+        t
+    }
+
+    /// Where the MAVLink spec gives NaN a meaning, and which autopilots are sent it there.
+    fn nan_allowed(p: Profile, c: MavCmd, param: usize) -> bool {
+        // NAV_LAND: yaw (4) "NaN to use the current system yaw heading mode"; position (5–7)
+        // optional, NaN = the current one. PX4 lands at the current position on it.
+        c == MavCmd::MAV_CMD_NAV_LAND && param >= 3 && p == Profile::Px4
+    }
+
+    fn variant(c: &Command) -> usize {
+        // No wildcard: a new command must get a number here, and then a row in the table.
+        match c {
+            Command::SetMessageInterval { .. } => 0,
+            Command::SetMode(_) => 1,
+            Command::Arm(_) => 2,
+            Command::Land => 3,
+        }
+    }
+
+    #[test]
+    fn every_command_is_valid_for_both_autopilots() {
+        let table = command_table();
+        let mut seen = [false; 4];
+        for (profile, cmd, want) in &table {
+            seen[variant(cmd)] = true;
+            let MavMessage::COMMAND_LONG(c) = cmd.message(7) else {
+                panic!("{cmd:?} is not a COMMAND_LONG")
+            };
+            assert_eq!(c.command, cmd.id());
+            assert_eq!((c.target_system, c.target_component), (7, AUTOPILOT_COMPID));
+            assert_eq!(c.confirmation, 0, "{cmd:?}: first transmission");
+            let got = [
+                c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+            ];
+            for (i, (g, w)) in got.iter().zip(want).enumerate() {
+                let what = format!("{profile:?} {cmd:?} param{}", i + 1);
+                assert!(!g.is_infinite(), "{what}: ±inf");
+                if g.is_nan() {
+                    assert!(nan_allowed(*profile, c.command, i), "{what}: NaN");
+                    assert!(w.is_nan(), "{what}: NaN, want {w}");
+                } else {
+                    assert_eq!(g, w, "{what}");
+                }
+            }
+            if *profile == Profile::Ardupilot {
+                assert!(
+                    got.iter().all(|g| g.is_finite()),
+                    "{cmd:?}: NaN to ArduPilot"
+                );
+            }
+            if c.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL {
+                // ArduPilot: DENIED unless 3–6 are 0 (GCS_Common.cpp); 7 = default target.
+                assert_eq!(&got[2..], &[0.0; 5], "{cmd:?}");
+            }
+        }
+        assert!(seen.iter().all(|s| *s), "every command variant has a row");
     }
 
     #[test]

@@ -244,6 +244,14 @@ impl Profile {
             Profile::Ardupilot => ardupilot::LAND,
         }
     }
+    /// The command that lands: PX4 NAV_LAND (AUTO_LAND at the current position); ArduPilot
+    /// the LAND mode (as its GCSs do).
+    pub fn land_command(self) -> messages::Command {
+        match self {
+            Profile::Px4 => messages::Command::Land,
+            Profile::Ardupilot => messages::Command::SetMode(ardupilot::LAND),
+        }
+    }
 }
 
 /// Picks the vehicle to talk to and filters everyone else out: a configured sysid, else the
