@@ -120,10 +120,8 @@ pub fn panels(path: &Path, title: &str, x_label: &str, panels: &[Panel]) -> Resu
     }
     let height = PANEL_HEIGHT * panels.len() as u32 + 40;
     let root = BitMapBackend::new(path, (WIDTH, height)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let root = root
-        .titled(title, (FONT, 22))
-        .map_err(|e| anyhow!("drawing title: {e}"))?;
+    root.fill(&WHITE)?;
+    let root = root.titled(title, (FONT, 22)).context("drawing title")?;
     let areas = root.split_evenly((panels.len(), 1));
     let points: Vec<Vec<Vec<(f64, f64)>>> = panels
         .iter()
@@ -136,8 +134,7 @@ pub fn panels(path: &Path, title: &str, x_label: &str, panels: &[Panel]) -> Resu
             .margin(8)
             .x_label_area_size(32)
             .y_label_area_size(70)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|e| anyhow!("{e}"))?;
+            .build_cartesian_2d(x0..x1, y0..y1)?;
         chart
             .configure_mesh()
             .x_desc(x_label)
@@ -145,8 +142,7 @@ pub fn panels(path: &Path, title: &str, x_label: &str, panels: &[Panel]) -> Resu
             .label_style((FONT, 14))
             .axis_desc_style((FONT, 15))
             .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(|e| anyhow!("{e}"))?;
+            .draw()?;
         draw_series(&mut chart, &panel.series, pts)?;
     }
     root.present()
@@ -178,14 +174,13 @@ pub fn xy(
         (y0, y1) = (cy - 0.5 * scale * ph, cy + 0.5 * scale * ph);
     }
     let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, (FONT, 22))
         .margin(10)
         .x_label_area_size(40)
         .y_label_area_size(50)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| anyhow!("{e}"))?;
+        .build_cartesian_2d(x0..x1, y0..y1)?;
     chart
         .configure_mesh()
         .x_desc(x_label)
@@ -193,8 +188,7 @@ pub fn xy(
         .label_style((FONT, 14))
         .axis_desc_style((FONT, 15))
         .light_line_style(RGBColor(235, 235, 235))
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
+        .draw()?;
     draw_series(&mut chart, series, &pts)?;
     root.present()
         .with_context(|| format!("writing {}", path.display()))?;
@@ -212,8 +206,7 @@ where
     for (i, (s, p)) in series.iter().zip(pts).enumerate() {
         let color = PALETTE[i % PALETTE.len()];
         chart
-            .draw_series(LineSeries::new(p.iter().copied(), color.stroke_width(2)))
-            .map_err(|e| anyhow!("{e}"))?
+            .draw_series(LineSeries::new(p.iter().copied(), color.stroke_width(2)))?
             .label(s.label.as_str())
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
@@ -226,8 +219,7 @@ where
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK.mix(0.3))
             .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(|e| anyhow!("{e}"))?;
+            .draw()?;
     }
     Ok(())
 }

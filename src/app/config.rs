@@ -479,13 +479,11 @@ impl TryFrom<RawConfig> for Config {
         {
             bail!("config `control.lead_s` must be in [0, 1] s, got {h}");
         }
-        raw.controller
-            .validate()
-            .map_err(|e| anyhow::anyhow!("config `controller`: {e}"))?;
+        raw.controller.validate().context("config `controller`")?;
         let trajectory = TrajectorySpec::parse(&m.trajectory, m.waypoint_speed)
             .context("config `mission.trajectory`")?;
-        let limits = limits(v, max_thrust_from_hover(v, v.hover_thrust))
-            .map_err(|e| anyhow::anyhow!("config `vehicle`: {e}"))?;
+        let limits =
+            limits(v, max_thrust_from_hover(v, v.hover_thrust)).context("config `vehicle`")?;
         mission::check_plan_geofence(&trajectory, m, g, limits)?;
         if let Some(p) = &raw.log {
             FlightLog::check_writable(p).context("config `log`")?;
@@ -494,7 +492,7 @@ impl TryFrom<RawConfig> for Config {
             raw.link.signing_key_file.as_deref(),
             raw.link.require_signing,
         )
-        .map_err(|e| anyhow::anyhow!("MAVLink signing: {e}"))?;
+        .context("MAVLink signing")?;
         Ok(Config {
             connect: raw.connect,
             profile: raw.profile,

@@ -367,7 +367,7 @@ pub fn waypoints_file(path: &Path, speed: f64, yaw: f64) -> Result<Waypoints> {
         }
         None => Waypoints::with_speed(&points, speed, yaw),
     };
-    w.map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    w.with_context(|| path.display().to_string())
 }
 
 /// Everything the control loop needs to fly: climb, trajectory, end hover, heading, limits.

@@ -138,10 +138,10 @@ impl std::fmt::Display for SafetyTrip {
 pub enum Event {
     /// COMMAND_ACK from the target.
     Ack {
-        /// MAV_CMD.
-        command: u32,
-        /// MAV_RESULT.
-        result: u8,
+        /// The command answered.
+        command: mavlink::dialects::common::MavCmd,
+        /// The answer.
+        result: mavlink::dialects::common::MavResult,
     },
     /// PARAM_VALUE from the target.
     Param {
@@ -485,9 +485,6 @@ pub async fn run_on(
             sup.on_shutdown(action).await.map(|()| Outcome::Interrupted(action))
         }
     };
-    if let Err(e) = &result {
-        tracing::error!("flight failed: {e:#}");
-    }
     // Stop streaming, stop the tasks, finish the log.
     shared.set_mode(ControlMode::Off);
     shared.token.cancel();

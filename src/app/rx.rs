@@ -29,7 +29,7 @@ pub async fn run(shared: Arc<Shared>) {
                 continue;
             }
             Err(e) => {
-                tracing::error!("link receive failed: {e}");
+                // Reported once, by the supervisor.
                 shared.events.send(Event::LinkFailed(e.to_string())).ok();
                 break;
             }

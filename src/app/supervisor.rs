@@ -12,8 +12,8 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use anyhow::{Result, anyhow, bail};
-use mavlink::dialects::common::MavCmd;
+use anyhow::{Context, Result, anyhow, bail};
+use mavlink::dialects::common::MavResult;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
@@ -23,28 +23,56 @@ use super::{ControlMode, Event, SafetyTrip, Shared, Timeline, VehicleView};
 use crate::control::Vec3;
 use crate::flightlog::Phase;
 use crate::link::frames::{self, enu_from_ned};
-use crate::link::messages::{self, Command, Landed, cmd_id};
+use crate::link::messages::{self, Command, Landed};
 use crate::link::{Mode, Profile, ardupilot};
 
-const MAV_RESULT_ACCEPTED: u8 = 0;
-const MAV_RESULT_IN_PROGRESS: u8 = 5;
-
-/// Why a wait ended early.
-#[derive(Debug)]
-enum Interrupt {
+/// Why a wait ended early: matched by the mission (`interrupt`), never searched for in text.
+#[derive(Debug, thiserror::Error)]
+pub enum Interrupt {
+    /// A safety rule stopped the controller.
+    #[error("{0}")]
     Safety(SafetyTrip),
+    /// The autopilot's HEARTBEAT stopped.
+    #[error("autopilot heartbeat lost")]
     HeartbeatLost,
+    /// The transport failed.
+    #[error("link failed: {0}")]
     LinkFailed(String),
 }
 
-impl std::fmt::Display for Interrupt {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Interrupt::Safety(t) => write!(f, "{t}"),
-            Interrupt::HeartbeatLost => write!(f, "autopilot heartbeat lost"),
-            Interrupt::LinkFailed(e) => write!(f, "link failed: {e}"),
-        }
-    }
+/// The [`Interrupt`] that ended `e`, if one did (anywhere in its chain of contexts).
+pub fn interrupt(e: &anyhow::Error) -> Option<&Interrupt> {
+    e.chain().find_map(|c| c.downcast_ref::<Interrupt>())
+}
+
+/// A command that the autopilot refused, or never confirmed, through all its retries.
+#[derive(Debug, thiserror::Error)]
+pub enum CommandFailed {
+    /// Its last answer was a refusal.
+    #[error("{what}: refused ({result:?}) after {attempts} attempts")]
+    Refused {
+        /// What was asked.
+        what: String,
+        /// The last COMMAND_ACK result.
+        result: MavResult,
+        /// Attempts made.
+        attempts: u32,
+    },
+    /// Never confirmed (no answer, or no effect seen).
+    #[error("{what}: not confirmed after {attempts} attempts")]
+    Unconfirmed {
+        /// What was asked.
+        what: String,
+        /// Attempts made.
+        attempts: u32,
+    },
+}
+
+/// How long an attempt of a command waits, and how long to back off after an unconfirmed one.
+#[derive(Clone, Copy, Debug)]
+struct Patience {
+    per_attempt: Duration,
+    backoff: Duration,
 }
 
 /// The mission state machine (owned by `app::run`).
@@ -52,7 +80,8 @@ pub struct Supervisor {
     shared: Arc<Shared>,
     events: mpsc::UnboundedReceiver<Event>,
     vehicle: tokio::sync::watch::Receiver<VehicleView>,
-    acks: HashMap<u32, (u8, u64)>,
+    /// Latest COMMAND_ACK per command id, and its arrival number.
+    acks: HashMap<u32, (MavResult, u64)>,
     ack_seq: u64,
     params: HashMap<String, (f32, u8)>,
     mission_done: bool,
@@ -141,8 +170,8 @@ impl Supervisor {
         match ev {
             Event::Ack { command, result } => {
                 self.ack_seq += 1;
-                tracing::debug!(command, result, "COMMAND_ACK");
-                self.acks.insert(command, (result, self.ack_seq));
+                tracing::debug!(?command, ?result, "COMMAND_ACK");
+                self.acks.insert(command as u32, (result, self.ack_seq));
                 Ok(())
             }
             Event::Param {
@@ -176,43 +205,91 @@ impl Supervisor {
         self.view().custom_mode == m.custom_mode(self.profile())
     }
 
-    /// Send a COMMAND_LONG and wait for its ACK; retried; `Ok(result)` of the last ACK.
-    async fn command_acked(
+    /// The autopilot's final answer (not IN_PROGRESS) to command `id` since ACK number `seq0`.
+    fn ack_since(&self, id: u32, seq0: u64) -> Option<MavResult> {
+        match self.acks.get(&id) {
+            Some((r, seq)) if *seq > seq0 && *r != MavResult::MAV_RESULT_IN_PROGRESS => Some(*r),
+            _ => None,
+        }
+    }
+
+    /// Send `cmd` until `confirmed` holds (given the supervisor and the autopilot's answer to
+    /// this attempt, if any), at most `link.command_retries` times. An attempt ends when
+    /// confirmed, when its answer is `refused`, or after `patience.per_attempt`; an
+    /// unconfirmed attempt is followed by `patience.backoff` (still watching `confirmed`).
+    /// `Ok(attempts)`; else [`CommandFailed`] (or the [`Interrupt`] that cut it short).
+    async fn command_until(
         &mut self,
-        msg_of: impl Fn(u8) -> mavlink::dialects::common::MavMessage,
-        cmd: MavCmd,
         what: &str,
-    ) -> Result<u8> {
-        let id = cmd_id(cmd);
+        cmd: Command,
+        patience: Patience,
+        confirmed: impl Fn(&Supervisor, Option<MavResult>) -> bool,
+        refused: impl Fn(MavResult) -> bool,
+    ) -> Result<u32> {
+        let id = cmd.id() as u32;
         let retries = self.shared.cfg.link.command_retries;
-        let mut last = None;
+        let mut last_refusal = None;
         for attempt in 1..=retries {
             let seq0 = self.ack_seq;
-            self.shared.send(msg_of(self.target()));
-            let t = self.cmd_timeout();
-            let r = self
-                .wait(t, |s| {
-                    s.acks
-                        .get(&id)
-                        .is_some_and(|(res, seq)| *seq > seq0 && *res != MAV_RESULT_IN_PROGRESS)
-                })
+            self.shared.send(cmd.message(self.target()));
+            let done = |s: &Supervisor| {
+                let ack = s.ack_since(id, seq0);
+                confirmed(s, ack) || ack.is_some_and(&refused)
+            };
+            self.wait(patience.per_attempt, done)
                 .await
-                .map_err(|i| anyhow!("{what}: {i}"))?;
-            match r {
-                Wait::Met => {
-                    let res = self.acks[&id].0;
-                    if res == MAV_RESULT_ACCEPTED {
-                        return Ok(res);
-                    }
-                    tracing::warn!(attempt, result = res, "{what} refused");
-                    last = Some(res);
+                .context(what.to_string())?;
+            if confirmed(self, self.ack_since(id, seq0)) {
+                return Ok(attempt);
+            }
+            match self.ack_since(id, seq0) {
+                Some(r) if refused(r) => {
+                    tracing::warn!(attempt, result = ?r, "{what} refused");
+                    last_refusal = Some(r);
                 }
-                Wait::Timeout => tracing::warn!(attempt, "{what}: no COMMAND_ACK"),
+                _ => tracing::warn!(attempt, "{what}: not confirmed"),
+            }
+            if !patience.backoff.is_zero() {
+                self.wait(patience.backoff, |s| confirmed(s, None))
+                    .await
+                    .context(what.to_string())?;
+                if confirmed(self, None) {
+                    return Ok(attempt);
+                }
             }
         }
-        match last {
-            Some(r) => Ok(r),
-            None => bail!("{what}: no COMMAND_ACK after {retries} attempts"),
+        let what = what.to_string();
+        Err(match last_refusal {
+            Some(result) => CommandFailed::Refused {
+                what,
+                result,
+                attempts: retries,
+            },
+            None => CommandFailed::Unconfirmed {
+                what,
+                attempts: retries,
+            },
+        }
+        .into())
+    }
+
+    /// Commands confirmed by their COMMAND_ACK.
+    fn acked(&self) -> Patience {
+        Patience {
+            per_attempt: self.cmd_timeout(),
+            backoff: Duration::ZERO,
+        }
+    }
+
+    /// Commands confirmed in HEARTBEAT (1 Hz): at least 1.5 heartbeat periods per attempt.
+    fn seen_in_heartbeat(&self, backoff: bool) -> Patience {
+        Patience {
+            per_attempt: self.cmd_timeout().max(self.wall(1.5)),
+            backoff: if backoff {
+                self.cmd_timeout() / 2
+            } else {
+                Duration::ZERO
+            },
         }
     }
 
@@ -233,7 +310,7 @@ impl Supervisor {
             if let Wait::Met = self
                 .wait(t, |s| s.params.contains_key(&n))
                 .await
-                .map_err(|i| anyhow!("reading {name}: {i}"))?
+                .with_context(|| format!("reading {name}"))?
             {
                 return Ok(self.params.get(name).copied());
             }
@@ -242,78 +319,32 @@ impl Supervisor {
     }
 
     /// Switch to `mode` and confirm it in HEARTBEAT.custom_mode (PX4 may ACK twice, so the
-    /// ACK alone is not trusted). Refusals are retried.
+    /// ACK alone is not trusted); refusals are retried after a back-off. `Ok(attempts)`.
     async fn set_mode_confirmed(&mut self, mode: Mode, what: &str) -> Result<u32> {
-        let retries = self.shared.cfg.link.command_retries;
-        let id = cmd_id(MavCmd::MAV_CMD_DO_SET_MODE);
-        for attempt in 1..=retries {
-            let seq0 = self.ack_seq;
-            self.shared
-                .send(Command::SetMode(mode).message(self.target()));
-            // Confirmation needs a HEARTBEAT (1 Hz): allow at least 1.5 heartbeat periods.
-            let t = self.cmd_timeout().max(self.wall(1.5));
-            let mut refused = false;
-            let r = self
-                .wait(t, |s| {
-                    if s.in_mode(mode) {
-                        return true;
-                    }
-                    matches!(s.acks.get(&id), Some((res, seq)) if *seq > seq0
-                        && *res != MAV_RESULT_ACCEPTED && *res != MAV_RESULT_IN_PROGRESS)
-                        && {
-                            refused = true;
-                            true
-                        }
-                })
-                .await
-                .map_err(|i| anyhow!("{what}: {i}"))?;
-            if self.in_mode(mode) {
-                return Ok(attempt);
-            }
-            match (r, refused) {
-                (Wait::Met, true) => {
-                    let res = self.acks[&id].0;
-                    tracing::warn!(attempt, result = res, "{what} refused, retrying");
-                }
-                _ => tracing::warn!(attempt, "{what}: not confirmed in HEARTBEAT, retrying"),
-            }
-            // Back off a little before retrying (keeps the setpoint stream going meanwhile).
-            let back = self.cmd_timeout() / 2;
-            let _ = self
-                .wait(back, |_| false)
-                .await
-                .map_err(|i| anyhow!("{what}: {i}"))?;
-        }
-        bail!("{what}: refused or unconfirmed after {retries} attempts")
+        let patience = self.seen_in_heartbeat(true);
+        self.command_until(
+            what,
+            Command::SetMode(mode),
+            patience,
+            |s, _| s.in_mode(mode),
+            |r| r != MavResult::MAV_RESULT_ACCEPTED,
+        )
+        .await
     }
 
+    /// Arm or disarm, confirmed in HEARTBEAT.base_mode.
     async fn arm_confirmed(&mut self, arm: bool) -> Result<()> {
         let what = if arm { "arming" } else { "disarming" };
-        let retries = self.shared.cfg.link.command_retries;
-        let id = cmd_id(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM);
-        for attempt in 1..=retries {
-            let seq0 = self.ack_seq;
-            self.shared.send(Command::Arm(arm).message(self.target()));
-            let t = self.cmd_timeout().max(self.wall(1.5));
-            let _ = self
-                .wait(t, |s| {
-                    s.view().armed == arm
-                        || matches!(s.acks.get(&id), Some((res, seq)) if *seq > seq0
-                            && *res != MAV_RESULT_ACCEPTED && *res != MAV_RESULT_IN_PROGRESS)
-                })
-                .await
-                .map_err(|i| anyhow!("{what}: {i}"))?;
-            if self.view().armed == arm {
-                return Ok(());
-            }
-            tracing::warn!(attempt, "{what} refused or unconfirmed, retrying");
-            let back = self.cmd_timeout() / 2;
-            let _ = self
-                .wait(back, |_| false)
-                .await
-                .map_err(|i| anyhow!("{what}: {i}"))?;
-        }
-        bail!("{what}: refused or unconfirmed after {retries} attempts")
+        let patience = self.seen_in_heartbeat(true);
+        self.command_until(
+            what,
+            Command::Arm(arm),
+            patience,
+            |s, _| s.view().armed == arm,
+            |r| r != MavResult::MAV_RESULT_ACCEPTED,
+        )
+        .await
+        .map(|_| ())
     }
 
     async fn wait_heartbeat(&mut self) -> Result<()> {
@@ -367,20 +398,20 @@ impl Supervisor {
             (messages::MSG_LOCAL_POSITION_NED, "LOCAL_POSITION_NED"),
             (messages::MSG_ATTITUDE_QUATERNION, "ATTITUDE_QUATERNION"),
         ] {
+            let patience = self.acked();
             let res = self
-                .command_acked(
-                    |t| Command::SetMessageInterval { id, hz }.message(t),
-                    MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                .command_until(
                     &format!("SET_MESSAGE_INTERVAL {name} {hz} Hz"),
+                    Command::SetMessageInterval { id, hz },
+                    patience,
+                    |_, ack| ack == Some(MavResult::MAV_RESULT_ACCEPTED),
+                    |r| r != MavResult::MAV_RESULT_ACCEPTED,
                 )
                 .await;
             match res {
-                Ok(MAV_RESULT_ACCEPTED) => {}
-                Ok(r) if cfg.link.require_rate_ack => {
-                    bail!("the vehicle refused {name} at {hz} Hz (MAV_RESULT {r})")
-                }
-                Err(e) if cfg.link.require_rate_ack => return Err(e),
-                other => tracing::warn!("{name} rate not acknowledged: {other:?}"),
+                Ok(_) => {}
+                Err(e) if cfg.link.require_rate_ack || interrupt(&e).is_some() => return Err(e),
+                Err(e) => tracing::warn!("{name} rate not acknowledged: {e:#}"),
             }
         }
         // Landed state at 5 Hz: best effort.
@@ -403,7 +434,7 @@ impl Supervisor {
                     .is_some_and(|p| p.p_ned.iter().chain(p.v_ned.iter()).all(|c| c.is_finite()))
             })
             .await
-            .map_err(|i| anyhow!("waiting for a position: {i}"))?;
+            .context("waiting for a position")?;
         if matches!(ok, Wait::Timeout) {
             bail!("no valid LOCAL_POSITION_NED within 5 s");
         }
@@ -423,7 +454,7 @@ impl Supervisor {
         let _ = self
             .wait(warm, |_| false)
             .await
-            .map_err(|i| anyhow!("setpoint warm-up: {i}"))?;
+            .context("setpoint warm-up")?;
         let p1 = *self.shared.pos.borrow();
         self.check_clock_rate(p0, p1);
         let sent = self.shared.stats.tx_setpoints.load(Ordering::Relaxed) - sent0;
@@ -568,7 +599,7 @@ impl Supervisor {
                 .unwrap_or(std::f64::consts::FRAC_PI_2),
         };
         let mut limits = super::config::limits(&cfg.vehicle, self.shared.max_thrust_n())
-            .map_err(|e| anyhow!("allocation limits: {e}"))?;
+            .context("allocation limits")?;
         // The vehicle's own tilt limit, if tighter.
         if let Some(d) = self.vehicle_tilt_deg {
             limits.max_tilt_rad = limits.max_tilt_rad.min(d.to_radians());
@@ -603,7 +634,11 @@ impl Supervisor {
         loop {
             match self.preflight().await {
                 Ok(()) => break,
-                Err(e) if !self.armed_by_us && is_hb_loss(&e) && restarts < 3 => {
+                Err(e)
+                    if !self.armed_by_us
+                        && matches!(interrupt(&e), Some(Interrupt::HeartbeatLost))
+                        && restarts < 3 =>
+                {
                     restarts += 1;
                     tracing::warn!("{e:#}; waiting for the autopilot to come back");
                     self.shared.set_mode(ControlMode::Off);
@@ -728,29 +763,25 @@ impl Supervisor {
         r
     }
 
+    /// Command the landing (PX4 NAV_LAND, ArduPilot LAND mode), confirmed by the land mode in
+    /// HEARTBEAT; then the autopilot has control and the loop only observes.
     async fn command_land(&mut self) -> Result<()> {
         let land_mode = self.profile().land();
-        let retries = self.shared.cfg.link.command_retries;
-        for attempt in 1..=retries {
-            self.shared
-                .send(self.profile().land_command().message(self.target()));
-            let t = self.cmd_timeout().max(self.wall(1.5));
-            let r = self.wait(t, |s| s.in_mode(land_mode)).await;
-            match r {
-                Ok(Wait::Met) => {
-                    self.shared.set_mode(ControlMode::Observe(Phase::Land));
-                    return Ok(());
-                }
-                Ok(Wait::Timeout) => tracing::warn!(attempt, "LAND not confirmed, retrying"),
-                Err(Interrupt::Safety(t)) => tracing::warn!("during landing: {t}"),
-                Err(i) => {
-                    self.shared.set_mode(ControlMode::Off);
-                    bail!("landing: {i}")
-                }
-            }
-        }
-        self.shared.set_mode(ControlMode::Off);
-        bail!("LAND refused or unconfirmed after {retries} attempts")
+        let patience = self.seen_in_heartbeat(false);
+        let r = self
+            .command_until(
+                "LAND",
+                self.profile().land_command(),
+                patience,
+                |s, _| s.in_mode(land_mode),
+                |_| false, // PX4 may ACK twice: only the mode counts
+            )
+            .await;
+        self.shared.set_mode(match r {
+            Ok(_) => ControlMode::Observe(Phase::Land),
+            Err(_) => ControlMode::Off,
+        });
+        r.map(|_| ())
     }
 
     async fn finish(&mut self, end: EndAction) -> Result<()> {
@@ -826,8 +857,4 @@ impl Supervisor {
         }
         Ok(())
     }
-}
-
-fn is_hb_loss(e: &anyhow::Error) -> bool {
-    e.to_string().contains("heartbeat lost")
 }

@@ -65,10 +65,10 @@ pub enum Telemetry {
     },
     /// COMMAND_ACK.
     CommandAck {
-        /// MAV_CMD id.
-        command: u32,
-        /// MAV_RESULT (0 accepted, 1 temporarily rejected, 2 denied, 3 unsupported, 4 failed, 5 in progress).
-        result: u8,
+        /// The command answered.
+        command: MavCmd,
+        /// The answer.
+        result: mav::MavResult,
     },
     /// PARAM_VALUE.
     ParamValue {
@@ -123,8 +123,8 @@ pub fn decode(msg: &MavMessage) -> Option<Telemetry> {
             q: [a.q1, a.q2, a.q3, a.q4],
         },
         MavMessage::COMMAND_ACK(a) => Telemetry::CommandAck {
-            command: a.command as u32,
-            result: a.result as u8,
+            command: a.command,
+            result: a.result,
         },
         MavMessage::PARAM_VALUE(p) => Telemetry::ParamValue {
             name: char_array_str(&p.param_id),
@@ -294,11 +294,6 @@ pub fn set_attitude_target(target: u8, time_boot_ms: u32, q: [f32; 4], thrust: f
             | mav::AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
         thrust_body: [0.0; 3],
     })
-}
-
-/// MAV_CMD id as u32.
-pub fn cmd_id(c: mav::MavCmd) -> u32 {
-    c as u32
 }
 
 #[cfg(test)]
