@@ -200,3 +200,23 @@ fn input_errors_exit_before_anything_reaches_the_vehicle() {
     );
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[test]
+fn negative_numbers_reach_the_validator() {
+    // clap used to call `-5` an unexpected argument; now the rule that rejects it is named.
+    for (args, want) in [
+        (&["fly", "--duration", "-5"][..], "mission.duration_s"),
+        (&["fly", "--time-scale", "-2"][..], "time_scale"),
+        (&["demo", "--speed", "-2", "--no-plots"][..], "speed"),
+        (
+            &["reproduce", "--horizon", "-5", "--no-figures"][..],
+            "--horizon",
+        ),
+    ] {
+        let out = Command::new(BIN).args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(!err.contains("unexpected argument"), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+    }
+}

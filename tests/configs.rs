@@ -33,14 +33,15 @@ fn is_sim(p: &Path) -> bool {
 /// The plan a validated bridge config would fly, from the ground at the origin, heading north.
 fn plan(cfg: &Config) -> anyhow::Result<FlyPlan> {
     let v = &cfg.vehicle;
-    let limits = config::limits(v, config::max_thrust_from_hover(v, v.hover_thrust))
-        .map_err(|e| anyhow::anyhow!("allocation limits: {e}"))?;
+    let full = config::max_thrust_from_hover(v, v.hover_thrust);
+    let limits = config::limits(v, full).map_err(|e| anyhow::anyhow!("allocation limits: {e}"))?;
     FlyPlan::new(
         &cfg.mission,
         &cfg.trajectory,
         Vec3::zeros(),
         std::f64::consts::FRAC_PI_2,
         limits,
+        full,
     )
 }
 

@@ -5,9 +5,13 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 
+use super::EndAction;
+use crate::link::Profile;
+
 use super::{Config, RawConfig, Summary};
 
-/// `adp-bridge fly`.
+/// `adp-bridge fly`. Numbers may be negative on the command line (`--duration -5`), so that
+/// the validation names the key and the rule instead of clap calling them unknown flags.
 #[derive(Args, Debug, Clone)]
 pub struct FlyArgs {
     /// MAVLink address: rust-mavlink (`udpin:0.0.0.0:14540`, `udpout:`, `tcpin:`, `tcpout:`,
@@ -21,20 +25,20 @@ pub struct FlyArgs {
     #[arg(long)]
     pub trajectory: Option<String>,
     /// Trajectory length (s).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Flight log CSV.
     #[arg(long)]
     pub log: Option<PathBuf>,
-    /// `px4` (default) or `ardupilot`.
-    #[arg(long)]
-    pub profile: Option<String>,
+    /// Autopilot (default px4).
+    #[arg(long, value_enum)]
+    pub profile: Option<Profile>,
     /// Vehicle clock ÷ wall clock (a sim's `--speed`); scales every timeout.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub time_scale: Option<f64>,
-    /// At the end: `land` or `hold`.
-    #[arg(long)]
-    pub end: Option<String>,
+    /// At the end of the mission.
+    #[arg(long, value_enum)]
+    pub end: Option<EndAction>,
     /// MAVLink 2 signing key file (64 hex characters); default `$ADP_MAVLINK_SIGNING_KEY`.
     #[arg(long)]
     pub signing_key_file: Option<PathBuf>,
@@ -70,18 +74,14 @@ impl FlyArgs {
         if let Some(l) = &self.log {
             cfg.log = Some(l.clone());
         }
-        if let Some(p) = &self.profile {
-            cfg.profile = toml::Value::String(p.clone())
-                .try_into()
-                .with_context(|| format!("unknown profile `{p}` (px4, ardupilot)"))?;
+        if let Some(p) = self.profile {
+            cfg.profile = p;
         }
         if let Some(s) = self.time_scale {
             cfg.time_scale = s;
         }
-        if let Some(e) = &self.end {
-            cfg.mission.end = toml::Value::String(e.clone())
-                .try_into()
-                .with_context(|| format!("unknown end action `{e}` (land, hold)"))?;
+        if let Some(e) = self.end {
+            cfg.mission.end = e;
         }
         if self.takeover {
             cfg.mission.takeover_armed = true;

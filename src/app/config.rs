@@ -21,7 +21,7 @@ use crate::link::Profile;
 use crate::link::signing::SigningKey;
 
 /// What to do at the end of the trajectory, or on Ctrl-C / SIGTERM in flight.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum EndAction {
     /// Command the autopilot to land (PX4 NAV_LAND → AUTO_LAND), wait for landed + disarmed.
@@ -395,11 +395,15 @@ impl TryFrom<RawConfig> for Config {
         if l.telemetry_rate_hz < 50.0 {
             bail!("config `link.telemetry_rate_hz` must be ≥ 50 Hz");
         }
-        let w0_dt = raw.controller.w0 / l.telemetry_rate_hz;
-        if w0_dt > 0.5 {
+        // The observer's rule w0 · dt ≤ 1 is the controller's own (checked with it, below, for
+        // every step up to `controller.dt_max`); here only: the nominal step is accepted.
+        let dt_max = (l.dt_max_ms / 1000.0).min(raw.controller.dt_max);
+        if 1.0 / l.telemetry_rate_hz > dt_max {
             bail!(
-                "controller.w0 · dt = {w0_dt:.2} at {} Hz: raise the telemetry rate",
-                l.telemetry_rate_hz
+                "config `link.telemetry_rate_hz` = {} Hz: its period is longer than the largest \
+                 step the loop takes ({:.0} ms, link.dt_max_ms / controller.dt_max)",
+                l.telemetry_rate_hz,
+                dt_max * 1e3
             );
         }
         let v = &raw.vehicle;
@@ -565,6 +569,16 @@ mod tests {
     fn shipped_config_parses_and_validates() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bridge.toml");
         check(RawConfig::load(Path::new(path)).unwrap()).unwrap();
+    }
+
+    #[test]
+    fn the_shipped_config_holds_exactly_the_defaults() {
+        // configs/bridge.toml says "the values below are the defaults": keep it true.
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bridge.toml");
+        assert_eq!(
+            RawConfig::load(Path::new(path)).unwrap(),
+            RawConfig::default()
+        );
     }
 
     #[test]

@@ -54,16 +54,9 @@ pub fn flight_law_config(cfg: &Config) -> FlightLawConfig {
     }
 }
 
-/// Run until cancelled; returns the metrics.
-pub async fn run(shared: Arc<Shared>, log: Option<LogSender>) -> Metrics {
+/// Run `law` (built once, from [`flight_law_config`]) until cancelled; returns the metrics.
+pub async fn run(shared: Arc<Shared>, law: FlightLaw, log: Option<LogSender>) -> Metrics {
     let lc = flight_law_config(&shared.cfg);
-    let law = match FlightLaw::new(&lc) {
-        Ok(c) => c,
-        Err(e) => {
-            tracing::error!("controller config: {e}");
-            return Metrics::default();
-        }
-    };
     let bw = law.bandwidth();
     if bw.configured > bw.limit {
         tracing::warn!(
@@ -309,8 +302,7 @@ impl Loop {
         }
         let att = st.att;
         let q = frames::to_mavlink_q(&frames::q_ned_frd_from_enu_flu(&att.q_enu_flu));
-        let max_thrust = self.shared.max_thrust_n();
-        let thrust = frames::normalized_thrust(att.thrust_n, max_thrust);
+        let thrust = frames::normalized_thrust(att.thrust_n, plan.full_scale_n);
         if !(q.iter().all(|c| c.is_finite()) && att.thrust_n.is_finite()) {
             self.trip(SafetyTrip::NonFinite("setpoint"));
             return;

@@ -21,14 +21,14 @@ pub struct DemoArgs {
     #[arg(long, default_value = "demo-out")]
     pub out: PathBuf,
     /// Sim clock ÷ wall clock (e.g. 4 finishes 4× faster than real time).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub speed: f64,
     /// Trajectory (`paper`, `hover`, `circle`, `figure8`, FILE); default: the config's
     /// (`paper` without one).
     #[arg(long)]
     pub trajectory: Option<String>,
     /// Trajectory length (s).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Bridge config file (the connection and time scale are set by the demo).
     #[arg(long)]
@@ -67,6 +67,9 @@ pub async fn fly_sim(
     out: &std::path::Path,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<DemoRun> {
+    if !(speed.is_finite() && speed > 0.0) {
+        anyhow::bail!("--speed must be finite and > 0, got {speed}");
+    }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let sock = UdpSocket::bind("127.0.0.1:0").context("binding the bridge socket")?;
     let bridge_addr = sock.local_addr()?;

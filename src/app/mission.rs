@@ -286,7 +286,7 @@ pub fn check_plan_geofence(
         }
         return Ok(());
     }
-    let plan = FlyPlan::new(m, spec, Vec3::zeros(), 0.0, limits)?;
+    let plan = FlyPlan::new(m, spec, Vec3::zeros(), 0.0, limits, limits.max_thrust_n)?;
     if let Some((t, p)) = plan.first_breach(fence, plan.climb_s) {
         bail!(
             "the {} trajectory leaves the geofence at ENU ({:.2}, {:.2}, {:.2}) m, {:.1} s into it",
@@ -386,16 +386,20 @@ pub struct FlyPlan {
     pub yaw: f64,
     /// Allocation limits (tilt, thrust).
     pub limits: crate::control::AllocationLimits,
+    /// Full-scale collective thrust (N): normalized thrust = thrust / this.
+    pub full_scale_n: f64,
 }
 
 impl FlyPlan {
-    /// Build from the mission config, its parsed trajectory, the take-off point and heading.
+    /// Build from the mission config, its parsed trajectory, the take-off point and heading, the
+    /// allocation limits and the full-scale thrust (N).
     pub fn new(
         m: &MissionConfig,
         spec: &TrajectorySpec,
         start: Vec3,
         yaw: f64,
         limits: crate::control::AllocationLimits,
+        full_scale_n: f64,
     ) -> Result<Self> {
         let traj = trajectory(spec, m, start, yaw);
         let mut first = traj.reference.sample(0.0);
@@ -416,6 +420,7 @@ impl FlyPlan {
             hold_s: m.hold_s.max(0.0),
             yaw,
             limits,
+            full_scale_n,
         })
     }
 

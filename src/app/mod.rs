@@ -238,8 +238,6 @@ pub struct Shared {
     pub stats: Stats,
     /// Daemon start.
     pub start: Instant,
-    /// Full-scale thrust (N) bits (f64), set by the supervisor before flight.
-    pub max_thrust_n_bits: AtomicU64,
 }
 
 impl Stats {
@@ -317,10 +315,6 @@ impl Shared {
     /// Queue a non-setpoint message.
     pub fn send(&self, msg: mavlink::dialects::common::MavMessage) {
         self.outgoing.send(msg).ok();
-    }
-    /// Full-scale thrust, N.
-    pub fn max_thrust_n(&self) -> f64 {
-        f64::from_bits(self.max_thrust_n_bits.load(Ordering::Relaxed))
     }
     /// Set the control mode.
     pub fn set_mode(&self, m: ControlMode) {
@@ -436,9 +430,12 @@ pub async fn run_on(
         conn.setup_signing(Some(key), cfg.link.require_signing);
         tracing::info!(require = cfg.link.require_signing, "MAVLink 2 signing on");
     }
+    // The controller, built once (its configuration was checked with the rest).
+    let law = crate::control::FlightLaw::new(&control_loop::flight_law_config(&cfg))
+        .context("building the controller")?;
     let log = match &cfg.log {
         Some(p) => Some(
-            FlightLog::create(p, crate::flightlog::MAX_WEIGHTS.min(weights_len(&cfg)))
+            FlightLog::create(p, crate::flightlog::MAX_WEIGHTS.min(law.controller().weights().len()))
                 .context("opening the flight log")?,
         ),
         None => None,
@@ -446,13 +443,6 @@ pub async fn run_on(
     let log_tx: Option<LogSender> = log.as_ref().map(|l| l.sender());
     let (events_tx, events_rx) = mpsc::unbounded_channel();
     let (out_tx, out_rx) = mpsc::unbounded_channel();
-    let max_thrust = crate::link::frames::max_thrust_from_hover(
-        cfg.vehicle.mass_kg,
-        cfg.vehicle.gravity,
-        cfg.vehicle
-            .hover_thrust
-            .unwrap_or(cfg.vehicle.hover_thrust_fallback),
-    );
     let shared = Arc::new(Shared {
         cfg,
         conn: Arc::new(conn),
@@ -465,14 +455,13 @@ pub async fn run_on(
         outgoing: out_tx,
         stats: Stats::default(),
         start: Instant::now(),
-        max_thrust_n_bits: AtomicU64::new(max_thrust.to_bits()),
     });
     let tracker = TaskTracker::new();
     tracker.spawn(rx::run(shared.clone()));
     tracker.spawn(tx::run(shared.clone(), out_rx));
     tracker.spawn(tx::heartbeat(shared.clone()));
     tracker.spawn(watchdog::run(shared.clone()));
-    let control = tokio::spawn(control_loop::run(shared.clone(), log_tx));
+    let control = tokio::spawn(control_loop::run(shared.clone(), law, log_tx));
     tracker.close();
 
     let mut sup = supervisor::Supervisor::new(shared.clone(), events_rx);
@@ -515,10 +504,4 @@ pub async fn run_on(
         armed_at_end: view.armed,
         landed_at_end: view.landed,
     })
-}
-
-fn weights_len(cfg: &Config) -> usize {
-    crate::control::Controller::new(&cfg.controller)
-        .map(|c| c.weights().len())
-        .unwrap_or(0)
 }

@@ -95,6 +95,8 @@ pub struct Supervisor {
     stopping: bool,
     /// The vehicle's own tilt limit (deg: PX4 MPC_TILTMAX_AIR, ArduPilot ANGLE_MAX), if read.
     vehicle_tilt_deg: Option<f64>,
+    /// Full-scale collective thrust (N), from the hover thrust (parameter or config).
+    full_scale_n: f64,
 }
 
 enum Wait {
@@ -106,6 +108,8 @@ impl Supervisor {
     /// New supervisor over `shared`, consuming its events.
     pub fn new(shared: Arc<Shared>, events: mpsc::UnboundedReceiver<Event>) -> Self {
         let vehicle = shared.vehicle.subscribe();
+        let v = &shared.cfg.vehicle;
+        let full_scale_n = super::config::max_thrust_from_hover(v, v.hover_thrust);
         Supervisor {
             shared,
             events,
@@ -119,6 +123,7 @@ impl Supervisor {
             plan: None,
             stopping: false,
             vehicle_tilt_deg: None,
+            full_scale_n,
         }
     }
 
@@ -552,10 +557,7 @@ impl Supervisor {
                 }
             }
         };
-        let max = frames::max_thrust_from_hover(v.mass_kg, v.gravity, hover);
-        self.shared
-            .max_thrust_n_bits
-            .store(max.to_bits(), Ordering::Relaxed);
+        self.full_scale_n = super::config::max_thrust_from_hover(v, Some(hover));
         // The vehicle's own tilt limit: fly with the smaller of it and ours.
         let (name, scale) = match self.profile() {
             Profile::Px4 => ("MPC_TILTMAX_AIR", 1.0),
@@ -598,7 +600,7 @@ impl Supervisor {
                 .map(|q| frames::yaw_of_enu_flu(&frames::q_enu_flu_from_ned_frd(&q)))
                 .unwrap_or(std::f64::consts::FRAC_PI_2),
         };
-        let mut limits = super::config::limits(&cfg.vehicle, self.shared.max_thrust_n())
+        let mut limits = super::config::limits(&cfg.vehicle, self.full_scale_n)
             .context("allocation limits")?;
         // The vehicle's own tilt limit, if tighter.
         if let Some(d) = self.vehicle_tilt_deg {
@@ -610,6 +612,7 @@ impl Supervisor {
             Vec3::new(start.x, start.y, start.z),
             yaw,
             limits,
+            self.full_scale_n,
         )?;
         if cfg.geofence.enabled
             && let Some((t, p)) = plan.first_breach(&cfg.geofence, 0.0)

@@ -167,7 +167,7 @@ pub async fn connect_udp_socket(socket: std::net::UdpSocket) -> Result<Conn, Lin
 }
 
 /// Which autopilot semantics to speak.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Profile {
     /// PX4: OFFBOARD (main 6), hold = AUTO_LOITER, normalized thrust 0..1.

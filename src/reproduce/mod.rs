@@ -32,10 +32,10 @@ pub struct ReproduceArgs {
     #[arg(long)]
     pub json: Option<PathBuf>,
     /// Simulation horizon T, s (the paper does not state it).
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
     pub horizon: f64,
     /// Control and integration step, s (the paper's 1 ms by default).
-    #[arg(long, default_value_t = 1e-3)]
+    #[arg(long, default_value_t = 1e-3, allow_negative_numbers = true)]
     pub dt: f64,
     /// How the sampled controller's output is held over a step: `midpoint` (the half-step
     /// prediction u_k + (u_k − u_{k−1})/2, second order in dt: the paper's continuous-time
