@@ -209,9 +209,11 @@ fn main() {
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let bridge = std::thread::spawn(move || {
         // The same runtime `adp-bridge fly` uses.
-        let rt = adp_bridge::app::cli::runtime().unwrap();
+        let rt = adp_bridge::app::runtime::runtime().unwrap();
         rt.block_on(async move {
-            let conn = adp_bridge::link::connect_udp_socket(sock).await.unwrap();
+            let conn = adp_bridge::transport::connect_udp_socket(sock)
+                .await
+                .unwrap();
             app::run_on(cfg.try_into().unwrap(), conn, async {
                 stop_rx.await.ok();
             })

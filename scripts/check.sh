@@ -12,9 +12,8 @@ cargo fmt --all --check
 step "cargo clippy --workspace --all-targets -- -D warnings"
 cargo clippy --workspace --all-targets -- -D warnings
 
-step "the control core and the reproduction build without tokio and mavlink"
-cargo check -p adp-bridge --lib --no-default-features
-cargo check -p adp-sim --lib --no-default-features
+step "layers (ARCHITECTURE.md): no forbidden import; core, reproduction and link without tokio, the daemon without adp-sim"
+scripts/check_layers.sh
 
 step "cargo test --workspace"
 cargo test --workspace

@@ -1,13 +1,17 @@
 //! adp-bridge: the ESO + critic-only ADP controller of Gao & Liu, a MAVLink offboard bridge, and
-//! the reproduction of the paper's Section IV.
+//! the reproduction of the paper's Section IV. See ARCHITECTURE.md for the layers and who may
+//! import whom.
 
 #[cfg(feature = "daemon")]
 pub mod app;
 pub mod control;
 pub mod diagnose;
 pub mod flightlog;
-#[cfg(feature = "daemon")]
+#[cfg(feature = "link")]
 pub mod link;
 pub mod plot;
 pub mod report;
+#[cfg(feature = "reproduce")]
 pub mod reproduce;
+#[cfg(feature = "daemon")]
+pub mod transport;

@@ -26,10 +26,12 @@ enum LogFormat {
 #[derive(Subcommand)]
 enum Command {
     /// Reproduce the paper's Section IV (Table 2, value functions, Figures 3-12).
+    #[cfg(feature = "reproduce")]
     Reproduce(adp_bridge::reproduce::ReproduceArgs),
     /// Fly a PX4 / ArduPilot vehicle in offboard with the composite controller.
     Fly(adp_bridge::app::cli::FlyArgs),
     /// Fly the paper's trajectory on the bundled simulator (in-process, loopback UDP).
+    #[cfg(feature = "demo")]
     Demo(adp_bridge::app::demo::DemoArgs),
     /// Plot a flight log (PNG figures).
     Report(adp_bridge::report::ReportArgs),
@@ -46,8 +48,10 @@ fn main() -> ExitCode {
         LogFormat::Json => fmt.json().init(),
     }
     let result = match cli.command {
+        #[cfg(feature = "reproduce")]
         Command::Reproduce(args) => adp_bridge::reproduce::run(&args),
         Command::Fly(args) => adp_bridge::app::cli::fly(&args),
+        #[cfg(feature = "demo")]
         Command::Demo(args) => adp_bridge::app::demo::run(&args),
         Command::Report(args) => adp_bridge::report::run_cli(&args),
     };

@@ -130,7 +130,7 @@ async fn new_bridge(
         std::net::UdpSocket::bind(addr).ok()
     })
     .ok_or_else(|| anyhow::anyhow!("rebinding the bridge port {addr}"))?;
-    let conn = adp_bridge::link::connect_udp_socket(sock).await?;
+    let conn = adp_bridge::transport::connect_udp_socket(sock).await?;
     tokio::time::timeout(
         limit,
         adp_bridge::app::run_on(cfg.try_into()?, conn, std::future::pending::<()>()),
@@ -159,7 +159,7 @@ fn bridge_killed_mid_flight_sim_failsafe_holds_then_a_new_bridge_refuses_or_take
     let sock = rig.socket.take().expect("socket");
     let cfg1 = cfg.clone();
     let bridge1 = rt.spawn(async move {
-        let conn = adp_bridge::link::connect_udp_socket(sock).await?;
+        let conn = adp_bridge::transport::connect_udp_socket(sock).await?;
         adp_bridge::app::run_on(cfg1.try_into()?, conn, std::future::pending::<()>()).await
     });
     let t = poll(Duration::from_secs(30), || {

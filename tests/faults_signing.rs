@@ -168,7 +168,10 @@ fn implementations_agree_and_forgeries_are_rejected() {
         },
         &MavMessage::HEARTBEAT(mav::HEARTBEAT_DATA::default()),
     );
-    let data = SigningData::from_config(bsign::config(&key, true));
+    // The two programs read the key file with their own code: same bytes.
+    let bridge_key = bsign::parse_key(KEY, "test").unwrap();
+    assert_eq!(bridge_key.bytes(), key.bytes());
+    let data = SigningData::from_config(bsign::config(&bridge_key, true));
     let mut buf = [0u8; mavlink::consts::MAX_FRAME_SIZE];
     buf[..from_sim.len()].copy_from_slice(&from_sim);
     assert!(data.verify_signature(&MAVLinkV2MessageRaw::from_bytes_unparsed(buf)));

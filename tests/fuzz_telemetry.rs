@@ -1,5 +1,5 @@
 //! Fuzz of the bridge's telemetry path, in-process: datagrams → the bridge's UDP frame walker
-//! (`link::udp::parse_datagram`, any version) → [`VehicleFilter`] → `messages::decode`.
+//! (`link::parser::parse_datagram`, any version) → [`VehicleFilter`] → `messages::decode`.
 //! Every message id of the common dialect with random payloads (NaN/±inf/huge floats, bad
 //! enums), MAVLink 1/2 mixes, bad CRCs, truncated/oversized frames, unknown ids and flags,
 //! random bytes, foreign systems. Nothing may panic; every frame is accounted for; broken
@@ -16,7 +16,7 @@ use proptest::prelude::*;
 
 use adp_bridge::link::VehicleFilter;
 use adp_bridge::link::messages::{Telemetry, decode};
-use adp_bridge::link::udp::parse_datagram;
+use adp_bridge::link::parser::parse_datagram;
 use support::junk::{self, Kind, Spec};
 
 #[derive(Default, Debug)]
@@ -31,7 +31,7 @@ struct Tally {
 }
 
 /// Everything the bridge's receive path does with a datagram `bytes`: its UDP transport's
-/// frame walker (`link::udp::parse_datagram`, no signing) → the filter → the decoder.
+/// frame walker (`link::parser::parse_datagram`, no signing) → the filter → the decoder.
 fn feed(filter: &mut VehicleFilter, bytes: &[u8], t: &mut Tally) -> Vec<(u8, MavMessage)> {
     let mut out = Vec::new();
     let mut events = 0usize;

@@ -1,4 +1,4 @@
-//! The bridge's receive path on arbitrary datagrams: `link::udp::parse_datagram` (its UDP
+//! The bridge's receive path on arbitrary datagrams: `link::parser::parse_datagram` (its UDP
 //! transport's frame walker: v1 + v2, signed or not, with and without a key) →
 //! `VehicleFilter` → `messages::decode`, plus the vehicle clock on every position. Must never
 //! panic, and every frame must come out as a message or a counted rejection.
@@ -7,7 +7,7 @@
 use adp_bridge::link::VehicleFilter;
 use adp_bridge::link::clock::VehicleClock;
 use adp_bridge::link::messages::{Telemetry, decode};
-use adp_bridge::link::udp::parse_datagram;
+use adp_bridge::link::parser::parse_datagram;
 use libfuzzer_sys::fuzz_target;
 use mavlink::{SigningConfig, SigningData};
 

@@ -89,7 +89,7 @@ pub async fn fly_sim(
     })
     .context("starting adp-sim")?;
     tracing::info!(sim = %handle.local_addr(), bridge = %bridge_addr, speed, "adp-sim started");
-    let conn = crate::link::connect_udp_socket(sock).await?;
+    let conn = crate::transport::connect_udp_socket(sock).await?;
     let result = super::run_on(cfg, conn, shutdown).await;
     let sim_stats = tokio::task::spawn_blocking(move || handle.stop())
         .await
@@ -125,14 +125,14 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         cfg.mission.duration_s = Some(d);
     }
     let sim = demo_sim(&args.attitude, &args.disturbance)?;
-    let rt = super::cli::runtime()?;
+    let rt = super::runtime::runtime()?;
     let t0 = std::time::Instant::now();
     let run = rt.block_on(fly_sim(
         cfg,
         sim,
         args.speed,
         &args.out,
-        super::cli::shutdown_signal(),
+        super::runtime::shutdown_signal(),
     ))?;
     let wall = t0.elapsed().as_secs_f64();
     if !args.no_plots {
@@ -144,77 +144,17 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         run.flight_log.display(),
         run.truth_log.display()
     );
-    print_summary(&run.summary, Some(&run.sim));
+    run.summary.print();
+    let sim = &run.sim;
+    println!(
+        "sim: {:.1} s simulated, final mode {}, armed {}, landed {}, setpoints received {}, failsafes {}",
+        sim.sim_time_s,
+        sim.final_mode,
+        sim.final_armed,
+        sim.final_landed,
+        sim.rx_setpoints,
+        sim.failsafes
+    );
     println!("wall time: {wall:.1} s at speed {}", args.speed);
     Ok(())
-}
-
-/// Peak resident set size of this process (kB), from /proc/self/status VmHWM.
-pub fn peak_rss_kb() -> Option<u64> {
-    let s = std::fs::read_to_string("/proc/self/status").ok()?;
-    s.lines()
-        .find(|l| l.starts_with("VmHWM:"))?
-        .split_whitespace()
-        .nth(1)?
-        .parse()
-        .ok()
-}
-
-fn t(v: Option<f64>) -> String {
-    v.map_or("-".into(), |s| format!("{s:.2} s"))
-}
-
-/// Print the flight summary.
-pub fn print_summary(s: &Summary, sim: Option<&SimStats>) {
-    let m = &s.metrics;
-    let tl = &s.timeline;
-    println!("== adp-bridge flight summary ==");
-    println!("outcome: {:?}", s.outcome);
-    println!(
-        "tracking (after the climb): RMS position error {:.3} m, max {:.3} m over {} steps",
-        m.rms(),
-        m.max_err,
-        m.track_steps
-    );
-    println!(
-        "value integral ∫(eᵀQe + u_eᵀRu_e)dt: {:.3}",
-        m.value_integral
-    );
-    println!(
-        "steps: {} (tilt-limited {}, thrust-limited {}, held {}), max ‖Ŵ‖ {:.4} ({} clamps)",
-        m.steps, m.tilt_limited, m.thrust_limited, m.held_steps, m.max_weight_norm, m.weight_clamps
-    );
-    println!(
-        "timeline (wall): heartbeat {}, rates {}, offboard {} (attempts {}), armed {}, end commanded {}, landed {}, disarmed {}",
-        t(tl.heartbeat),
-        t(tl.rates),
-        t(tl.offboard),
-        tl.offboard_attempts,
-        t(tl.armed),
-        t(tl.end_commanded),
-        t(tl.landed),
-        t(tl.disarmed)
-    );
-    println!(
-        "positions skipped (a newer one was already there): {}",
-        m.skipped_positions
-    );
-    println!(
-        "at the end: armed {}, landed {:?}; flight-log rows {}",
-        s.armed_at_end, s.landed_at_end, s.log_rows
-    );
-    if let Some(sim) = sim {
-        println!(
-            "sim: {:.1} s simulated, final mode {}, armed {}, landed {}, setpoints received {}, failsafes {}",
-            sim.sim_time_s,
-            sim.final_mode,
-            sim.final_armed,
-            sim.final_landed,
-            sim.rx_setpoints,
-            sim.failsafes
-        );
-    }
-    if let Some(kb) = peak_rss_kb() {
-        println!("peak RSS (VmHWM): {:.1} MB", kb as f64 / 1024.0);
-    }
 }

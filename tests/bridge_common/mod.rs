@@ -493,7 +493,9 @@ pub async fn fly_fake(
     let (sock, port) = bridge_socket();
     cfg.time_scale = opts.speed;
     let speed = opts.speed;
-    let conn = adp_bridge::link::connect_udp_socket(sock).await.unwrap();
+    let conn = adp_bridge::transport::connect_udp_socket(sock)
+        .await
+        .unwrap();
     let fake = Fake::start(port, opts).await;
     let flog = fake.log.clone();
     let shutdown = async move {

@@ -123,9 +123,9 @@ impl Rig {
     }
 
     /// The bridge's connection.
-    pub async fn connect(&mut self) -> adp_bridge::link::Conn {
+    pub async fn connect(&mut self) -> adp_bridge::transport::Conn {
         let s = self.socket.take().expect("socket already taken");
-        adp_bridge::link::connect_udp_socket(s)
+        adp_bridge::transport::connect_udp_socket(s)
             .await
             .expect("bridge connection")
     }
@@ -167,7 +167,7 @@ impl Rig {
 /// `limit` (wall). Returns the bridge's result.
 pub async fn fly_with<F: std::future::Future<Output = ()>>(
     cfg: RawConfig,
-    conn: adp_bridge::link::Conn,
+    conn: adp_bridge::transport::Conn,
     limit: Duration,
     scenario: F,
 ) -> anyhow::Result<Summary> {

@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# The layers of ARCHITECTURE.md, enforced: fails on a forbidden import (run by scripts/check.sh).
+#   1. source rules: what each room's files may not name (grep, comments excluded);
+#   2. build rules: the control core, the reproduction and `link` build without tokio, and the
+#      daemon without the simulator (cargo check / cargo tree on the feature combinations).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+fail=0
+
+# forbid ROOM REGEX WHY: no non-comment line of ROOM's .rs files may match REGEX.
+forbid() {
+    local room=$1 regex=$2 why=$3 hits
+    hits=$(grep -rnE --include='*.rs' "$regex" "$room" | grep -vE '^[^:]+:[0-9]+:\s*//' || true)
+    if [ -n "$hits" ]; then
+        echo "forbidden import in $room ($why):"
+        echo "$hits" | sed 's/^/  /'
+        fail=1
+    fi
+}
+
+io='\b(tokio|mavlink)::|std::net|std::time::(Instant|SystemTime)|std::thread'
+forbid src/control "$io|crate::(link|app|transport|reproduce|flightlog)" "sans-IO core: no tokio, mavlink, sockets, clocks or shell"
+forbid src/link '\btokio::|crate::(app|transport)|adp_sim' "pure MAVLink glue: no tokio, no shell, no simulator"
+forbid src/transport 'crate::app|adp_sim' "transports: no mission logic, no simulator"
+
+forbid src/reproduce '\b(tokio|mavlink)::|crate::(link|app|transport)' "the reproduction is offline"
+# `demo` is a leaf: only main.rs may use it (no cycles through it).
+hits=$(grep -rnE --include='*.rs' 'demo::' src | grep -vE '^src/main.rs:|^src/app/demo.rs:|^[^:]+:[0-9]+:\s*//' || true)
+if [ -n "$hits" ]; then echo "only main.rs may use app::demo:"; echo "$hits" | sed 's/^/  /'; fail=1; fi
+# app/demo.rs is the one file of app that may name adp_sim: re-check the rest without it.
+hits=$(grep -rnE --include='*.rs' 'adp_sim' src/app src/transport src/link | grep -vE '^src/app/demo.rs:|^[^:]+:[0-9]+:\s*//' || true)
+[ -z "$hits" ] || { echo "adp_sim outside app/demo.rs:"; echo "$hits" | sed 's/^/  /'; fail=1; }
+
+# Build rules.
+cargo check -q -p adp-bridge --lib --no-default-features
+cargo check -q -p adp-bridge --lib --no-default-features --features reproduce
+cargo check -q -p adp-bridge --lib --no-default-features --features link
+cargo check -q -p adp-bridge --bin adp-bridge --no-default-features --features daemon
+cargo check -q -p adp-sim --lib --no-default-features
+tree() { cargo tree -q -p adp-bridge --no-default-features -e normal "$@"; }
+if tree --features link | grep -qE '^\S*\s*tokio|[ ─]tokio v'; then
+    echo "link pulls in tokio:"; tree --features link -i tokio || true; fail=1
+fi
+if tree --features reproduce | grep -qE '[ ─](tokio|mavlink) v'; then
+    echo "the reproduction pulls in tokio or mavlink"; fail=1
+fi
+if tree --features daemon | grep -qE '[ ─]adp-sim v'; then
+    echo "the daemon depends on adp-sim:"; tree --features daemon -i adp-sim || true; fail=1
+fi
+[ $fail -eq 0 ] && echo "layers: ok"
+exit $fail

@@ -1,0 +1,455 @@
+//! What the daemon's tasks share: the vehicle as seen, the latest position, the control mode,
+//! events for the supervisor, link counters, and the run's metrics, timeline and summary.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
+use std::time::Instant;
+
+use tokio::sync::{mpsc, watch};
+use tokio_util::sync::CancellationToken;
+
+use super::config::{Config, EndAction};
+use super::mission;
+
+use crate::flightlog::Phase;
+use crate::link::frames::V3;
+use crate::link::messages;
+use crate::link::messages::Landed;
+use crate::transport::Conn;
+
+/// The latest LOCAL_POSITION_NED of the target vehicle.
+#[derive(Clone, Copy, Debug)]
+pub struct PosSample {
+    /// Vehicle boot time, ms.
+    pub time_boot_ms: u32,
+    /// NED position, m.
+    pub p_ned: V3,
+    /// NED velocity, m/s.
+    pub v_ned: V3,
+    /// When it arrived (wall).
+    pub received: Instant,
+    /// Running count, to detect fresh samples.
+    pub seq: u64,
+}
+
+/// What the bridge knows about the vehicle (from HEARTBEAT, ATTITUDE_QUATERNION,
+/// EXTENDED_SYS_STATE).
+#[derive(Clone, Copy, Debug)]
+pub struct VehicleView {
+    /// Arrival of the last autopilot HEARTBEAT.
+    pub last_heartbeat: Option<Instant>,
+    /// HEARTBEAT count.
+    pub heartbeats: u64,
+    /// HEARTBEAT.custom_mode.
+    pub custom_mode: u32,
+    /// Armed flag.
+    pub armed: bool,
+    /// MAV_AUTOPILOT of the target.
+    pub autopilot: u8,
+    /// Landed state (Undefined until EXTENDED_SYS_STATE arrives).
+    pub landed: Landed,
+    /// Attitude body FRD → NED `[w, x, y, z]`.
+    pub q_ned_frd: Option<[f32; 4]>,
+    /// When it arrived (wall).
+    pub q_received: Option<Instant>,
+}
+
+impl Default for VehicleView {
+    fn default() -> Self {
+        VehicleView {
+            last_heartbeat: None,
+            heartbeats: 0,
+            custom_mode: 0,
+            armed: false,
+            autopilot: 0,
+            landed: Landed::Undefined,
+            q_ned_frd: None,
+            q_received: None,
+        }
+    }
+}
+
+/// Why the controller was stopped by a safety rule.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SafetyTrip {
+    /// The position left the geofence box (ENU).
+    Geofence([f64; 3]),
+    /// Non-finite state, reference or controller output.
+    NonFinite(&'static str),
+    /// No fresh position for this long (ms, wall × time_scale).
+    StaleTelemetry(f64),
+    /// The vehicle clock went backwards (reboot): never fly on old state.
+    VehicleReboot {
+        /// Previous timestamp (ms).
+        was_ms: u32,
+        /// New one.
+        now_ms: u32,
+    },
+}
+
+impl std::fmt::Display for SafetyTrip {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SafetyTrip::Geofence(p) => write!(
+                f,
+                "geofence breach at ENU ({:.2}, {:.2}, {:.2}) m",
+                p[0], p[1], p[2]
+            ),
+            SafetyTrip::NonFinite(what) => write!(f, "non-finite {what}"),
+            SafetyTrip::StaleTelemetry(ms) => {
+                write!(f, "stale telemetry: no fresh position for {ms:.0} ms")
+            }
+            SafetyTrip::VehicleReboot { was_ms, now_ms } => write!(
+                f,
+                "vehicle clock went backwards ({was_ms} ms → {now_ms} ms): vehicle rebooted"
+            ),
+        }
+    }
+}
+
+/// Events for the supervisor.
+#[derive(Clone, Debug)]
+pub enum Event {
+    /// COMMAND_ACK from the target.
+    Ack {
+        /// The command answered.
+        command: mavlink::dialects::common::MavCmd,
+        /// The answer.
+        result: mavlink::dialects::common::MavResult,
+    },
+    /// PARAM_VALUE from the target.
+    Param {
+        /// Name.
+        name: String,
+        /// Value.
+        value: f32,
+        /// MAV_PARAM_TYPE.
+        param_type: u8,
+    },
+    /// A safety rule stopped the controller.
+    Safety(SafetyTrip),
+    /// Trajectory and end hover flown.
+    MissionDone,
+    /// The autopilot HEARTBEAT stopped / came back.
+    HeartbeatLost,
+    /// HEARTBEAT is back after a loss.
+    HeartbeatBack,
+    /// The transport failed (fatal).
+    LinkFailed(String),
+}
+
+/// What the control loop does on each fresh position.
+#[derive(Clone)]
+pub enum ControlMode {
+    /// Send nothing.
+    Off,
+    /// Proof-of-life stream: level attitude at the current heading, zero thrust.
+    Idle,
+    /// Fly the plan (climb → track → hold) on the composite controller.
+    Fly(Arc<mission::FlyPlan>),
+    /// The autopilot has control (land / hold): log rows, send nothing.
+    Observe(Phase),
+}
+
+impl ControlMode {
+    /// Short name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ControlMode::Off => "off",
+            ControlMode::Idle => "idle",
+            ControlMode::Fly(_) => "fly",
+            ControlMode::Observe(_) => "observe",
+        }
+    }
+}
+
+/// Link counters: every received frame ends in exactly one of the `rx_*` counters.
+#[derive(Debug, Default)]
+pub struct Stats {
+    /// Messages accepted from the target.
+    pub rx_msgs: AtomicU64,
+    /// Malformed frames (junk, bad CRC, truncated, undecodable payload).
+    pub rx_errors: AtomicU64,
+    /// Frames of a message id the dialect lacks.
+    pub rx_unknown: AtomicU64,
+    /// Unsigned frames while signing is required.
+    pub rx_unsigned: AtomicU64,
+    /// Wrongly signed or replayed frames.
+    pub rx_bad_signature: AtomicU64,
+    /// Datagrams from an address other than the pinned autopilot (UDP).
+    pub rx_foreign_addr: AtomicU64,
+    /// Valid messages from other systems or components, ignored.
+    pub rx_ignored: AtomicU64,
+    /// Positions older than the newest (reordered by the link), dropped.
+    pub rx_late: AtomicU64,
+    /// SET_ATTITUDE_TARGETs sent.
+    pub tx_setpoints: AtomicU64,
+    /// Other messages sent.
+    pub tx_other: AtomicU64,
+}
+
+/// State shared by the tasks (handles only; no locks held across `.await`).
+pub struct Shared {
+    /// Configuration.
+    pub cfg: Config,
+    /// The connection.
+    pub conn: Arc<Conn>,
+    /// Stops every task.
+    pub token: CancellationToken,
+    /// Target sysid once locked (0 = none yet).
+    pub target: AtomicU8,
+    /// Vehicle view.
+    pub vehicle: watch::Sender<VehicleView>,
+    /// Latest position.
+    pub pos: watch::Sender<Option<PosSample>>,
+    /// Control mode.
+    pub mode: watch::Sender<ControlMode>,
+    /// Supervisor events.
+    pub events: mpsc::UnboundedSender<Event>,
+    /// Non-setpoint outgoing messages (to the tx task).
+    pub outgoing: mpsc::UnboundedSender<mavlink::dialects::common::MavMessage>,
+    /// Counters.
+    pub stats: Stats,
+    /// Daemon start.
+    pub start: Instant,
+}
+
+impl Stats {
+    /// A snapshot.
+    pub fn snapshot(&self) -> LinkCounts {
+        let l = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        LinkCounts {
+            rx_msgs: l(&self.rx_msgs),
+            rx_errors: l(&self.rx_errors),
+            rx_unknown: l(&self.rx_unknown),
+            rx_unsigned: l(&self.rx_unsigned),
+            rx_bad_signature: l(&self.rx_bad_signature),
+            rx_foreign_addr: l(&self.rx_foreign_addr),
+            rx_ignored: l(&self.rx_ignored),
+            rx_late: l(&self.rx_late),
+            tx_setpoints: l(&self.tx_setpoints),
+            tx_other: l(&self.tx_other),
+        }
+    }
+}
+
+/// The link counters at one moment (see [`Stats`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LinkCounts {
+    /// See [`Stats::rx_msgs`].
+    pub rx_msgs: u64,
+    /// See [`Stats::rx_errors`].
+    pub rx_errors: u64,
+    /// See [`Stats::rx_unknown`].
+    pub rx_unknown: u64,
+    /// See [`Stats::rx_unsigned`].
+    pub rx_unsigned: u64,
+    /// See [`Stats::rx_bad_signature`].
+    pub rx_bad_signature: u64,
+    /// See [`Stats::rx_foreign_addr`].
+    pub rx_foreign_addr: u64,
+    /// See [`Stats::rx_ignored`].
+    pub rx_ignored: u64,
+    /// See [`Stats::rx_late`].
+    pub rx_late: u64,
+    /// SET_ATTITUDE_TARGETs sent.
+    pub tx_setpoints: u64,
+    /// Other messages sent.
+    pub tx_other: u64,
+}
+
+impl LinkCounts {
+    /// Malformed + unknown-id frames (the log's `rx_errors`).
+    pub fn errors(&self) -> u64 {
+        self.rx_errors + self.rx_unknown
+    }
+    /// Frames refused by signing or the pinned address (the log's `rx_rejected`).
+    pub fn rejected(&self) -> u64 {
+        self.rx_unsigned + self.rx_bad_signature + self.rx_foreign_addr
+    }
+}
+
+impl Shared {
+    /// Target sysid, if locked.
+    pub fn target(&self) -> Option<u8> {
+        match self.target.load(Ordering::Relaxed) {
+            0 => None,
+            t => Some(t),
+        }
+    }
+    /// Our header.
+    pub fn header(&self) -> mavlink::MavHeader {
+        let sysid = self.cfg.link.our_sysid.or(self.target()).unwrap_or(1);
+        messages::header(sysid)
+    }
+    /// Seconds since start (wall).
+    pub fn elapsed(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+    /// Queue a non-setpoint message.
+    pub fn send(&self, msg: mavlink::dialects::common::MavMessage) {
+        self.outgoing.send(msg).ok();
+    }
+    /// Set the control mode.
+    pub fn set_mode(&self, m: ControlMode) {
+        self.mode.send_replace(m);
+    }
+}
+
+/// Tracking metrics over the `track` phase.
+#[derive(Clone, Debug, Default)]
+pub struct Metrics {
+    /// Control steps (all phases).
+    pub steps: u64,
+    /// Steps in `track`.
+    pub track_steps: u64,
+    /// Σ |e_p|² over `track`.
+    pub sum_sq: f64,
+    /// max |e_p| over `track` (m).
+    pub max_err: f64,
+    /// ∫ (eᵀQe + u_eᵀRu_e) dt over `track`.
+    pub value_integral: f64,
+    /// Largest critic weight norm ‖Ŵ‖ seen.
+    pub max_weight_norm: f64,
+    /// Steps where the controller clamped ‖Ŵ‖ to `critic.weight_bound`.
+    pub weight_clamps: u64,
+    /// Steps where the allocation hit the tilt limit.
+    pub tilt_limited: u64,
+    /// Steps where it hit a thrust limit.
+    pub thrust_limited: u64,
+    /// Steps held by the controller (non-OK status).
+    pub held_steps: u64,
+    /// Positions never stepped on because a newer one had arrived first (the loop always
+    /// takes the latest sample).
+    pub skipped_positions: u64,
+    /// Steps where the observer had to be told the commanded acceleration because no fresh
+    /// measured attitude was there (`control.observer_input = "measured"`).
+    pub observer_fallback_steps: u64,
+}
+
+impl Metrics {
+    /// RMS position error over `track` (m).
+    pub fn rms(&self) -> f64 {
+        if self.track_steps == 0 {
+            f64::NAN
+        } else {
+            (self.sum_sq / self.track_steps as f64).sqrt()
+        }
+    }
+}
+
+/// Timeline of the flight (wall seconds since start).
+#[derive(Clone, Debug, Default)]
+pub struct Timeline {
+    /// First autopilot HEARTBEAT.
+    pub heartbeat: Option<f64>,
+    /// Telemetry rates acknowledged.
+    pub rates: Option<f64>,
+    /// OFFBOARD confirmed.
+    pub offboard: Option<f64>,
+    /// Attempts needed for OFFBOARD.
+    pub offboard_attempts: u32,
+    /// Armed confirmed.
+    pub armed: Option<f64>,
+    /// Land / hold commanded.
+    pub end_commanded: Option<f64>,
+    /// Landed (on ground).
+    pub landed: Option<f64>,
+    /// Disarmed confirmed.
+    pub disarmed: Option<f64>,
+}
+
+/// Result of a run.
+#[derive(Debug)]
+pub struct Summary {
+    /// Metrics.
+    pub metrics: Metrics,
+    /// Timeline.
+    pub timeline: Timeline,
+    /// Flight-log rows written.
+    pub log_rows: u64,
+    /// Link counters at the end.
+    pub link: LinkCounts,
+    /// How the run ended.
+    pub outcome: Outcome,
+    /// Vehicle armed at the end (last HEARTBEAT).
+    pub armed_at_end: bool,
+    /// Landed state at the end.
+    pub landed_at_end: Landed,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    /// Mission flown to the end.
+    Completed,
+    /// Ctrl-C / SIGTERM; the configured action was commanded.
+    Interrupted(EndAction),
+}
+
+/// Peak resident set size of this process (kB), from /proc/self/status VmHWM.
+pub fn peak_rss_kb() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    s.lines()
+        .find(|l| l.starts_with("VmHWM:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()
+}
+
+fn t(v: Option<f64>) -> String {
+    v.map_or("-".into(), |s| format!("{s:.2} s"))
+}
+
+impl Summary {
+    /// Print the flight summary (stdout).
+    pub fn print(&self) {
+        let s = self;
+        let m = &s.metrics;
+        let tl = &s.timeline;
+        println!("== adp-bridge flight summary ==");
+        println!("outcome: {:?}", s.outcome);
+        println!(
+            "tracking (after the climb): RMS position error {:.3} m, max {:.3} m over {} steps",
+            m.rms(),
+            m.max_err,
+            m.track_steps
+        );
+        println!(
+            "value integral ∫(eᵀQe + u_eᵀRu_e)dt: {:.3}",
+            m.value_integral
+        );
+        println!(
+            "steps: {} (tilt-limited {}, thrust-limited {}, held {}), max ‖Ŵ‖ {:.4} ({} clamps)",
+            m.steps,
+            m.tilt_limited,
+            m.thrust_limited,
+            m.held_steps,
+            m.max_weight_norm,
+            m.weight_clamps
+        );
+        println!(
+            "timeline (wall): heartbeat {}, rates {}, offboard {} (attempts {}), armed {}, end commanded {}, landed {}, disarmed {}",
+            t(tl.heartbeat),
+            t(tl.rates),
+            t(tl.offboard),
+            tl.offboard_attempts,
+            t(tl.armed),
+            t(tl.end_commanded),
+            t(tl.landed),
+            t(tl.disarmed)
+        );
+        println!(
+            "positions skipped (a newer one was already there): {}",
+            m.skipped_positions
+        );
+        println!(
+            "at the end: armed {}, landed {:?}; flight-log rows {}",
+            s.armed_at_end, s.landed_at_end, s.log_rows
+        );
+        if let Some(kb) = peak_rss_kb() {
+            println!("peak RSS (VmHWM): {:.1} MB", kb as f64 / 1024.0);
+        }
+    }
+}

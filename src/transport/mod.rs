@@ -1,0 +1,141 @@
+//! Transports (tokio): the bridge's own UDP link ([`udp::UdpLink`]: pinned peer, counted
+//! rejections) for `udpin:`/`udpout:`, rust-mavlink's async connection for everything else
+//! (TCP, serial, broadcast, file). Addresses are parsed by [`crate::link::address`].
+
+pub mod udp;
+
+use mavlink::dialects::common::MavMessage;
+use mavlink::error::{MessageReadError, ParserError};
+use mavlink::{AsyncMavConnection, MavHeader};
+
+use crate::link::signing::{self, SigningKey};
+use crate::link::{LinkError, Received, Rejection, address};
+
+/// The bridge's connection: its own UDP transport ([`udp::UdpLink`]: pinned peer, counted
+/// rejections) for `udpin:`/`udpout:`, rust-mavlink's connection for everything else (TCP,
+/// serial, broadcast, file). One `Arc` feeds the receive task and every sender.
+pub enum Conn {
+    /// `udpin:` / `udpout:`.
+    Udp(udp::UdpLink),
+    /// Any other rust-mavlink address.
+    Mav(mavlink::AsyncConnection<MavMessage>),
+}
+
+impl Conn {
+    /// Send `msg` (MAVLink 2; signed if signing is on). `Ok(0)`: no peer to send to yet.
+    pub async fn send(&self, header: &MavHeader, msg: &MavMessage) -> std::io::Result<usize> {
+        match self {
+            Conn::Udp(u) => u.send(header, msg).await,
+            Conn::Mav(c) => c.send(header, msg).await.map_err(|e| match e {
+                mavlink::error::MessageWriteError::Io(e) => e,
+                e => std::io::Error::other(e.to_string()),
+            }),
+        }
+    }
+
+    /// The next message or rejection; `Err` only when the transport fails. rust-mavlink's
+    /// reader skips bad-CRC frames and wrongly signed ones without a trace, so on non-UDP
+    /// transports only undecodable payloads are seen as rejections.
+    pub async fn recv(&self) -> std::io::Result<Received> {
+        match self {
+            Conn::Udp(u) => u.recv().await,
+            Conn::Mav(c) => match c.recv().await {
+                Ok((header, msg)) => Ok(Received::Message {
+                    header,
+                    msg,
+                    from: None,
+                }),
+                Err(MessageReadError::Parse(ParserError::UnknownMessage { id })) => {
+                    Ok(Received::Rejected(Rejection::UnknownId(id)))
+                }
+                Err(MessageReadError::Parse(_)) => Ok(Received::Rejected(Rejection::Malformed)),
+                Err(MessageReadError::Io(e)) => Err(e),
+            },
+        }
+    }
+
+    /// Pin replies to `addr` (UDP; see [`udp::UdpLink::pin`]).
+    pub fn pin(&self, addr: std::net::SocketAddr) {
+        if let Conn::Udp(u) = self {
+            u.pin(addr);
+        }
+    }
+
+    /// Unpin (UDP; see [`udp::UdpLink::unpin`]).
+    pub fn unpin(&self) {
+        if let Conn::Udp(u) = self {
+            u.unpin();
+        }
+    }
+
+    /// Whether this link has a peer address that can be pinned and is not yet.
+    pub fn wants_pin(&self) -> bool {
+        matches!(self, Conn::Udp(u) if u.pinned().is_none())
+    }
+
+    /// MAVLink 2 signing with `key` (`None`: off); unsigned input dropped if `require`d.
+    pub fn setup_signing(&mut self, key: Option<&SigningKey>, require: bool) {
+        match self {
+            Conn::Udp(u) => u.setup_signing(key.map(|k| *k.bytes()), signing::LINK_ID, require),
+            Conn::Mav(c) => c.setup_signing(key.map(|k| signing::config(k, require))),
+        }
+    }
+}
+
+fn configure(mut conn: mavlink::AsyncConnection<MavMessage>) -> Conn {
+    conn.set_protocol_version(mavlink::MavlinkVersion::V2);
+    // PX4/pymavlink may talk MAVLink 1 first: accept both.
+    conn.set_allow_recv_any_version(true);
+    Conn::Mav(conn)
+}
+
+fn resolve(addr: &str, norm: &str) -> Result<std::net::SocketAddr, LinkError> {
+    use std::net::ToSocketAddrs;
+    let open = |source| LinkError::Open {
+        address: norm.to_string(),
+        source,
+    };
+    addr.to_socket_addrs()
+        .map_err(open)?
+        .next()
+        .ok_or_else(|| open(std::io::Error::other("the host resolves to no address")))
+}
+
+/// Open a connection from any accepted address spelling (see [`address::normalize`]).
+pub async fn connect(addr: &str) -> Result<Conn, LinkError> {
+    let norm = address::normalize(addr)?;
+    let open = |source| LinkError::Open {
+        address: norm.clone(),
+        source,
+    };
+    if let Some(hp) = norm.strip_prefix("udpin:") {
+        let sock = std::net::UdpSocket::bind(resolve(hp, &norm)?).map_err(open)?;
+        return udp::UdpLink::listen(sock).map(Conn::Udp).map_err(open);
+    }
+    if let Some(hp) = norm.strip_prefix("udpout:") {
+        let dest = resolve(hp, &norm)?;
+        let any: std::net::SocketAddr = if dest.is_ipv4() {
+            (std::net::Ipv4Addr::UNSPECIFIED, 0).into()
+        } else {
+            (std::net::Ipv6Addr::UNSPECIFIED, 0).into()
+        };
+        let sock = std::net::UdpSocket::bind(any).map_err(open)?;
+        return udp::UdpLink::to(sock, dest).map(Conn::Udp).map_err(open);
+    }
+    let conn = mavlink::connect_async::<MavMessage>(&norm)
+        .await
+        .map_err(open)?;
+    Ok(configure(conn))
+}
+
+/// Open a `udpin` connection on an already bound socket (tests and the demo bind
+/// `127.0.0.1:0` first so the port is known before the vehicle starts).
+pub async fn connect_udp_socket(socket: std::net::UdpSocket) -> Result<Conn, LinkError> {
+    let address = socket
+        .local_addr()
+        .map(|a| a.to_string())
+        .unwrap_or_default();
+    udp::UdpLink::listen(socket)
+        .map(Conn::Udp)
+        .map_err(|source| LinkError::Open { address, source })
+}
