@@ -48,8 +48,8 @@ fn feed(filter: &mut VehicleFilter, bytes: &[u8], t: &mut Tally) -> Vec<(u8, Mav
                     t.accepted += 1;
                     if let Some(tel) = decode(&m) {
                         t.decoded += 1;
-                        if let Telemetry::LocalPosition { p_ned, v_ned, .. } = tel
-                            && !p_ned.iter().chain(v_ned.iter()).all(|c| c.is_finite())
+                        if let Telemetry::Position { state, .. } = tel
+                            && !state.is_finite()
                         {
                             t.non_finite_positions += 1;
                         }

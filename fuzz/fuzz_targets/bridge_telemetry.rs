@@ -22,7 +22,7 @@ fuzz_target!(|data: &[u8]| {
             if let Ok((h, m)) = r
                 && let Ok(sysid) = u8::try_from(h.system_id)
                 && filter.accept(sysid, h.component_id, &m)
-                && let Some(Telemetry::LocalPosition { time_boot_ms, .. }) = decode(&m)
+                && let Some(Telemetry::Position { time_boot_ms, .. }) = decode(&m)
             {
                 let _ = clock.observe(time_boot_ms);
             }

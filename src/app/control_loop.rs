@@ -3,6 +3,7 @@
 //! limits), ENU/FLU → NED/FRD out, SET_ATTITUDE_TARGET, flight-log row. Safety trips (geofence,
 //! non-finite, vehicle reboot) stop the stream at once and tell the supervisor.
 
+use std::f64::consts::FRAC_PI_2;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
@@ -15,8 +16,8 @@ use super::{ControlMode, Event, Metrics, PosSample, SafetyTrip, Shared};
 use crate::control::flight::{FlightLaw, FlightLawConfig};
 use crate::control::{MeasuredState, StepStatus, Vec3};
 use crate::flightlog::{LogSender, MAX_WEIGHTS, Phase, Row};
-use crate::link::frames::{self, enu_from_ned};
-use crate::link::messages;
+use crate::link::frames;
+use crate::link::messages::{self, Attitude};
 
 struct FlyCtx {
     plan: Arc<FlyPlan>,
@@ -36,6 +37,8 @@ struct Loop {
     /// Mission clock origin (vehicle ms), for rows of every phase.
     observe_t0: Option<u32>,
     last_seq: u64,
+    /// The vehicle boot the last sample belonged to.
+    boot: Option<u32>,
 }
 
 /// The flight law's configuration from the daemon's: the controller, what the observer is
@@ -89,6 +92,7 @@ pub async fn run(shared: Arc<Shared>, law: FlightLaw, log: Option<LogSender>) ->
         dt_max,
         observe_t0: None,
         last_seq: 0,
+        boot: None,
     };
     let mut pos_rx = shared.pos.subscribe();
     match cfg.control.trigger {
@@ -154,15 +158,15 @@ impl Loop {
         }
     }
 
-    /// The latest measured attitude (body FRD → NED), if it is fresher than the stale limit.
-    fn measured_attitude(&self) -> Option<UnitQuaternion<f64>> {
+    /// The latest measured attitude, if it is fresher than the stale limit.
+    fn measured_attitude(&self) -> Option<Attitude> {
         let v = self.shared.vehicle.borrow();
         let stale = self
             .shared
             .cfg
             .wall(self.shared.cfg.link.stale_telemetry_ms / 1000.0);
-        match (v.q_ned_frd, v.q_received) {
-            (Some(q), Some(at)) if at.elapsed() <= stale => frames::from_mavlink_q(q),
+        match (v.attitude, v.q_received) {
+            (Some(a), Some(at)) if at.elapsed() <= stale => Some(a),
             _ => None,
         }
     }
@@ -186,13 +190,14 @@ impl Loop {
     }
 
     async fn on_sample(&mut self, s: &PosSample, fixed_dt: Option<f64>) {
-        // Vehicle clock: backwards = reboot (never fly on old state); equal = duplicate. The
-        // receive task already dropped late (reordered) samples (`link::clock`), so a sample
-        // older than the last one here is a new boot.
+        // Vehicle clock (classified by the link, `link::clock`): a new boot = reboot (never fly
+        // on old state); the same timestamp = duplicate. Late (reordered) samples were dropped.
         let mode = self.shared.mode.borrow().clone();
         let active = matches!(mode, ControlMode::Fly(_) | ControlMode::Idle);
+        let rebooted = self.boot.is_some_and(|b| b != s.boot);
+        self.boot = Some(s.boot);
         let dt_raw = match self.last_ms {
-            Some(last) if s.time_boot_ms < last => {
+            Some(last) if rebooted => {
                 self.last_ms = Some(s.time_boot_ms);
                 if active {
                     self.trip(SafetyTrip::VehicleReboot {
@@ -203,7 +208,7 @@ impl Loop {
                 return;
             }
             Some(last) if s.time_boot_ms == last && fixed_dt.is_none() => return,
-            Some(last) => (s.time_boot_ms - last) as f64 / 1000.0,
+            Some(last) => s.time_boot_ms.saturating_sub(last) as f64 / 1000.0,
             None => 0.01,
         };
         self.last_ms = Some(s.time_boot_ms);
@@ -212,26 +217,23 @@ impl Loop {
         }
         self.last_seq = s.seq;
         let dt = fixed_dt.unwrap_or(dt_raw).clamp(self.dt_min, self.dt_max);
-        let x = MeasuredState {
-            p: enu_from_ned(&s.p_ned),
-            v: enu_from_ned(&s.v_ned),
-        };
+        let x = s.state;
         match mode {
             ControlMode::Off => {
                 self.fly = None;
             }
             ControlMode::Idle => {
                 self.fly = None;
-                let yaw_ned = self
+                // Level at the current heading (North if none is known yet).
+                let yaw = self
                     .shared
                     .vehicle
                     .borrow()
-                    .q_ned_frd
-                    .and_then(frames::from_mavlink_q)
-                    .map(|q| q.euler_angles().2)
-                    .unwrap_or(0.0);
-                let q = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw_ned);
-                self.send_setpoint(frames::to_mavlink_q(&q), 0.0).await;
+                    .attitude
+                    .map_or(FRAC_PI_2, |a| a.yaw_enu);
+                let q = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+                self.send_setpoint(messages::mavlink_attitude(&q), 0.0)
+                    .await;
             }
             ControlMode::Observe(phase) => {
                 self.fly = None;
@@ -280,7 +282,7 @@ impl Loop {
         let t_lo = (t - eps).max(0.0);
         let j_d = (plan.sample(t + eps).1.a - plan.sample(t_lo).1.a) / (t + eps - t_lo);
         let q_meas = self.measured_attitude();
-        let q_meas_enu = q_meas.as_ref().map(frames::q_enu_flu_from_ned_frd);
+        let q_meas_enu = q_meas.as_ref().map(|a| a.q_enu_flu);
         let st = self
             .law
             .step(x, q_meas_enu.as_ref(), &r, &j_d, plan.yaw, &plan.limits, dt);
@@ -301,7 +303,7 @@ impl Loop {
             }
         }
         let att = st.att;
-        let q = frames::to_mavlink_q(&frames::q_ned_frd_from_enu_flu(&att.q_enu_flu));
+        let q = messages::mavlink_attitude(&att.q_enu_flu);
         let thrust = frames::normalized_thrust(att.thrust_n, plan.full_scale_n);
         if !(q.iter().all(|c| c.is_finite()) && att.thrust_n.is_finite()) {
             self.trip(SafetyTrip::NonFinite("setpoint"));
@@ -350,9 +352,8 @@ impl Loop {
             row.thrust_limited = att.thrust_limited;
             row.sent = true;
             row.tx_setpoints = self.shared.stats.tx_setpoints.load(Ordering::Relaxed);
-            if let Some(q) = q_meas {
-                let c = frames::to_mavlink_q(&q);
-                row.q_meas = c.map(f64::from);
+            if let Some(a) = q_meas {
+                row.q_meas = a.q_ned_frd.map(f64::from);
             }
             row.u_applied = [u_told.x, u_told.y, u_told.z];
             row.u_cmd = [u_cmd.x, u_cmd.y, u_cmd.z];

@@ -3,7 +3,7 @@
 use std::future::Future;
 use std::sync::Arc;
 use std::sync::atomic::AtomicU8;
-use std::time::Instant;
+use tokio::time::Instant;
 
 use anyhow::{Context, Result};
 use tokio::sync::{mpsc, watch};

@@ -5,12 +5,13 @@
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
-use std::time::Instant;
+use tokio::time::Instant;
 
 use super::{Event, PosSample, Shared};
 use crate::link::clock::{Tick, VehicleClock};
 use crate::link::messages::{Telemetry, decode};
 use crate::link::{Received, Rejection, VehicleFilter};
+use mavlink::dialects::common::{MavModeFlag, MavSeverity};
 
 /// Run until cancelled or the transport fails.
 pub async fn run(shared: Arc<Shared>) {
@@ -60,10 +61,9 @@ pub async fn run(shared: Arc<Shared>) {
         let Some(t) = decode(&msg) else { continue };
         let now = Instant::now();
         match t {
-            Telemetry::LocalPosition {
+            Telemetry::Position {
                 time_boot_ms,
-                p_ned,
-                v_ned,
+                state,
             } => {
                 match clock.observe(time_boot_ms) {
                     Tick::Late => {
@@ -80,8 +80,8 @@ pub async fn run(shared: Arc<Shared>) {
                 seq += 1;
                 shared.pos.send_replace(Some(PosSample {
                     time_boot_ms,
-                    p_ned,
-                    v_ned,
+                    boot: clock.boot(),
+                    state,
                     received: now,
                     seq,
                 }));
@@ -96,13 +96,13 @@ pub async fn run(shared: Arc<Shared>) {
                     v.last_heartbeat = Some(now);
                     v.heartbeats += 1;
                     v.custom_mode = custom_mode;
-                    v.armed = base_mode & crate::link::messages::BASE_MODE_ARMED != 0;
+                    v.armed = base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                     v.autopilot = autopilot;
                 });
             }
-            Telemetry::Attitude { q, .. } => {
+            Telemetry::Attitude { attitude, .. } => {
                 shared.vehicle.send_if_modified(|v| {
-                    v.q_ned_frd = Some(q);
+                    v.attitude = Some(attitude);
                     v.q_received = Some(now);
                     false // attitude alone does not wake the supervisor
                 });
@@ -132,7 +132,8 @@ pub async fn run(shared: Arc<Shared>) {
                     .ok();
             }
             Telemetry::StatusText { severity, text } => {
-                if severity <= 4 {
+                // EMERGENCY … WARNING: the autopilot wants attention.
+                if severity as u8 <= MavSeverity::MAV_SEVERITY_WARNING as u8 {
                     tracing::warn!(target: "vehicle", "{text}");
                 } else {
                     tracing::info!(target: "vehicle", "{text}");

@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
-use std::time::Instant;
+use tokio::time::Instant;
 
 use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
@@ -11,21 +11,23 @@ use tokio_util::sync::CancellationToken;
 use super::config::{Config, EndAction};
 use super::mission;
 
+use crate::control::MeasuredState;
 use crate::flightlog::Phase;
-use crate::link::frames::V3;
 use crate::link::messages;
-use crate::link::messages::Landed;
+use crate::link::messages::{Attitude, Landed};
 use crate::transport::Conn;
+use mavlink::dialects::common::{MavAutopilot, MavParamType};
 
-/// The latest LOCAL_POSITION_NED of the target vehicle.
+/// The latest position of the target vehicle (LOCAL_POSITION_NED, in ENU).
 #[derive(Clone, Copy, Debug)]
 pub struct PosSample {
     /// Vehicle boot time, ms.
     pub time_boot_ms: u32,
-    /// NED position, m.
-    pub p_ned: V3,
-    /// NED velocity, m/s.
-    pub v_ned: V3,
+    /// Which boot of the vehicle it belongs to (`link::clock::VehicleClock::boot`): a change
+    /// is a reboot.
+    pub boot: u32,
+    /// Position and velocity, ENU.
+    pub state: MeasuredState,
     /// When it arrived (wall).
     pub received: Instant,
     /// Running count, to detect fresh samples.
@@ -44,12 +46,12 @@ pub struct VehicleView {
     pub custom_mode: u32,
     /// Armed flag.
     pub armed: bool,
-    /// MAV_AUTOPILOT of the target.
-    pub autopilot: u8,
+    /// Which autopilot the target is.
+    pub autopilot: MavAutopilot,
     /// Landed state (Undefined until EXTENDED_SYS_STATE arrives).
     pub landed: Landed,
-    /// Attitude body FRD → NED `[w, x, y, z]`.
-    pub q_ned_frd: Option<[f32; 4]>,
+    /// The latest measured attitude (ENU; and MAVLink's, for the log).
+    pub attitude: Option<Attitude>,
     /// When it arrived (wall).
     pub q_received: Option<Instant>,
 }
@@ -61,9 +63,9 @@ impl Default for VehicleView {
             heartbeats: 0,
             custom_mode: 0,
             armed: false,
-            autopilot: 0,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
             landed: Landed::Undefined,
-            q_ned_frd: None,
+            attitude: None,
             q_received: None,
         }
     }
@@ -124,7 +126,7 @@ pub enum Event {
         /// Value.
         value: f32,
         /// MAV_PARAM_TYPE.
-        param_type: u8,
+        param_type: MavParamType,
     },
     /// A safety rule stopped the controller.
     Safety(SafetyTrip),

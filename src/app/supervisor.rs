@@ -13,7 +13,7 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use anyhow::{Context, Result, anyhow, bail};
-use mavlink::dialects::common::MavResult;
+use mavlink::dialects::common::{MavParamType, MavResult};
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
@@ -22,7 +22,6 @@ use super::mission::FlyPlan;
 use super::{ControlMode, Event, SafetyTrip, Shared, Timeline, VehicleView};
 use crate::control::Vec3;
 use crate::flightlog::Phase;
-use crate::link::frames::{self, enu_from_ned};
 use crate::link::messages::{self, Command, Landed};
 use crate::link::{Mode, Profile, ardupilot};
 
@@ -83,7 +82,7 @@ pub struct Supervisor {
     /// Latest COMMAND_ACK per command id, and its arrival number.
     acks: HashMap<u32, (MavResult, u64)>,
     ack_seq: u64,
-    params: HashMap<String, (f32, u8)>,
+    params: HashMap<String, (f32, MavParamType)>,
     mission_done: bool,
     /// The flight's timeline.
     pub timeline: Timeline,
@@ -299,13 +298,13 @@ impl Supervisor {
     }
 
     /// Read a parameter by name; retried; `None` if the vehicle never answers.
-    async fn read_param(&mut self, name: &str) -> Result<Option<(f32, u8)>> {
+    async fn read_param(&mut self, name: &str) -> Result<Option<(f32, MavParamType)>> {
         self.read_param_tries(name, self.shared.cfg.link.command_retries)
             .await
     }
 
     /// [`Self::read_param`] with `tries` attempts.
-    async fn read_param_tries(&mut self, name: &str, tries: u32) -> Result<Option<(f32, u8)>> {
+    async fn read_param_tries(&mut self, name: &str, tries: u32) -> Result<Option<(f32, MavParamType)>> {
         for _ in 0..tries {
             self.params.remove(name);
             self.shared
@@ -382,7 +381,7 @@ impl Supervisor {
         let v = self.view();
         tracing::info!(
             sysid = self.target(),
-            autopilot = v.autopilot,
+            autopilot = ?v.autopilot,
             custom_mode = v.custom_mode,
             armed = v.armed,
             "autopilot found"
@@ -433,10 +432,7 @@ impl Supervisor {
         let t = self.wall(5.0);
         let ok = self
             .wait(t, |s| {
-                s.shared
-                    .pos
-                    .borrow()
-                    .is_some_and(|p| p.p_ned.iter().chain(p.v_ned.iter()).all(|c| c.is_finite()))
+                s.shared.pos.borrow().is_some_and(|p| p.state.is_finite())
             })
             .await
             .context("waiting for a position")?;
@@ -590,15 +586,13 @@ impl Supervisor {
             .pos
             .borrow()
             .ok_or_else(|| anyhow!("no position"))?;
-        let start = enu_from_ned(&pos.p_ned);
+        let start = pos.state.p;
         let yaw = match cfg.mission.yaw_enu {
             Some(y) => y,
             None => self
                 .view()
-                .q_ned_frd
-                .and_then(frames::from_mavlink_q)
-                .map(|q| frames::yaw_of_enu_flu(&frames::q_enu_flu_from_ned_frd(&q)))
-                .unwrap_or(std::f64::consts::FRAC_PI_2),
+                .attitude
+                .map_or(std::f64::consts::FRAC_PI_2, |a| a.yaw_enu),
         };
         let mut limits = super::config::limits(&cfg.vehicle, self.full_scale_n)
             .context("allocation limits")?;

@@ -6,7 +6,9 @@
 //! (1 ms); the periodic tick (limit / 5, at most 20 ms) covers mode changes and heartbeats.
 
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use tokio::time::Instant;
 
 use super::{ControlMode, Event, SafetyTrip, Shared};
 
@@ -22,7 +24,7 @@ pub async fn run(shared: Arc<Shared>) {
     loop {
         tokio::select! {
             () = shared.token.cancelled() => break,
-            () = tokio::time::sleep_until(wake.into()) => {}
+            () = tokio::time::sleep_until(wake) => {}
         }
         let now = Instant::now();
         wake = now + period;

@@ -39,6 +39,7 @@ pub enum Tick {
 pub struct VehicleClock {
     newest: Option<u32>,
     backward_run: u32,
+    boot: u32,
 }
 
 impl VehicleClock {
@@ -60,12 +61,18 @@ impl VehicleClock {
         if newest - t_ms > REBOOT_JUMP_MS || self.backward_run >= REBOOT_RUN {
             self.newest = Some(t_ms);
             self.backward_run = 0;
+            self.boot += 1;
             return Tick::Reboot {
                 was_ms: newest,
                 now_ms: t_ms,
             };
         }
         Tick::Late
+    }
+
+    /// Which boot the samples belong to: 0 for the first, +1 at every [`Tick::Reboot`].
+    pub fn boot(&self) -> u32 {
+        self.boot
     }
 
     /// Forget everything (a new connection).
@@ -107,6 +114,7 @@ mod tests {
         );
         // The new boot's clock is the reference from now on.
         assert_eq!(c.observe(4_020), Tick::Fresh(20));
+        assert_eq!(c.boot(), 1);
     }
 
     #[test]

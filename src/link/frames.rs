@@ -13,11 +13,10 @@
 //! Thrust: PX4 wants a normalized collective `0..1`; with a linear thrust curve,
 //! `max_thrust_n = m·g / hover_thrust` and `normalized = thrust_n / max_thrust_n`.
 
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use nalgebra::{Quaternion, UnitQuaternion};
 use std::f64::consts::{FRAC_1_SQRT_2, FRAC_PI_2, PI};
 
-/// A 3-vector, f64.
-pub type V3 = Vector3<f64>;
+use crate::control::Vec3 as V3;
 
 /// NED → ENU (and ENU → NED: the swap-and-negate map is its own inverse).
 #[inline]

@@ -1,24 +1,25 @@
-//! MAVLink messages in and out: typed telemetry decoded from `MavMessage`, and builders for
-//! what the bridge sends. Pure functions, no IO; frames stay NED/FRD here (see `frames`).
+//! MAVLink messages in and out: telemetry decoded from `MavMessage` into the controller's frames
+//! (ENU/FLU, via `frames`: the app never sees NED), and builders for what the bridge sends
+//! (which convert back). Pure functions, no IO.
 
-use mavlink::MavHeader;
 use mavlink::dialects::common::{self as mav, MavCmd, MavMessage};
+use mavlink::{MavHeader, MessageData};
+use nalgebra::UnitQuaternion;
 
 use super::Mode;
-use super::frames::V3;
+use super::frames;
+use crate::control::{MeasuredState, Vec3};
 
 /// Our component id: MAV_COMP_ID_ONBOARD_COMPUTER.
-pub const OUR_COMPID: u8 = 191;
+pub const OUR_COMPID: u8 = mav::MavComponent::MAV_COMP_ID_ONBOARD_COMPUTER as u8;
 /// MAV_COMP_ID_AUTOPILOT1.
-pub const AUTOPILOT_COMPID: u8 = 1;
+pub const AUTOPILOT_COMPID: u8 = mav::MavComponent::MAV_COMP_ID_AUTOPILOT1 as u8;
 /// Message ids we request rates for.
-pub const MSG_LOCAL_POSITION_NED: u32 = 32;
+pub const MSG_LOCAL_POSITION_NED: u32 = mav::LOCAL_POSITION_NED_DATA::ID;
 /// ATTITUDE_QUATERNION.
-pub const MSG_ATTITUDE_QUATERNION: u32 = 31;
+pub const MSG_ATTITUDE_QUATERNION: u32 = mav::ATTITUDE_QUATERNION_DATA::ID;
 /// EXTENDED_SYS_STATE (landed state).
-pub const MSG_EXTENDED_SYS_STATE: u32 = 245;
-/// MAV_MODE_FLAG_SAFETY_ARMED.
-pub const BASE_MODE_ARMED: u8 = 128;
+pub const MSG_EXTENDED_SYS_STATE: u32 = mav::EXTENDED_SYS_STATE_DATA::ID;
 
 /// Landed state from EXTENDED_SYS_STATE.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -31,37 +32,59 @@ pub enum Landed {
     InAir,
 }
 
-/// Telemetry the bridge uses, still in MAVLink units and frames (NED/FRD).
+/// A measured attitude: the controller's body FLU → world ENU, its heading, and the MAVLink
+/// quaternion it came from (for the flight log, which records MAVLink's frames).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Attitude {
+    /// Body FLU → world ENU.
+    pub q_enu_flu: UnitQuaternion<f64>,
+    /// Heading: ENU yaw of the body x axis (rad from East, CCW), [`frames::yaw_of_enu_flu`].
+    pub yaw_enu: f64,
+    /// As received: `[w, x, y, z]` body FRD → NED.
+    pub q_ned_frd: [f32; 4],
+}
+
+impl Attitude {
+    /// From MAVLink's `[w, x, y, z]` body FRD → NED; `None` if not a finite unit quaternion.
+    pub fn from_mavlink(q_ned_frd: [f32; 4]) -> Option<Self> {
+        let q_enu_flu = frames::q_enu_flu_from_ned_frd(&frames::from_mavlink_q(q_ned_frd)?);
+        Some(Attitude {
+            yaw_enu: frames::yaw_of_enu_flu(&q_enu_flu),
+            q_enu_flu,
+            q_ned_frd,
+        })
+    }
+}
+
+/// Telemetry the bridge uses, in the controller's frames (ENU/FLU) and units.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Telemetry {
     /// HEARTBEAT.
     Heartbeat {
-        /// MAV_AUTOPILOT (12 PX4, 3 ArduPilot, 8 invalid = not an autopilot).
-        autopilot: u8,
+        /// Which autopilot (INVALID = not an autopilot).
+        autopilot: mav::MavAutopilot,
         /// MAV_TYPE.
-        mavtype: u8,
-        /// base_mode bits.
-        base_mode: u8,
+        mavtype: mav::MavType,
+        /// base_mode flags.
+        base_mode: mav::MavModeFlag,
         /// custom_mode (PX4: main << 16 | sub << 24; ArduPilot: mode number).
         custom_mode: u32,
         /// MAV_STATE.
-        system_status: u8,
+        system_status: mav::MavState,
     },
-    /// LOCAL_POSITION_NED.
-    LocalPosition {
+    /// LOCAL_POSITION_NED, as ENU position and velocity.
+    Position {
         /// Vehicle boot time, ms.
         time_boot_ms: u32,
-        /// Position NED, m.
-        p_ned: V3,
-        /// Velocity NED, m/s.
-        v_ned: V3,
+        /// Position and velocity, ENU (m, m/s).
+        state: MeasuredState,
     },
-    /// ATTITUDE_QUATERNION (`[w, x, y, z]`, body FRD → NED).
+    /// ATTITUDE_QUATERNION (dropped if not a finite unit quaternion).
     Attitude {
         /// Vehicle boot time, ms.
         time_boot_ms: u32,
-        /// Quaternion `[w, x, y, z]`.
-        q: [f32; 4],
+        /// The attitude.
+        attitude: Attitude,
     },
     /// COMMAND_ACK.
     CommandAck {
@@ -76,8 +99,8 @@ pub enum Telemetry {
         name: String,
         /// Value (as float; integer params arrive byte-wise, see `param_as_int`).
         value: f32,
-        /// MAV_PARAM_TYPE.
-        param_type: u8,
+        /// Its type.
+        param_type: mav::MavParamType,
     },
     /// EXTENDED_SYS_STATE.
     ExtendedSysState {
@@ -86,8 +109,8 @@ pub enum Telemetry {
     },
     /// STATUSTEXT.
     StatusText {
-        /// MAV_SEVERITY.
-        severity: u8,
+        /// Severity.
+        severity: mav::MavSeverity,
         /// Text.
         text: String,
     },
@@ -97,30 +120,39 @@ impl Telemetry {
     /// Armed flag of a HEARTBEAT.
     pub fn armed(&self) -> Option<bool> {
         match self {
-            Telemetry::Heartbeat { base_mode, .. } => Some(base_mode & BASE_MODE_ARMED != 0),
+            Telemetry::Heartbeat { base_mode, .. } => {
+                Some(base_mode.contains(mav::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
+            }
             _ => None,
         }
     }
+}
+
+/// NED (m or m/s, f32 as MAVLink sends) → ENU.
+fn enu(x: f32, y: f32, z: f32) -> Vec3 {
+    frames::enu_from_ned(&Vec3::new(x as f64, y as f64, z as f64))
 }
 
 /// Decode what the bridge uses; `None` for everything else.
 pub fn decode(msg: &MavMessage) -> Option<Telemetry> {
     Some(match msg {
         MavMessage::HEARTBEAT(h) => Telemetry::Heartbeat {
-            autopilot: h.autopilot as u8,
-            mavtype: h.mavtype as u8,
-            base_mode: h.base_mode.bits(),
+            autopilot: h.autopilot,
+            mavtype: h.mavtype,
+            base_mode: h.base_mode,
             custom_mode: h.custom_mode,
-            system_status: h.system_status as u8,
+            system_status: h.system_status,
         },
-        MavMessage::LOCAL_POSITION_NED(p) => Telemetry::LocalPosition {
+        MavMessage::LOCAL_POSITION_NED(p) => Telemetry::Position {
             time_boot_ms: p.time_boot_ms,
-            p_ned: V3::new(p.x as f64, p.y as f64, p.z as f64),
-            v_ned: V3::new(p.vx as f64, p.vy as f64, p.vz as f64),
+            state: MeasuredState {
+                p: enu(p.x, p.y, p.z),
+                v: enu(p.vx, p.vy, p.vz),
+            },
         },
         MavMessage::ATTITUDE_QUATERNION(a) => Telemetry::Attitude {
             time_boot_ms: a.time_boot_ms,
-            q: [a.q1, a.q2, a.q3, a.q4],
+            attitude: Attitude::from_mavlink([a.q1, a.q2, a.q3, a.q4])?,
         },
         MavMessage::COMMAND_ACK(a) => Telemetry::CommandAck {
             command: a.command,
@@ -129,25 +161,23 @@ pub fn decode(msg: &MavMessage) -> Option<Telemetry> {
         MavMessage::PARAM_VALUE(p) => Telemetry::ParamValue {
             name: char_array_str(&p.param_id),
             value: p.param_value,
-            param_type: p.param_type as u8,
+            param_type: p.param_type,
         },
         MavMessage::EXTENDED_SYS_STATE(s) => Telemetry::ExtendedSysState {
-            landed: landed_from(s.landed_state as u8),
+            landed: match s.landed_state {
+                mav::MavLandedState::MAV_LANDED_STATE_ON_GROUND => Landed::OnGround,
+                mav::MavLandedState::MAV_LANDED_STATE_IN_AIR
+                | mav::MavLandedState::MAV_LANDED_STATE_TAKEOFF
+                | mav::MavLandedState::MAV_LANDED_STATE_LANDING => Landed::InAir,
+                _ => Landed::Undefined,
+            },
         },
         MavMessage::STATUSTEXT(s) => Telemetry::StatusText {
-            severity: s.severity as u8,
+            severity: s.severity,
             text: char_array_str(&s.text),
         },
         _ => return None,
     })
-}
-
-fn landed_from(v: u8) -> Landed {
-    match v {
-        1 => Landed::OnGround,
-        2..=4 => Landed::InAir,
-        _ => Landed::Undefined,
-    }
 }
 
 fn char_array_str<const N: usize>(c: &mavlink::types::CharArray<N>) -> String {
@@ -158,8 +188,9 @@ fn char_array_str<const N: usize>(c: &mavlink::types::CharArray<N>) -> String {
 
 /// Integer parameter value: PX4 sends ints byte-wise in the float (`param_type` ≤ 8, i.e. not
 /// REAL32/REAL64); ArduPilot sends them as float values. Returns the integer either way.
-pub fn param_as_int(value: f32, param_type: u8, bytewise: bool) -> i64 {
-    if param_type == 9 || param_type == 10 || !bytewise {
+pub fn param_as_int(value: f32, param_type: mav::MavParamType, bytewise: bool) -> i64 {
+    use mav::MavParamType::{MAV_PARAM_TYPE_REAL32, MAV_PARAM_TYPE_REAL64};
+    if matches!(param_type, MAV_PARAM_TYPE_REAL32 | MAV_PARAM_TYPE_REAL64) || !bytewise {
         value.round() as i64
     } else {
         i32::from_le_bytes(value.to_le_bytes()) as i64
@@ -277,8 +308,14 @@ pub fn param_request_read(target: u8, name: &str) -> MavMessage {
     })
 }
 
-/// SET_ATTITUDE_TARGET: attitude `q` = `[w, x, y, z]` body FRD → NED and normalized thrust;
-/// body rates ignored (type_mask 7), thrust_body unused.
+/// The MAVLink attitude (`[w, x, y, z]` body FRD → NED) of a controller attitude (body FLU →
+/// world ENU), canonical sign: what [`set_attitude_target`] sends.
+pub fn mavlink_attitude(q_enu_flu: &UnitQuaternion<f64>) -> [f32; 4] {
+    frames::to_mavlink_q(&frames::q_ned_frd_from_enu_flu(q_enu_flu))
+}
+
+/// SET_ATTITUDE_TARGET: attitude `q` = `[w, x, y, z]` body FRD → NED ([`mavlink_attitude`])
+/// and normalized thrust; body rates ignored (type_mask 7), thrust_body unused.
 pub fn set_attitude_target(target: u8, time_boot_ms: u32, q: [f32; 4], thrust: f32) -> MavMessage {
     MavMessage::SET_ATTITUDE_TARGET(mav::SET_ATTITUDE_TARGET_DATA {
         time_boot_ms,
@@ -443,16 +480,33 @@ mod tests {
             vy: 0.2,
             vz: -0.3,
         });
-        let Some(Telemetry::LocalPosition {
+        let Some(Telemetry::Position {
             time_boot_ms,
-            p_ned,
-            ..
+            state,
         }) = decode(&m)
         else {
             panic!()
         };
         assert_eq!(time_boot_ms, 7);
-        assert_eq!(p_ned.z, -3.0);
+        // NED (1 N, 2 E, −3 D) is ENU (2 E, 1 N, 3 U); the app never sees NED.
+        assert_eq!(state.p, Vec3::new(2.0, 1.0, 3.0));
+        assert_eq!(
+            state.v,
+            Vec3::new(0.2f32 as f64, 0.1f32 as f64, 0.3f32 as f64)
+        );
+        // A level attitude facing North: ENU yaw π/2.
+        let q = MavMessage::ATTITUDE_QUATERNION(mav::ATTITUDE_QUATERNION_DATA {
+            q1: 1.0,
+            ..Default::default()
+        });
+        let Some(Telemetry::Attitude { attitude, .. }) = decode(&q) else {
+            panic!()
+        };
+        assert!((attitude.yaw_enu - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert_eq!(mavlink_attitude(&attitude.q_enu_flu), [1.0, 0.0, 0.0, 0.0]);
+        // Not a unit quaternion: dropped.
+        let bad = MavMessage::ATTITUDE_QUATERNION(mav::ATTITUDE_QUATERNION_DATA::default());
+        assert_eq!(decode(&bad), None);
         let pv = MavMessage::PARAM_VALUE(mav::PARAM_VALUE_DATA {
             param_value: 0.5,
             param_count: 1,
@@ -465,7 +519,7 @@ mod tests {
             Some(Telemetry::ParamValue {
                 name: "MPC_THR_HOVER".into(),
                 value: 0.5,
-                param_type: 9
+                param_type: mav::MavParamType::MAV_PARAM_TYPE_REAL32
             })
         );
     }
@@ -473,8 +527,9 @@ mod tests {
     #[test]
     fn integer_params() {
         let bytewise = f32::from_le_bytes(8i32.to_le_bytes());
-        assert_eq!(param_as_int(bytewise, 6, true), 8);
-        assert_eq!(param_as_int(8.0, 6, false), 8);
-        assert_eq!(param_as_int(8.0, 9, true), 8);
+        use mav::MavParamType::{MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32};
+        assert_eq!(param_as_int(bytewise, MAV_PARAM_TYPE_INT32, true), 8);
+        assert_eq!(param_as_int(8.0, MAV_PARAM_TYPE_INT32, false), 8);
+        assert_eq!(param_as_int(8.0, MAV_PARAM_TYPE_REAL32, true), 8);
     }
 }

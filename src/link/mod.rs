@@ -125,7 +125,7 @@ impl Profile {
 }
 
 /// Picks the vehicle to talk to and filters everyone else out: a configured sysid, else the
-/// first autopilot HEARTBEAT (compid 1, autopilot ≠ INVALID (8)). Once locked, other systems
+/// first autopilot HEARTBEAT (compid 1, autopilot ≠ MAV_AUTOPILOT_INVALID). Once locked, other systems
 /// (a second autopilot, a GCS, another companion) are ignored.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct VehicleFilter {
@@ -162,7 +162,7 @@ impl VehicleFilter {
             return false;
         }
         if let MavMessage::HEARTBEAT(h) = msg
-            && h.autopilot as u8 != 8
+            && h.autopilot != mavlink::dialects::common::MavAutopilot::MAV_AUTOPILOT_INVALID
         {
             self.locked = Some(sysid);
             return true;
