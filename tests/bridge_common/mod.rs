@@ -6,7 +6,9 @@
 
 use std::net::UdpSocket;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use tokio::time::Instant;
 
 use adp_bridge::app::{self, Config, RawConfig, Summary};
 use mavlink::dialects::common::{self as mav, MavMessage};
