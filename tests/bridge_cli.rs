@@ -1,6 +1,6 @@
 //! The `adp-bridge` binary: SIGINT mid-flight (demo on the bundled sim), bad input exits.
 
-mod bridge_common;
+use crate::util::fake as bridge_common;
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -9,6 +9,7 @@ const BIN: &str = env!("CARGO_BIN_EXE_adp-bridge");
 
 #[test]
 fn sigint_mid_flight_lands_completes_the_log_and_exits_zero() {
+    let _slot = crate::util::rig::flight_slot_blocking(); // a wall-clock flight
     let dir = bridge_common::temp_dir("cli-sigint");
     let mut child = Command::new(BIN)
         .args(["demo", "--speed", "5", "--no-plots", "--out"])

@@ -1,7 +1,7 @@
 //! End to end on loopback UDP: the bridge flies adp-sim (first-order attitude, Table 1
 //! disturbance, from the ground at the origin) through the whole sequence.
 
-mod bridge_common;
+use crate::util::fake as bridge_common;
 
 use adp_bridge::app::demo::{demo_sim, fly_sim};
 use adp_bridge::app::{EndAction, Outcome, RawConfig};
@@ -21,6 +21,7 @@ fn rt() -> tokio::runtime::Runtime {
 
 #[test]
 fn paper_trajectory_on_adp_sim_tracks_lands_and_disarms() {
+    let _slot = crate::util::rig::flight_slot_blocking(); // a wall-clock flight
     let dir = temp_dir("e2e");
     let cfg = RawConfig::default(); // paper trajectory, z = 9 m, ADP1, land at the end
     let bound = cfg.controller.critic.weight_bound;
@@ -97,6 +98,7 @@ fn paper_trajectory_on_adp_sim_tracks_lands_and_disarms() {
 
 #[test]
 fn ctrl_c_mid_flight_on_adp_sim_lands_and_exits_ok() {
+    let _slot = crate::util::rig::flight_slot_blocking(); // a wall-clock flight
     let dir = temp_dir("e2e-ctrlc");
     let mut cfg = RawConfig::default();
     cfg.mission.on_shutdown = EndAction::Land;

@@ -1,6 +1,6 @@
 //! Safety rules and mission edge cases against a scripted fake vehicle (loopback UDP).
 
-mod bridge_common;
+use crate::util::fake as bridge_common;
 
 use adp_bridge::app::{EndAction, Outcome};
 use bridge_common::*;

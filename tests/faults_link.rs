@@ -3,12 +3,12 @@
 //! figure. Sim at `SPEED`× real time; the proxy's delays are wall time, so a vehicle-time
 //! delay of D is injected as D / SPEED.
 
-mod support;
+use crate::util::rig as support;
 
 use std::time::{Duration, Instant};
 
+use crate::util::fault_proxy::{Dir, Fate, Faults};
 use adp_bridge::app::EndAction;
-use support::fault_proxy::{Dir, Fate, Faults};
 use support::{Rig, bridge_config, demo_sim, flight_slot, fly_with, ids, init_tracing, wall};
 
 const SPEED: f64 = 4.0;
@@ -270,7 +270,7 @@ async fn blackout_2s_detected_then_hold() {
         .map(|e| e.at)
         .max()
         .expect("positions before the blackout");
-    let from_bridge = |pred: &dyn Fn(&support::fault_proxy::Event) -> bool| {
+    let from_bridge = |pred: &dyn Fn(&crate::util::fault_proxy::Event) -> bool| {
         ev.iter()
             .filter(|e| e.dir == Dir::ToSim && pred(e))
             .map(|e| e.at)

@@ -2,12 +2,12 @@
 //! its clock starts again, it is disarmed on the ground), and the bridge killed (its runtime
 //! torn down, no shutdown action: `kill -9`) and started again.
 
-mod support;
+use crate::util::rig as support;
 
 use std::time::{Duration, Instant};
 
+use crate::util::fault_proxy::{Dir, Fate};
 use adp_bridge::app::EndAction;
-use support::fault_proxy::{Dir, Fate};
 use support::{Rig, bridge_config, demo_sim, fly_with, ids, init_tracing, spawn_sim, wall};
 
 const SPEED: f64 = 4.0;

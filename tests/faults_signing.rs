@@ -2,7 +2,7 @@
 //! `SigningData` on the bridge, `adp_sim::signing` in the sim, pymavlink's `setup_signing`),
 //! forged / unsigned / replayed frames are rejected and counted.
 
-mod support;
+use crate::util::rig as support;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -22,7 +22,7 @@ fn py() -> Option<PathBuf> {
 }
 
 fn script() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/support/pymavlink_signing.py")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/util/pymavlink_signing.py")
 }
 
 fn unhex(s: &str) -> Vec<u8> {
@@ -80,12 +80,17 @@ fn arm(p1: f32) -> MavMessage {
     })
 }
 
-/// Signed by the bridge's configuration (rust-mavlink).
+/// Signed by the bridge's configuration (rust-mavlink). One signing state for the whole test
+/// binary, as on a link: its timestamps only go up (two fresh states could stamp two frames
+/// within the same 10 µs tick, and the second would rightly be taken for a replay).
 fn bridge_signed(msg: &MavMessage) -> Vec<u8> {
-    let key = bsign::parse_key(KEY, "test").unwrap();
-    let data = SigningData::from_config(bsign::config(&key, true));
+    static DATA: std::sync::OnceLock<SigningData> = std::sync::OnceLock::new();
+    let data = DATA.get_or_init(|| {
+        let key = bsign::parse_key(KEY, "test").unwrap();
+        SigningData::from_config(bsign::config(&key, true))
+    });
     let mut b = Vec::new();
-    mavlink::write_versioned_msg_signed(&mut b, MavlinkVersion::V2, gcs(), msg, Some(&data))
+    mavlink::write_versioned_msg_signed(&mut b, MavlinkVersion::V2, gcs(), msg, Some(data))
         .unwrap();
     b
 }
@@ -289,7 +294,8 @@ struct Attack {
 /// for 2 s vehicle time: unsigned, signed with a wrong key, and replays of a genuine bridge
 /// packet captured by the proxy.
 async fn fly_under_attack(signing: bool) -> Attack {
-    use support::fault_proxy::Dir;
+    let _slot = support::flight_slot().await;
+    use crate::util::fault_proxy::Dir;
     use support::{Rig, bridge_config, demo_sim, fly_with, wall};
     const SPEED: f64 = 4.0;
     support::init_tracing();

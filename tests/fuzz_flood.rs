@@ -6,16 +6,16 @@
 //!
 //! Also: a rogue sender on *another* address aiming at the bridge's UDP port.
 
-mod support;
+use crate::util::rig as support;
 
 use std::io::BufRead;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
+use crate::util::fault_proxy::{Dir, Injector, Rng};
+use crate::util::junk::{self, KINDS, Kind, Spec};
 use adp_bridge::app::EndAction;
-use support::fault_proxy::{Dir, Injector, Rng};
-use support::junk::{self, KINDS, Kind, Spec};
 use support::{Rig, bridge_config, demo_sim, fly_with, ids, init_tracing, wall};
 
 const SPEED: f64 = 4.0;
@@ -268,9 +268,9 @@ async fn rogue_sender_on_the_bridge_port_does_not_steal_the_stream() {
     let bridge_addr = rig.bridge_addr;
     let conn = rig.connect().await;
     let rogue = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    rogue
-        .set_read_timeout(Some(Duration::from_millis(1)))
-        .unwrap();
+    // Non-blocking: a receive timeout would block this runtime thread for a scheduler tick
+    // (≈ 4 ms) on every pass, and the rogue would send a fifth of what it should.
+    rogue.set_nonblocking(true).unwrap();
     let stolen = AtomicU64::new(0);
     let rogue_sent = AtomicU64::new(0);
     let r = fly_with(cfg, conn, Duration::from_secs(60), async {
@@ -327,7 +327,7 @@ async fn rogue_sender_on_the_bridge_port_does_not_steal_the_stream() {
 }
 
 fn junk_has(buf: &[u8], id: u32) -> bool {
-    support::fault_proxy::msg_ids(buf).contains(&id)
+    crate::util::fault_proxy::msg_ids(buf).contains(&id)
 }
 
 #[test]

@@ -8,16 +8,14 @@
 //! Case count: `PROPTEST_CASES` (default 20 000 datagrams of up to 8 frames here; a longer run:
 //! `PROPTEST_CASES=200000 cargo test --release --test fuzz_telemetry`).
 
-mod support;
-
 use mavlink::Message;
 use mavlink::dialects::common::MavMessage;
 use proptest::prelude::*;
 
+use crate::util::junk::{self, Kind, Spec};
 use adp_bridge::link::VehicleFilter;
 use adp_bridge::link::messages::{Telemetry, decode};
 use adp_bridge::link::parser::parse_datagram;
-use support::junk::{self, Kind, Spec};
 
 #[derive(Default, Debug)]
 struct Tally {
@@ -94,6 +92,7 @@ proptest! {
     /// Any mix of frames from any system, before and after locking onto the autopilot.
     #[test]
     fn telemetry_path_never_panics(specs in proptest::collection::vec(junk::spec(0..=255), 1..8)) {
+        let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
         for mut filter in [VehicleFilter::new(None), locked_filter()] {
             let mut t = Tally::default();
             for s in &specs {
@@ -130,6 +129,7 @@ proptest! {
     /// After locking onto sysid 1, nothing from another system gets through, whatever it is.
     #[test]
     fn foreign_systems_never_pass_the_filter(specs in proptest::collection::vec(junk::spec(2..=255), 1..8)) {
+        let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
         let mut filter = locked_filter();
         let mut t = Tally::default();
         for s in &specs {
@@ -146,6 +146,7 @@ proptest! {
 /// out-of-range enums) from the target autopilot, v1 and v2: counted, never a panic.
 #[test]
 fn every_message_id_with_extreme_fields() {
+    let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
     let mut t = Tally::default();
     let mut filter = locked_filter();
     let ids = junk::known_ids();

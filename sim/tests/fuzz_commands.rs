@@ -7,7 +7,7 @@
 //! Case counts: the `cases` below (a longer run: `PROPTEST_CASES=100000 cargo test --release
 //! -p adp-sim --test fuzz_commands`).
 
-#[path = "../../tests/support/junk.rs"]
+#[path = "../../tests/util/junk.rs"]
 mod junk;
 
 use adp_sim::config::{InitialMode, SimConfig};

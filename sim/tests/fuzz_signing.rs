@@ -3,7 +3,7 @@
 //! replay, random bytes and frames signed with another key are never accepted, and every
 //! rejection is counted.
 
-#[path = "../../tests/support/junk.rs"]
+#[path = "../../tests/util/junk.rs"]
 mod junk;
 
 use adp_sim::signing::{Signer, Verifier, parse_key};

@@ -1,10 +1,5 @@
-//! Shared helpers of the fault, fuzz and security tests: a bridge + in-process adp-sim rig on
-//! loopback (free ports, every wait bounded), with the [`fault_proxy`] in between.
-
-#![allow(dead_code)] // each test binary uses a different part
-
-pub mod fault_proxy;
-pub mod junk;
+//! The bridge + in-process adp-sim rig of the fault, fuzz and security tests, on loopback
+//! (free ports, every wait bounded), with the [`super::fault_proxy`] in between.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
@@ -14,7 +9,7 @@ use adp_sim::config::SimConfig;
 use adp_sim::server::{ServerConfig, SimHandle, SimStats};
 use adp_sim::vehicle::TruthRow;
 
-use fault_proxy::FaultProxy;
+use super::fault_proxy::FaultProxy;
 
 /// One flight at a time per test binary: each flight runs a sim, the proxy and a bridge on
 /// the wall clock (at speed 4 the stale-telemetry limit is 50 ms of wall time), so flights
@@ -80,8 +75,6 @@ pub struct Rig {
     pub proxy: FaultProxy,
     /// The sim (None once stopped).
     pub sim: Option<SimHandle>,
-    /// Sim speed.
-    pub speed: f64,
 }
 
 impl Rig {
@@ -118,7 +111,6 @@ impl Rig {
             bridge_addr,
             proxy,
             sim: Some(handle),
-            speed,
         }
     }
 
@@ -187,8 +179,6 @@ pub fn wall(secs: f64, speed: f64) -> Duration {
 
 /// MAVLink ids used by the checks.
 pub mod ids {
-    /// HEARTBEAT.
-    pub const HEARTBEAT: u32 = 0;
     /// LOCAL_POSITION_NED.
     pub const LOCAL_POSITION_NED: u32 = 32;
     /// SET_ATTITUDE_TARGET.

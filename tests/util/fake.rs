@@ -2,8 +2,6 @@
 //! cannot produce), and runners that fly the bridge in-process against it or against adp-sim.
 //! Loopback only, free ports, every wait under a timeout.
 
-#![allow(dead_code)]
-
 use std::net::UdpSocket;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
