@@ -9,7 +9,7 @@
 
 use std::collections::HashMap;
 use std::fs::File;
-use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::thread::JoinHandle;
@@ -472,44 +472,42 @@ impl LogData {
     }
 }
 
-/// Read a flight log CSV.
+/// Read a flight log CSV (the `csv` crate: quoting, ragged rows and non-UTF-8 text are its
+/// errors, with the line). Anything that is not a flight log is named as such.
 pub fn read(path: &Path) -> Result<LogData> {
-    let file = File::open(path).with_context(|| format!("opening {}", path.display()))?;
-    let mut lines = BufReader::new(file).lines();
-    let head = lines
-        .next()
-        .with_context(|| format!("{} is empty", path.display()))??;
-    let names: Vec<String> = head.split(',').map(|s| s.trim().to_string()).collect();
+    let not_a_log = || {
+        format!(
+            "{} is not an adp-bridge flight log (a CSV file with a `phase` column)",
+            path.display()
+        )
+    };
+    let mut rdr = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_path(path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    let names: Vec<String> = rdr
+        .headers()
+        .with_context(not_a_log)?
+        .iter()
+        .map(str::to_string)
+        .collect();
     let phase_idx = names
         .iter()
         .position(|n| n == "phase")
-        .with_context(|| format!("{} has no `phase` column", path.display()))?;
+        .with_context(not_a_log)?;
     let mut data = LogData {
         names: names.clone(),
         ..Default::default()
     };
     let mut cols: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
-    for (i, line) in lines.enumerate() {
-        let line = line?;
-        if line.trim().is_empty() {
-            continue;
-        }
-        let cells: Vec<&str> = line.split(',').collect();
-        if cells.len() != names.len() {
-            bail!(
-                "{} line {}: {} cells, header has {}",
-                path.display(),
-                i + 2,
-                cells.len(),
-                names.len()
-            );
-        }
-        for (k, c) in cells.iter().enumerate() {
+    for rec in rdr.records() {
+        let rec = rec.with_context(not_a_log)?;
+        for (k, c) in rec.iter().enumerate() {
             if k == phase_idx {
                 data.phase.push(c.to_string());
                 cols[k].push(f64::NAN);
             } else {
-                cols[k].push(c.trim().parse::<f64>().unwrap_or(f64::NAN));
+                cols[k].push(c.parse::<f64>().unwrap_or(f64::NAN));
             }
         }
     }

@@ -95,8 +95,11 @@ fn report_on_a_missing_log_fails() {
 /// `adp-bridge fly ARGS --connect udpin:127.0.0.1:PORT` against the scripted fake vehicle, which
 /// is already sending heartbeats to PORT when the bridge starts. `until_sent`: stop the bridge
 /// with SIGINT once the vehicle has received a COMMAND_LONG (else wait for it to exit).
-/// Returns (exited successfully, stderr, what the vehicle received).
-fn fly_bin_against_fake(args: &[&str], until_sent: bool) -> (bool, String, bridge_common::FakeLog) {
+/// Returns (exited successfully, stderr, what the vehicle received, stdout).
+fn fly_bin_against_fake(
+    args: &[&str],
+    until_sent: bool,
+) -> (bool, String, bridge_common::FakeLog, String) {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
@@ -115,7 +118,7 @@ fn fly_bin_against_fake(args: &[&str], until_sent: bool) -> (bool, String, bridg
         .args(["fly", "--time-scale", "5", "--connect"])
         .arg(format!("udpin:127.0.0.1:{port}"))
         .args(args)
-        .stdout(Stdio::null())
+        .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn adp-bridge fly");
@@ -141,7 +144,8 @@ fn fly_bin_against_fake(args: &[&str], until_sent: bool) -> (bool, String, bridg
     let flog = rt.block_on(fake.stop());
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    (status.success(), stderr, flog)
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    (status.success(), stderr, flog, stdout)
 }
 
 #[test]
@@ -174,7 +178,7 @@ fn input_errors_exit_before_anything_reaches_the_vehicle() {
     ];
     for (args, needles) in &cases {
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        let (ok, stderr, log) = fly_bin_against_fake(&args, false);
+        let (ok, stderr, log, _) = fly_bin_against_fake(&args, false);
         assert!(!ok, "{args:?} must fail\n{stderr}");
         for n in needles {
             assert!(
@@ -194,11 +198,23 @@ fn input_errors_exit_before_anything_reaches_the_vehicle() {
         assert_eq!(printed, 1, "{args:?}: the error is printed once:\n{stderr}");
     }
     // The same harness sees what a valid bridge sends (so the zeros above can fail).
-    let (_, stderr, log) = fly_bin_against_fake(&["--trajectory", "hover"], true);
+    let (_, stderr, log, stdout) = fly_bin_against_fake(&["--trajectory", "hover"], true);
     assert!(
         !log.commands.is_empty(),
         "a valid bridge sends commands:\n{stderr}"
     );
+    // Issue 13: it says what it waits for; no colour codes into a pipe; a summary of a flight
+    // that never tracked has no NaN in it.
+    assert!(
+        stderr.contains("waiting for a heartbeat on udpin:127.0.0.1:"),
+        "{stderr}"
+    );
+    assert!(
+        !stderr.contains('\x1b'),
+        "ANSI escapes in a pipe:\n{stderr}"
+    );
+    assert!(stdout.contains("no tracking step flown"), "{stdout}");
+    assert!(!stdout.contains("NaN"), "{stdout}");
     std::fs::remove_dir_all(dir).ok();
 }
 
@@ -220,4 +236,56 @@ fn negative_numbers_reach_the_validator() {
         assert!(!err.contains("unexpected argument"), "{args:?}: {err}");
         assert!(err.contains(want), "{args:?}: {err}");
     }
+}
+
+#[test]
+fn reproduce_checks_its_outputs_and_horizon_before_running() {
+    let run = |args: &[&str]| {
+        let out = Command::new(BIN)
+            .arg("reproduce")
+            .args(args)
+            .output()
+            .unwrap();
+        let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+        (out.status.success(), text(&out.stdout), text(&out.stderr))
+    };
+    // --json into a directory that does not exist: refused, and nothing created at /.
+    let (ok, stdout, stderr) = run(&["--no-figures", "--json", "/nonexistent-adp-bridge/d/x.json"]);
+    assert!(!ok && stderr.contains("no directory"), "{stderr}");
+    assert!(!std::path::Path::new("/nonexistent-adp-bridge").exists());
+    assert!(!stdout.contains("simulated"), "ran anyway:\n{stdout}");
+    // --out where nothing can be written: fails before the runs.
+    let (ok, stdout, stderr) = run(&["--out", "/proc/adp-bridge-nope"]);
+    assert!(!ok && stderr.contains("--out"), "{stderr}");
+    assert!(!stdout.contains("simulated"), "ran anyway:\n{stdout}");
+    // A horizon that would take hours and gigabytes: bounded.
+    let (ok, _, stderr) = run(&["--no-figures", "--horizon", "1e9"]);
+    assert!(!ok && stderr.contains("--horizon"), "{stderr}");
+}
+
+#[test]
+fn report_on_a_file_that_is_not_a_flight_log_says_so() {
+    let dir = bridge_common::temp_dir("report-not-csv");
+    for (name, bytes) in [
+        ("binary.csv", &b"\x7fELF\x02\x01\x01\x00\xff\xfe"[..]),
+        ("other.csv", &b"a,b\n1,2\n"[..]),
+        ("empty.csv", &b""[..]),
+    ] {
+        let p = dir.join(name);
+        std::fs::write(&p, bytes).unwrap();
+        let out = Command::new(BIN)
+            .arg("report")
+            .arg(&p)
+            .arg("--out")
+            .arg(dir.join("png"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{name}");
+        assert!(
+            err.contains("is not an adp-bridge flight log"),
+            "{name}: {err}"
+        );
+    }
+    std::fs::remove_dir_all(dir).ok();
 }

@@ -412,12 +412,16 @@ impl Summary {
         let tl = &s.timeline;
         println!("== adp-bridge flight summary ==");
         println!("outcome: {:?}", s.outcome);
-        println!(
-            "tracking (after the climb): RMS position error {:.3} m, max {:.3} m over {} steps",
-            m.rms(),
-            m.max_err,
-            m.track_steps
-        );
+        if m.track_steps == 0 {
+            println!("tracking (after the climb): no tracking step flown");
+        } else {
+            println!(
+                "tracking (after the climb): RMS position error {:.3} m, max {:.3} m over {} steps",
+                m.rms(),
+                m.max_err,
+                m.track_steps
+            );
+        }
         println!(
             "value integral ∫(eᵀQe + u_eᵀRu_e)dt: {:.3}",
             m.value_integral

@@ -170,6 +170,33 @@ impl Supervisor {
         }
     }
 
+    /// [`Supervisor::wait`] with a progress line (`what`: N s) every 5 s of vehicle time, so a
+    /// long wait is visibly alive.
+    async fn wait_reporting<F>(
+        &mut self,
+        timeout: Duration,
+        what: &str,
+        mut pred: F,
+    ) -> Result<Wait, Interrupt>
+    where
+        F: FnMut(&Supervisor) -> bool,
+    {
+        let start = Instant::now();
+        let deadline = start + timeout;
+        let every = self.wall(5.0);
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.wait(left.min(every), &mut pred).await? {
+                Wait::Met => return Ok(Wait::Met),
+                Wait::Timeout if left <= every => return Ok(Wait::Timeout),
+                Wait::Timeout => {
+                    let secs = start.elapsed().as_secs_f64() * self.shared.cfg.time_scale;
+                    tracing::info!("{what}: {secs:.0} s");
+                }
+            }
+        }
+    }
+
     fn handle(&mut self, ev: Event) -> Result<(), Interrupt> {
         match ev {
             Event::Ack { command, result } => {
@@ -354,8 +381,10 @@ impl Supervisor {
     async fn wait_heartbeat(&mut self) -> Result<()> {
         let t = self.wall(self.shared.cfg.link.connect_timeout_s);
         let hb_timeout = self.wall(self.shared.cfg.link.heartbeat_timeout_ms / 1000.0);
+        let what = format!("waiting for a heartbeat on {}", self.shared.cfg.connect);
+        tracing::info!("{what}");
         match self
-            .wait(t, |s| {
+            .wait_reporting(t, &what, |s| {
                 s.view()
                     .last_heartbeat
                     .is_some_and(|h| h.elapsed() < hb_timeout)
@@ -664,8 +693,9 @@ impl Supervisor {
         self.shared.set_mode(ControlMode::Fly(plan.clone()));
         let budget = self.wall(plan.end_time() + 30.0);
         let offboard = self.profile().offboard();
+        let what = format!("flying ({:.0} s in all)", plan.end_time());
         let r = self
-            .wait(budget, |s| {
+            .wait_reporting(budget, &what, |s| {
                 s.mission_done || !s.view().armed || !s.in_mode(offboard)
             })
             .await;
@@ -803,7 +833,7 @@ impl Supervisor {
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             let r = self
-                .wait(left, |s| {
+                .wait_reporting(left, "landing", |s| {
                     s.view().landed == Landed::OnGround || !s.view().armed
                 })
                 .await;

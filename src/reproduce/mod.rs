@@ -101,17 +101,39 @@ pub fn find<'a>(runs: &'a [RunResult], key: &str) -> &'a RunResult {
         .unwrap_or_else(|| panic!("no run {key}: scenarios() and the report disagree"))
 }
 
-/// Runs the reproduction, prints the report, writes JSON, CSVs and figures.
+/// Longest accepted horizon (s): each run keeps a trace sample every 10 ms.
+pub const MAX_HORIZON_S: f64 = 1000.0;
+
+/// Runs the reproduction, prints the report, writes JSON, CSVs and figures. Every argument
+/// and output path is checked before the runs start.
 pub fn run(args: &ReproduceArgs) -> Result<()> {
-    if !(args.horizon.is_finite() && args.horizon > closed_loop::T_STEADY) {
+    if !(args.horizon.is_finite()
+        && args.horizon > closed_loop::T_STEADY
+        && args.horizon <= MAX_HORIZON_S)
+    {
         anyhow::bail!(
-            "--horizon must be > {} s (the start of the steady-state window), got {}",
+            "--horizon must be in ({}, {MAX_HORIZON_S}] s (after the start of the steady-state \
+             window; a trace sample every 10 ms is kept), got {}",
             closed_loop::T_STEADY,
             args.horizon
         );
     }
     if !(args.dt.is_finite() && args.dt > 0.0 && args.dt <= 0.01) {
         anyhow::bail!("--dt must be in (0, 0.01] s, got {}", args.dt);
+    }
+    // Outputs first: a bad path fails now, not after the runs. The JSON's directory must exist
+    // (it is not created); the figure directory is created (it defaults to out/reproduce).
+    if let Some(path) = &args.json {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
+            && !dir.is_dir()
+        {
+            anyhow::bail!("--json {}: no directory {}", path.display(), dir.display());
+        }
+        std::fs::File::create(path).with_context(|| format!("--json {}", path.display()))?;
+    }
+    if !args.no_figures {
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("--out: creating {}", args.out.display()))?;
     }
     let started = std::time::Instant::now();
     let runs = run_all(args.horizon, args.dt, args.hold, 0.01)?;
@@ -122,8 +144,6 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         println!("wrote {}", path.display());
     }
     if !args.no_figures {
-        std::fs::create_dir_all(&args.out)
-            .with_context(|| format!("creating {}", args.out.display()))?;
         for r in &runs {
             figures::write_csv(r, &args.out.join(format!("{}.csv", r.spec.key)))?;
         }
@@ -165,9 +185,6 @@ pub fn json(runs: &[RunResult]) -> serde_json::Value {
 }
 
 fn write_json(runs: &[RunResult], path: &std::path::Path) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
     let text = serde_json::to_string_pretty(&json(runs))?;
     std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))
 }
