@@ -114,6 +114,7 @@ fn shipped() -> FlightLawConfig {
 
 #[test]
 fn yesterdays_controller_limit_cycles_on_the_px4_model_and_todays_does_not() {
+    let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
     let old = FlightLawConfig {
         observer_input: ObserverInput::Command,
         attitude_lag_s: 0.0,

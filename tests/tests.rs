@@ -15,3 +15,23 @@ mod faults_restart;
 mod faults_signing;
 mod fuzz_flood;
 mod fuzz_telemetry;
+mod inner_loop;
+
+/// Every `tests/*.rs` is a module here: a file left out would silently never run.
+#[test]
+fn every_test_file_is_a_module_of_this_binary() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests");
+    let this = std::fs::read_to_string(dir.join("tests.rs")).unwrap();
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        let Some(stem) = p.file_stem().and_then(|s| s.to_str()) else {
+            continue;
+        };
+        if p.extension().is_some_and(|x| x == "rs") && stem != "tests" {
+            assert!(
+                this.contains(&format!("\nmod {stem};\n")),
+                "tests/{stem}.rs is not a module of tests/tests.rs (add `mod {stem};`)"
+            );
+        }
+    }
+}

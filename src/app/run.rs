@@ -37,8 +37,11 @@ pub async fn run_on(
         .context("building the controller")?;
     let log = match &cfg.log {
         Some(p) => Some(
-            FlightLog::create(p, crate::flightlog::MAX_WEIGHTS.min(law.controller().weights().len()))
-                .context("opening the flight log")?,
+            FlightLog::create(
+                p,
+                crate::flightlog::MAX_WEIGHTS.min(law.controller().weights().len()),
+            )
+            .context("opening the flight log")?,
         ),
         None => None,
     };

@@ -331,7 +331,11 @@ impl Supervisor {
     }
 
     /// [`Self::read_param`] with `tries` attempts.
-    async fn read_param_tries(&mut self, name: &str, tries: u32) -> Result<Option<(f32, MavParamType)>> {
+    async fn read_param_tries(
+        &mut self,
+        name: &str,
+        tries: u32,
+    ) -> Result<Option<(f32, MavParamType)>> {
         for _ in 0..tries {
             self.params.remove(name);
             self.shared
@@ -623,8 +627,8 @@ impl Supervisor {
                 .attitude
                 .map_or(std::f64::consts::FRAC_PI_2, |a| a.yaw_enu),
         };
-        let mut limits = super::config::limits(&cfg.vehicle, self.full_scale_n)
-            .context("allocation limits")?;
+        let mut limits =
+            super::config::limits(&cfg.vehicle, self.full_scale_n).context("allocation limits")?;
         // The vehicle's own tilt limit, if tighter.
         if let Some(d) = self.vehicle_tilt_deg {
             limits.max_tilt_rad = limits.max_tilt_rad.min(d.to_radians());
