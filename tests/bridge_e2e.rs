@@ -63,21 +63,14 @@ fn paper_trajectory_on_adp_sim_tracks_lands_and_disarms() {
     // The log has the required columns and every phase.
     let d = adp_bridge::flightlog::read(&run.flight_log).unwrap();
     assert_eq!(d.len() as u64, s.log_rows);
-    for c in [
-        "time_s",
-        "vehicle_time_ms",
-        "x",
-        "y",
-        "z",
-        "vx",
-        "vy",
-        "vz",
-        "ref_x",
-        "ref_y",
-        "ref_z",
-    ] {
-        d.col(c).unwrap();
-    }
+    // Exactly the writer's columns (one list, `flightlog::header`), every critic weight in.
+    let weights = d.weight_names().len();
+    assert!(weights > 0);
+    let want: Vec<String> = adp_bridge::flightlog::header(weights)
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    assert_eq!(d.names, want);
     for p in ["climb", "track", "hold", "land"] {
         assert!(d.phase.iter().any(|x| x == p), "phase {p} logged");
     }

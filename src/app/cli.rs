@@ -11,6 +11,39 @@ use crate::link::Profile;
 use super::runtime::{runtime, shutdown_signal};
 use super::{Config, RawConfig, Summary};
 
+/// The config file and mission flags `fly` and `demo` share.
+#[derive(Args, Debug, Clone)]
+pub struct MissionArgs {
+    /// Config file (TOML); default: built-in defaults (`demo` sets the connection and time
+    /// scale itself).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// `paper`, `hover`, `circle`, `figure8` or a waypoint file (CSV `x,y,z[,t]` / TOML);
+    /// default: the config's (`paper` without one).
+    #[arg(long)]
+    pub trajectory: Option<String>,
+    /// Trajectory length (s).
+    #[arg(long, allow_negative_numbers = true)]
+    pub duration: Option<f64>,
+}
+
+impl MissionArgs {
+    /// The config file (or the defaults) with these flags; not yet checked.
+    pub fn raw_config(&self) -> Result<RawConfig> {
+        let mut cfg = match &self.config {
+            Some(p) => RawConfig::load(p)?,
+            None => RawConfig::default(),
+        };
+        if let Some(t) = &self.trajectory {
+            cfg.mission.trajectory = t.clone();
+        }
+        if let Some(d) = self.duration {
+            cfg.mission.duration_s = Some(d);
+        }
+        Ok(cfg)
+    }
+}
+
 /// `adp-bridge fly`. Numbers may be negative on the command line (`--duration -5`), so that
 /// the validation names the key and the rule instead of clap calling them unknown flags.
 #[derive(Args, Debug, Clone)]
@@ -19,15 +52,8 @@ pub struct FlyArgs {
     /// `serial:/dev/ttyUSB0:57600`) or MAVSDK style (`udp://:14540`, `udpin://`, `tcp://`).
     #[arg(long)]
     pub connect: Option<String>,
-    /// Config file (TOML); default: built-in defaults.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// `paper`, `hover`, `circle`, `figure8` or a waypoint file (CSV `x,y,z[,t]` / TOML).
-    #[arg(long)]
-    pub trajectory: Option<String>,
-    /// Trajectory length (s).
-    #[arg(long, allow_negative_numbers = true)]
-    pub duration: Option<f64>,
+    #[command(flatten)]
+    pub mission: MissionArgs,
     /// Flight log CSV.
     #[arg(long)]
     pub log: Option<PathBuf>,
@@ -59,18 +85,9 @@ impl FlyArgs {
 
     /// Config file, then flags; not yet checked.
     pub fn raw_config(&self) -> Result<RawConfig> {
-        let mut cfg = match &self.config {
-            Some(p) => RawConfig::load(p)?,
-            None => RawConfig::default(),
-        };
+        let mut cfg = self.mission.raw_config()?;
         if let Some(c) = &self.connect {
             cfg.connect = c.clone();
-        }
-        if let Some(t) = &self.trajectory {
-            cfg.mission.trajectory = t.clone();
-        }
-        if let Some(d) = self.duration {
-            cfg.mission.duration_s = Some(d);
         }
         if let Some(l) = &self.log {
             cfg.log = Some(l.clone());

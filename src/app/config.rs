@@ -336,8 +336,11 @@ impl RawConfig {
 
 /// A checked configuration: made only by `Config::try_from(RawConfig)` (see the module docs),
 /// the one form `app::run` takes. The sections are the raw ones, every value checked; the
-/// trajectory and the signing key are parsed.
+/// trajectory and the signing key are parsed. Its fields repeat [`RawConfig`]'s on purpose
+/// (deliberate duplication: a type of its own is what makes "checked" a fact the compiler
+/// keeps; `non_exhaustive` stops any construction outside this crate).
 #[derive(Clone, Debug)]
+#[non_exhaustive]
 pub struct Config {
     /// Connection address (as given; it normalizes).
     pub connect: String,

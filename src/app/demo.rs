@@ -23,16 +23,8 @@ pub struct DemoArgs {
     /// Sim clock ÷ wall clock (e.g. 4 finishes 4× faster than real time).
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub speed: f64,
-    /// Trajectory (`paper`, `hover`, `circle`, `figure8`, FILE); default: the config's
-    /// (`paper` without one).
-    #[arg(long)]
-    pub trajectory: Option<String>,
-    /// Trajectory length (s).
-    #[arg(long, allow_negative_numbers = true)]
-    pub duration: Option<f64>,
-    /// Bridge config file (the connection and time scale are set by the demo).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub mission: super::cli::MissionArgs,
     /// Sim attitude model: `px4` (default: PX4 SITL's inner loop as identified), `first-order`,
     /// `ideal`, `rigid-body`.
     #[arg(long, default_value = "px4")]
@@ -114,16 +106,7 @@ pub fn demo_sim(attitude: &str, disturbance: &str) -> Result<adp_sim::config::Si
 
 /// `adp-bridge demo`.
 pub fn run(args: &DemoArgs) -> Result<()> {
-    let mut cfg = match &args.config {
-        Some(p) => RawConfig::load(p)?,
-        None => RawConfig::default(),
-    };
-    if let Some(t) = &args.trajectory {
-        cfg.mission.trajectory = t.clone();
-    }
-    if let Some(d) = args.duration {
-        cfg.mission.duration_s = Some(d);
-    }
+    let cfg = args.mission.raw_config()?;
     let sim = demo_sim(&args.attitude, &args.disturbance)?;
     let rt = super::runtime::runtime()?;
     let t0 = std::time::Instant::now();

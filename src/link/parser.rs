@@ -191,31 +191,42 @@ fn parse_v1(b: &[u8], require: bool) -> Step {
     }
 }
 
+/// Frames for the tests of the walker and of the transports.
 #[cfg(test)]
-mod tests {
+pub(crate) mod testutil {
     use super::*;
-    use mavlink::SigningConfig;
     use mavlink::dialects::common::LOCAL_POSITION_NED_DATA;
 
-    fn h(sysid: u32) -> MavHeader {
+    /// A header from (`sysid`, compid 1).
+    pub(crate) fn h(sysid: u32) -> MavHeader {
         MavHeader {
             system_id: sysid,
             component_id: 1,
             sequence: 0,
         }
     }
-    fn pos(t: u32) -> MavMessage {
+    /// A LOCAL_POSITION_NED stamped `t` ms.
+    pub(crate) fn pos(t: u32) -> MavMessage {
         MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
             time_boot_ms: t,
             vz: 1.0, // a full-length payload (MAVLink 2 trims trailing zeros)
             ..Default::default()
         })
     }
-    fn frame(v: MavlinkVersion, sysid: u32, m: &MavMessage) -> Vec<u8> {
+    /// `m` framed as MAVLink `v` from `sysid`.
+    pub(crate) fn frame(v: MavlinkVersion, sysid: u32, m: &MavMessage) -> Vec<u8> {
         let mut b = Vec::new();
         mavlink::write_versioned_msg(&mut b, v, h(sysid), m).unwrap();
         b
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::testutil::{frame, h, pos};
+    use super::*;
+    use mavlink::SigningConfig;
+
     fn signed(key: [u8; 32], m: &MavMessage) -> Vec<u8> {
         let s = SigningData::from_config(SigningConfig::new(key, 1, true, false));
         let mut raw = MAVLinkV2MessageRaw::new();

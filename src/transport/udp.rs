@@ -193,28 +193,9 @@ impl UdpLink {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::link::parser::testutil::{frame, h, pos};
     use mavlink::MavlinkVersion;
-    use mavlink::dialects::common::{HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA};
-
-    fn h(sysid: u32) -> MavHeader {
-        MavHeader {
-            system_id: sysid,
-            component_id: 1,
-            sequence: 0,
-        }
-    }
-    fn pos(t: u32) -> MavMessage {
-        MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
-            time_boot_ms: t,
-            vz: 1.0, // a full-length payload (MAVLink 2 trims trailing zeros)
-            ..Default::default()
-        })
-    }
-    fn frame(v: MavlinkVersion, sysid: u32, m: &MavMessage) -> Vec<u8> {
-        let mut b = Vec::new();
-        mavlink::write_versioned_msg(&mut b, v, h(sysid), m).unwrap();
-        b
-    }
+    use mavlink::dialects::common::HEARTBEAT_DATA;
 
     fn udp(addr: &str) -> std::net::UdpSocket {
         let s = std::net::UdpSocket::bind(addr).unwrap();
