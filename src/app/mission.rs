@@ -328,19 +328,27 @@ pub fn waypoints_file(path: &Path, speed: f64, yaw: f64) -> Result<Waypoints> {
         let mut pts = Vec::new();
         let mut ts = Vec::new();
         let mut header_seen = false;
-        for (i, line) in text.lines().enumerate() {
-            let line = line.trim();
-            if line.is_empty() || line.starts_with('#') {
-                continue;
+        // The csv crate splits the records (quoting, `#` comments, blank lines); rows may
+        // have 3 or 4 cells, and a first row that is not numbers is a header.
+        let mut rdr = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .comment(Some(b'#'))
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
+        for rec in rdr.records() {
+            let rec = rec.with_context(|| format!("reading {}", path.display()))?;
+            let line = rec.position().map_or(0, |p| p.line());
+            if rec.iter().all(str::is_empty) {
+                continue; // a line of blanks
             }
-            let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-            let nums: Result<Vec<f64>, _> = cells.iter().map(|c| c.parse::<f64>()).collect();
+            let nums: Result<Vec<f64>, _> = rec.iter().map(|c| c.parse::<f64>()).collect();
             let Ok(nums) = nums else {
                 if !header_seen && pts.is_empty() {
                     header_seen = true;
                     continue; // a header line
                 }
-                bail!("{} line {}: not numbers", path.display(), i + 1);
+                bail!("{} line {line}: not numbers", path.display());
             };
             match nums.len() {
                 3 => pts.push(Vec3::new(nums[0], nums[1], nums[2])),
@@ -348,7 +356,7 @@ pub fn waypoints_file(path: &Path, speed: f64, yaw: f64) -> Result<Waypoints> {
                     pts.push(Vec3::new(nums[0], nums[1], nums[2]));
                     ts.push(nums[3]);
                 }
-                n => bail!("{} line {}: {n} values, want 3 or 4", path.display(), i + 1),
+                n => bail!("{} line {line}: {n} values, want 3 or 4", path.display()),
             }
         }
         let times = if ts.is_empty() { None } else { Some(ts) };
