@@ -3,6 +3,7 @@
 //! rejects unknown keys so a typo is an error that names the key.
 
 use crate::disturbance::Disturbance;
+use crate::error::{SimError, from_field_message};
 use crate::poscontrol::PosControlParams;
 use crate::quadrotor::{InitialState, QuadConfig};
 use serde::{Deserialize, Serialize};
@@ -150,57 +151,76 @@ impl SimConfig {
     }
 
     /// Parses a TOML document; errors name the offending key.
-    pub fn from_toml(text: &str) -> Result<Self, String> {
-        let cfg: SimConfig = toml::from_str(text).map_err(|e| e.to_string())?;
+    pub fn from_toml(text: &str) -> Result<Self, SimError> {
+        let cfg: SimConfig = toml::from_str(text).map_err(|e| SimError::Toml(e.to_string()))?;
         cfg.validate()?;
         Ok(cfg)
     }
 
-    /// Checks values that serde can't. Messages start with the key's path inside this
-    /// table (`vehicle.tau …`, `position_control.xy_p …`).
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks values that serde can't. Errors carry the key's path inside this table
+    /// (`vehicle.tau …`, `position_control.xy_p …`).
+    pub fn validate(&self) -> Result<(), SimError> {
         self.vehicle
             .validate()
-            .map_err(|e| format!("vehicle.{e}"))?;
+            .map_err(|e| from_field_message("vehicle", e))?;
         self.position_control
             .validate()
-            .map_err(|e| format!("position_control.{e}"))?;
+            .map_err(|e| from_field_message("position_control", e))?;
         self.disturbance
             .validate()
-            .map_err(|e| format!("disturbance.{e}"))?;
+            .map_err(|e| from_field_message("disturbance", e))?;
+        let i = &self.initial;
+        if !(i.position.iter().chain(&i.velocity).all(|x| x.is_finite()) && i.yaw.is_finite()) {
+            return Err(SimError::invalid(
+                "initial",
+                "position, velocity and yaw must be finite",
+            ));
+        }
         if self.sysid == 0 {
-            return Err("sysid must be 1..=255".into());
+            return Err(SimError::invalid("sysid", "must be 1..=255"));
         }
         let p = &self.px4;
         if !(p.com_of_loss_t.is_finite() && (0.0..=60.0).contains(&p.com_of_loss_t)) {
-            return Err(format!(
-                "px4.COM_OF_LOSS_T must be in 0..60 s, got {}",
-                p.com_of_loss_t
+            return Err(SimError::invalid(
+                "px4.COM_OF_LOSS_T",
+                format!("must be in 0..60 s, got {}", p.com_of_loss_t),
             ));
         }
         if !(0..=7).contains(&p.com_obl_rc_act) {
-            return Err(format!(
-                "px4.COM_OBL_RC_ACT must be 0..7, got {}",
-                p.com_obl_rc_act
+            return Err(SimError::invalid(
+                "px4.COM_OBL_RC_ACT",
+                format!("must be 0..7, got {}", p.com_obl_rc_act),
             ));
         }
         if let Some(h) = p.mpc_thr_hover
             && !(h > 0.0 && h <= 1.0)
         {
-            return Err(format!("px4.MPC_THR_HOVER must be in (0, 1], got {h}"));
+            return Err(SimError::invalid(
+                "px4.MPC_THR_HOVER",
+                format!("must be in (0, 1], got {h}"),
+            ));
         }
         if !(self.position_control_rate_hz >= 10.0 && self.position_control_rate_hz <= 1000.0) {
-            return Err("position_control_rate_hz must be in 10..1000".into());
+            return Err(SimError::invalid(
+                "position_control_rate_hz",
+                "must be in 10..1000",
+            ));
         }
         for (name, hz) in &self.telemetry {
-            if crate::vehicle::stream_id(name).is_none() {
-                return Err(format!(
-                    "telemetry.{name}: not a streamed message (expected one of {})",
-                    crate::vehicle::STREAMS.map(|s| s.1).join(", ")
+            if crate::streams::stream_id(name).is_none() {
+                return Err(SimError::invalid(
+                    format!("telemetry.{name}:"),
+                    format!(
+                        "not a streamed message (expected one of {})",
+                        crate::streams::STREAMS.map(|s| s.1).join(", ")
+                    ),
                 ));
             }
             if !(hz.is_finite() && *hz >= 0.0) {
-                return Err(format!("telemetry.{name} must be >= 0 Hz"));
+                return Err(SimError::invalid(
+                    format!("telemetry.{name}"),
+                    "must be >= 0 Hz",
+                ));
             }
         }
         Ok(())
@@ -247,30 +267,36 @@ pub struct FileConfig {
 
 impl FileConfig {
     /// Parses and validates a TOML document; errors name the offending key.
-    pub fn from_toml(text: &str) -> Result<Self, String> {
-        let cfg: FileConfig = toml::from_str(text).map_err(|e| e.to_string())?;
-        cfg.sim.validate().map_err(|e| format!("sim.{e}"))?;
+    pub fn parse(text: &str) -> Result<Self, SimError> {
+        let cfg: FileConfig = toml::from_str(text).map_err(|e| SimError::Toml(e.to_string()))?;
+        cfg.sim.validate().map_err(|e| e.within("sim"))?;
         if !(cfg.server.speed.is_finite() && cfg.server.speed > 0.0) {
-            return Err(format!(
-                "server.speed must be > 0, got {}",
-                cfg.server.speed
+            return Err(SimError::invalid(
+                "server.speed",
+                format!("must be > 0, got {}", cfg.server.speed),
             ));
         }
         if !(cfg.server.log_rate_hz.is_finite() && cfg.server.log_rate_hz > 0.0) {
-            return Err("server.log_rate_hz must be > 0".into());
+            return Err(SimError::invalid("server.log_rate_hz", "must be > 0"));
         }
         Ok(cfg)
     }
 
-    /// The server configuration this file describes.
-    pub fn server_config(&self) -> crate::server::ServerConfig {
-        crate::server::ServerConfig {
-            bind: self.server.bind,
-            peer: self.server.peer,
-            speed: self.server.speed,
-            log: self.server.log.clone(),
-            log_rate_hz: self.server.log_rate_hz,
-            sim: self.sim.clone(),
-        }
+    /// [`FileConfig::parse`] with the error as text (kept for callers that match on the
+    /// message).
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        Self::parse(text).map_err(|e| e.to_string())
+    }
+
+    /// Reads and parses a config file; errors name the file (and the key).
+    pub fn load(path: &std::path::Path) -> Result<Self, SimError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::File {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text).map_err(|e| SimError::File {
+            path: path.to_path_buf(),
+            source: std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()),
+        })
     }
 }

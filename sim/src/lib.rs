@@ -9,6 +9,7 @@
 //!   shell on its own thread: [`server::spawn`]) and the `adp-sim` binary.
 
 pub mod disturbance;
+pub mod error;
 pub mod frames;
 pub mod plant;
 pub mod poscontrol;
@@ -19,8 +20,13 @@ pub mod codec;
 #[cfg(feature = "mavlink-shell")]
 pub mod config;
 #[cfg(feature = "mavlink-shell")]
+pub mod geo;
+#[cfg(feature = "mavlink-shell")]
 pub mod server;
 #[cfg(feature = "mavlink-shell")]
 pub mod signing;
+pub mod streams;
 #[cfg(feature = "mavlink-shell")]
 pub mod vehicle;
+
+pub use error::SimError;

@@ -1,5 +1,6 @@
 //! `adp-sim`: a MAVLink quadrotor that behaves like PX4 SITL (see the crate docs).
 
+use adp_sim::SimError;
 use adp_sim::config::{FileConfig, InitialMode};
 use adp_sim::disturbance::Disturbance;
 use adp_sim::quadrotor::AttitudeModelKind;
@@ -55,12 +56,12 @@ struct Args {
     require_signing: bool,
 }
 
-fn signing_setup(args: &Args) -> Result<SigningSetup, String> {
+fn signing_setup(args: &Args) -> Result<SigningSetup, SimError> {
     let file = args.signing_key_file.as_deref();
     let key = if args.require_signing {
-        Some(signing::require_key(file, signing::KEY_ENV).map_err(|e| e.to_string())?)
+        Some(signing::require_key(file, signing::KEY_ENV)?)
     } else {
-        signing::load_key(file, signing::KEY_ENV).map_err(|e| e.to_string())?
+        signing::load_key(file, signing::KEY_ENV)?
     };
     Ok(SigningSetup {
         key,
@@ -68,30 +69,32 @@ fn signing_setup(args: &Args) -> Result<SigningSetup, String> {
     })
 }
 
-fn build(args: Args) -> Result<(ServerConfig, SigningSetup), String> {
+fn build(args: Args) -> Result<(ServerConfig, SigningSetup), SimError> {
     let signing = signing_setup(&args)?;
     let file = match &args.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
-            FileConfig::from_toml(&text).map_err(|e| format!("{}: {e}", p.display()))?
-        }
+        Some(p) => FileConfig::load(p)?,
         None => FileConfig::default(),
     };
     let mut sim = file.sim;
     if let Some(a) = &args.attitude {
-        sim.vehicle.attitude = AttitudeModelKind::parse(a)?;
+        sim.vehicle.attitude =
+            AttitudeModelKind::parse(a).map_err(|e| SimError::invalid("--attitude", e))?;
     }
     if let Some(d) = &args.disturbance {
-        sim.disturbance = Disturbance::parse(d)?;
+        sim.disturbance =
+            Disturbance::parse(d).map_err(|e| SimError::invalid("--disturbance", e))?;
     }
     if let Some(i) = &args.initial {
         let v: Vec<f64> = i
             .split(',')
             .map(|x| x.trim().parse::<f64>())
             .collect::<Result<_, _>>()
-            .map_err(|e| format!("--initial {i:?}: {e}"))?;
+            .map_err(|e| SimError::invalid("--initial", format!("{i:?}: {e}")))?;
         if v.len() != 3 {
-            return Err(format!("--initial needs x,y,z, got {i:?}"));
+            return Err(SimError::invalid(
+                "--initial",
+                format!("needs x,y,z, got {i:?}"),
+            ));
         }
         sim.initial.position = [v[0], v[1], v[2]];
     }
@@ -104,7 +107,10 @@ fn build(args: Args) -> Result<(ServerConfig, SigningSetup), String> {
     sim.validate()?;
     let speed = args.speed.unwrap_or(file.server.speed);
     if !(speed.is_finite() && speed > 0.0) {
-        return Err(format!("--speed must be > 0, got {speed}"));
+        return Err(SimError::invalid(
+            "--speed",
+            format!("must be > 0, got {speed}"),
+        ));
     }
     Ok((
         ServerConfig {

@@ -7,11 +7,11 @@
 //! find it. MAVLink 1 and 2 are accepted; everything is sent as MAVLink 2.
 
 use crate::codec::{encode_v2, encode_v2_ack_with_command};
-use crate::config::SimConfig;
+use crate::config::{FileConfig, SimConfig};
+use crate::error::SimError;
 use crate::signing::{Signer, SigningKey, SigningStats, Verifier};
-use crate::vehicle::{Outgoing, Route, TruthRow, Vehicle};
-use std::fs::File;
-use std::io::{self, BufWriter, Write};
+use crate::vehicle::{Outgoing, Route, TruthLog, TruthRow, Vehicle};
+use std::io;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -48,6 +48,20 @@ impl Default for ServerConfig {
             log: None,
             log_rate_hz: 50.0,
             sim: SimConfig::default(),
+        }
+    }
+}
+
+impl From<&FileConfig> for ServerConfig {
+    /// The server a config file describes.
+    fn from(f: &FileConfig) -> Self {
+        ServerConfig {
+            bind: f.server.bind,
+            peer: f.server.peer,
+            speed: f.server.speed,
+            log: f.server.log.clone(),
+            log_rate_hz: f.server.log_rate_hz,
+            sim: f.sim.clone(),
         }
     }
 }
@@ -108,7 +122,7 @@ pub struct SimHandle {
     addr: SocketAddr,
     stop: Arc<AtomicBool>,
     latest: Arc<Mutex<Option<TruthRow>>>,
-    thread: Option<JoinHandle<io::Result<SimStats>>>,
+    thread: Option<JoinHandle<Result<SimStats, SimError>>>,
 }
 
 impl SimHandle {
@@ -128,17 +142,19 @@ impl SimHandle {
     }
 
     /// Stops the sim, completes the log, and returns the run's statistics.
-    pub fn stop(mut self) -> io::Result<SimStats> {
+    pub fn stop(mut self) -> Result<SimStats, SimError> {
         self.stop_inner()
     }
 
-    fn stop_inner(&mut self) -> io::Result<SimStats> {
+    fn stop_inner(&mut self) -> Result<SimStats, SimError> {
         self.stop.store(true, Ordering::SeqCst);
+        let thread_error = |what: &str| SimError::Io {
+            context: "adp-sim thread",
+            source: io::Error::other(what.to_string()),
+        };
         match self.thread.take() {
-            Some(t) => t
-                .join()
-                .map_err(|_| io::Error::other("adp-sim thread panicked"))?,
-            None => Err(io::Error::other("adp-sim already stopped")),
+            Some(t) => t.join().map_err(|_| thread_error("panicked"))?,
+            None => Err(thread_error("already stopped")),
         }
     }
 }
@@ -152,49 +168,44 @@ impl Drop for SimHandle {
 }
 
 /// Binds the socket, opens the log, and starts the sim on its own thread. Returns once bound.
-pub fn spawn(cfg: ServerConfig) -> io::Result<SimHandle> {
+pub fn spawn(cfg: ServerConfig) -> Result<SimHandle, SimError> {
     spawn_signed(cfg, SigningSetup::default())
 }
 
 /// [`spawn`] with MAVLink 2 signing. Fails closed: `require` without a key is an error.
-pub fn spawn_signed(cfg: ServerConfig, signing: SigningSetup) -> io::Result<SimHandle> {
+/// Everything is checked (config, log path, address) before the thread starts.
+pub fn spawn_signed(cfg: ServerConfig, signing: SigningSetup) -> Result<SimHandle, SimError> {
     if signing.require && signing.key.is_none() {
-        return Err(io::Error::new(
-            io::ErrorKind::InvalidInput,
-            crate::signing::KeyError::Missing.to_string(),
-        ));
+        return Err(crate::signing::KeyError::Missing.into());
     }
     if !(cfg.speed.is_finite() && cfg.speed > 0.0) {
-        return Err(io::Error::new(
-            io::ErrorKind::InvalidInput,
-            format!("speed must be > 0, got {}", cfg.speed),
+        return Err(SimError::invalid(
+            "speed",
+            format!("must be > 0, got {}", cfg.speed),
         ));
     }
     if !(cfg.log_rate_hz.is_finite() && cfg.log_rate_hz > 0.0) {
-        return Err(io::Error::new(
-            io::ErrorKind::InvalidInput,
-            "log_rate_hz must be > 0",
-        ));
+        return Err(SimError::invalid("log_rate_hz", "must be > 0"));
     }
-    let vehicle = Vehicle::new(cfg.sim.clone())
-        .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e))?;
-    let sock = UdpSocket::bind(cfg.bind)?;
-    sock.set_nonblocking(true)?;
-    let addr = sock.local_addr()?;
-    let log = match &cfg.log {
-        Some(p) => {
-            let mut w = BufWriter::new(File::create(p)?);
-            writeln!(w, "{}", TruthRow::HEADER)?;
-            Some(w)
-        }
-        None => None,
+    let vehicle = Vehicle::new(cfg.sim.clone())?;
+    let bind_err = |source| SimError::Bind {
+        addr: cfg.bind,
+        source,
     };
+    let sock = UdpSocket::bind(cfg.bind).map_err(bind_err)?;
+    sock.set_nonblocking(true).map_err(bind_err)?;
+    let addr = sock.local_addr().map_err(bind_err)?;
+    let log = cfg.log.as_deref().map(TruthLog::create).transpose()?;
     let stop = Arc::new(AtomicBool::new(false));
     let latest = Arc::new(Mutex::new(None));
     let (s2, l2) = (stop.clone(), latest.clone());
     let thread = std::thread::Builder::new()
         .name("adp-sim".into())
-        .spawn(move || run(sock, vehicle, cfg, signing, log, s2, l2))?;
+        .spawn(move || run(sock, vehicle, cfg, signing, log, s2, l2))
+        .map_err(|source| SimError::Io {
+            context: "starting the adp-sim thread",
+            source,
+        })?;
     Ok(SimHandle {
         addr,
         stop,
@@ -268,10 +279,10 @@ fn run(
     mut vehicle: Vehicle,
     cfg: ServerConfig,
     signing: SigningSetup,
-    mut log: Option<BufWriter<File>>,
+    mut log: Option<TruthLog>,
     stop: Arc<AtomicBool>,
     latest: Arc<Mutex<Option<TruthRow>>>,
-) -> io::Result<SimStats> {
+) -> Result<SimStats, SimError> {
     let mut link = Link {
         sock,
         peer: cfg.peer,
@@ -286,7 +297,6 @@ fn run(
         .map(|k| Verifier::new(k).allowing_unsigned(!signing.require));
     let log_period = 1.0 / cfg.log_rate_hz;
     let mut next_log = 0.0;
-    let mut log_rows = 0u64;
     let mut rx_datagrams = 0u64;
     let mut last_flush = Instant::now();
     let start = Instant::now();
@@ -311,11 +321,10 @@ fn run(
             if let Some(w) = log.as_mut()
                 && vehicle.time() + half_dt >= next_log
             {
-                if let Err(e) = writeln!(w, "{}", vehicle.truth().csv()) {
+                if let Err(e) = w.write(&vehicle.truth()) {
                     result = Err(e);
                     break;
                 }
-                log_rows += 1;
                 next_log += log_period;
             }
         }
@@ -390,7 +399,7 @@ fn run(
         final_landed: s.landed,
         final_mode: vehicle.mode().name().to_string(),
         final_position_enu: [s.p.x, s.p.y, s.p.z],
-        log_rows,
+        log_rows: log.as_ref().map_or(0, TruthLog::rows),
         signing: verifier.map(|v| v.stats().clone()).unwrap_or_default(),
     })
 }
