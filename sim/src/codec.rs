@@ -28,6 +28,20 @@ pub enum Frame {
         /// Target component.
         target_component: u8,
     },
+    /// A valid MISSION_ITEM / MISSION_ITEM_INT whose command (or frame) the dialect lacks —
+    /// still to be answered with a MISSION_ACK (MAV_MISSION_UNSUPPORTED) during an upload.
+    UnknownMissionItem {
+        /// Sender.
+        header: MavHeader,
+        /// Item sequence number.
+        seq: u16,
+        /// Target system.
+        target_system: u8,
+        /// Target component.
+        target_component: u8,
+        /// MAV_MISSION_TYPE (0 mission, 1 fence, 2 rally).
+        mission_type: u8,
+    },
 }
 
 /// Parses every frame in `buf`.
@@ -85,6 +99,20 @@ fn decode(version: MavlinkVersion, header: MavHeader, msgid: u32, payload: &[u8]
                 command: u16::from_le_bytes([p[28], p[29]]),
                 target_system: p[30],
                 target_component: p[31],
+            }
+        }
+        // MISSION_ITEM (39) and MISSION_ITEM_INT (73): seq u16 at 28, command u16 at 30,
+        // target system/component at 32/33, mission_type at 37 (an extension: may be cut).
+        Err(_) if msgid == 39 || msgid == 73 => {
+            let mut p = [0u8; 38];
+            let n = payload.len().min(38);
+            p[..n].copy_from_slice(&payload[..n]);
+            Frame::UnknownMissionItem {
+                header,
+                seq: u16::from_le_bytes([p[28], p[29]]),
+                target_system: p[32],
+                target_component: p[33],
+                mission_type: p[37],
             }
         }
         Err(_) => Frame::Malformed,

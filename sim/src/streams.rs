@@ -3,13 +3,14 @@
 //! vehicle (which schedules them); depends on nothing else in the crate.
 
 /// Streamed messages: (MAVLink message id, name, PX4 onboard-link default rate in Hz).
-pub const STREAMS: [(u32, &str, f64); 9] = [
+pub const STREAMS: [(u32, &str, f64); 10] = [
     (0, "HEARTBEAT", 1.0),
     (1, "SYS_STATUS", 5.0),
     (30, "ATTITUDE", 100.0),
     (31, "ATTITUDE_QUATERNION", 50.0),
     (32, "LOCAL_POSITION_NED", 30.0),
     (33, "GLOBAL_POSITION_INT", 50.0),
+    (42, "MISSION_CURRENT", 1.0),
     (141, "ALTITUDE", 10.0),
     (242, "HOME_POSITION", 0.5),
     (245, "EXTENDED_SYS_STATE", 5.0),

@@ -9,6 +9,11 @@ use mavlink::MavHeader;
 use mavlink::dialects::common::*;
 use nalgebra::UnitQuaternion;
 
+#[path = "protocol/missions.rs"]
+mod missions;
+#[path = "protocol/navigation.rs"]
+mod navigation;
+
 const GCS: MavHeader = MavHeader {
     system_id: 245,
     component_id: 190,

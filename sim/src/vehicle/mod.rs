@@ -11,6 +11,10 @@
 //! * [`modes`]: PX4's navigation modes, arming, the land detector and the failsafes;
 //! * `commands`: COMMAND_LONG / COMMAND_INT;
 //! * `setpoints`: SET_ATTITUDE_TARGET and SET_POSITION_TARGET_LOCAL_NED;
+//! * `manual`: MANUAL_CONTROL in Position/Altitude mode and its loss failsafe;
+//! * `mission`: the mission protocol (mission, geofence and rally plans) and the fence;
+//! * `navigator`: AUTO.MISSION, Return, DO_REPOSITION, DO_ORBIT and the geofence monitor;
+//! * `ftp`: MAVLink FTP, answered at once so clients fall back;
 //! * `params`: the PARAM protocol and the parameter table;
 //! * `telemetry`: HEARTBEAT, the streamed messages and their rates;
 //! * `truth`: the truth-log row.
@@ -20,7 +24,11 @@
 #![allow(deprecated)]
 
 mod commands;
+mod ftp;
+mod manual;
+mod mission;
 pub mod modes;
+mod navigator;
 mod params;
 mod setpoints;
 mod telemetry;
@@ -36,8 +44,12 @@ use crate::error::SimError;
 use crate::frames::yaw_enu_of;
 use crate::poscontrol::{PositionController, TrajectorySetpoint};
 use crate::quadrotor::Quadrotor;
+use commands::Command;
+use manual::Manual;
 use mavlink::dialects::common::*;
 use mavlink::{MavHeader, Message};
+use mission::Plans;
+use navigator::Nav;
 use params::Params;
 use setpoints::OffboardSetpoint;
 use telemetry::Stream;
@@ -138,6 +150,12 @@ pub struct Vehicle {
     streams: Vec<Stream>,
     next_stream: f64,
     stats: VehicleStats,
+    /// Stored mission, geofence and rally plans, and the transfer in progress.
+    plans: Plans,
+    /// Mission progress, RTL, reposition, orbit, geofence state.
+    nav: Nav,
+    /// MANUAL_CONTROL sticks.
+    manual: Manual,
 }
 
 impl Vehicle {
@@ -176,6 +194,9 @@ impl Vehicle {
             streams,
             next_stream: 0.0,
             stats: VehicleStats::default(),
+            plans: Plans::default(),
+            nav: Nav::default(),
+            manual: Manual::default(),
             params,
             quad,
             cfg,
@@ -298,6 +319,22 @@ impl Vehicle {
                     self.stats.tx_messages += 1;
                     out.push(a);
                 }
+                Frame::UnknownMissionItem {
+                    header,
+                    seq,
+                    target_system,
+                    target_component,
+                    mission_type,
+                } => {
+                    self.stats.rx_messages += 1;
+                    if !self.addressed_to_us(target_system, target_component) {
+                        self.stats.rx_foreign += 1;
+                        continue;
+                    }
+                    let before = out.len();
+                    self.unknown_mission_item(&header, seq, mission_type, &mut out);
+                    self.stats.tx_messages += (out.len() - before) as u64;
+                }
             }
         }
         out
@@ -333,17 +370,14 @@ impl Vehicle {
         match msg {
             MavMessage::HEARTBEAT(_) => {}
             MavMessage::COMMAND_LONG(c) => {
-                let p = [
-                    c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
-                ];
-                self.handle_command(header, c.command, p, &mut out);
+                self.handle_command(header, &Command::from_long(c), &mut out)
             }
             MavMessage::COMMAND_INT(c) => {
-                let p = [
-                    c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
-                ];
-                self.handle_command(header, c.command, p, &mut out);
+                self.handle_command(header, &Command::from_int(c), &mut out)
             }
+            MavMessage::MANUAL_CONTROL(m) => self.handle_manual_control(m, &mut out),
+            MavMessage::FILE_TRANSFER_PROTOCOL(m) => self.handle_ftp(header, m, &mut out),
+            m if self.handle_mission_message(header, m, &mut out) => {}
             MavMessage::SET_ATTITUDE_TARGET(m) => self.handle_attitude_target(m, &mut out),
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => {
                 self.handle_position_target(m, &mut out)

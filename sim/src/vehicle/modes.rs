@@ -9,7 +9,6 @@ use crate::frames::yaw_enu_of;
 use crate::poscontrol::TrajectorySetpoint;
 use crate::quadrotor::AttitudeCommand;
 use mavlink::dialects::common::{MavModeFlag, MavResult, MavSeverity};
-use nalgebra::Vector3;
 
 /// PX4's custom main and sub modes (PX4: src/modules/commander/px4_custom_mode.h).
 pub mod px4 {
@@ -25,18 +24,22 @@ pub mod px4 {
     pub const AUTO_TAKEOFF: u8 = 2;
     /// AUTO sub mode: loiter (Hold).
     pub const AUTO_LOITER: u8 = 3;
+    /// AUTO sub mode: mission.
+    pub const AUTO_MISSION: u8 = 4;
     /// AUTO sub mode: return.
     pub const AUTO_RTL: u8 = 5;
     /// AUTO sub mode: land.
     pub const AUTO_LAND: u8 = 6;
+    /// POSCTL sub mode: orbit (DO_ORBIT).
+    pub const POSCTL_ORBIT: u8 = 1;
 }
 
 /// PX4 navigation modes the emulation implements.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
-    /// Position mode (holds position: there are no sticks).
+    /// Position mode: MANUAL_CONTROL sticks command velocities; without them it holds.
     Posctl,
-    /// Altitude mode (emulated as position hold).
+    /// Altitude mode (emulated as Position mode).
     Altctl,
     /// Hold.
     AutoLoiter,
@@ -48,6 +51,10 @@ pub enum Mode {
     AutoRtl,
     /// Offboard.
     Offboard,
+    /// Mission: the uploaded mission, item by item.
+    AutoMission,
+    /// Orbit (DO_ORBIT): circles a point.
+    Orbit,
 }
 
 /// (main, sub) of a HEARTBEAT / SET_MODE custom_mode (main << 16 | sub << 24).
@@ -69,7 +76,9 @@ impl Mode {
             Mode::AutoLoiter => (MAIN_AUTO, AUTO_LOITER),
             Mode::AutoRtl => (MAIN_AUTO, AUTO_RTL),
             Mode::AutoLand => (MAIN_AUTO, AUTO_LAND),
+            Mode::AutoMission => (MAIN_AUTO, AUTO_MISSION),
             Mode::Offboard => (MAIN_OFFBOARD, 0),
+            Mode::Orbit => (MAIN_POSCTL, POSCTL_ORBIT),
         }
     }
 
@@ -89,6 +98,7 @@ impl Mode {
             (MAIN_AUTO, AUTO_LOITER) => Some(Mode::AutoLoiter),
             (MAIN_AUTO, AUTO_RTL) => Some(Mode::AutoRtl),
             (MAIN_AUTO, AUTO_LAND) => Some(Mode::AutoLand),
+            (MAIN_AUTO, AUTO_MISSION) => Some(Mode::AutoMission),
             (MAIN_OFFBOARD, _) => Some(Mode::Offboard),
             _ => None,
         }
@@ -103,19 +113,25 @@ impl Mode {
             Mode::AutoTakeoff => "AUTO_TAKEOFF",
             Mode::AutoLand => "AUTO_LAND",
             Mode::AutoRtl => "AUTO_RTL",
+            Mode::AutoMission => "AUTO_MISSION",
             Mode::Offboard => "OFFBOARD",
+            Mode::Orbit => "ORBIT",
         }
     }
 
     /// HEARTBEAT.base_mode without the armed bit (observed on PX4 SITL, protocol.md §8:
-    /// AUTO.* 29, OFFBOARD 17, POSCTL/ALTCTL 81).
+    /// AUTO.* 29, OFFBOARD and ORBIT 17, POSCTL/ALTCTL 81).
     pub(super) fn base_mode(self) -> MavModeFlag {
         let common = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED;
         match self {
             Mode::Posctl | Mode::Altctl => common | MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,
-            Mode::Offboard => common,
-            Mode::AutoLoiter | Mode::AutoTakeoff | Mode::AutoLand | Mode::AutoRtl => {
+            Mode::Offboard | Mode::Orbit => common,
+            Mode::AutoLoiter
+            | Mode::AutoTakeoff
+            | Mode::AutoLand
+            | Mode::AutoRtl
+            | Mode::AutoMission => {
                 common
                     | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
                     | MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED
@@ -161,11 +177,14 @@ impl Vehicle {
                 self.disarm(out, why);
             }
         }
-        // Offboard loss.
+        // Offboard loss, manual-control loss, geofence.
         if self.armed && self.mode == Mode::Offboard && !self.offboard_signal() {
             self.offboard_loss(out);
         }
-        let cmd = self.mode_command();
+        self.manual_loss_check(out);
+        self.geofence_monitor(out);
+        self.mission_transfer_timeouts(out);
+        let cmd = self.mode_command(out);
         self.quad.set_command(cmd);
         if self.pending_heartbeat {
             self.pending_heartbeat = false;
@@ -193,7 +212,7 @@ impl Vehicle {
         self.failsafe = true;
     }
 
-    fn mode_command(&mut self) -> AttitudeCommand {
+    fn mode_command(&mut self, out: &mut Vec<Outgoing>) -> AttitudeCommand {
         let s = *self.quad.state();
         let yaw = yaw_enu_of(&s.q);
         if !self.armed {
@@ -209,14 +228,14 @@ impl Vehicle {
             thrust: 0.0,
             body_rates: None,
         };
-        let land_speed = self.params.get(Param::MpcLandSpeed);
         let sp = match self.mode {
             Mode::Offboard => match self.offboard_sp {
                 Some(OffboardSetpoint::Attitude(c)) => return c,
                 Some(OffboardSetpoint::Trajectory(sp)) => sp,
                 None => self.hold,
             },
-            Mode::Posctl | Mode::Altctl | Mode::AutoLoiter => self.hold,
+            Mode::Posctl | Mode::Altctl => self.manual_setpoint(),
+            Mode::AutoLoiter => self.loiter_setpoint(),
             Mode::AutoTakeoff => {
                 self.ramp_z = (self.ramp_z + self.params.get(Param::MpcTkoSpeed) * self.pc_period)
                     .min(self.takeoff_z);
@@ -230,31 +249,14 @@ impl Vehicle {
                 sp
             }
             Mode::AutoLand => {
-                if s.landed {
-                    self.pc.reset();
-                    return idle;
-                }
                 let mut sp = self.hold;
                 sp.pos[2] = None;
-                sp.vel[2] = Some(-land_speed);
+                sp.vel[2] = Some(-self.descent_speed(s.p.z));
                 sp
             }
-            Mode::AutoRtl => {
-                let home: Vector3<f64> = Vector3::zeros();
-                let d = ((s.p.x - home.x).powi(2) + (s.p.y - home.y).powi(2)).sqrt();
-                let mut sp = self.hold;
-                sp.pos[0] = Some(home.x);
-                sp.pos[1] = Some(home.y);
-                if d < 1.0 {
-                    sp.pos[2] = None;
-                    sp.vel[2] = Some(if s.landed { 0.0 } else { -land_speed });
-                    if s.landed {
-                        self.pc.reset();
-                        return idle;
-                    }
-                }
-                sp
-            }
+            Mode::AutoRtl => self.rtl_setpoint(),
+            Mode::AutoMission => self.mission_setpoint(out),
+            Mode::Orbit => self.orbit_setpoint(),
         };
         // On the ground and not asked to climb: stay at idle (PX4's ground-contact logic).
         let wants_up = sp.pos[2].is_some_and(|z| z > s.p.z + 0.15)
@@ -284,6 +286,7 @@ impl Vehicle {
         }
         self.failsafe = false;
         let changed = mode != self.mode;
+        self.navigator_mode_change(self.mode, mode);
         self.mode = mode;
         if changed {
             out.push(Outgoing::all(self.heartbeat()));
@@ -314,6 +317,13 @@ impl Vehicle {
                 out.push(text(
                     MavSeverity::MAV_SEVERITY_CRITICAL,
                     "Arming denied: offboard signal lost",
+                ));
+                return MAV_RESULT_TEMPORARILY_REJECTED;
+            }
+            if !force && matches!(self.mode, Mode::Posctl | Mode::Altctl) && !self.manual_fresh() {
+                out.push(text(
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    "Arming denied: manual control lost",
                 ));
                 return MAV_RESULT_TEMPORARILY_REJECTED;
             }
@@ -367,6 +377,13 @@ impl Vehicle {
             out.push(text(
                 MavSeverity::MAV_SEVERITY_CRITICAL,
                 "Switching to Offboard is currently not available",
+            ));
+            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+        }
+        if mode == Mode::AutoMission && !self.nav.valid {
+            out.push(text(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                "Switching to Mission is currently not available: no valid mission",
             ));
             return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
         }

@@ -59,6 +59,8 @@ fn capabilities() -> MavProtocolCapability {
         | C::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
         | C::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
         | C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        | C::MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+        | C::MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 }
 
 impl Vehicle {
@@ -73,6 +75,12 @@ impl Vehicle {
             let Some(iv) = interval else { continue };
             if t + 1e-9 >= due {
                 if let Some(m) = self.message(id) {
+                    out.push(Outgoing::all(m));
+                }
+                // PX4 repeats the last MISSION_ITEM_REACHED with each MISSION_CURRENT.
+                if id == MISSION_CURRENT_DATA::ID
+                    && let Some(m) = self.reached_repeat()
+                {
                     out.push(Outgoing::all(m));
                 }
                 let mut n = due + iv;
@@ -106,6 +114,26 @@ impl Vehicle {
             }
             None => MavResult::MAV_RESULT_DENIED,
         }
+    }
+
+    /// MESSAGE_INTERVAL for message `id` (the answer to MAV_CMD_GET_MESSAGE_INTERVAL):
+    /// the current interval in µs, −1 when not streamed.
+    pub(super) fn message_interval(&self, id: f32) -> MavMessage {
+        let id = if id.is_finite() && (0.0..=65535.0).contains(&id) {
+            id as u32
+        } else {
+            u32::MAX
+        };
+        let interval_us = self
+            .streams
+            .iter()
+            .find(|s| s.id == id)
+            .and_then(|s| s.interval)
+            .map_or(-1, |iv| (iv * 1e6).round() as i32);
+        MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+            interval_us,
+            message_id: id.min(65535) as u16,
+        })
     }
 
     /// HEARTBEAT as PX4 sends it.
@@ -206,6 +234,7 @@ impl Vehicle {
                     hdg: ((hdg * 100.0).round() as u16) % 36_000,
                 })
             }
+            MISSION_CURRENT_DATA::ID => self.mission_current(),
             ALTITUDE_DATA::ID => MavMessage::ALTITUDE(ALTITUDE_DATA {
                 time_usec: (self.time() * 1e6) as u64,
                 altitude_monotonic: s.p.z as f32,
