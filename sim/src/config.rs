@@ -5,8 +5,8 @@
 use crate::disturbance::Disturbance;
 use crate::error::{SimError, from_field_message};
 use crate::poscontrol::PosControlParams;
-use crate::quadrotor::{InitialState, QuadConfig};
-use serde::{Deserialize, Serialize};
+use crate::quadrotor::{AttitudeModelKind, InitialState, QuadConfig};
+use serde::{Deserialize, Deserializer, Serialize};
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -86,7 +86,30 @@ pub enum InitialMode {
     Offboard,
 }
 
-/// Everything the simulated vehicle needs (no IO settings).
+/// The attitude model a simulator flies unless told otherwise: the most PX4-like one there is.
+pub const REALISTIC_ATTITUDE: AttitudeModelKind = AttitudeModelKind::RigidBody;
+
+/// `[sim.vehicle]` with `attitude` defaulting to [`REALISTIC_ATTITUDE`] (the rest of the table
+/// defaults as [`QuadConfig`] does), so a config that leaves it out flies the realistic model.
+fn vehicle_table<'de, D: Deserializer<'de>>(d: D) -> Result<QuadConfig, D::Error> {
+    let mut t = toml::Table::deserialize(d)?;
+    t.entry("attitude")
+        .or_insert_with(|| toml::Value::String(REALISTIC_ATTITUDE.name().into()));
+    toml::Value::Table(t)
+        .try_into()
+        .map_err(serde::de::Error::custom)
+}
+
+fn realistic_vehicle() -> QuadConfig {
+    QuadConfig {
+        attitude: REALISTIC_ATTITUDE,
+        ..QuadConfig::default()
+    }
+}
+
+/// Everything the simulated vehicle needs (no IO settings). [`SimConfig::default`] is a
+/// realistic vehicle (the PX4-like attitude model, a light wind); [`SimConfig::ideal`] the
+/// paper's idealisation (attitude reached instantly, no wind).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
@@ -95,6 +118,7 @@ pub struct SimConfig {
     /// MAVLink component id (MAV_COMP_ID).
     pub compid: u8,
     /// The airframe model.
+    #[serde(default = "realistic_vehicle", deserialize_with = "vehicle_table")]
     pub vehicle: QuadConfig,
     /// Initial state (ENU).
     pub initial: InitialState,
@@ -117,7 +141,19 @@ pub struct SimConfig {
 }
 
 impl Default for SimConfig {
+    /// A realistic vehicle: [`REALISTIC_ATTITUDE`], [`Disturbance::light_wind`].
     fn default() -> Self {
+        SimConfig {
+            vehicle: realistic_vehicle(),
+            disturbance: Disturbance::light_wind(),
+            ..SimConfig::ideal()
+        }
+    }
+}
+
+impl SimConfig {
+    /// The paper's idealisation: the commanded attitude is reached at once, no disturbance.
+    pub fn ideal() -> Self {
         SimConfig {
             sysid: 1,
             compid: 1,
@@ -133,18 +169,16 @@ impl Default for SimConfig {
             telemetry: BTreeMap::new(),
         }
     }
-}
 
-impl SimConfig {
     /// The paper's Section IV.A scenario as a running vehicle: Table 1 airframe and wind,
-    /// airborne at p(0) = [−5, 3, 2] m ENU at rest, armed, holding in POSCTL — ready for a
-    /// client to stream setpoints and switch to OFFBOARD.
+    /// ideal attitude, airborne at p(0) = [−5, 3, 2] m ENU at rest, armed, holding in POSCTL —
+    /// ready for a client to stream setpoints and switch to OFFBOARD.
     pub fn paper() -> Self {
         let mut c = SimConfig {
             disturbance: Disturbance::Table1,
             armed: true,
             mode: InitialMode::Posctl,
-            ..SimConfig::default()
+            ..SimConfig::ideal()
         };
         c.initial.position = [-5.0, 3.0, 2.0];
         c

@@ -46,6 +46,18 @@ pub enum Disturbance {
 }
 
 impl Disturbance {
+    /// A light wind for a realistic standalone simulator: a 1 N breeze from the north-west
+    /// (0.8 N east, −0.5 N north: about 0.5 m/s² on the 2 kg airframe) with 0.5 N RMS gusts
+    /// up to 0.5 Hz.
+    pub fn light_wind() -> Self {
+        Disturbance::Gusts {
+            seed: 1,
+            rms: 0.5,
+            max_freq_hz: 0.5,
+            mean: [0.8, -0.5, 0.0],
+        }
+    }
+
     /// Parses the short names used on command lines: `none`, `table1`, `section4b`,
     /// `constant:FX,FY,FZ`, `gusts:SEED[,RMS[,MAX_FREQ_HZ]]`.
     pub fn parse(s: &str) -> Result<Self, String> {

@@ -7,6 +7,7 @@ use adp_sim::quadrotor::AttitudeModelKind;
 use adp_sim::server::{self, ServerConfig, SigningSetup};
 use adp_sim::signing;
 use clap::Parser;
+use std::io::IsTerminal;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -16,7 +17,13 @@ use std::time::Duration;
 #[command(
     name = "adp-sim",
     version,
-    about = "A MAVLink quadrotor that behaves like PX4 SITL"
+    about = "A MAVLink quadrotor that behaves like PX4 SITL",
+    long_about = "A MAVLink quadrotor that behaves like PX4 SITL. By default it is a realistic \
+                  vehicle: the PX4-like rigid-body attitude model and a light wind. --ideal \
+                  gives the paper's setting (attitude reached instantly, the Table 1 wind).",
+    // `--speed -2` is a value for clap, then an error of ours that names it; not "unexpected
+    // argument '-2'".
+    allow_negative_numbers = true
 )]
 struct Args {
     /// TOML config (see configs/sim.toml); command-line options override it.
@@ -31,19 +38,25 @@ struct Args {
     /// Sim clock speed relative to the wall clock [default: 1].
     #[arg(long)]
     speed: Option<f64>,
-    /// Attitude model: ideal, first-order or rigid-body [default: ideal].
+    /// The paper's setting: ideal attitude and the Table 1 disturbance (unless --attitude or
+    /// --disturbance say otherwise).
+    #[arg(long)]
+    ideal: bool,
+    /// Attitude model: ideal, first-order or rigid-body [default: rigid-body; --ideal: ideal].
     #[arg(long)]
     attitude: Option<String>,
-    /// Disturbance: none, table1, section4b, constant:FX,FY,FZ, gusts:SEED[,RMS[,HZ]].
+    /// Disturbance: none, table1, section4b, constant:FX,FY,FZ, gusts:SEED[,RMS[,HZ]]
+    /// [default: a light wind; --ideal: table1].
     #[arg(long)]
     disturbance: Option<String>,
-    /// Initial position x,y,z (ENU, m); z > 0 starts airborne.
+    /// Initial position x,y,z (ENU, m). z > 0 starts airborne, armed and holding in Position
+    /// mode (a PX4 vehicle in the air is armed).
     #[arg(long, allow_hyphen_values = true)]
     initial: Option<String>,
-    /// Start armed (with an airborne --initial, the vehicle holds position in POSCTL/Hold).
+    /// Start armed (on the ground: PX4's auto-disarm applies after COM_DISARM_PRFLT).
     #[arg(long)]
     armed: bool,
-    /// Truth log CSV.
+    /// Truth log CSV (missing parent directories are created).
     #[arg(long)]
     log: Option<PathBuf>,
     /// MAVLink 2 signing key file (64 hex characters; or set ADP_MAVLINK_SIGNING_KEY): sign
@@ -69,13 +82,19 @@ fn signing_setup(args: &Args) -> Result<SigningSetup, SimError> {
     })
 }
 
-fn build(args: Args) -> Result<(ServerConfig, SigningSetup), SimError> {
+/// What the command line asks for, checked: the server, signing, and what to tell the user
+/// about the start state.
+fn build(args: Args) -> Result<(ServerConfig, SigningSetup, Option<String>), SimError> {
     let signing = signing_setup(&args)?;
     let file = match &args.config {
         Some(p) => FileConfig::load(p)?,
         None => FileConfig::default(),
     };
     let mut sim = file.sim;
+    if args.ideal {
+        sim.vehicle.attitude = AttitudeModelKind::Ideal;
+        sim.disturbance = Disturbance::Table1;
+    }
     if let Some(a) = &args.attitude {
         sim.vehicle.attitude =
             AttitudeModelKind::parse(a).map_err(|e| SimError::invalid("--attitude", e))?;
@@ -98,9 +117,19 @@ fn build(args: Args) -> Result<(ServerConfig, SigningSetup), SimError> {
         }
         sim.initial.position = [v[0], v[1], v[2]];
     }
-    if args.armed {
+    let airborne = sim.initial.position[2] > 0.0;
+    let mut note = None;
+    if airborne && !sim.armed {
+        note = Some(format!(
+            "starting airborne at z = {} m: armed and holding in Position mode (a PX4 vehicle \
+             in the air is armed; a client takes over by streaming setpoints and switching to \
+             OFFBOARD, e.g. `adp-bridge fly --takeover`)",
+            sim.initial.position[2]
+        ));
+    }
+    if args.armed || airborne {
         sim.armed = true;
-        if sim.mode == InitialMode::AutoLoiter && sim.initial.position[2] > 0.0 {
+        if sim.mode == InitialMode::AutoLoiter && airborne {
             sim.mode = InitialMode::Posctl;
         }
     }
@@ -122,7 +151,27 @@ fn build(args: Args) -> Result<(ServerConfig, SigningSetup), SimError> {
             sim,
         },
         signing,
+        note,
     ))
+}
+
+/// The disturbance in the command line's words.
+fn describe(d: &Disturbance) -> String {
+    match d {
+        Disturbance::None => "none".into(),
+        Disturbance::Table1 => "table1".into(),
+        Disturbance::Section4b => "section4b".into(),
+        Disturbance::Constant { force: f } => format!("constant:{},{},{}", f[0], f[1], f[2]),
+        Disturbance::Gusts {
+            seed,
+            rms,
+            max_freq_hz,
+            mean: m,
+        } => format!(
+            "gusts:{seed},{rms},{max_freq_hz} + mean [{}, {}, {}] N",
+            m[0], m[1], m[2]
+        ),
+    }
 }
 
 async fn shutdown_signal(handle: &server::SimHandle) {
@@ -149,14 +198,16 @@ async fn shutdown_signal(handle: &server::SimHandle) {
 }
 
 fn main() -> ExitCode {
+    // Colour only for a terminal: journals and redirected logs get plain text.
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .init();
-    let (cfg, signing) = match build(Args::parse()) {
+    let (cfg, signing, note) = match build(Args::parse()) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("adp-sim: {e}");
@@ -165,15 +216,25 @@ fn main() -> ExitCode {
     };
     let (bind, peer, speed) = (cfg.bind, cfg.peer, cfg.speed);
     let attitude = cfg.sim.vehicle.attitude.name();
+    let disturbance = describe(&cfg.sim.disturbance);
     let (signed, require) = (signing.key.is_some(), signing.require);
     let handle = match server::spawn_signed(cfg, signing) {
         Ok(h) => h,
         Err(e) => {
-            eprintln!("adp-sim: cannot start: {e}");
+            let hint = match &e {
+                SimError::Bind { .. } => {
+                    " (is another adp-sim or a PX4 SITL using it? pick another with --bind)"
+                }
+                _ => "",
+            };
+            eprintln!("adp-sim: cannot start: {e}{hint}");
             return ExitCode::FAILURE;
         }
     };
-    tracing::info!(%bind, local = %handle.local_addr(), %peer, speed, attitude, signed, require_signing = require, "adp-sim running");
+    if let Some(n) = note {
+        tracing::info!("{n}");
+    }
+    tracing::info!(%bind, local = %handle.local_addr(), %peer, speed, attitude, %disturbance, signed, require_signing = require, "adp-sim running");
     let rt = match tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

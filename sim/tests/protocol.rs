@@ -39,12 +39,12 @@ impl Gcs {
     }
 
     fn ground() -> Self {
-        Self::new(SimConfig::default())
+        Self::new(SimConfig::ideal())
     }
 
     /// Airborne at 10 m, armed, holding in POSCTL.
     fn airborne() -> Self {
-        let mut cfg = SimConfig::default();
+        let mut cfg = SimConfig::ideal();
         cfg.initial.position = [0.0, 0.0, 10.0];
         cfg.armed = true;
         cfg.mode = adp_sim::config::InitialMode::Posctl;

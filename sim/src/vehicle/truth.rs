@@ -77,7 +77,8 @@ struct Record {
 /// log stays readable).
 fn round(x: f64, decimals: i32) -> f64 {
     let k = 10f64.powi(decimals);
-    (x * k).round() / k
+    // + 0.0 turns a rounded −0.0 into 0.0.
+    (x * k).round() / k + 0.0
 }
 
 impl From<&TruthRow> for Record {

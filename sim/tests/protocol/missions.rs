@@ -615,3 +615,48 @@ fn a_mission_started_on_the_ground_without_takeoff_climbs_first_then_change_spee
     assert_eq!(g.v.mode(), Mode::AutoLoiter);
     assert!((g.enu().y - 40.0).abs() < 2.0);
 }
+
+/// The same mission on the default (realistic) vehicle: rigid-body attitude, light wind.
+#[test]
+fn the_realistic_default_vehicle_flies_the_mission_too() {
+    let cfg = SimConfig::default();
+    assert_eq!(cfg.vehicle.attitude, adp_sim::config::REALISTIC_ATTITUDE);
+    assert_ne!(cfg.disturbance, adp_sim::disturbance::Disturbance::None);
+    let mut g = Gcs::new(cfg);
+    g.upload(&square(), MISSION);
+    g.arm(true);
+    assert_eq!(g.set_mode(4, 4), MavResult::MAV_RESULT_ACCEPTED);
+    let mut reached = Vec::new();
+    let mut mark = 0;
+    for _ in 0..1500 {
+        g.advance(0.1);
+        for o in &g.out[mark..] {
+            if let MavMessage::MISSION_ITEM_REACHED(r) = &o.msg
+                && reached.last() != Some(&r.seq)
+            {
+                reached.push(r.seq);
+            }
+        }
+        mark = g.out.len();
+        if !g.v.armed() {
+            break;
+        }
+    }
+    assert_eq!(reached, [0, 1, 2, 3, 4, 5]);
+    assert!(!g.v.armed() && g.enu().xy().norm() < 2.0, "{:?}", g.enu());
+}
+
+#[test]
+fn a_config_that_leaves_the_attitude_out_gets_the_realistic_model() {
+    let c = SimConfig::from_toml("[vehicle]\ntau = 0.1\n").unwrap();
+    assert_eq!(c.vehicle.attitude, adp_sim::config::REALISTIC_ATTITUDE);
+    assert_eq!(c.vehicle.tau, 0.1);
+    let c = SimConfig::from_toml("[vehicle]\nattitude = \"ideal\"\n").unwrap();
+    assert_eq!(
+        c.vehicle.attitude,
+        adp_sim::quadrotor::AttitudeModelKind::Ideal
+    );
+    let e = SimConfig::from_toml("[vehicle]\ntua = 0.1\n").unwrap_err();
+    assert!(e.to_string().contains("tua"), "{e}");
+    assert_eq!(SimConfig::from_toml("").unwrap(), SimConfig::default());
+}
