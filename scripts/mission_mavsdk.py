@@ -1,7 +1,11 @@
 #!/usr/bin/env python3
-"""A PX4-SITL-style mission with MAVSDK-Python's classic API (mavsdk<4, bundled mavsdk_server):
-connect, health_all_ok, arm, takeoff, offboard set_position_ned and set_attitude, land.
-Exits non-zero on any failure; every wait has a timeout. Default URL udpin://0.0.0.0:14540."""
+"""A PX4-SITL-style mission with MAVSDK-Python's classic API, from the continued `mavsdk-grpc`
+package (`import mavsdk_grpc as mavsdk`, bundled mavsdk_server), in two flights. 1: connect,
+health_all_ok, arm, takeoff, offboard set_position_ned and set_attitude, land. 2: a geofence
+(inclusion polygon) and a mission (takeoff, four waypoints, return to launch) uploaded with the
+geofence and mission plugins, the mission read back, arm, start_mission, mission_progress to
+the end, RTL, landed and disarmed at home. Exits non-zero on any failure; every wait has a
+timeout. Default URL udpin://0.0.0.0:14540."""
 
 import argparse
 import asyncio
@@ -9,12 +13,14 @@ import math
 import os
 import sys
 import time
-import warnings
 
-warnings.filterwarnings("ignore", category=FutureWarning)
-from mavsdk import System  # noqa: E402
-from mavsdk.offboard import Attitude, OffboardError, PositionNedYaw  # noqa: E402
-from mavsdk.telemetry import FlightMode  # noqa: E402
+from mavsdk_grpc import System
+from mavsdk_grpc.geofence import FenceType, GeofenceData, Point, Polygon
+from mavsdk_grpc.mission import MissionItem, MissionPlan
+from mavsdk_grpc.offboard import Attitude, OffboardError, PositionNedYaw
+from mavsdk_grpc.telemetry import FlightMode
+
+EARTH_R = 6371000.0
 
 T0 = time.monotonic()
 DRONE = None  # the System, so main() can stop its mavsdk_server whatever happens
@@ -106,7 +112,60 @@ async def run(url, grpc_port, alt):
     await first(drone.telemetry.in_air(), lambda a: not a, 40, "touchdown")
     log("landed")
     await first(drone.telemetry.armed(), lambda a: not a, 15, "auto-disarm")
-    log("disarmed: mission complete")
+    log("disarmed: offboard flight complete")
+    await fly_mission(drone, alt)
+
+
+def offset(lat0, lon0, north, east):
+    return (lat0 + math.degrees(north / EARTH_R),
+            lon0 + math.degrees(east / (EARTH_R * math.cos(math.radians(lat0)))))
+
+
+async def fly_mission(drone, alt, side=8.0):
+    """Geofence + mission upload, AUTO.MISSION (takeoff, 4 waypoints, RTL), landed home."""
+    here = await first(drone.telemetry.position(), lambda _: True, 5, "position")
+    lat0, lon0 = here.latitude_deg, here.longitude_deg
+    fence = [Point(*offset(lat0, lon0, n, e)) for n, e in
+             ((-side - 15, -side - 15), (2 * side + 15, -side - 15),
+              (2 * side + 15, 2 * side + 15), (-side - 15, 2 * side + 15))]
+    await asyncio.wait_for(drone.geofence.upload_geofence(
+        GeofenceData(polygons=[Polygon(fence, FenceType.INCLUSION)], circles=[])), 10)
+    log("geofence uploaded (inclusion polygon)")
+    nan = float("nan")
+
+    def item(north, east, action):
+        lat, lon = offset(lat0, lon0, north, east)
+        return MissionItem(lat, lon, alt, 5.0, False, nan, nan, MissionItem.CameraAction.NONE,
+                           nan, nan, nan, nan, nan, action)
+
+    items = [item(0, 0, MissionItem.VehicleAction.TAKEOFF)]
+    items += [item(n, e, MissionItem.VehicleAction.NONE)
+              for n, e in ((side, 0), (side, side), (0, side), (0, 0))]
+    await drone.mission.set_return_to_launch_after_mission(True)
+    await asyncio.wait_for(drone.mission.upload_mission(MissionPlan(items)), 15)
+    back = await asyncio.wait_for(drone.mission.download_mission(), 15)
+    if len(back.mission_items) != len(items) or any(
+            abs(a.latitude_deg - b.latitude_deg) > 1e-6 or abs(a.longitude_deg - b.longitude_deg) > 1e-6
+            for a, b in zip(back.mission_items, items)):
+        raise RuntimeError(f"mission read back differs: {len(back.mission_items)} items")
+    log(f"mission uploaded and read back: {len(items)} items + return to launch")
+    await asyncio.wait_for(drone.action.arm(), 10)
+    await asyncio.wait_for(drone.mission.start_mission(), 10)
+    await first(drone.telemetry.flight_mode(), lambda m: m == FlightMode.MISSION, 10, "MISSION")
+    log("mission started")
+    await first(drone.mission.mission_progress(),
+                lambda p: p.total > 0 and p.current == p.total, 120, "the end of the mission")
+    log("mission progress: all items done")
+    await first(drone.telemetry.flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH, 30,
+                "return to launch")
+    await first(drone.telemetry.in_air(), lambda a: not a, 60, "touchdown after RTL")
+    await first(drone.telemetry.armed(), lambda a: not a, 15, "auto-disarm")
+    p = await first(drone.telemetry.position(), lambda _: True, 5, "position")
+    d = math.hypot((p.latitude_deg - lat0) * math.radians(1) * EARTH_R,
+                   (p.longitude_deg - lon0) * math.radians(1) * EARTH_R * math.cos(math.radians(lat0)))
+    if d > 2.0:
+        raise RuntimeError(f"landed {d:.1f} m from home")
+    log(f"landed {d:.1f} m from home, disarmed: mission complete")
 
 
 def main():
@@ -114,7 +173,7 @@ def main():
     ap.add_argument("--url", default="udpin://0.0.0.0:14540")
     ap.add_argument("--grpc-port", type=int, default=50051)
     ap.add_argument("--alt", type=float, default=3.0)
-    ap.add_argument("--timeout", type=float, default=110.0, help="whole-mission limit, s")
+    ap.add_argument("--timeout", type=float, default=220.0, help="whole-run limit, s")
     args = ap.parse_args()
     rc = 1
     # Not asyncio.run(): on failure its task cancellation can hang on gRPC streams.

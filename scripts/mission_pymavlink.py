@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
-"""A PX4-SITL-style mission with pymavlink: connect, arm, take off, fly an offboard position
-square, land, and wait for the auto-disarm. Exits non-zero on any failure; every wait has a
-timeout. Works unchanged against PX4 SITL or adp-sim (default URL udpin:0.0.0.0:14540)."""
+"""A PX4-SITL-style mission with pymavlink, in two flights. 1: connect, arm, take off, fly an
+offboard position square, land, wait for the auto-disarm. 2: upload a geofence (an inclusion
+circle) and a mission (takeoff, four waypoints, RTL) with the mission protocol, read both back,
+arm, MAV_CMD_MISSION_START, follow MISSION_ITEM_REACHED through AUTO.MISSION and the RTL, and
+wait for the landing and the auto-disarm at home. Exits non-zero on any failure; every wait has
+a timeout. Works unchanged against PX4 SITL or adp-sim (default URL udpin:0.0.0.0:14540)."""
 
 import argparse
 import math
@@ -14,6 +17,9 @@ from pymavlink import mavutil  # noqa: E402
 
 OFFBOARD = 6 << 16
 LOITER = (4 << 16) | (3 << 24)
+MISSION_MODE = (4 << 16) | (4 << 24)
+RTL = (4 << 16) | (5 << 24)
+EARTH_R = 6371000.0
 ACCEPTED = mavutil.mavlink.MAV_RESULT_ACCEPTED
 
 
@@ -32,6 +38,9 @@ class Mission:
         self.landed_state = None
         self.setpoint = None  # (n, e, d, yaw) streamed while set
         self.last_sp = 0.0
+        self.gpos = None
+        self.reached = []
+        self.replies = []  # mission-protocol messages, for upload/download
 
     def log(self, msg):
         print(f"[{time.monotonic() - self.t0:6.2f}s] {msg}", flush=True)
@@ -60,6 +69,15 @@ class Mission:
             self.pos = (msg.x, msg.y, msg.z)
         elif t == "EXTENDED_SYS_STATE":
             self.landed_state = msg.landed_state
+        elif t == "GLOBAL_POSITION_INT":
+            self.gpos = msg
+        elif t == "MISSION_ITEM_REACHED":
+            if not self.reached or self.reached[-1] != msg.seq:
+                self.reached.append(msg.seq)
+                self.log(f"mission item {msg.seq} reached")
+        elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_COUNT",
+                   "MISSION_ITEM_INT"):
+            self.replies.append(msg)
         elif t == "STATUSTEXT":
             self.log(f"vehicle: {msg.text}")
 
@@ -111,6 +129,60 @@ class Mission:
                     return
         raise MissionError(f"PARAM_SET {name}: no PARAM_VALUE echo")
 
+    def reply(self, kind, pred=lambda m: True, timeout=2.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for i, m in enumerate(self.replies):
+                if m.get_type() == kind and pred(m):
+                    return self.replies.pop(i)
+            self.pump(0.02)
+        return None
+
+    def upload(self, items, mission_type):
+        """Uploads (frame, command, p1, p2, p3, p4, lat_e7, lon_e7, z) items; the vehicle asks
+        for each one (MISSION_REQUEST_INT) and ends with MISSION_ACK."""
+        self.replies.clear()
+        self.m.mav.mission_count_send(self.m.target_system, 1, len(items), mission_type)
+        end = time.monotonic() + 15
+        while time.monotonic() < end:
+            self.pump(0.02)
+            for m in list(self.replies):
+                self.replies.remove(m)
+                if m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+                    f, c, p1, p2, p3, p4, x, y, z = items[m.seq]
+                    self.m.mav.mission_item_int_send(self.m.target_system, 1, m.seq, f, c,
+                                                     int(m.seq == 0), 1, p1, p2, p3, p4, x, y, z,
+                                                     mission_type)
+                elif m.get_type() == "MISSION_ACK":
+                    if m.type != mavutil.mavlink.MAV_MISSION_ACCEPTED:
+                        raise MissionError(f"upload of {len(items)} items (type {mission_type}): "
+                                           f"MISSION_ACK {m.type}")
+                    self.log(f"uploaded {len(items)} items (type {mission_type})")
+                    return
+        raise MissionError(f"upload (type {mission_type}): no MISSION_ACK")
+
+    def download(self, mission_type):
+        self.replies.clear()
+        self.m.mav.mission_request_list_send(self.m.target_system, 1, mission_type)
+        c = self.reply("MISSION_COUNT")
+        if c is None:
+            raise MissionError(f"download (type {mission_type}): no MISSION_COUNT")
+        items = []
+        for seq in range(c.count):
+            self.m.mav.mission_request_int_send(self.m.target_system, 1, seq, mission_type)
+            it = self.reply("MISSION_ITEM_INT", lambda m, s=seq: m.seq == s)
+            if it is None:
+                raise MissionError(f"download (type {mission_type}): no item {seq}")
+            items.append(it)
+        self.m.mav.mission_ack_send(self.m.target_system, 1, mavutil.mavlink.MAV_MISSION_ACCEPTED,
+                                    mission_type)
+        return items
+
+    def latlon(self, north, east):
+        lat0, lon0 = self.home
+        return (int(round((lat0 + math.degrees(north / EARTH_R)) * 1e7)),
+                int(round((lon0 + math.degrees(east / (EARTH_R * math.cos(math.radians(lat0))))) * 1e7)))
+
     def dist(self, n, e, d):
         if self.pos is None:
             return math.inf
@@ -154,7 +226,49 @@ class Mission:
         self.wait("touchdown", lambda: self.landed_state == mavutil.mavlink.MAV_LANDED_STATE_ON_GROUND, 30)
         self.log("landed")
         self.wait("auto-disarm", lambda: self.armed is False, 10)
-        self.log("disarmed: mission complete")
+        self.log("disarmed: offboard flight complete")
+        self.fly_mission(alt, side)
+
+    def fly_mission(self, alt, side):
+        """Geofence + mission upload, AUTO.MISSION (takeoff, 4 waypoints, RTL), landed home."""
+        mav = mavutil.mavlink
+        self.wait("GLOBAL_POSITION_INT", lambda: self.gpos is not None, 5)
+        self.home = (self.gpos.lat / 1e7, self.gpos.lon / 1e7)
+        start = self.pos
+        n0, e0 = start[0], start[1]
+        G = mav.MAV_FRAME_GLOBAL_INT
+        fence = [(G, mav.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 4 * side + 20, 0, 0, 0,
+                  *self.latlon(n0, e0), 0.0)]
+        self.upload(fence, mav.MAV_MISSION_TYPE_FENCE)
+        F = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+        nan = float("nan")
+        corners = [(side, 0), (side, side), (0, side), (0, 0)]
+        plan = [(F, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, *self.latlon(n0, e0), alt)]
+        plan += [(F, mav.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, nan, *self.latlon(n0 + dn, e0 + de), alt)
+                 for dn, de in corners]
+        plan.append((mav.MAV_FRAME_MISSION, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0))
+        self.upload(plan, mav.MAV_MISSION_TYPE_MISSION)
+        back = self.download(mav.MAV_MISSION_TYPE_MISSION)
+        if [(b.command, b.x, b.y) for b in back] != [(p[1], p[6], p[7]) for p in plan]:
+            raise MissionError("the mission read back differs from the one uploaded")
+        if len(self.download(mav.MAV_MISSION_TYPE_FENCE)) != 1:
+            raise MissionError("the geofence read back differs from the one uploaded")
+        self.log("mission and geofence read back identical")
+        self.reached = []
+        self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0])
+        self.wait("armed in HEARTBEAT", lambda: self.armed, 5)
+        self.command(mav.MAV_CMD_MISSION_START, [0, 0, 0, 0, 0, 0, 0])
+        self.wait("AUTO.MISSION in HEARTBEAT", lambda: self.custom_mode == MISSION_MODE, 5)
+        self.wait("the RTL item (AUTO_RTL)", lambda: self.custom_mode == RTL, 90)
+        # PX4 reports the last waypoint and the RTL item in one cycle: 0 1 2 3 5.
+        if self.reached[:4] != [0, 1, 2, 3] or self.reached[-1] != len(plan) - 1:
+            raise MissionError(f"items reached {self.reached}, expected 0 1 2 3 … {len(plan) - 1}")
+        self.wait("touchdown", lambda: self.landed_state == mav.MAV_LANDED_STATE_ON_GROUND, 60)
+        self.wait("auto-disarm", lambda: self.armed is False, 10)
+        d = math.hypot(self.pos[0] - n0, self.pos[1] - e0)
+        if d > 2.0:
+            raise MissionError(f"RTL landed {d:.1f} m from home")
+        self.log(f"mission flown (items {self.reached}), landed {d:.1f} m from home: complete")
 
 
 def main():
@@ -162,7 +276,7 @@ def main():
     ap.add_argument("--url", default="udpin:0.0.0.0:14540")
     ap.add_argument("--alt", type=float, default=3.0, help="takeoff/square altitude, m")
     ap.add_argument("--side", type=float, default=4.0, help="square side, m")
-    ap.add_argument("--timeout", type=float, default=110.0, help="whole-mission limit, s")
+    ap.add_argument("--timeout", type=float, default=220.0, help="whole-run limit, s")
     args = ap.parse_args()
     mission = Mission(args.url, args.timeout)
     try:

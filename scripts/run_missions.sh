@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Runs the pymavlink and MAVSDK missions against adp-sim over UDP loopback, each against a
-# fresh sim at --speed 1. Exits non-zero if any mission fails; always stops the sim it started.
+# Runs the pymavlink and MAVSDK missions (an offboard flight, then a geofence and a mission flown
+# in AUTO.MISSION) against adp-sim over UDP loopback, each against a fresh sim at --speed
+# $SIM_SPEED (default 2: the scripts time out on the wall clock, generously). Exits non-zero if any mission fails; always stops the sim it started.
 #
 #   PYTHON=.venv/bin/python scripts/run_missions.sh          # after: python3 -m venv .venv &&
 #                                                             #   .venv/bin/pip install -r scripts/requirements.txt
@@ -18,6 +19,7 @@ CLIENT_PORT=${CLIENT_PORT:-14640}
 GRPC_PORT=${GRPC_PORT:-50151}
 OUT=${OUT:-target/missions}
 SIM_ARGS=${SIM_ARGS:-}
+SIM_SPEED=${SIM_SPEED:-2}
 mkdir -p "$OUT"
 
 if [[ ! -x "$PYTHON" ]] && ! command -v "$PYTHON" >/dev/null; then
@@ -45,7 +47,7 @@ failed=0
 run_mission() {
     local name=$1; shift
     echo "=== $name"
-    "$ADP_SIM" --bind "127.0.0.1:$SIM_PORT" --peer "127.0.0.1:$CLIENT_PORT" --speed 1 \
+    "$ADP_SIM" --bind "127.0.0.1:$SIM_PORT" --peer "127.0.0.1:$CLIENT_PORT" --speed "$SIM_SPEED" \
         --log "$OUT/$name-truth.csv" $SIM_ARGS >"$OUT/$name-sim.log" 2>&1 &
     SIM_PID=$!
     sleep 0.3
@@ -57,7 +59,7 @@ run_mission() {
         return
     fi
     local rc=0
-    timeout 150 "$PYTHON" "$@" || rc=$?
+    timeout 300 "$PYTHON" "$@" || rc=$?
     stop_sim
     if [[ $rc -ne 0 ]]; then
         echo "=== $name FAILED (rc $rc); sim log: $OUT/$name-sim.log"

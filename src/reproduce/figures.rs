@@ -1,11 +1,18 @@
 //! CSVs and PNG figures of the reproduction, in the spirit of the paper's Figures 3–12.
+//!
+//! The figures are drawn here (with plotters) rather than through `crate::plot`, because they
+//! need what a glance needs: the legend beside the plot, never over a curve; a look (colour,
+//! width, dash) chosen per curve, so an ablation drawn over the run it ablates stays visible;
+//! weights as small multiples, one panel each; tick labels that never read "-0.0".
 
 use super::closed_loop::RunResult;
 use super::find;
-use crate::plot::{Panel, Series, panels, xy};
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, anyhow};
+use plotters::coord::types::RangedCoordf64;
+use plotters::prelude::*;
 use std::io::Write as _;
 use std::path::Path;
+use std::sync::Once;
 
 const AXES: [&str; 3] = ["x", "y", "z"];
 
@@ -60,183 +67,592 @@ pub fn write_csv(r: &RunResult, path: &Path) -> Result<()> {
         .with_context(|| format!("writing {}", path.display()))
 }
 
-fn series_of(r: &RunResult, f: impl Fn(usize) -> f64) -> Series {
-    let ys = (0..r.trace.t.len()).map(f).collect();
-    Series::new(r.spec.label, r.trace.t.clone(), ys)
+// ---------------------------------------------------------------------------------- drawing
+
+/// The font family the figures use: DejaVu Sans, embedded (no system fonts needed).
+const FONT: &str = "sans-serif";
+static FONT_BYTES: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+
+fn register_font() -> Result<()> {
+    let mut result = Ok(());
+    REGISTER.call_once(|| {
+        result = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES)
+            .map_err(|_| anyhow!("the embedded DejaVu Sans font could not be parsed"));
+    });
+    result
 }
 
-/// One panel per axis comparing `keys` on the quantity `f(run, sample, axis)`.
+/// Longest curve drawn point by point; longer ones are decimated.
+const MAX_POINTS: usize = 4000;
+/// Figure width, pixels, of which the legend column takes [`LEGEND_W`].
+const WIDTH: u32 = 1200;
+const LEGEND_W: u32 = 190;
+
+/// Colours by role: the proposed controller (ADP1) stands out; the rest are distinct.
+mod color {
+    use plotters::style::RGBColor;
+    pub const DR: RGBColor = RGBColor(31, 119, 180);
+    pub const ADP1: RGBColor = RGBColor(214, 39, 40);
+    pub const ADP2: RGBColor = RGBColor(44, 160, 44);
+    pub const ABLATION: RGBColor = RGBColor(90, 90, 90);
+    pub const DR_W20: RGBColor = RGBColor(255, 127, 14);
+    pub const REFERENCE: RGBColor = RGBColor(0, 0, 0);
+    pub const TRUE: RGBColor = RGBColor(31, 119, 180);
+    pub const ESTIMATE: RGBColor = RGBColor(214, 39, 40);
+    pub const WEIGHT: RGBColor = RGBColor(148, 103, 189);
+}
+
+/// How a curve is drawn.
+#[derive(Clone, Copy, Debug)]
+struct Look {
+    color: RGBColor,
+    width: u32,
+    dashed: bool,
+}
+
+impl Look {
+    fn solid(color: RGBColor) -> Self {
+        Look {
+            color,
+            width: 2,
+            dashed: false,
+        }
+    }
+
+    /// Dashed, drawn over the curve it is compared with: the one below shows between dashes.
+    fn dashed(color: RGBColor) -> Self {
+        Look {
+            color,
+            width: 2,
+            dashed: true,
+        }
+    }
+}
+
+/// The look of a run in every figure, by run key.
+fn look_of(key: &str) -> Look {
+    match key {
+        "iva_dr" | "ivb_dr_w10" => Look::solid(color::DR),
+        "ivb_dr_w20" => Look::solid(color::DR_W20),
+        "iva_adp1" | "ivb_adp1" => Look {
+            width: 3,
+            ..Look::solid(color::ADP1)
+        },
+        "iva_adp2" => Look::solid(color::ADP2),
+        k if k.ends_with("adp1_gains") => Look::dashed(color::ABLATION),
+        _ => Look::solid(color::REFERENCE),
+    }
+}
+
+/// One labelled curve.
+#[derive(Clone, Debug)]
+struct Curve {
+    label: String,
+    points: Vec<(f64, f64)>,
+    look: Look,
+}
+
+impl Curve {
+    fn new(label: impl Into<String>, xs: &[f64], ys: &[f64], look: Look) -> Self {
+        let step = xs.len().div_ceil(MAX_POINTS).max(1);
+        let points = xs
+            .iter()
+            .zip(ys)
+            .step_by(step)
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .map(|(x, y)| (*x, *y))
+            .collect();
+        Curve {
+            label: label.into(),
+            points,
+            look,
+        }
+    }
+}
+
+/// One plot of a figure.
+#[derive(Clone, Debug)]
+struct Plot {
+    /// Small title above the plot (small multiples), if any.
+    title: Option<String>,
+    y_label: String,
+    curves: Vec<Curve>,
+}
+
+impl Plot {
+    fn new(y_label: impl Into<String>, curves: Vec<Curve>) -> Self {
+        Plot {
+            title: None,
+            y_label: y_label.into(),
+            curves,
+        }
+    }
+}
+
+/// A figure: plots in a grid of `cols` columns, one legend (the curves' labels, first seen
+/// first) in a column of its own to the right.
+struct Figure<'a> {
+    title: &'a str,
+    x_label: &'a str,
+    plots: Vec<Plot>,
+    cols: usize,
+    plot_height: u32,
+    /// Same scale on both axes (x–y trajectories).
+    equal_aspect: bool,
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() || !hi.is_finite() {
+        return (-1.0, 1.0);
+    }
+    if hi - lo < 1e-9 {
+        let pad = lo.abs().max(1.0) * 0.05;
+        return (lo - pad, hi + pad);
+    }
+    let pad = 0.05 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+/// A tick label for `v` on an axis spanning `span`: as many decimals as the tick spacing
+/// needs, and never "-0" (a value that rounds to zero is "0").
+fn tick(v: f64, span: f64) -> String {
+    let step = (span / 5.0).abs().max(1e-12);
+    let decimals = (-step.log10().floor()).clamp(0.0, 6.0) as usize;
+    let s = format!("{v:.decimals$}");
+    if s.trim_start_matches('-')
+        .chars()
+        .all(|c| c == '0' || c == '.')
+    {
+        "0".to_string()
+    } else {
+        s
+    }
+}
+
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+fn draw_curves(chart: &mut Chart<'_, '_>, curves: &[Curve]) -> Result<()> {
+    for c in curves {
+        let style = c.look.color.stroke_width(c.look.width);
+        if c.look.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    c.points.iter().copied(),
+                    10,
+                    7,
+                    style,
+                ))
+                .map_err(|e| anyhow!("{e}"))?;
+        } else {
+            chart
+                .draw_series(LineSeries::new(c.points.iter().copied(), style))
+                .map_err(|e| anyhow!("{e}"))?;
+        }
+    }
+    Ok(())
+}
+
+impl Figure<'_> {
+    fn draw(&self, path: &Path) -> Result<()> {
+        register_font()?;
+        if self.plots.is_empty() {
+            return Err(anyhow!("no plots to draw in {}", path.display()));
+        }
+        let rows = self.plots.len().div_ceil(self.cols);
+        let height = self.plot_height * rows as u32 + 44;
+        let root = BitMapBackend::new(path, (WIDTH, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+        let root = root
+            .titled(self.title, (FONT, 22))
+            .map_err(|e| anyhow!("drawing title: {e}"))?;
+        // The legend: every distinct label, in a column that no plot reaches.
+        let mut legend: Vec<(&str, Look)> = Vec::new();
+        for c in self.plots.iter().flat_map(|p| &p.curves) {
+            if !c.label.is_empty() && !legend.iter().any(|(l, _)| *l == c.label) {
+                legend.push((c.label.as_str(), c.look));
+            }
+        }
+        let (main, side) = if legend.is_empty() {
+            (root.clone(), None)
+        } else {
+            let (w, _) = root.dim_in_pixel();
+            let (m, s) = root.split_horizontally(w - LEGEND_W);
+            (m, Some(s))
+        };
+        if let Some(side) = side {
+            for (i, (label, look)) in legend.iter().enumerate() {
+                let y = 40 + 26 * i as i32;
+                let style = look.color.stroke_width(look.width);
+                let line = if look.dashed {
+                    vec![(10, y), (22, y), (30, y), (42, y)]
+                } else {
+                    vec![(10, y), (42, y)]
+                };
+                if look.dashed {
+                    side.draw(&PathElement::new(vec![line[0], line[1]], style))
+                        .and_then(|_| side.draw(&PathElement::new(vec![line[2], line[3]], style)))
+                        .map_err(|e| anyhow!("{e}"))?;
+                } else {
+                    side.draw(&PathElement::new(line, style))
+                        .map_err(|e| anyhow!("{e}"))?;
+                }
+                side.draw(&Text::new(label.to_string(), (50, y - 8), (FONT, 15)))
+                    .map_err(|e| anyhow!("{e}"))?;
+            }
+        }
+        let areas = main.split_evenly((rows, self.cols));
+        let all_x = self
+            .plots
+            .iter()
+            .flat_map(|p| &p.curves)
+            .flat_map(|c| &c.points);
+        let (x0, x1) = range(all_x.map(|p| p.0));
+        for (k, (plot, area)) in self.plots.iter().zip(areas).enumerate() {
+            let (mut px0, mut px1) = (x0, x1);
+            let (mut y0, mut y1) = range(plot.curves.iter().flat_map(|c| &c.points).map(|p| p.1));
+            if self.equal_aspect {
+                let (px, py) = plot.curves.iter().flat_map(|c| &c.points).fold(
+                    (Vec::new(), Vec::new()),
+                    |(mut a, mut b), p| {
+                        a.push(p.0);
+                        b.push(p.1);
+                        (a, b)
+                    },
+                );
+                (px0, px1) = range(px.into_iter());
+                (y0, y1) = range(py.into_iter());
+                let (w, h) = area.dim_in_pixel();
+                let (pw, ph) = (
+                    f64::from(w.saturating_sub(90)),
+                    f64::from(h.saturating_sub(90)),
+                );
+                let scale = ((px1 - px0) / pw).max((y1 - y0) / ph);
+                let (cx, cy) = (0.5 * (px0 + px1), 0.5 * (y0 + y1));
+                (px0, px1) = (cx - 0.5 * scale * pw, cx + 0.5 * scale * pw);
+                (y0, y1) = (cy - 0.5 * scale * ph, cy + 0.5 * scale * ph);
+            }
+            let bottom = k / self.cols == rows - 1;
+            let mut builder = ChartBuilder::on(&area);
+            builder
+                .margin(8)
+                .x_label_area_size(if bottom { 34 } else { 18 })
+                .y_label_area_size(72);
+            if let Some(t) = &plot.title {
+                builder.caption(t, (FONT, 15));
+            }
+            let mut chart = builder
+                .build_cartesian_2d(px0..px1, y0..y1)
+                .map_err(|e| anyhow!("{e}"))?;
+            let (xspan, yspan) = (px1 - px0, y1 - y0);
+            let xf = move |v: &f64| tick(*v, xspan);
+            let yf = move |v: &f64| tick(*v, yspan);
+            let mut mesh = chart.configure_mesh();
+            mesh.y_desc(plot.y_label.as_str())
+                .x_label_formatter(&xf)
+                .y_label_formatter(&yf)
+                .label_style((FONT, 13))
+                .axis_desc_style((FONT, 14))
+                .light_line_style(RGBColor(235, 235, 235));
+            if bottom || self.equal_aspect {
+                mesh.x_desc(self.x_label);
+            }
+            mesh.draw().map_err(|e| anyhow!("{e}"))?;
+            draw_curves(&mut chart, &plot.curves)?;
+        }
+        root.present()
+            .with_context(|| format!("writing {}", path.display()))?;
+        Ok(())
+    }
+}
+
+// --------------------------------------------------------------------------------- figures
+
+/// A run's curve of `f(sample)` against time.
+fn curve_of(r: &RunResult, f: impl Fn(usize) -> f64) -> Curve {
+    let ys: Vec<f64> = (0..r.trace.t.len()).map(f).collect();
+    Curve::new(r.spec.label, &r.trace.t, &ys, look_of(r.spec.key))
+}
+
+/// One plot per axis comparing `keys` on the quantity `f(run, sample, axis)`. The runs are
+/// drawn in the order given (the last on top).
 fn per_axis(
     runs: &[RunResult],
     keys: &[&str],
     y: &str,
     f: impl Fn(&RunResult, usize, usize) -> f64,
-) -> Vec<Panel> {
+) -> Vec<Plot> {
     (0..3)
         .map(|a| {
-            let series = keys
+            let curves = keys
                 .iter()
                 .map(|k| {
                     let r = find(runs, k);
-                    series_of(r, |i| f(r, i, a))
+                    curve_of(r, |i| f(r, i, a))
                 })
                 .collect();
-            Panel::new(format!("{y} {}", AXES[a]), series)
+            Plot::new(format!("{y} {}", AXES[a]), curves)
         })
         .collect()
 }
 
-fn weights_panel(r: &RunResult, actor: bool, label: &str) -> Panel {
+/// Weights as small multiples: one plot per weight, its final value in the title.
+fn weights(r: &RunResult, actor: bool, symbol: &str) -> Vec<Plot> {
     let w = if actor { &r.trace.w_actor } else { &r.trace.w };
     let n = w.first().map_or(0, Vec::len);
-    let series = (0..n)
+    (0..n)
         .map(|j| {
-            Series::new(
-                format!("W{}", j + 1),
-                r.trace.t.clone(),
-                w.iter().map(|v| v[j]).collect(),
-            )
+            let ys: Vec<f64> = w.iter().map(|v| v[j]).collect();
+            let last = ys.last().copied().unwrap_or(f64::NAN);
+            Plot {
+                title: Some(format!(
+                    "{symbol}{} → {}",
+                    j + 1,
+                    tick(last, last.abs().max(1e-3))
+                )),
+                y_label: String::new(),
+                curves: vec![Curve::new("", &r.trace.t, &ys, Look::solid(color::WEIGHT))],
+            }
         })
-        .collect();
-    Panel::new(label, series)
+        .collect()
+}
+
+fn stacked<'a>(title: &'a str, plots: Vec<Plot>) -> Figure<'a> {
+    Figure {
+        title,
+        x_label: "t (s)",
+        plots,
+        cols: 1,
+        plot_height: 300,
+        equal_aspect: false,
+    }
+}
+
+fn grid<'a>(title: &'a str, plots: Vec<Plot>) -> Figure<'a> {
+    Figure {
+        title,
+        x_label: "t (s)",
+        plots,
+        cols: 3,
+        plot_height: 190,
+        equal_aspect: false,
+    }
 }
 
 /// Writes every figure; returns how many.
 pub fn write_all(runs: &[RunResult], out: &Path) -> Result<usize> {
-    let a = ["iva_dr", "iva_adp1", "iva_adp2"];
+    let a = ["iva_dr", "iva_adp2", "iva_adp1"];
     let b = ["ivb_dr_w10", "ivb_dr_w20", "ivb_adp1"];
-    let t = "t (s)";
-    let mut n = 0;
-    let mut fig = |name: &str, title: &str, p: Vec<Panel>| -> Result<()> {
-        panels(&out.join(name), title, t, &p)?;
-        n += 1;
-        Ok(())
-    };
-    fig(
+    let mut figures: Vec<(&str, Figure)> = Vec::new();
+    figures.push((
         "fig03_errors_iva.png",
-        "Fig. 3 — position tracking errors, IV.A (Table 1 disturbance)",
-        per_axis(runs, &a, "e_p (m)", |r, i, k| r.trace.e[i][k]),
-    )?;
-    fig(
+        stacked(
+            "Fig. 3 — position tracking errors, IV.A (Table 1 disturbance)",
+            per_axis(runs, &a, "e_p (m)", |r, i, k| r.trace.e[i][k]),
+        ),
+    ));
+    let adp1 = find(runs, "iva_adp1");
+    figures.push((
         "fig04_disturbance_iva.png",
-        "Fig. 4 — lumped disturbance δ_v and its ESO estimate (ADP1, IV.A)",
-        (0..3)
-            .map(|k| {
-                let r = find(runs, "iva_adp1");
-                Panel::new(
-                    format!("δ_v{} (m/s²)", AXES[k]),
-                    vec![
-                        Series::new(
-                            "true δ_v",
-                            r.trace.t.clone(),
-                            r.trace.delta_v.iter().map(|v| v[k]).collect(),
-                        ),
-                        Series::new(
-                            "ESO δ̂_v",
-                            r.trace.t.clone(),
-                            r.trace.delta_hat_v.iter().map(|v| v[k]).collect(),
-                        ),
-                    ],
-                )
-            })
-            .collect(),
-    )?;
-    fig(
+        stacked(
+            "Fig. 4 — lumped disturbance δ_v and its ESO estimate (ADP1, IV.A)",
+            (0..3)
+                .map(|k| {
+                    let t = &adp1.trace.t;
+                    let truth: Vec<f64> = adp1.trace.delta_v.iter().map(|v| v[k]).collect();
+                    let est: Vec<f64> = adp1.trace.delta_hat_v.iter().map(|v| v[k]).collect();
+                    Plot::new(
+                        format!("δ_v{} (m/s²)", AXES[k]),
+                        vec![
+                            Curve::new("true δ_v", t, &truth, Look::solid(color::TRUE)),
+                            Curve::new("ESO δ̂_v", t, &est, Look::dashed(color::ESTIMATE)),
+                        ],
+                    )
+                })
+                .collect(),
+        ),
+    ));
+    figures.push((
         "fig05_inputs_iva.png",
-        "Fig. 5 — control inputs u (virtual acceleration net of gravity), IV.A",
-        per_axis(runs, &a, "u (m/s²)", |r, i, k| r.trace.u[i][k]),
-    )?;
-    fig(
+        stacked(
+            "Fig. 5 — control inputs u (virtual acceleration net of gravity), IV.A",
+            per_axis(runs, &a, "u (m/s²)", |r, i, k| r.trace.u[i][k]),
+        ),
+    ));
+    figures.push((
         "fig06_critic_adp1.png",
-        "Fig. 6 — critic weights Ŵ, ADP1 (IV.A)",
-        vec![weights_panel(find(runs, "iva_adp1"), false, "Ŵ")],
-    )?;
-    fig(
+        grid(
+            "Fig. 6 — critic weights Ŵ, ADP1 (IV.A), final values in the titles",
+            weights(adp1, false, "Ŵ"),
+        ),
+    ));
+    let adp2 = find(runs, "iva_adp2");
+    figures.push((
         "fig07_actor_adp2.png",
-        "Fig. 7 — actor weights, ADP2 (IV.A)",
-        vec![weights_panel(find(runs, "iva_adp2"), true, "Ŵ_a")],
-    )?;
-    fig(
+        grid(
+            "Fig. 7 — actor weights, ADP2 (IV.A)",
+            weights(adp2, true, "Ŵa"),
+        ),
+    ));
+    figures.push((
         "fig08_critic_adp2.png",
-        "Fig. 8 — critic weights, ADP2 (IV.A)",
-        vec![weights_panel(find(runs, "iva_adp2"), false, "Ŵ_c")],
-    )?;
+        grid(
+            "Fig. 8 — critic weights, ADP2 (IV.A)",
+            weights(adp2, false, "Ŵc"),
+        ),
+    ));
+    // The ablation (DR with ADP1's gains, no learning) is listed before ADP1, so ADP1 is drawn
+    // on top and the dashed ablation shows where the two differ.
     let value = |keys: &[&str]| {
-        vec![Panel::new(
+        vec![Plot::new(
             "∫ eᵀe + uᵀu dt",
             keys.iter()
                 .map(|k| {
                     let r = find(runs, k);
-                    series_of(r, |i| r.trace.j_u[i])
+                    curve_of(r, |i| r.trace.j_u[i])
                 })
                 .collect(),
         )]
     };
-    fig(
+    figures.push((
         "fig09_value_iva.png",
-        "Fig. 9 — value function along the run, IV.A (with the no-learning ablation)",
-        value(&["iva_dr", "iva_adp1", "iva_adp2", "iva_dr_adp1_gains"]),
-    )?;
-    fig(
-        "fig10_errors_ivb.png",
-        "Fig. 10 — position tracking errors, IV.B, DR with two bandwidths and ADP1",
-        per_axis(runs, &b, "e_p (m)", |r, i, k| r.trace.e[i][k]),
-    )?;
-    fig(
-        "fig11_disturbance_error_ivb.png",
-        "Fig. 11 — disturbance estimation error δ_v − δ̂_v, IV.B",
-        per_axis(
-            runs,
-            &["ivb_dr_w10", "ivb_dr_w20"],
-            "δ̃_v (m/s²)",
-            |r, i, k| r.trace.delta_v[i][k] - r.trace.delta_hat_v[i][k],
+        stacked(
+            "Fig. 9 — value function along the run, IV.A (with the no-learning ablation)",
+            value(&["iva_dr", "iva_adp2", "iva_adp1", "iva_dr_adp1_gains"]),
         ),
-    )?;
-    fig(
+    ));
+    figures.push((
+        "fig10_errors_ivb.png",
+        stacked(
+            "Fig. 10 — position tracking errors, IV.B, DR with two bandwidths and ADP1",
+            per_axis(runs, &b, "e_p (m)", |r, i, k| r.trace.e[i][k]),
+        ),
+    ));
+    figures.push((
+        "fig11_disturbance_error_ivb.png",
+        stacked(
+            "Fig. 11 — disturbance estimation error δ_v − δ̂_v, IV.B",
+            per_axis(
+                runs,
+                &["ivb_dr_w10", "ivb_dr_w20"],
+                "δ̃_v (m/s²)",
+                |r, i, k| r.trace.delta_v[i][k] - r.trace.delta_hat_v[i][k],
+            ),
+        ),
+    ));
+    figures.push((
         "fig12_value_ivb.png",
-        "Fig. 12 — value function, IV.B: ADP1 vs DR with two bandwidths (and the ablation)",
-        value(&["ivb_dr_w10", "ivb_dr_w20", "ivb_adp1", "ivb_dr_adp1_gains"]),
-    )?;
-    fig(
+        stacked(
+            "Fig. 12 — value function, IV.B: ADP1 vs DR with two bandwidths (and the ablation)",
+            value(&["ivb_dr_w10", "ivb_dr_w20", "ivb_adp1", "ivb_dr_adp1_gains"]),
+        ),
+    ));
+    let sigma = ["iva_adp1", "ivb_adp1"]
+        .iter()
+        .zip([Look::solid(color::ADP1), Look::dashed(color::DR)])
+        .map(|(k, look)| {
+            let r = find(runs, k);
+            let ys: Vec<f64> = r.trace.sigma.clone();
+            Curve::new(
+                format!("ADP1 {}", &k[..3].to_uppercase()),
+                &r.trace.t,
+                &ys,
+                look,
+            )
+        })
+        .collect();
+    figures.push((
         "sigma_pe_monitor.png",
-        "PE monitor σ = λ_min(N), ADP1 (IV.A and IV.B)",
-        vec![Panel::new(
-            "σ",
-            ["iva_adp1", "ivb_adp1"]
-                .iter()
-                .map(|k| {
-                    let r = find(runs, k);
-                    let mut s = series_of(r, |i| r.trace.sigma[i]);
-                    s.label = (*k).to_string();
-                    s
-                })
-                .collect(),
-        )],
-    )?;
-    let traj: Vec<Series> = std::iter::once({
+        stacked(
+            "PE monitor σ = λ_min(N), ADP1 (IV.A and IV.B)",
+            vec![Plot::new("σ", sigma)],
+        ),
+    ));
+    let reference = {
         let r = find(runs, "iva_dr");
-        Series::new(
-            "reference p_d",
-            r.trace.p_d.iter().map(|p| p.x).collect(),
-            r.trace.p_d.iter().map(|p| p.y).collect(),
-        )
-    })
-    .chain(a.iter().map(|k| {
-        let r = find(runs, k);
-        Series::new(
-            r.spec.label,
-            r.trace.p.iter().map(|p| p.x).collect(),
-            r.trace.p.iter().map(|p| p.y).collect(),
-        )
-    }))
-    .collect();
-    xy(
-        &out.join("trajectory_xy_iva.png"),
-        "Horizontal trajectory, IV.A (ENU: x east, y north)",
-        "x (m)",
-        "y (m)",
-        &traj,
-        true,
-    )?;
-    Ok(n + 1)
+        let xs: Vec<f64> = r.trace.p_d.iter().map(|p| p.x).collect();
+        let ys: Vec<f64> = r.trace.p_d.iter().map(|p| p.y).collect();
+        Curve::new("reference p_d", &xs, &ys, Look::dashed(color::REFERENCE))
+    };
+    let traj: Vec<Curve> = a
+        .iter()
+        .map(|k| {
+            let r = find(runs, k);
+            let xs: Vec<f64> = r.trace.p.iter().map(|p| p.x).collect();
+            let ys: Vec<f64> = r.trace.p.iter().map(|p| p.y).collect();
+            Curve::new(r.spec.label, &xs, &ys, look_of(k))
+        })
+        .chain(std::iter::once(reference))
+        .collect();
+    figures.push((
+        "trajectory_xy_iva.png",
+        Figure {
+            title: "Horizontal trajectory, IV.A (ENU: x east, y north)",
+            x_label: "x (m)",
+            plots: vec![Plot::new("y (m)", traj)],
+            cols: 1,
+            plot_height: 760,
+            equal_aspect: true,
+        },
+    ));
+    for (name, fig) in &figures {
+        fig.draw(&out.join(name))?;
+    }
+    Ok(figures.len())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_never_read_minus_zero_and_follow_the_spacing() {
+        assert_eq!(tick(-0.0, 1.0), "0");
+        assert_eq!(tick(-0.00004, 1.0), "0");
+        assert_eq!(tick(-1e-9, 0.02), "0");
+        assert_eq!(tick(0.3, 1.0), "0.3");
+        assert_eq!(tick(-0.5, 4.0), "-0.5");
+        assert_eq!(tick(150.0, 800.0), "150");
+        assert_eq!(tick(0.003, 0.02), "0.003");
+    }
+
+    #[test]
+    fn a_figure_with_small_multiples_and_a_side_legend_renders() {
+        let dir = std::env::temp_dir().join(format!("adp-figures-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let t: Vec<f64> = (0..2000).map(|i| i as f64 * 1e-2).collect();
+        let plots = (0..6)
+            .map(|j| Plot {
+                title: Some(format!("W{j}")),
+                y_label: String::new(),
+                curves: vec![
+                    Curve::new(
+                        "a",
+                        &t,
+                        &t.iter().map(|x| (x + j as f64).sin()).collect::<Vec<_>>(),
+                        look_of("iva_adp1"),
+                    ),
+                    Curve::new(
+                        "b",
+                        &t,
+                        &t.iter().map(|x| x.cos()).collect::<Vec<_>>(),
+                        look_of("iva_dr_adp1_gains"),
+                    ),
+                ],
+            })
+            .collect();
+        let path = dir.join("grid.png");
+        grid("test", plots).draw(&path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        assert!(bytes.len() > 10_000);
+        assert!(stacked("empty", vec![]).draw(&dir.join("e.png")).is_err());
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

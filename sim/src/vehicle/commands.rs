@@ -59,8 +59,9 @@ impl Command {
         (lat.is_finite() && lon.is_finite() && !(lat == 0.0 && lon == 0.0)).then_some((lat, lon))
     }
 
-    /// The altitude in param7 as height above home (m): AMSL unless a RELATIVE_ALT frame.
-    fn height(&self, home_alt: f64) -> Option<f64> {
+    /// The altitude in param7 as local height (m, ENU z): AMSL above the origin `origin_alt`
+    /// unless a RELATIVE_ALT frame (above the home position at `home_z`).
+    fn height(&self, origin_alt: f64, home_z: f64) -> Option<f64> {
         let z = f64::from(self.z);
         let relative = matches!(
             self.frame,
@@ -70,7 +71,7 @@ impl Command {
             )
         );
         z.is_finite()
-            .then_some(if relative { z } else { z - home_alt })
+            .then_some(if relative { z + home_z } else { z - origin_alt })
     }
 }
 
@@ -85,7 +86,7 @@ impl Vehicle {
             }
             None => (None, None),
         };
-        [e, n, c.height(home.alt_m)]
+        [e, n, c.height(home.alt_m, self.nav.home.z)]
     }
 
     pub(super) fn handle_command(&mut self, h: &MavHeader, c: &Command, out: &mut Vec<Outgoing>) {

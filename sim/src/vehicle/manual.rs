@@ -1,7 +1,7 @@
 //! MANUAL_CONTROL (a joystick over MAVLink, PX4's COM_RC_IN_MODE 1) in Position and Altitude
 //! modes: the sticks command velocities like PX4's position mode, centred sticks hold the
 //! position; arming in those modes needs a live stick stream; losing it in flight is PX4's
-//! manual-control-loss failsafe (Hold, then NAV_RCL_ACT).
+//! manual-control-loss failsafe (Hold for COM_FAIL_ACT_T, then NAV_RCL_ACT).
 //!
 //! Sticks (MAVLink MANUAL_CONTROL): x pitch (+ forward), y roll (+ right), r yaw (+ right),
 //! each −1000…1000; z throttle 0…1000 with 500 the centre (hold altitude). Forward/right map
@@ -17,9 +17,6 @@ use mavlink::dialects::common::{MANUAL_CONTROL_DATA, MavSeverity};
 
 /// Stick deflection below which an axis counts as centred (PX4's MPC_HOLD_DZ).
 const DEADZONE: f64 = 0.1;
-/// How long the manual-control-loss failsafe holds before NAV_RCL_ACT (observed on PX4
-/// v1.17 SITL: Hold, then Return about 2 s later).
-const LOSS_HOLD_S: f64 = 2.0;
 
 /// The latest stick positions, normalised: x, y, r in −1…1; z in 0…1.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -117,7 +114,7 @@ impl Vehicle {
             self.manual.lost_at = None;
             return;
         }
-        if !self.manual.escalated && now - lost >= LOSS_HOLD_S {
+        if !self.manual.escalated && now - lost >= self.params.get(Param::ComFailActT) {
             self.manual.escalated = true;
             match self.params.get(Param::NavRclAct) as i32 {
                 2 => self.set_mode(Mode::AutoRtl, out),

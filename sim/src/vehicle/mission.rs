@@ -133,9 +133,11 @@ impl Item {
         is_global(self.frame)
     }
 
-    /// The item's position in the sim's local ENU frame around `home`; `None` for components
-    /// left unset (latitude/longitude 0, altitude NaN), which keep the vehicle's own.
-    pub fn local(&self, home: &Home) -> [Option<f64>; 3] {
+    /// The item's position in the sim's local ENU frame around the origin `origin` (relative
+    /// altitudes are above the home position, `home_z` m up); `None` for components left
+    /// unset (latitude/longitude 0, altitude NaN), which keep the vehicle's own.
+    pub fn local(&self, origin: &Home, home_z: f64) -> [Option<f64>; 3] {
+        let home = origin;
         if !self.has_position() {
             return [None; 3];
         }
@@ -148,7 +150,7 @@ impl Item {
         let z = f64::from(self.z);
         let up = z.is_finite().then(|| {
             if is_relative(self.frame) {
-                z
+                z + home_z
             } else {
                 z - home.alt_m
             }
@@ -308,7 +310,7 @@ impl Fence {
         let mut i = 0;
         while i < items.len() {
             let it = &items[i];
-            let [x, y, _] = it.local(home);
+            let [x, y, _] = it.local(home, 0.0);
             let (x, y) = (x.unwrap_or(0.0), y.unwrap_or(0.0));
             match it.command {
                 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
@@ -324,7 +326,7 @@ impl Fence {
                     let vertices = group
                         .iter()
                         .map(|g| {
-                            let [x, y, _] = g.local(home);
+                            let [x, y, _] = g.local(home, 0.0);
                             (x.unwrap_or(0.0), y.unwrap_or(0.0))
                         })
                         .collect();

@@ -195,7 +195,7 @@ impl Vehicle {
             next_stream: 0.0,
             stats: VehicleStats::default(),
             plans: Plans::default(),
-            nav: Nav::default(),
+            nav: Nav::at_home(nalgebra::Vector3::new(p.x, p.y, 0.0)),
             manual: Manual::default(),
             params,
             quad,

@@ -210,6 +210,7 @@ impl Vehicle {
             _ => self.set_mode(Mode::Posctl, out),
         }
         self.failsafe = true;
+        self.pending_heartbeat = true;
     }
 
     fn mode_command(&mut self, out: &mut Vec<Outgoing>) -> AttitudeCommand {
@@ -241,7 +242,9 @@ impl Vehicle {
                     .min(self.takeoff_z);
                 let mut sp = self.hold;
                 sp.pos[2] = Some(self.ramp_z);
-                if s.p.z >= self.takeoff_z - 0.5 {
+                // PX4 calls the takeoff done NAV_MC_ALT_RAD below the target and climbs the
+                // rest in Hold.
+                if s.p.z >= self.takeoff_z - self.params.get(Param::NavMcAltRad) {
                     self.hold.pos[2] = Some(self.takeoff_z);
                     self.mode = Mode::AutoLoiter;
                     self.pending_heartbeat = true;
@@ -300,6 +303,14 @@ impl Vehicle {
         self.armed = false;
         self.failsafe = false;
         self.pc.reset();
+        // PX4 leaves an auto mode for Hold once disarmed (after an auto landing, say).
+        if matches!(
+            self.mode,
+            Mode::AutoLand | Mode::AutoRtl | Mode::AutoMission | Mode::AutoTakeoff
+        ) {
+            self.navigator_mode_change(self.mode, Mode::AutoLoiter);
+            self.mode = Mode::AutoLoiter;
+        }
         out.push(text(MavSeverity::MAV_SEVERITY_INFO, why));
         out.push(Outgoing::all(self.heartbeat()));
     }
@@ -327,9 +338,21 @@ impl Vehicle {
                 ));
                 return MAV_RESULT_TEMPORARILY_REJECTED;
             }
+            if !force && self.mode == Mode::AutoMission && !self.nav.valid {
+                out.push(text(
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    "Arming denied: no valid mission",
+                ));
+                return MAV_RESULT_TEMPORARILY_REJECTED;
+            }
             self.armed = true;
             self.armed_at = self.time();
             self.has_flown = !landed;
+            if landed {
+                // PX4 (COM_HOME_EN): home is where the vehicle arms on the ground.
+                self.nav.home = self.quad.state().p;
+                self.pending_heartbeat = true;
+            }
             self.failsafe = false;
             let s = *self.quad.state();
             if self.mode != Mode::AutoTakeoff {
@@ -380,7 +403,8 @@ impl Vehicle {
             ));
             return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
         }
-        if mode == Mode::AutoMission && !self.nav.valid {
+        // PX4 always allows a mode change while disarmed (arming is then refused).
+        if mode == Mode::AutoMission && self.armed && !self.nav.valid {
             out.push(text(
                 MavSeverity::MAV_SEVERITY_CRITICAL,
                 "Switching to Mission is currently not available: no valid mission",

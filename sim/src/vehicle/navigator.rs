@@ -185,6 +185,21 @@ pub(super) struct Nav {
     pub reposition: Option<Leg>,
     /// Outside the geofence (the breach action fires once per excursion).
     pub breached: bool,
+    /// The home position, ENU m: where the vehicle was at boot, then where it last armed on
+    /// the ground (PX4's COM_HOME_EN). RTL returns here; relative altitudes start here.
+    pub home: Vector3<f64>,
+    /// MISSION_ITEM_REACHED of this navigator pass (PX4 sends the last one of a cycle only).
+    pending_reached: Option<u16>,
+}
+
+impl Nav {
+    /// A navigator with no plan, home at `home` (ENU).
+    pub fn at_home(home: Vector3<f64>) -> Self {
+        Nav {
+            home,
+            ..Nav::default()
+        }
+    }
 }
 
 impl Vehicle {
@@ -233,12 +248,20 @@ impl Vehicle {
         }
     }
 
-    /// MISSION_ITEM_REACHED now, repeated with the next MISSION_CURRENTs (as PX4 does).
-    fn reached(&mut self, seq: u16, out: &mut Vec<Outgoing>) {
-        out.push(Outgoing::all(MavMessage::MISSION_ITEM_REACHED(
-            MISSION_ITEM_REACHED_DATA { seq },
-        )));
-        self.nav.reached = Some((seq, REACHED_REPEATS));
+    /// An item is reached: MISSION_ITEM_REACHED at the end of this pass (when several items
+    /// complete in one pass, PX4 reports the last), then repeated with the next
+    /// MISSION_CURRENTs.
+    fn reached(&mut self, seq: u16, _out: &mut [Outgoing]) {
+        self.nav.pending_reached = Some(seq);
+    }
+
+    fn flush_reached(&mut self, out: &mut Vec<Outgoing>) {
+        if let Some(seq) = self.nav.pending_reached.take() {
+            out.push(Outgoing::all(MavMessage::MISSION_ITEM_REACHED(
+                MISSION_ITEM_REACHED_DATA { seq },
+            )));
+            self.nav.reached = Some((seq, REACHED_REPEATS));
+        }
     }
 
     /// The repeat of the last MISSION_ITEM_REACHED that goes with a MISSION_CURRENT, if due.
@@ -286,7 +309,11 @@ impl Vehicle {
     /// A new mission was stored: start over at item 0.
     pub(super) fn mission_replaced(&mut self, _out: &mut [Outgoing]) {
         self.nav.current = 0;
-        self.nav.progress = Progress::NotStarted;
+        self.nav.progress = if self.mode == Mode::AutoMission {
+            Progress::Active
+        } else {
+            Progress::NotStarted
+        };
         self.nav.phase = Phase::Start;
         self.nav.leg = None;
         self.nav.jumps.clear();
@@ -299,7 +326,7 @@ impl Vehicle {
         let fence = &self.plans.fence;
         let mut bad = None;
         for (i, it) in self.plans.mission.iter().enumerate() {
-            let [x, y, _] = it.local(home);
+            let [x, y, _] = it.local(home, 0.0);
             if let (Some(x), Some(y)) = (x, y)
                 && !fence.allows(x, y)
             {
@@ -409,7 +436,7 @@ impl Vehicle {
             Rtl::Climb(mut leg) => {
                 let sp = leg.advance(dt, lim);
                 if leg.done() && (self.quad.state().p.z - leg.to.z).abs() < 0.8 {
-                    let home = Vector3::new(0.0, 0.0, leg.to.z);
+                    let home = Vector3::new(self.nav.home.x, self.nav.home.y, leg.to.z);
                     (Rtl::Return(Leg::new(leg.to, home, self.cruise(), None)), sp)
                 } else {
                     (Rtl::Climb(leg), sp)
@@ -417,13 +444,13 @@ impl Vehicle {
             }
             Rtl::Return(mut leg) => {
                 let sp = leg.advance(dt, lim);
-                if leg.done() && self.quad.state().p.xy().norm() < 1.0 {
+                if leg.done() && (self.quad.state().p.xy() - self.nav.home.xy()).norm() < 1.0 {
                     (Rtl::Land, sp)
                 } else {
                     (Rtl::Return(leg), sp)
                 }
             }
-            Rtl::Land => (Rtl::Land, self.descend(0.0, 0.0)),
+            Rtl::Land => (Rtl::Land, self.descend(self.nav.home.x, self.nav.home.y)),
         };
         self.nav.rtl = Some(next);
         sp
@@ -571,9 +598,10 @@ impl Vehicle {
     pub(super) fn fence_allows(&self, p: &Vector3<f64>) -> bool {
         let hor = self.params.get(Param::GfMaxHorDist);
         let ver = self.params.get(Param::GfMaxVerDist);
+        let home = self.nav.home;
         self.plans.fence.allows(p.x, p.y)
-            && !(hor > 0.0 && p.xy().norm() > hor)
-            && !(ver > 0.0 && p.z > ver)
+            && !(hor > 0.0 && (p.xy() - home.xy()).norm() > hor)
+            && !(ver > 0.0 && p.z - home.z > ver)
     }
 
     /// The geofence monitor (armed and flying): GF_ACTION on the way out, once per excursion.
@@ -618,7 +646,7 @@ impl Vehicle {
 
     /// The position of mission item `it` with unset components filled from `p`.
     fn item_target(&self, it: &Item, p: &Vector3<f64>) -> Vector3<f64> {
-        let [x, y, z] = it.local(&self.cfg.home);
+        let [x, y, z] = it.local(&self.cfg.home, self.nav.home.z);
         Vector3::new(x.unwrap_or(p.x), y.unwrap_or(p.y), z.unwrap_or(p.z))
     }
 
@@ -641,6 +669,12 @@ impl Vehicle {
     /// AUTO.MISSION's setpoint this pass: runs the items (non-NAV ones at once, up to 64 per
     /// pass so a DO_JUMP loop without a NAV item can't hang).
     pub(super) fn mission_setpoint(&mut self, out: &mut Vec<Outgoing>) -> TrajectorySetpoint {
+        let sp = self.mission_pass(out);
+        self.flush_reached(out);
+        sp
+    }
+
+    fn mission_pass(&mut self, out: &mut Vec<Outgoing>) -> TrajectorySetpoint {
         let s = *self.quad.state();
         let now = self.time();
         let lim = self.limits();

@@ -29,6 +29,7 @@ pub(super) enum Kind {
 pub(super) enum Param {
     ComDisarmLand,
     ComDisarmPrflt,
+    ComFailActT,
     ComOblRcAct,
     ComOfLossT,
     ComRcLossT,
@@ -168,6 +169,7 @@ pub(super) const DEFS: &[Def] = &[
         20.0,
         Some(Param::ComDisarmPrflt),
     ),
+    real("COM_FAIL_ACT_T", 5.0, 0.0, 25.0, Some(Param::ComFailActT)),
     int("COM_LOW_BAT_ACT", 3, 0, 3, None),
     int("COM_OBL_RC_ACT", 0, 0, 7, Some(Param::ComOblRcAct)),
     real("COM_OF_LOSS_T", 1.0, 0.0, 60.0, Some(Param::ComOfLossT)),

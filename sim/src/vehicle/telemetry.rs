@@ -37,7 +37,7 @@ pub(super) fn streams(cfg: &SimConfig) -> Vec<Stream> {
         .collect()
 }
 
-/// SYS_STATUS sensor bits: present, enabled and healthy (what MAVSDK's `health_all_ok` needs,
+/// SYS_STATUS sensor bits present, enabled and healthy (what MAVSDK's `health_all_ok` needs,
 /// protocol.md §4.3; PX4 SITL sets gyro, accel, mag, baro and GPS).
 fn sensors() -> MavSysStatusSensor {
     MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -45,7 +45,6 @@ fn sensors() -> MavSysStatusSensor {
         | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_MAG
         | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
         | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_GPS
-        | MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK
 }
 
 /// AUTOPILOT_VERSION.capabilities.
@@ -173,7 +172,10 @@ impl Vehicle {
             SYS_STATUS_DATA::ID => MavMessage::SYS_STATUS(SYS_STATUS_DATA {
                 onboard_control_sensors_present: sensors(),
                 onboard_control_sensors_enabled: sensors(),
-                onboard_control_sensors_health: sensors(),
+                // PX4 reports the pre-arm checks passing in `health` only (MAVSDK's
+                // is_armable reads that bit).
+                onboard_control_sensors_health: sensors()
+                    | MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK,
                 load: 200,
                 voltage_battery: 16_200,
                 current_battery: if self.armed { 1000 } else { 50 },
@@ -227,7 +229,7 @@ impl Vehicle {
                     lat,
                     lon,
                     alt: ((home.alt_m + s.p.z) * 1000.0).round() as i32,
-                    relative_alt: (s.p.z * 1000.0).round() as i32,
+                    relative_alt: ((s.p.z - self.nav.home.z) * 1000.0).round() as i32,
                     vx: (v_ned.x * 100.0).round() as i16,
                     vy: (v_ned.y * 100.0).round() as i16,
                     vz: (v_ned.z * 100.0).round() as i16,
@@ -240,23 +242,28 @@ impl Vehicle {
                 altitude_monotonic: s.p.z as f32,
                 altitude_amsl: (home.alt_m + s.p.z) as f32,
                 altitude_local: s.p.z as f32,
-                altitude_relative: s.p.z as f32,
+                altitude_relative: (s.p.z - self.nav.home.z) as f32,
                 altitude_terrain: f32::NAN,
                 bottom_clearance: s.p.z as f32,
             }),
-            HOME_POSITION_DATA::ID => MavMessage::HOME_POSITION(HOME_POSITION_DATA {
-                latitude: (home.lat_deg * 1e7).round() as i32,
-                longitude: (home.lon_deg * 1e7).round() as i32,
-                altitude: (home.alt_m * 1000.0).round() as i32,
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-                q: [1.0, 0.0, 0.0, 0.0],
-                approach_x: 0.0,
-                approach_y: 0.0,
-                approach_z: 0.0,
-                time_usec: (self.time() * 1e6) as u64,
-            }),
+            HOME_POSITION_DATA::ID => {
+                let h = self.nav.home;
+                let (lat, lon) = crate::geo::lat_lon_of(home, &h);
+                let h_ned = enu_to_ned(&h);
+                MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+                    latitude: (lat * 1e7).round() as i32,
+                    longitude: (lon * 1e7).round() as i32,
+                    altitude: ((home.alt_m + h.z) * 1000.0).round() as i32,
+                    x: h_ned.x as f32,
+                    y: h_ned.y as f32,
+                    z: h_ned.z as f32,
+                    q: [1.0, 0.0, 0.0, 0.0],
+                    approach_x: 0.0,
+                    approach_y: 0.0,
+                    approach_z: 0.0,
+                    time_usec: (self.time() * 1e6) as u64,
+                })
+            }
             EXTENDED_SYS_STATE_DATA::ID => {
                 use super::Mode;
                 let landed_state = if s.landed {

@@ -476,14 +476,18 @@ fn auto_mission_flies_takeoff_four_waypoints_and_rtl() {
         }
     }
     let seqs: Vec<u16> = reached.iter().map(|r| r.0).collect();
-    assert_eq!(seqs, [0, 1, 2, 3, 4, 5], "every item reached in order");
+    // Waypoint 4 and the RTL item complete in the same navigator pass: like PX4, only the
+    // last one is reported (PX4 SITL sends 0 1 2 3 5 for this plan).
+    assert_eq!(seqs, [0, 1, 2, 3, 5], "every item reached in order");
     assert!(
         (reached[0].1.z - 5.0).abs() < 0.8,
         "takeoff to 5 m: {:?}",
         reached[0].1
     );
-    for (seq, p) in &reached[1..5] {
-        let (_, _, _, ne, _) = plan[usize::from(*seq)];
+    for (i, (seq, p)) in reached[1..5].iter().enumerate() {
+        let wp = if *seq == 5 { 4 } else { *seq };
+        assert_eq!(usize::from(wp), i + 1);
+        let (_, _, _, ne, _) = plan[usize::from(wp)];
         let (n, e) = ne.unwrap();
         let d = ((p.y - n).powi(2) + (p.x - e).powi(2)).sqrt();
         assert!(
@@ -494,7 +498,8 @@ fn auto_mission_flies_takeoff_four_waypoints_and_rtl() {
     }
     // Within RTL_MIN_DIST of home: RTL does not climb to RTL_RETURN_ALT.
     assert!(max_alt < 6.0, "max altitude {max_alt}");
-    assert_eq!(g.v.mode(), Mode::AutoRtl);
+    // Disarmed after the RTL landing: PX4 shows Hold.
+    assert_eq!(g.v.mode(), Mode::AutoLoiter);
     assert!(!g.v.armed(), "landed and auto-disarmed within 150 s");
     let p = g.enu();
     assert!(p.xy().norm() < 1.5 && p.z < 0.01, "landed at home: {p:?}");
@@ -642,7 +647,7 @@ fn the_realistic_default_vehicle_flies_the_mission_too() {
             break;
         }
     }
-    assert_eq!(reached, [0, 1, 2, 3, 4, 5]);
+    assert_eq!(reached, [0, 1, 2, 3, 5]);
     assert!(!g.v.armed() && g.enu().xy().norm() < 2.0, "{:?}", g.enu());
 }
 

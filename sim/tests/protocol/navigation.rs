@@ -287,11 +287,14 @@ fn manual_control_flies_position_mode_and_its_loss_fails_safe() {
         adp_sim::frames::wrap_pi(yaw1 - yaw0) < -0.5,
         "yaw {yaw0:.2} → {yaw1:.2}"
     );
-    // The stream stops: Hold (failsafe) after COM_RC_LOSS_T, then NAV_RCL_ACT (Return).
+    // The stream stops: Hold (failsafe) after COM_RC_LOSS_T, then NAV_RCL_ACT (Return) after
+    // COM_FAIL_ACT_T (5 s).
     g.advance(0.7);
     assert_eq!(g.v.mode(), Mode::AutoLoiter);
     assert!(g.v.failsafe());
-    g.advance(2.0);
+    g.advance(4.0);
+    assert_eq!(g.v.mode(), Mode::AutoLoiter);
+    g.advance(1.5);
     assert_eq!(g.v.mode(), Mode::AutoRtl);
     // Arming in Position mode needs live sticks (PX4: TEMPORARILY_REJECTED).
     let mut d = Gcs::ground();
@@ -496,4 +499,86 @@ fn parameters_clients_read_on_connect_are_there_and_live() {
             .any(|x| matches!(&x.msg, MavMessage::PARAM_VALUE(p) if p.param_value == 1.0)),
         "THR_MAX 0.5 < THR_MIN 0.9 refused"
     );
+}
+
+#[test]
+fn home_is_where_the_vehicle_arms_and_rtl_returns_there() {
+    let mut cfg = SimConfig::ideal();
+    cfg.initial.position = [12.0, -7.0, 0.0];
+    let mut g = Gcs::new(cfg);
+    g.advance(1.0);
+    // Boot home is the start position; arming there on the ground sets it again.
+    let home_msg = |g: &mut Gcs| {
+        g.command(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [242.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        g.out
+            .iter()
+            .rev()
+            .find_map(|o| match &o.msg {
+                MavMessage::HOME_POSITION(h) => Some(h.clone()),
+                _ => None,
+            })
+            .unwrap()
+    };
+    let h = home_msg(&mut g);
+    assert!(
+        (h.x - -7.0).abs() < 1e-3 && (h.y - 12.0).abs() < 1e-3,
+        "NED home {h:?}"
+    );
+    let (lat, lon) = latlon(-7.0, 12.0);
+    assert!((h.latitude - lat).abs() <= 1 && (h.longitude - lon).abs() <= 1);
+    g.arm(true);
+    g.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]);
+    g.advance(6.0);
+    let amsl = Home::default().alt_m as f32 + 5.0;
+    command_int(
+        &mut g,
+        MavCmd::MAV_CMD_DO_REPOSITION,
+        MavFrame::MAV_FRAME_GLOBAL_INT,
+        [-1.0, 1.0, 0.0, f32::NAN],
+        Some((20.0, 20.0)),
+        amsl,
+    );
+    g.advance(15.0);
+    // GLOBAL_POSITION_INT.relative_alt is above home; RTL (within RTL_MIN_DIST? no: 30 m
+    // away) climbs to RTL_RETURN_ALT, returns to the arming point and lands there.
+    let a = g
+        .command(MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, [0.0; 7])
+        .unwrap();
+    assert_eq!(a.result, MavResult::MAV_RESULT_ACCEPTED);
+    let mut top: f64 = 0.0;
+    for _ in 0..900 {
+        g.advance(0.1);
+        top = top.max(g.enu().z);
+        if !g.v.armed() {
+            break;
+        }
+    }
+    assert!(
+        (top - 30.0).abs() < 1.0,
+        "climbed to RTL_RETURN_ALT: {top:.1}"
+    );
+    let p = g.enu();
+    assert!(
+        (p.x - 12.0).abs() < 1.0 && (p.y + 7.0).abs() < 1.0,
+        "landed at home: {p:?}"
+    );
+    assert!(!g.v.armed());
+}
+
+#[test]
+fn mission_mode_while_disarmed_is_accepted_then_arming_is_refused_without_a_mission() {
+    let mut g = Gcs::ground();
+    assert_eq!(
+        g.set_mode(4, 4),
+        MavResult::MAV_RESULT_ACCEPTED,
+        "PX4 accepts any mode while disarmed"
+    );
+    assert_eq!(g.arm(true), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    g.upload(&square(), MISSION);
+    assert_eq!(g.arm(true), MavResult::MAV_RESULT_ACCEPTED);
+    g.advance(5.0);
+    assert!(g.enu().z > 2.0, "the mission flies: {:?}", g.enu());
 }
