@@ -38,3 +38,6 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r scripts/requirements.txt
 PYTHON="$PWD/.venv/bin/python" scripts/run_missions.sh
+
+step "adp-sim against the real PX4 SITL: scripts/conformance.sh (fails on an unlisted difference)"
+PYTHON="$PWD/.venv/bin/python" scripts/conformance.sh

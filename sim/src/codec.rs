@@ -1,8 +1,13 @@
 //! MAVLink framing for datagrams: parse every frame in a UDP payload (v1 and v2, signed or
 //! not), classify what is wrong with the rest, and serialize outgoing messages as v2.
 
-use mavlink::dialects::common::MavMessage;
-use mavlink::{MavHeader, MavlinkVersion, Message};
+// MISSION_ITEM is deprecated in common.xml but MAVLink 1 clients (and PX4) still use it.
+#[allow(deprecated)]
+use mavlink::dialects::common::{
+    COMMAND_ACK_DATA, COMMAND_INT_DATA, COMMAND_LONG_DATA, MISSION_ITEM_DATA,
+    MISSION_ITEM_INT_DATA, MavMessage,
+};
+use mavlink::{MavHeader, MavlinkVersion, Message, MessageData};
 
 /// What a datagram contained, frame by frame.
 #[derive(Debug)]
@@ -85,12 +90,13 @@ pub fn parse_datagram(buf: &[u8]) -> Vec<Frame> {
     out
 }
 
+#[allow(deprecated)] // MISSION_ITEM, see the import
 fn decode(version: MavlinkVersion, header: MavHeader, msgid: u32, payload: &[u8]) -> Frame {
     match MavMessage::parse(version, msgid, payload) {
         Ok(m) => Frame::Message(header, Box::new(m), version),
         // COMMAND_INT (75) and COMMAND_LONG (76) both carry command u16 at payload offset 28
         // and target system/component at 30/31 (MAVLink 2 may truncate trailing zeros).
-        Err(_) if msgid == 75 || msgid == 76 => {
+        Err(_) if msgid == COMMAND_INT_DATA::ID || msgid == COMMAND_LONG_DATA::ID => {
             let mut p = [0u8; 32];
             let n = payload.len().min(32);
             p[..n].copy_from_slice(&payload[..n]);
@@ -103,7 +109,7 @@ fn decode(version: MavlinkVersion, header: MavHeader, msgid: u32, payload: &[u8]
         }
         // MISSION_ITEM (39) and MISSION_ITEM_INT (73): seq u16 at 28, command u16 at 30,
         // target system/component at 32/33, mission_type at 37 (an extension: may be cut).
-        Err(_) if msgid == 39 || msgid == 73 => {
+        Err(_) if msgid == MISSION_ITEM_DATA::ID || msgid == MISSION_ITEM_INT_DATA::ID => {
             let mut p = [0u8; 38];
             let n = payload.len().min(38);
             p[..n].copy_from_slice(&payload[..n]);
@@ -205,7 +211,7 @@ pub fn encode_v2_ack_with_command(header: MavHeader, msg: &MavMessage, command: 
         return buf;
     }
     buf[10..12].copy_from_slice(&command.to_le_bytes());
-    let crc = mavlink::calculate_crc(&buf[1..10 + len], MavMessage::extra_crc(77));
+    let crc = mavlink::calculate_crc(&buf[1..10 + len], COMMAND_ACK_DATA::EXTRA_CRC);
     buf[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
     buf
 }

@@ -199,10 +199,10 @@ impl SimConfig {
             .map_err(|e| from_field_message("vehicle", e))?;
         self.position_control
             .validate()
-            .map_err(|e| from_field_message("position_control", e))?;
+            .map_err(|e| e.within("position_control"))?;
         self.disturbance
             .validate()
-            .map_err(|e| from_field_message("disturbance", e))?;
+            .map_err(|e| e.within("disturbance"))?;
         let i = &self.initial;
         if !(i.position.iter().chain(&i.velocity).all(|x| x.is_finite()) && i.yaw.is_finite()) {
             return Err(SimError::invalid(

@@ -3,6 +3,7 @@
 //! Every variant is a pure function of time (and, for gusts, of a seed), so a run is
 //! reproducible and the same `d(t)` can be evaluated by the integrator at RK4 sub-points.
 
+use crate::error::{SimError, field};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -60,7 +61,11 @@ impl Disturbance {
 
     /// Parses the short names used on command lines: `none`, `table1`, `section4b`,
     /// `constant:FX,FY,FZ`, `gusts:SEED[,RMS[,MAX_FREQ_HZ]]`.
-    pub fn parse(s: &str) -> Result<Self, String> {
+    pub fn parse(s: &str) -> Result<Self, SimError> {
+        Self::parse_text(s).map_err(SimError::Spec)
+    }
+
+    fn parse_text(s: &str) -> Result<Self, String> {
         let (head, tail) = match s.split_once(':') {
             Some((h, t)) => (h, Some(t)),
             None => (s, None),
@@ -117,7 +122,11 @@ impl Disturbance {
 
     /// Checks the parameters (finite forces; gusts: RMS >= 0, highest frequency above the
     /// lowest component's 0.05 Hz). Messages name the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SimError> {
+        self.check().map_err(field)
+    }
+
+    fn check(&self) -> Result<(), String> {
         let finite = |a: &[f64; 3]| a.iter().all(|x| x.is_finite());
         match self {
             Disturbance::None | Disturbance::Table1 | Disturbance::Section4b => Ok(()),
@@ -290,13 +299,16 @@ mod tests {
 
     #[test]
     fn parse_accepts_the_documented_forms_and_rejects_the_rest() {
-        assert_eq!(Disturbance::parse("table1"), Ok(Disturbance::Table1));
-        assert_eq!(Disturbance::parse("section4b"), Ok(Disturbance::Section4b));
+        assert_eq!(Disturbance::parse("table1").unwrap(), Disturbance::Table1);
         assert_eq!(
-            Disturbance::parse("constant:1,2,3"),
-            Ok(Disturbance::Constant {
+            Disturbance::parse("section4b").unwrap(),
+            Disturbance::Section4b
+        );
+        assert_eq!(
+            Disturbance::parse("constant:1,2,3").unwrap(),
+            Disturbance::Constant {
                 force: [1.0, 2.0, 3.0]
-            })
+            }
         );
         assert!(matches!(
             Disturbance::parse("gusts:3,0.5"),

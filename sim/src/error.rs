@@ -19,6 +19,10 @@ pub enum SimError {
     /// A TOML document did not parse into the config (the message names the key).
     #[error("{0}")]
     Toml(String),
+    /// A command-line shorthand (`--disturbance gusts:1,0.5`) did not parse; the message
+    /// quotes it and says what was expected.
+    #[error("{0}")]
+    Spec(String),
     /// A file could not be read or written.
     #[error("{}: {source}", path.display())]
     File {
@@ -70,9 +74,18 @@ impl SimError {
     }
 }
 
+/// An invalid value from a message of the form "`field` must be …" (key = the first word).
+pub(crate) fn field(msg: String) -> SimError {
+    match msg.split_once(' ') {
+        Some((field, reason)) => SimError::invalid(field, reason),
+        None => SimError::invalid(msg, ""),
+    }
+}
+
 /// The physics modules validate with `Result<(), String>` messages of the form
 /// "`field` must be …"; this makes one an [`SimError::Invalid`] whose key is `prefix.field`
 /// (so it reads exactly as `prefix.` + the message).
+#[cfg(feature = "mavlink-shell")]
 pub(crate) fn from_field_message(prefix: &str, msg: String) -> SimError {
     match msg.split_once(' ') {
         Some((field, reason)) => SimError::invalid(format!("{prefix}.{field}"), reason),

@@ -100,8 +100,7 @@ fn build(args: Args) -> Result<(ServerConfig, SigningSetup, Option<String>), Sim
             AttitudeModelKind::parse(a).map_err(|e| SimError::invalid("--attitude", e))?;
     }
     if let Some(d) = &args.disturbance {
-        sim.disturbance =
-            Disturbance::parse(d).map_err(|e| SimError::invalid("--disturbance", e))?;
+        sim.disturbance = Disturbance::parse(d)?;
     }
     if let Some(i) = &args.initial {
         let v: Vec<f64> = i

@@ -11,6 +11,7 @@
 //! No ground, no attitude: this is the plant of the paper's Section IV.
 
 use crate::disturbance::DisturbanceModel;
+use crate::error::{SimError, field};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
@@ -39,7 +40,11 @@ impl Default for Params {
 
 impl Params {
     /// Checks that every parameter is finite and physically meaningful.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SimError> {
+        self.check().map_err(field)
+    }
+
+    fn check(&self) -> Result<(), String> {
         if !(self.mass.is_finite() && self.mass > 0.0) {
             return Err(format!("mass must be > 0 kg, got {}", self.mass));
         }

@@ -4,6 +4,7 @@
 //! Frame: world ENU (x east, y north, z up), like the physics. Setpoints are per axis;
 //! `None` means "not set" (PX4's NaN). Defaults are PX4's parameter defaults.
 
+use crate::error::{SimError, field};
 use crate::frames::wrap_pi;
 use crate::quadrotor::{AttitudeCommand, QuadConfig, QuadState};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
@@ -69,7 +70,11 @@ impl Default for PosControlParams {
 
 impl PosControlParams {
     /// Checks every gain and limit; messages name the field and the reason.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SimError> {
+        self.check().map_err(field)
+    }
+
+    fn check(&self) -> Result<(), String> {
         let positive = [
             ("xy_p", self.xy_p),
             ("z_p", self.z_p),
