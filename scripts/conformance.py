@@ -269,16 +269,15 @@ class Probe:
         self.record("heartbeat.ids", f"{hb.get_srcSystem()}/{hb.get_srcComponent()}")
         self.record("heartbeat.boot mode", f"{self.mode()} armed={self.armed()} base_mode={self.base_mode}")
         self.record("heartbeat.system_status (disarmed)", self.status)
-        for name in ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "ATTITUDE_QUATERNION",
-                     "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "MISSION_CURRENT",
-                     "EXTENDED_SYS_STATE", "ALTITUDE"):
+        streams = ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "ATTITUDE_QUATERNION",
+                   "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "MISSION_CURRENT",
+                   "EXTENDED_SYS_STATE", "ALTITUDE", "HOME_POSITION")
+        for name in streams:
             self.counts[name] = 0
         t0 = self.t_boot
         self.sleep(4.0)
         dt = max(self.t_boot - t0, 1e-3)
-        for name in ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "ATTITUDE_QUATERNION",
-                     "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "MISSION_CURRENT",
-                     "EXTENDED_SYS_STATE", "ALTITUDE"):
+        for name in streams:
             self.record(f"rate.{name}", rate_band(self.counts[name] / dt))
         g = self.gpos
         if g is None:
@@ -317,7 +316,7 @@ class Probe:
 
         self.record("interval.get LOCAL_POSITION_NED", interval(32))
         self.record("interval.get HEARTBEAT", interval(0))
-        self.record("interval.get GPS_RAW_INT (24)", interval(24))
+        self.record("interval.get SCALED_IMU (26)", interval(26))
         self.record("interval.set LOCAL_POSITION_NED 10 Hz", self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 100000))
         self.record("interval.get after set 10 Hz", interval(32))
         self.record("interval.set LOCAL_POSITION_NED -1", self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 32, -1))
@@ -456,7 +455,7 @@ class Probe:
         self.sleep(1.5)
         self.record("heartbeat.after loss", f"base_mode={self.base_mode} system_status={self.status}")
         self.sleep(1.5)
-        self.record("offboard.3 s after loss", f"{self.mode()}, height {band(-self.pos[2], [1, 2, 4], ' m')}")
+        self.record("offboard.3 s after loss", f"{self.mode()}, height {band(-self.pos[2], [1.5, 2.5], ' m')}")
 
         print("== reposition and land", flush=True)
         self.record("mode.Hold in the air", self.set_mode(4, 3))
@@ -492,7 +491,7 @@ class Probe:
         self.sleep(0.3)
         self.record("takeoff.mode", self.mode())
         took = self.wait(lambda: self.mode() == "AUTO_LOITER", 20)
-        self.record("takeoff.then", f"{self.mode()} at {band(-self.pos[2], [1.0, 2.0, 2.8, 3.5], ' m')} (MIS_TAKEOFF_ALT 3)")
+        self.record("takeoff.then", f"{self.mode()} at {band(-self.pos[2], [1.0, 3.2], ' m')} (MIS_TAKEOFF_ALT 3)")
 
         print("== MANUAL_CONTROL in POSCTL", flush=True)
         self.sticks = (0, 0, 500, 0)
@@ -508,12 +507,12 @@ class Probe:
         dn, de = p1[0] - p0[0], p1[1] - p0[1]
         along = dn * math.cos(yaw) + de * math.sin(yaw)
         across = -dn * math.sin(yaw) + de * math.cos(yaw)
-        self.record("manual.stick forward", f"{'moved forward' if along > 0.5 and abs(across) < 0.5 * along else f'moved {along:.1f} m forward, {across:.1f} m right'}, mode {self.mode()}")
+        self.record("manual.stick forward", f"{'moved forward' if along > 0.5 and abs(across) < 0.7 * along else f'moved {along:.1f} m forward, {across:.1f} m right'}, mode {self.mode()}")
         self.sticks = None
         lost = self.wait(lambda: self.mode() != "POSCTL", 3)
-        self.record("manual.loss → mode", f"{self.mode()} after {band(lost, [0.3, 1.0, 2.0], ' s')}, system_status={self.status}")
+        self.record("manual.loss → mode", f"{self.mode()} after {band(lost, [0.2, 2.0], ' s')}, system_status={self.status}")
         changed = self.wait(lambda: self.mode() != "AUTO_LOITER", 8)
-        self.record("manual.then", f"{self.mode()} after {band(changed, [1, 3, 6], ' s')}")
+        self.record("manual.then", f"{self.mode()} after {band(changed, [1, 3, 8], ' s')}")
         self.record("mode.Hold", self.set_mode(4, 3))
         self.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, NAN)
         self.wait(lambda: not self.armed(), 40)

@@ -3,9 +3,10 @@
 //! vehicle (which schedules them); depends on nothing else in the crate.
 
 /// Streamed messages: (MAVLink message id, name, PX4 onboard-link default rate in Hz).
-pub const STREAMS: [(u32, &str, f64); 10] = [
+pub const STREAMS: [(u32, &str, f64); 11] = [
     (0, "HEARTBEAT", 1.0),
     (1, "SYS_STATUS", 5.0),
+    (24, "GPS_RAW_INT", 10.0),
     (30, "ATTITUDE", 100.0),
     (31, "ATTITUDE_QUATERNION", 50.0),
     (32, "LOCAL_POSITION_NED", 30.0),

@@ -237,6 +237,36 @@ impl Vehicle {
                 })
             }
             MISSION_CURRENT_DATA::ID => self.mission_current(),
+            GPS_RAW_INT_DATA::ID => {
+                // A healthy simulated receiver: 3D fix, PX4 SITL's accuracies.
+                let (lat, lon) = self.lat_lon();
+                let speed = s.v.xy().norm();
+                let cog = yaw_ned_from_enu(s.v.y.atan2(s.v.x))
+                    .to_degrees()
+                    .rem_euclid(360.0);
+                MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
+                    time_usec: (self.time() * 1e6) as u64,
+                    lat,
+                    lon,
+                    alt: ((home.alt_m + s.p.z) * 1000.0).round() as i32,
+                    eph: 70,
+                    epv: 100,
+                    vel: (speed * 100.0).round().min(65_534.0) as u16,
+                    cog: if speed > 0.2 {
+                        ((cog * 100.0).round() as u16) % 36_000
+                    } else {
+                        u16::MAX
+                    },
+                    fix_type: GpsFixType::GPS_FIX_TYPE_3D_FIX,
+                    satellites_visible: 12,
+                    alt_ellipsoid: ((home.alt_m + s.p.z) * 1000.0).round() as i32,
+                    h_acc: 300,
+                    v_acc: 500,
+                    vel_acc: 200,
+                    hdg_acc: 0,
+                    yaw: 0,
+                })
+            }
             ALTITUDE_DATA::ID => MavMessage::ALTITUDE(ALTITUDE_DATA {
                 time_usec: (self.time() * 1e6) as u64,
                 altitude_monotonic: s.p.z as f32,

@@ -333,7 +333,25 @@ fn get_message_interval_answers_like_px4() {
     assert_eq!(ask(&mut g, 32.0), 33_333);
     assert_eq!(ask(&mut g, 0.0), 1_000_000);
     assert_eq!(ask(&mut g, 42.0), 1_000_000, "MISSION_CURRENT at 1 Hz");
-    assert_eq!(ask(&mut g, 24.0), -1, "not streamed");
+    assert_eq!(ask(&mut g, 26.0), -1, "SCALED_IMU is not streamed");
+    assert_eq!(ask(&mut g, 24.0), 100_000, "GPS_RAW_INT at 10 Hz");
+    // GPS_RAW_INT (MAVSDK's gps_info): a 3D fix where GLOBAL_POSITION_INT says we are.
+    g.advance(0.5);
+    let find = |g: &Gcs| {
+        let gps = g.out.iter().rev().find_map(|o| match &o.msg {
+            MavMessage::GPS_RAW_INT(m) => Some(m.clone()),
+            _ => None,
+        });
+        let gpi = g.out.iter().rev().find_map(|o| match &o.msg {
+            MavMessage::GLOBAL_POSITION_INT(m) => Some(m.clone()),
+            _ => None,
+        });
+        (gps.unwrap(), gpi.unwrap())
+    };
+    let (gps, gpi) = find(&g);
+    assert_eq!(gps.fix_type, GpsFixType::GPS_FIX_TYPE_3D_FIX);
+    assert!(gps.satellites_visible >= 6);
+    assert_eq!((gps.lat, gps.lon, gps.alt), (gpi.lat, gpi.lon, gpi.alt));
     g.command(
         MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
         [32.0, 100_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
