@@ -86,8 +86,9 @@ pub enum InitialMode {
     Offboard,
 }
 
-/// The attitude model a simulator flies unless told otherwise: the most PX4-like one there is.
-pub const REALISTIC_ATTITUDE: AttitudeModelKind = AttitudeModelKind::RigidBody;
+/// The attitude model a simulator flies unless told otherwise: PX4 SITL's inner loop as identified
+/// from outside (`scripts/px4_identify.py`, [`crate::quadrotor::Px4InnerLoop`]).
+pub const REALISTIC_ATTITUDE: AttitudeModelKind = AttitudeModelKind::Px4;
 
 /// `[sim.vehicle]` with `attitude` defaulting to [`REALISTIC_ATTITUDE`] (the rest of the table
 /// defaults as [`QuadConfig`] does), so a config that leaves it out flies the realistic model.

@@ -19,7 +19,7 @@ use std::time::Duration;
     version,
     about = "A MAVLink quadrotor that behaves like PX4 SITL",
     long_about = "A MAVLink quadrotor that behaves like PX4 SITL. By default it is a realistic \
-                  vehicle: the PX4-like rigid-body attitude model and a light wind. --ideal \
+                  vehicle: PX4 SITL's identified inner loop (px4 attitude model) and a light wind. --ideal \
                   gives the paper's setting (attitude reached instantly, the Table 1 wind).",
     // `--speed -2` is a value for clap, then an error of ours that names it; not "unexpected
     // argument '-2'".
@@ -42,7 +42,7 @@ struct Args {
     /// --disturbance say otherwise).
     #[arg(long)]
     ideal: bool,
-    /// Attitude model: ideal, first-order or rigid-body [default: rigid-body; --ideal: ideal].
+    /// Attitude model: ideal, first-order, rigid-body or px4 [default: px4; --ideal: ideal].
     #[arg(long)]
     attitude: Option<String>,
     /// Disturbance: none, table1, section4b, constant:FX,FY,FZ, gusts:SEED[,RMS[,HZ]]

@@ -165,7 +165,7 @@ fn log_directories_are_created_and_stderr_has_no_colour_when_redirected() {
     );
     // The default vehicle is the realistic one, and the log line says which.
     assert!(
-        e.contains("attitude=\"rigid-body\"") || e.contains("attitude=rigid-body"),
+        e.contains("attitude=\"px4\"") || e.contains("attitude=px4"),
         "{e}"
     );
     assert!(e.contains("gusts:1,0.5,0.5"), "{e}");

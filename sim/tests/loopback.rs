@@ -172,6 +172,6 @@ fn configs_sim_toml_parses_to_the_defaults_and_typos_name_the_key() {
     let bad = text.replace("MIS_TAKEOFF_ALT = 2.5", "MIS_TAKEOF_ALT = 2.5");
     let err = FileConfig::from_toml(&bad).unwrap_err();
     assert!(err.contains("MIS_TAKEOF_ALT"), "{err}");
-    let bad = text.replace("attitude = \"rigid-body\"", "attitude = \"perfect\"");
+    let bad = text.replace("attitude = \"px4\"", "attitude = \"perfect\"");
     assert!(FileConfig::from_toml(&bad).unwrap_err().contains("perfect"));
 }
