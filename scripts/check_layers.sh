@@ -23,6 +23,7 @@ forbid src/control "$io|crate::(link|app|transport|reproduce|flightlog)" "sans-I
 forbid src/link '\btokio::|crate::(app|transport)|adp_sim' "pure MAVLink glue: no tokio, no shell, no simulator"
 forbid src/transport 'crate::app|adp_sim' "transports: no mission logic, no simulator"
 
+forbid src/diagnose.rs "$io|crate::(link|app|transport)" "the diagnosis is pure"
 forbid src/reproduce '\b(tokio|mavlink)::|crate::(link|app|transport)' "the reproduction is offline"
 # `demo` is a leaf: only main.rs may use it (no cycles through it).
 hits=$(grep -rnE --include='*.rs' 'demo::' src | grep -vE '^src/main.rs:|^src/app/demo.rs:|^[^:]+:[0-9]+:\s*//' || true)
