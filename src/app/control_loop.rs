@@ -131,7 +131,8 @@ pub async fn run(shared: Arc<Shared>, law: FlightLaw, log: Option<LogSender>) ->
 
 impl Loop {
     fn trip(&mut self, t: SafetyTrip) {
-        tracing::error!("safety: {t}");
+        // Reported once, by the supervisor (as the flight's error, or logged while stopping).
+        tracing::debug!("safety: {t}");
         self.shared.set_mode(ControlMode::Off);
         self.fly = None;
         self.shared.events.send(Event::Safety(t)).ok();

@@ -764,7 +764,7 @@ impl Supervisor {
     /// Heartbeat lost in flight: the stream is already stopped; wait for the link to come
     /// back, never re-arm or re-enter OFFBOARD, command the shutdown action if still armed.
     async fn after_heartbeat_loss(&mut self) -> Result<()> {
-        tracing::error!(
+        tracing::warn!(
             "autopilot HEARTBEAT lost in flight: controller stopped, waiting to re-acquire"
         );
         self.wait_heartbeat_back().await?;

@@ -43,7 +43,8 @@ pub async fn run(shared: Arc<Shared>) {
                 // Stop first (never keep streaming), then tell the supervisor.
                 shared.set_mode(ControlMode::Off);
                 let ms = age.as_secs_f64() * 1000.0 * cfg.time_scale;
-                tracing::error!("stale telemetry: {ms:.0} ms without a fresh position");
+                // Reported once, by the supervisor.
+                tracing::debug!("stale telemetry: {ms:.0} ms without a fresh position");
                 shared
                     .events
                     .send(Event::Safety(SafetyTrip::StaleTelemetry(ms)))
@@ -57,7 +58,7 @@ pub async fn run(shared: Arc<Shared>) {
         if let Some(t) = last_hb {
             let lost = now.saturating_duration_since(t) > hb_timeout;
             if lost && !hb_lost {
-                tracing::error!("autopilot HEARTBEAT lost");
+                tracing::warn!("autopilot HEARTBEAT lost");
                 // Let the vehicle come back from another address (a restarted SITL, a new
                 // radio route); the receive task pins it again on its next HEARTBEAT.
                 shared.conn.unpin();
