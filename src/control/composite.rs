@@ -23,7 +23,7 @@ use super::actor_critic::{ActorCritic, ActorCriticConfig};
 use super::basis::{Basis, BasisKind, Gaussian15, QuadraticAll, QuadraticPerAxis};
 use super::critic::{Critic, CriticConfig, ErrorDynamics, Gamma};
 use super::dr::{DrReading, dr_law};
-use super::eso::{Eso, MAX_W0_DT};
+use super::eso::{self, Eso};
 use super::serde_na;
 use super::{ControlError, MeasuredState, RefSample, Vec3, Vec6, all_finite3, positive, stack};
 use serde::{Deserialize, Serialize};
@@ -125,15 +125,7 @@ impl ControllerConfig {
             positive("kp", self.kp[i])?;
             positive("kv", self.kv[i])?;
         }
-        positive("w0", self.w0)?;
-        positive("dt_max", self.dt_max)?;
-        if self.w0 * self.dt_max > MAX_W0_DT {
-            return Err(ControlError::OutOfRange {
-                name: "w0",
-                value: self.w0,
-                reason: "w0 * dt_max must be <= 1",
-            });
-        }
+        eso::check_sampling(self.w0, self.dt_max)?;
         self.critic.validate()?;
         self.adp2.validate()?;
         if let Gamma::Diag(v) = &self.critic.gamma {

@@ -29,6 +29,22 @@ use super::{ControlError, MeasuredState, Vec3, Vec6, positive};
 /// Largest admissible `w0 · dt_max`.
 pub const MAX_W0_DT: f64 = 1.0;
 
+/// The observer's sampling rule, the one place it is written: `w0` and `dt_max` finite and
+/// positive, `w0 · dt_max ≤ 1` (an observer faster than the sampling cannot be supported by
+/// the data; the scheme itself is stable for any step).
+pub fn check_sampling(w0: f64, dt_max: f64) -> Result<(), ControlError> {
+    positive("w0", w0)?;
+    positive("dt_max", dt_max)?;
+    if w0 * dt_max > MAX_W0_DT {
+        return Err(ControlError::OutOfRange {
+            name: "w0",
+            value: w0,
+            reason: "w0 * dt_max must be <= 1 (observer faster than the sampling)",
+        });
+    }
+    Ok(())
+}
+
 /// Per-channel discrete coefficients for one step length.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Coeffs {
@@ -107,15 +123,7 @@ impl Eso {
     /// Errors: `w0`, `dt_max` not finite/positive, or `w0 · dt_max > 1`.
     /// Starts at `x̂ = 0, δ̂ = 0`; call [`Eso::reset`] with the first measurement.
     pub fn new(w0: f64, dt_max: f64) -> Result<Self, ControlError> {
-        positive("w0", w0)?;
-        positive("dt_max", dt_max)?;
-        if w0 * dt_max > MAX_W0_DT {
-            return Err(ControlError::OutOfRange {
-                name: "w0",
-                value: w0,
-                reason: "w0 * dt_max must be <= 1 (observer faster than the sampling)",
-            });
-        }
+        check_sampling(w0, dt_max)?;
         Ok(Self {
             w0,
             dt_max,
