@@ -24,7 +24,6 @@ use super::basis::{Basis, BasisKind, Gaussian15, QuadraticAll, QuadraticPerAxis}
 use super::critic::{Critic, CriticConfig, ErrorDynamics, Gamma};
 use super::dr::{DrReading, dr_law};
 use super::eso::{self, Eso};
-use super::serde_na;
 use super::{ControlError, MeasuredState, RefSample, Vec3, Vec6, all_finite3, positive, stack};
 use serde::{Deserialize, Serialize};
 
@@ -49,10 +48,8 @@ pub struct ControllerConfig {
     /// Controller variant.
     pub kind: ControllerKind,
     /// `Kp` (1/s): first three diagonal entries of the paper's K.
-    #[serde(with = "serde_na::vec3")]
     pub kp: Vec3,
     /// `Kv` (1/s): last three diagonal entries of the paper's K.
-    #[serde(with = "serde_na::vec3")]
     pub kv: Vec3,
     /// ESO bandwidth w0 (rad/s).
     pub w0: f64,

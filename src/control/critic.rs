@@ -41,7 +41,6 @@
 
 use super::basis::{Basis, Column};
 use super::dr::DrReading;
-use super::serde_na;
 use super::{
     BasisKind, ControlError, Vec3, Vec6, all_finite6, dot_tree, fmadd, positive, stack, wdot6,
 };
@@ -132,10 +131,8 @@ pub struct CriticConfig {
     /// Error model defining Φ (paper: (14)).
     pub error_model: ErrorModel,
     /// `Q = diag(q)` of (15) (paper: I6).
-    #[serde(with = "serde_na::vec6")]
     pub q: Vec6,
     /// `R = diag(r)` of (15) (paper: I3).
-    #[serde(with = "serde_na::vec3")]
     pub r: Vec3,
     /// Maximum ‖Ŵ‖ (projection onto a ball; default 1e3).
     pub weight_bound: f64,

@@ -25,7 +25,6 @@ pub mod flight;
 pub mod inner_loop;
 pub mod lqr;
 pub mod reference;
-mod serde_na;
 
 pub use actor_critic::{ActorCritic, ActorCriticConfig, ActorLaw};
 pub use allocation::{AllocationLimits, AttitudeThrust, acceleration_from, allocate};
