@@ -34,6 +34,13 @@ impl std::fmt::Debug for SigningKey {
     }
 }
 
+impl Drop for SigningKey {
+    /// The secret does not outlive the key (nor linger in freed memory).
+    fn drop(&mut self) {
+        zeroize::Zeroize::zeroize(&mut self.0);
+    }
+}
+
 impl SigningKey {
     /// The raw key bytes (for the signing code only; never print them).
     pub fn bytes(&self) -> &[u8; 32] {
@@ -80,31 +87,24 @@ pub fn parse_key(text: &str, from: &str) -> Result<SigningKey, KeyError> {
         from: from.to_string(),
         reason,
     };
-    if t.len() != 64 {
-        return Err(bad(format!(
-            "expected 64 hex characters (32 bytes), got {} characters",
-            t.chars().count()
-        )));
-    }
-    let mut key = [0u8; 32];
-    for (i, pair) in t.as_bytes().chunks(2).enumerate() {
-        let hex = |c: u8| (c as char).to_digit(16);
-        match (hex(pair[0]), hex(pair[1])) {
-            (Some(h), Some(l)) => key[i] = (h * 16 + l) as u8,
-            _ => {
-                return Err(bad(format!(
-                    "non-hex character near position {}",
-                    2 * i + 1
-                )));
+    let mut key = SigningKey([0; 32]);
+    hex::decode_to_slice(t, &mut key.0).map_err(|e| {
+        bad(match e {
+            hex::FromHexError::InvalidHexCharacter { index, .. } => {
+                format!("non-hex character at position {}", index + 1)
             }
-        }
-    }
-    if key.iter().all(|b| *b == 0) {
+            _ => format!(
+                "expected 64 hex characters (32 bytes), got {} characters",
+                t.chars().count()
+            ),
+        })
+    })?;
+    if key.0.iter().all(|b| *b == 0) {
         return Err(KeyError::AllZero {
             from: from.to_string(),
         });
     }
-    Ok(SigningKey(key))
+    Ok(key)
 }
 
 /// The key from `file` if given, else from the environment variable `env` (None if it is
