@@ -24,6 +24,12 @@ forbid src/link '\btokio::|crate::(app|transport)|adp_sim' "pure MAVLink glue: n
 forbid src/transport 'crate::app|adp_sim' "transports: no mission logic, no simulator"
 
 forbid src/diagnose.rs "$io|crate::(link|app|transport)" "the diagnosis is pure"
+# The simulator: physics sans-IO and MAVLink-free; the vehicle sans-IO (only server.rs and
+# main.rs touch sockets, threads and the wall clock).
+for f in plant disturbance quadrotor poscontrol frames streams; do
+    forbid "sim/src/$f.rs" "$io|crate::(vehicle|server|config|codec|signing)" "adp-sim physics: sans-IO, no MAVLink"
+done
+forbid sim/src/vehicle '\btokio::|std::net|std::time::(Instant|SystemTime)|std::thread|crate::server' "adp-sim vehicle: a sans-IO state machine (mavlink types are its vocabulary)"
 forbid src/reproduce '\b(tokio|mavlink)::|crate::(link|app|transport)' "the reproduction is offline"
 # `demo` is a leaf: only main.rs may use it (no cycles through it).
 hits=$(grep -rnE --include='*.rs' 'demo::' src | grep -vE '^src/main.rs:|^src/app/demo.rs:|^[^:]+:[0-9]+:\s*//' || true)
