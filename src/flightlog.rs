@@ -9,7 +9,7 @@
 
 use std::collections::HashMap;
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::thread::JoinHandle;
@@ -161,153 +161,114 @@ impl Default for Row {
     }
 }
 
-/// The CSV header for `n_weights` critic weights.
-pub fn header(n_weights: usize) -> String {
-    let mut h: Vec<String> = [
-        "time_s",
-        "vehicle_time_ms",
-        "phase",
-        "dt",
-        "x",
-        "y",
-        "z",
-        "vx",
-        "vy",
-        "vz",
-        "ref_x",
-        "ref_y",
-        "ref_z",
-        "ref_vx",
-        "ref_vy",
-        "ref_vz",
-        "e_x",
-        "e_y",
-        "e_z",
-        "e_vx",
-        "e_vy",
-        "e_vz",
-        "dhat_x",
-        "dhat_y",
-        "dhat_z",
-        "ud_x",
-        "ud_y",
-        "ud_z",
-        "ue_x",
-        "ue_y",
-        "ue_z",
-        "u_x",
-        "u_y",
-        "u_z",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    h.extend((0..n_weights).map(|i| format!("w{i}")));
-    h.extend(
-        [
-            "sigma",
-            "cost_e",
-            "cost_u",
-            "cost",
-            "value",
-            "q_w",
-            "q_x",
-            "q_y",
-            "q_z",
-            "thrust",
-            "thrust_n",
-            "tilt_limited",
-            "thrust_limited",
-            "sent",
-            "rx_msgs",
-            "rx_errors",
-            "rx_rejected",
-            "rx_ignored",
-            "tx_setpoints",
-            "qm_w",
-            "qm_x",
-            "qm_y",
-            "qm_z",
-            "ua_x",
-            "ua_y",
-            "ua_z",
-            "uc_x",
-            "uc_y",
-            "uc_z",
-        ]
-        .iter()
-        .map(|s| s.to_string()),
-    );
-    h.join(",")
+/// One cell of the flight log: floats with 6 decimals (`nan` when not finite), counters,
+/// flags as 0/1, the phase by name.
+#[derive(Clone, Copy, Debug)]
+enum Cell {
+    F(f64),
+    U(u64),
+    B(bool),
+    S(&'static str),
 }
 
-fn f(out: &mut String, v: f64) {
-    use std::fmt::Write as _;
-    out.push(',');
-    if v.is_finite() {
-        let _ = write!(out, "{v:.6}");
-    } else {
-        out.push_str("nan");
+impl serde::Serialize for Cell {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match *self {
+            Cell::F(v) if v.is_finite() => s.serialize_str(&format!("{v:.6}")),
+            Cell::F(_) => s.serialize_str("nan"),
+            Cell::U(v) => s.serialize_u64(v),
+            Cell::B(v) => s.serialize_u8(v as u8),
+            Cell::S(v) => s.serialize_str(v),
+        }
     }
 }
 
-/// Format a row (no newline) for `n_weights` weights.
-pub fn format_row(r: &Row, n_weights: usize, out: &mut String) {
-    use std::fmt::Write as _;
-    out.clear();
-    let _ = write!(
-        out,
-        "{:.6},{},{}",
-        r.time_s,
-        r.vehicle_time_ms,
-        r.phase.as_str()
-    );
-    f(out, r.dt);
-    for v in r.p.iter().chain(&r.v).chain(&r.ref_p).chain(&r.ref_v) {
-        f(out, *v);
-    }
-    for v in
-        r.e.iter()
-            .chain(&r.delta_hat)
-            .chain(&r.u_d)
-            .chain(&r.u_e)
-            .chain(&r.u)
-    {
-        f(out, *v);
-    }
+/// Every column of a row with `n_weights` critic weights, in file order: the one list both the
+/// header and the rows come from.
+fn columns(r: &Row, n_weights: usize) -> Vec<(std::borrow::Cow<'static, str>, Cell)> {
+    use std::borrow::Cow::{Borrowed, Owned};
+    type Columns = Vec<(std::borrow::Cow<'static, str>, Cell)>;
+    let f3 = |c: &mut Columns, names: [&'static str; 3], v: &[f64; 3]| {
+        for (n, x) in names.iter().zip(v) {
+            c.push((Borrowed(*n), Cell::F(*x)));
+        }
+    };
+    let mut c: Columns = Vec::with_capacity(80 + n_weights);
+    c.push((Borrowed("time_s"), Cell::F(r.time_s)));
+    c.push((
+        Borrowed("vehicle_time_ms"),
+        Cell::U(r.vehicle_time_ms as u64),
+    ));
+    c.push((Borrowed("phase"), Cell::S(r.phase.as_str())));
+    c.push((Borrowed("dt"), Cell::F(r.dt)));
+    f3(&mut c, ["x", "y", "z"], &r.p);
+    f3(&mut c, ["vx", "vy", "vz"], &r.v);
+    f3(&mut c, ["ref_x", "ref_y", "ref_z"], &r.ref_p);
+    f3(&mut c, ["ref_vx", "ref_vy", "ref_vz"], &r.ref_v);
+    f3(&mut c, ["e_x", "e_y", "e_z"], &[r.e[0], r.e[1], r.e[2]]);
+    f3(&mut c, ["e_vx", "e_vy", "e_vz"], &[r.e[3], r.e[4], r.e[5]]);
+    f3(&mut c, ["dhat_x", "dhat_y", "dhat_z"], &r.delta_hat);
+    f3(&mut c, ["ud_x", "ud_y", "ud_z"], &r.u_d);
+    f3(&mut c, ["ue_x", "ue_y", "ue_z"], &r.u_e);
+    f3(&mut c, ["u_x", "u_y", "u_z"], &r.u);
     for i in 0..n_weights {
-        f(
-            out,
-            if i < r.n_weights {
-                r.weights[i]
-            } else {
-                f64::NAN
-            },
-        );
+        let w = if i < r.n_weights {
+            r.weights[i]
+        } else {
+            f64::NAN
+        };
+        c.push((Owned(format!("w{i}")), Cell::F(w)));
     }
-    for v in [r.sigma, r.cost_e, r.cost_u, r.cost_e, r.value] {
-        f(out, v);
+    for (n, v) in [
+        ("sigma", r.sigma),
+        ("cost_e", r.cost_e),
+        ("cost_u", r.cost_u),
+        ("value", r.value),
+        ("q_w", r.q[0]),
+        ("q_x", r.q[1]),
+        ("q_y", r.q[2]),
+        ("q_z", r.q[3]),
+        ("thrust", r.thrust),
+        ("thrust_n", r.thrust_n),
+    ] {
+        c.push((Borrowed(n), Cell::F(v)));
     }
-    for v in r.q {
-        f(out, v);
+    for (n, v) in [
+        ("tilt_limited", r.tilt_limited),
+        ("thrust_limited", r.thrust_limited),
+        ("sent", r.sent),
+    ] {
+        c.push((Borrowed(n), Cell::B(v)));
     }
-    f(out, r.thrust);
-    f(out, r.thrust_n);
-    let _ = write!(
-        out,
-        ",{},{},{},{},{},{},{},{}",
-        r.tilt_limited as u8,
-        r.thrust_limited as u8,
-        r.sent as u8,
-        r.rx_msgs,
-        r.rx_errors,
-        r.rx_rejected,
-        r.rx_ignored,
-        r.tx_setpoints
-    );
-    for v in r.q_meas.iter().chain(&r.u_applied).chain(&r.u_cmd) {
-        f(out, *v);
+    for (n, v) in [
+        ("rx_msgs", r.rx_msgs),
+        ("rx_errors", r.rx_errors),
+        ("rx_rejected", r.rx_rejected),
+        ("rx_ignored", r.rx_ignored),
+        ("tx_setpoints", r.tx_setpoints),
+    ] {
+        c.push((Borrowed(n), Cell::U(v)));
     }
+    for (n, v) in [
+        ("qm_w", r.q_meas[0]),
+        ("qm_x", r.q_meas[1]),
+        ("qm_y", r.q_meas[2]),
+        ("qm_z", r.q_meas[3]),
+    ] {
+        c.push((Borrowed(n), Cell::F(v)));
+    }
+    f3(&mut c, ["ua_x", "ua_y", "ua_z"], &r.u_applied);
+    f3(&mut c, ["uc_x", "uc_y", "uc_z"], &r.u_cmd);
+    c
+}
+
+/// The CSV header for `n_weights` critic weights (the names of [`columns`]).
+pub fn header(n_weights: usize) -> String {
+    columns(&Row::default(), n_weights)
+        .into_iter()
+        .map(|(n, _)| n.into_owned())
+        .collect::<Vec<_>>()
+        .join(",")
 }
 
 /// Handle to the writer thread. Cloneable sender side: [`FlightLog::sender`].
@@ -339,8 +300,12 @@ impl FlightLog {
         }
         let file = File::create(path)
             .with_context(|| format!("creating flight log {}", path.display()))?;
-        let mut w = BufWriter::new(file);
-        writeln!(w, "{}", header(n_weights))?;
+        let mut w = csv::Writer::from_writer(BufWriter::new(file));
+        let names: Vec<_> = columns(&Row::default(), n_weights)
+            .into_iter()
+            .map(|(n, _)| n)
+            .collect();
+        w.write_record(names.iter().map(|n| n.as_ref()))?;
         w.flush()?;
         let (tx, rx) = mpsc::channel::<Row>();
         let join = std::thread::Builder::new()
@@ -409,17 +374,22 @@ impl Drop for FlightLog {
     }
 }
 
-fn writer(rx: mpsc::Receiver<Row>, mut w: BufWriter<File>, n_weights: usize) -> Result<u64> {
-    let mut line = String::with_capacity(1024);
+fn writer(
+    rx: mpsc::Receiver<Row>,
+    mut w: csv::Writer<BufWriter<File>>,
+    n_weights: usize,
+) -> Result<u64> {
     let mut rows = 0u64;
     let mut last_flush = Instant::now();
     const FLUSH_EVERY: Duration = Duration::from_millis(500);
     loop {
         match rx.recv_timeout(FLUSH_EVERY) {
             Ok(row) => {
-                format_row(&row, n_weights, &mut line);
-                w.write_all(line.as_bytes())?;
-                w.write_all(b"\n")?;
+                let cells: Vec<Cell> = columns(&row, n_weights)
+                    .into_iter()
+                    .map(|(_, c)| c)
+                    .collect();
+                w.serialize(&cells)?;
                 rows += 1;
             }
             Err(mpsc::RecvTimeoutError::Timeout) => {}
@@ -431,7 +401,10 @@ fn writer(rx: mpsc::Receiver<Row>, mut w: BufWriter<File>, n_weights: usize) -> 
         }
     }
     w.flush()?;
-    w.get_ref().sync_data().ok();
+    let inner = w
+        .into_inner()
+        .map_err(|e| anyhow::anyhow!("finishing the flight log: {}", e.error()))?;
+    inner.get_ref().sync_data().ok();
     Ok(rows)
 }
 
@@ -541,13 +514,53 @@ mod tests {
             "w0",
             "w14",
             "sigma",
-            "cost",
+            "cost_e",
             "q_w",
             "thrust",
         ] {
             assert!(names.contains(&c), "missing {c}");
         }
         assert!(!names.contains(&"w15"));
+        // one column per quantity: no second copy of the critic's cost
+        assert!(!names.contains(&"cost"));
+        let mut seen = std::collections::HashSet::new();
+        assert!(names.iter().all(|n| seen.insert(*n)), "a column twice");
+    }
+
+    #[test]
+    fn a_row_round_trips_through_the_file() {
+        let dir = std::env::temp_dir().join(format!("adp-flightlog-rt-{}", std::process::id()));
+        let path = dir.join("f.csv");
+        let log = FlightLog::create(&path, 3).unwrap();
+        let mut r = Row {
+            time_s: 1.25,
+            vehicle_time_ms: 4321,
+            phase: Phase::Track,
+            p: [1.0, -2.0, 9.5],
+            tilt_limited: true,
+            rx_msgs: 77,
+            n_weights: 2,
+            ..Row::default()
+        };
+        r.weights[0] = 0.5;
+        r.weights[1] = -0.25;
+        log.sender().send(r);
+        log.finish().unwrap();
+        let d = read(&path).unwrap();
+        assert_eq!(d.len(), 1);
+        assert_eq!(d.phase[0], "track");
+        assert_eq!(d.col("time_s").unwrap()[0], 1.25);
+        assert_eq!(d.col("vehicle_time_ms").unwrap()[0], 4321.0);
+        assert_eq!(d.col("z").unwrap()[0], 9.5);
+        assert_eq!(d.col("tilt_limited").unwrap()[0], 1.0);
+        assert_eq!(d.col("rx_msgs").unwrap()[0], 77.0);
+        assert_eq!(d.col("w1").unwrap()[0], -0.25);
+        assert!(
+            d.col("w2").unwrap()[0].is_nan(),
+            "a weight the row lacks is nan"
+        );
+        assert!(d.col("e_x").unwrap()[0].is_nan());
+        std::fs::remove_dir_all(dir).ok();
     }
 
     #[test]

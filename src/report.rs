@@ -269,7 +269,7 @@ pub fn figures(d: &LogData, out: &Path) -> Result<Vec<PathBuf>> {
         t,
         &[
             Panel::new("V(e) = Ŵᵀφ(e)", vec![s(d, "critic value", "value")?]),
-            Panel::new("cost", vec![s(d, "eᵀQe + u_eᵀRu_e", "cost")?]),
+            Panel::new("cost", vec![s(d, "eᵀQe + u_eᵀRu_e", "cost_e")?]),
         ],
     )?;
     files.push(p);
