@@ -10,18 +10,17 @@ use super::find;
 use anyhow::{Context, Result, anyhow};
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
-use std::io::Write as _;
 use std::path::Path;
 use std::sync::Once;
 
 const AXES: [&str; 3] = ["x", "y", "z"];
 
-/// Writes one run's trace as CSV (header + one row per trace sample).
+/// Writes one run's trace as CSV (header + one row per trace sample, `{:.6e}` numbers), with
+/// the `csv` crate.
 pub fn write_csv(r: &RunResult, path: &Path) -> Result<()> {
     let tr = &r.trace;
-    let file =
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut w = std::io::BufWriter::new(file);
+    let mut w =
+        csv::Writer::from_path(path).with_context(|| format!("creating {}", path.display()))?;
     let mut header = vec!["time_s".to_string()];
     for a in AXES {
         header.push(a.to_string());
@@ -42,7 +41,7 @@ pub fn write_csv(r: &RunResult, path: &Path) -> Result<()> {
     let na = tr.w_actor.first().map_or(0, Vec::len);
     header.extend((0..nw).map(|i| format!("w{i}")));
     header.extend((0..na).map(|i| format!("wa{i}")));
-    writeln!(w, "{}", header.join(","))?;
+    w.write_record(&header)?;
     for i in 0..tr.t.len() {
         let mut row: Vec<f64> = vec![tr.t[i]];
         row.extend(tr.p[i].iter());
@@ -60,8 +59,7 @@ pub fn write_csv(r: &RunResult, path: &Path) -> Result<()> {
         row.extend([tr.j_u[i], tr.j_e[i], tr.sigma[i]]);
         row.extend(tr.w[i].iter());
         row.extend(tr.w_actor[i].iter());
-        let text: Vec<String> = row.iter().map(|x| format!("{x:.6e}")).collect();
-        writeln!(w, "{}", text.join(","))?;
+        w.write_record(row.iter().map(|x| format!("{x:.6e}")))?;
     }
     w.flush()
         .with_context(|| format!("writing {}", path.display()))
