@@ -25,6 +25,8 @@ use super::critic::{Critic, CriticConfig, ErrorDynamics, Gamma};
 use super::dr::{DrReading, dr_law};
 use super::eso::{self, Eso};
 use super::{ControlError, MeasuredState, RefSample, Vec3, Vec6, all_finite3, positive, stack};
+use multiversion::multiversion;
+use multiversion::target::selected_target;
 use serde::{Deserialize, Serialize};
 
 /// Which controller runs.
@@ -310,26 +312,22 @@ impl StepCtx<'_> {
     }
 }
 
-/// [`step_with`] in its AVX2 + FMA build when `avx2` (set only if the CPU has both).
+/// [`step_with`] in the best build this CPU runs ([`step_best`]) when `best`, else the portable
+/// one (`best = false` only in tests that compare the two).
 #[inline(always)]
 fn dispatch<T: Learn>(
-    avx2: bool,
+    best: bool,
     ctx: StepCtx<'_>,
     l: &mut T,
     x: &MeasuredState,
     r: &RefSample,
     dt: f64,
 ) -> Output {
-    #[cfg(target_arch = "x86_64")]
-    if avx2 {
-        // SAFETY: `avx2` is only set when the CPU supports AVX2 and FMA (see
-        // `super::fma_available`, checked in `Controller::new`).
-        #[allow(unsafe_code)]
-        return unsafe { step_avx2(ctx, l, x, r, dt) };
+    if best {
+        step_best(ctx, l, x, r, dt)
+    } else {
+        step_plain(ctx, l, x, r, dt)
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = avx2;
-    step_plain(ctx, l, x, r, dt)
 }
 
 /// [`step_with`] for the baseline target (kept out of line so [`Controller::step`] stays a
@@ -345,18 +343,19 @@ fn step_plain<T: Learn>(
     step_with::<false, T>(ctx, l, x, r, dt)
 }
 
-/// [`step_with`] compiled for AVX2 + FMA (the same code; only the encoding differs, and the
-/// critic's kernels use fused multiply-adds).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn step_avx2<T: Learn>(
+/// [`step_with`] compiled for AVX2 + FMA where the CPU has both, else portable (the
+/// `multiversion` crate detects the CPU once and dispatches; the same code, only the encoding
+/// differs, and the critic's kernels use fused multiply-adds in the FMA build).
+#[multiversion(targets("x86_64+avx2+fma"))]
+fn step_best<T: Learn>(
     ctx: StepCtx<'_>,
     l: &mut T,
     x: &MeasuredState,
     r: &RefSample,
     dt: f64,
 ) -> Output {
-    step_with::<true, T>(ctx, l, x, r, dt)
+    const FMA: bool = selected_target!().supports_feature_str("fma");
+    step_with::<FMA, T>(ctx, l, x, r, dt)
 }
 
 /// The body of [`Controller::step`] for one learner type (see the module docs for the order
@@ -436,9 +435,8 @@ pub struct Controller {
     initialized: bool,
     steps: u64,
     last_sigma: f64,
-    /// Run [`Controller::step`] compiled for AVX2 + FMA (decided once in `new`).
-    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
-    avx2: bool,
+    /// Run [`Controller::step`] in the CPU's best build (`false` only in tests: portable).
+    best: bool,
 }
 
 impl Controller {
@@ -479,7 +477,7 @@ impl Controller {
             initialized: false,
             steps: 0,
             last_sigma: 0.0,
-            avx2: super::fma_available(),
+            best: true,
         })
     }
 
@@ -505,7 +503,7 @@ impl Controller {
             last,
             initialized,
             steps,
-            avx2,
+            best,
             ..
         } = self;
         let ctx = StepCtx {
@@ -520,12 +518,12 @@ impl Controller {
         // AVX2 + FMA build when the CPU has it.
         let out = match learner {
             Learner::None => step_with::<false, _>(ctx, &mut NoLearner, x, r, dt),
-            Learner::Adp1G(l) => dispatch(*avx2, ctx, l, x, r, dt),
-            Learner::Adp1Qp(l) => dispatch(*avx2, ctx, l, x, r, dt),
-            Learner::Adp1Qa(l) => dispatch(*avx2, ctx, l, x, r, dt),
-            Learner::Adp2G(l) => dispatch(*avx2, ctx, l, x, r, dt),
-            Learner::Adp2Qp(l) => dispatch(*avx2, ctx, l, x, r, dt),
-            Learner::Adp2Qa(l) => dispatch(*avx2, ctx, l, x, r, dt),
+            Learner::Adp1G(l) => dispatch(*best, ctx, l, x, r, dt),
+            Learner::Adp1Qp(l) => dispatch(*best, ctx, l, x, r, dt),
+            Learner::Adp1Qa(l) => dispatch(*best, ctx, l, x, r, dt),
+            Learner::Adp2G(l) => dispatch(*best, ctx, l, x, r, dt),
+            Learner::Adp2Qp(l) => dispatch(*best, ctx, l, x, r, dt),
+            Learner::Adp2Qa(l) => dispatch(*best, ctx, l, x, r, dt),
         };
         let every = self.cfg.critic.sigma_every as u64;
         if out.status.is_ok() && every > 0 && self.steps.is_multiple_of(every) {
@@ -646,7 +644,7 @@ mod dispatch_tests {
             };
             let mut fast = Controller::new(&cfg).unwrap();
             let mut plain = Controller::new(&cfg).unwrap();
-            plain.avx2 = false;
+            plain.best = false;
             fast.reset(&x0);
             plain.reset(&x0);
             let (mut xf, mut xp) = (x0, x0);

@@ -33,9 +33,9 @@
 //! [`Critic::commit`]); the basis products are O(L) (see [`super::basis`]). The textbook dense
 //! step is kept in the tests and the fast path is checked against it to 1e-9.
 //!
-//! The passes are compiled twice: portable, and for AVX2 + FMA (fused multiply-adds), chosen
-//! once at construction by CPU detection (`super::fma_available`), so a given machine always
-//! takes the same path (deterministic); the two agree to round-off (tested). In the composite
+//! The passes are compiled twice: portable, and for AVX2 + FMA (fused multiply-adds), chosen by
+//! the `multiversion` crate's CPU detection (`commit_best`), so a given machine always takes the
+//! same path (deterministic); the two agree to round-off (tested). In the composite
 //! controller the read-only first pass is issued before the basis evaluation so the two overlap
 //! (`Critic::learn`). Reductions (`‖P‖²`, `‖Ŵ‖²`, `ΦᵀΦ`) use four interleaved partial sums.
 
@@ -44,6 +44,8 @@ use super::dr::DrReading;
 use super::{
     BasisKind, ControlError, Vec3, Vec6, all_finite6, dot_tree, fmadd, positive, stack, wdot6,
 };
+use multiversion::multiversion;
+use multiversion::target::selected_target;
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
@@ -282,9 +284,20 @@ pub struct Critic<B: Basis<L>, const L: usize> {
     decay_b: f64,
     sigma_cache: Option<f64>,
     clamp_count: u64,
-    /// Run the AVX2 + FMA kernels (decided once at construction).
-    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    /// Run the kernels in the CPU's best build (`false` only in tests: portable).
     fma: bool,
+}
+
+/// [`Critic::commit`] compiled for AVX2 + FMA where the CPU has both, else portable (the
+/// `multiversion` crate detects the CPU once and dispatches).
+#[multiversion(targets("x86_64+avx2+fma"))]
+fn commit_best<B: Basis<L>, const L: usize>(
+    c: &mut Critic<B, L>,
+    ev: &CriticEval<L>,
+    dt: f64,
+) -> bool {
+    const FMA: bool = selected_target!().supports_feature_str("fma");
+    c.commit_impl::<FMA>(ev, dt)
 }
 
 impl<B: Basis<L>, const L: usize> Critic<B, L> {
@@ -319,7 +332,7 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
             decay_b: 0.0,
             sigma_cache: Some(0.0),
             clamp_count: 0,
-            fma: super::fma_available(),
+            fma: true,
         })
     }
 
@@ -400,21 +413,10 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
     ///   (`NP`, then update + next `P`).
     #[inline]
     pub fn commit(&mut self, ev: &CriticEval<L>, dt: f64) -> bool {
-        #[cfg(target_arch = "x86_64")]
         if self.fma {
-            // SAFETY: `fma` is only set when the CPU supports AVX2 and FMA (checked at
-            // construction, see `super::fma_available`).
-            #[allow(unsafe_code)]
-            return unsafe { self.commit_fma(ev, dt) };
+            return commit_best(self, ev, dt);
         }
         self.commit_impl::<false>(ev, dt)
-    }
-
-    /// [`Critic::commit`] compiled for AVX2 + FMA.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    fn commit_fma(&mut self, ev: &CriticEval<L>, dt: f64) -> bool {
-        self.commit_impl::<true>(ev, dt)
     }
 
     #[inline(always)]
@@ -727,7 +729,7 @@ mod tests {
         fn run(fma: bool) -> (SVector<f64, 15>, SMatrix<f64, 15, 15>) {
             let model = ErrorDynamics::paper(&Vec3::repeat(1.0), &Vec3::repeat(2.0));
             let mut c = Critic::<Gaussian15, 15>::new(&CriticConfig::default(), model).unwrap();
-            c.fma = fma && super::super::fma_available();
+            c.fma = fma;
             let mut seed = 11;
             let mut e = Vec6::from_fn(|_, _| 2.0 * lcg(&mut seed));
             for _ in 0..2000 {

@@ -178,21 +178,6 @@ pub(crate) fn bottom(e: &Vec6) -> Vec3 {
     Vec3::new(e[3], e[4], e[5])
 }
 
-/// Whether the AVX2 + FMA kernels can run on this CPU (checked once, at construction of the
-/// learners; the result is stored so every step of a given controller takes the same path and
-/// is deterministic on a given machine). Always `false` off x86-64.
-#[inline]
-pub(crate) fn fma_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
 /// `a·b + c`, fused (one rounding) when `F` (only instantiated with `F = true` inside functions
 /// compiled with the `fma` target feature, where it is one instruction).
 #[inline(always)]
