@@ -35,7 +35,8 @@ fn metrics(y: &[f64], dt: f64) -> (f64, f64, f64) {
     (cross(0.05), cross(0.9) - cross(0.1), over.max(0.0))
 }
 
-fn roll_step(amplitude: f64) -> Vec<f64> {
+/// The `px4` model hovering level at 50 m for 1 s, facing north.
+fn hovering_px4() -> (QuadConfig, Quadrotor, UnitQuaternion<f64>) {
     let cfg = QuadConfig {
         attitude: AttitudeModelKind::Px4,
         ..QuadConfig::default()
@@ -50,13 +51,18 @@ fn roll_step(amplitude: f64) -> Vec<f64> {
     )
     .unwrap();
     let level = level_with_yaw(std::f64::consts::FRAC_PI_2);
-    let hover = cfg.hover_thrust;
     q.set_command(AttitudeCommand {
         q: level,
-        thrust: hover,
+        thrust: cfg.hover_thrust,
         body_rates: None,
     });
     q.run_until(1.0);
+    (cfg, q, level)
+}
+
+fn roll_step(amplitude: f64) -> Vec<f64> {
+    let (cfg, mut q, level) = hovering_px4();
+    let hover = cfg.hover_thrust;
     let t0 = q.state().t;
     q.set_command(AttitudeCommand {
         q: level * UnitQuaternion::from_euler_angles(amplitude, 0.0, 0.0),
@@ -110,27 +116,8 @@ fn px4_model_step_responses_match_the_identified_px4_within_15_percent() {
 
 #[test]
 fn px4_model_thrust_follows_a_first_order_lag() {
-    let cfg = QuadConfig {
-        attitude: AttitudeModelKind::Px4,
-        ..QuadConfig::default()
-    };
+    let (cfg, mut q, level) = hovering_px4();
     let tau = cfg.px4.thrust_tau_s;
-    let mut q = Quadrotor::new(
-        cfg.clone(),
-        &Disturbance::None,
-        &InitialState {
-            position: [0.0, 0.0, 50.0],
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    let level = level_with_yaw(std::f64::consts::FRAC_PI_2);
-    q.set_command(AttitudeCommand {
-        q: level,
-        thrust: cfg.hover_thrust,
-        body_rates: None,
-    });
-    q.run_until(1.0);
     let f0 = q.state().thrust_n;
     q.set_command(AttitudeCommand {
         q: level,
