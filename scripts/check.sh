@@ -19,7 +19,9 @@ step "cargo test --workspace"
 cargo test --workspace
 
 step "reproduce finishes and writes its JSON (test profile: deps optimised)"
-cargo build --bin adp-bridge
+# The binary `cargo test` built for the integration tests (CARGO_BIN_EXE_adp-bridge): the same
+# features, so no second debug build.
+test -x target/debug/adp-bridge
 out=$(mktemp -d)
 ./target/debug/adp-bridge reproduce --out "$out/figures" --json "$out/reproduce.json"
 test -s "$out/reproduce.json"
@@ -37,7 +39,7 @@ if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r scripts/requirements.txt
-PYTHON="$PWD/.venv/bin/python" scripts/run_missions.sh
+ADP_SIM="$PWD/target/debug/adp-sim" PYTHON="$PWD/.venv/bin/python" scripts/run_missions.sh
 
 step "adp-sim against the real PX4 SITL: scripts/conformance.sh (fails on an unlisted difference)"
-PYTHON="$PWD/.venv/bin/python" scripts/conformance.sh
+ADP_SIM="$PWD/target/debug/adp-sim" PYTHON="$PWD/.venv/bin/python" scripts/conformance.sh
