@@ -15,7 +15,7 @@ use proptest::prelude::*;
 use crate::util::junk::{self, Kind, Spec};
 use adp_bridge::link::VehicleFilter;
 use adp_bridge::link::messages::{Telemetry, decode};
-use adp_bridge::link::parser::parse_datagram;
+use adp_bridge::link::parser::{Inbound, parse_datagram};
 
 #[derive(Default, Debug)]
 struct Tally {
@@ -36,7 +36,7 @@ fn feed(filter: &mut VehicleFilter, bytes: &[u8], t: &mut Tally) -> Vec<(u8, Mav
     parse_datagram(bytes, None, false, |r| {
         events += 1;
         match r {
-            Ok((h, m)) => {
+            Ok((h, Inbound::Mav(m))) => {
                 t.messages += 1;
                 let Ok(sysid) = u8::try_from(h.system_id) else {
                     t.ignored += 1;
@@ -56,6 +56,11 @@ fn feed(filter: &mut VehicleFilter, bytes: &[u8], t: &mut Tally) -> Vec<(u8, Mav
                     t.ignored += 1;
                 }
                 out.push((sysid, m));
+            }
+            Ok((_, Inbound::Extra(_))) => {
+                // ArduPilot's EKF_STATUS_REPORT: not a telemetry message the filter sees.
+                t.messages += 1;
+                t.ignored += 1;
             }
             Err(_) => t.parse_errors += 1,
         }

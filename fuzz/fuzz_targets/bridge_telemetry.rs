@@ -7,7 +7,7 @@
 use adp_bridge::link::VehicleFilter;
 use adp_bridge::link::clock::VehicleClock;
 use adp_bridge::link::messages::{Telemetry, decode};
-use adp_bridge::link::parser::parse_datagram;
+use adp_bridge::link::parser::{Inbound, parse_datagram};
 use libfuzzer_sys::fuzz_target;
 use mavlink::{SigningConfig, SigningData};
 
@@ -19,7 +19,7 @@ fuzz_target!(|data: &[u8]| {
         let mut events = 0usize;
         parse_datagram(data, s, require, |r| {
             events += 1;
-            if let Ok((h, m)) = r
+            if let Ok((h, Inbound::Mav(m))) = r
                 && let Ok(sysid) = u8::try_from(h.system_id)
                 && filter.accept(sysid, h.component_id, &m)
                 && let Some(Telemetry::Position { time_boot_ms, .. }) = decode(&m)

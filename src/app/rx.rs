@@ -29,6 +29,11 @@ pub async fn run(shared: Arc<Shared>) {
                 count_rejection(&shared, why);
                 continue;
             }
+            Ok(Received::Extra { .. }) => {
+                // ArduPilot's EKF_STATUS_REPORT: not used yet.
+                shared.stats.rx_ignored.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
             Err(e) => {
                 // Reported once, by the supervisor.
                 shared.events.send(Event::LinkFailed(e.to_string())).ok();

@@ -5,6 +5,7 @@
 
 pub mod address;
 pub mod clock;
+pub mod extra;
 pub mod frames;
 pub mod messages;
 pub mod parser;
@@ -13,7 +14,7 @@ pub mod signing;
 use mavlink::dialects::common::MavMessage;
 use serde::{Deserialize, Serialize};
 
-pub use parser::{Received, Rejection};
+pub use parser::{Inbound, Received, Rejection};
 
 /// Errors of the link layer.
 #[derive(Debug, thiserror::Error)]

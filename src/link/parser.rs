@@ -4,10 +4,16 @@
 //! without a trace; here every frame that is not returned is counted by its caller.
 //!
 //! One datagram may hold several frames (MAVLink routers pack them); they come out one by one,
-//! in order. The transport (`crate::transport::udp`) feeds it datagrams.
+//! in order. The UDP transport (`crate::transport::udp`) feeds it datagrams
+//! ([`parse_datagram`]); the TCP/serial one (`crate::transport::stream`) a byte stream
+//! ([`parse_stream`], which leaves an incomplete last frame for the next read).
+//!
+//! Besides the `common` dialect it decodes the few ArduPilot messages of [`super::extra`]
+//! (EKF_STATUS_REPORT), whose CRC_EXTRA it knows.
 
 use std::net::SocketAddr;
 
+use super::extra::{self, Extra};
 use mavlink::dialects::common::MavMessage;
 use mavlink::{
     MAVLinkV1MessageRaw, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message, SigningData,
@@ -28,7 +34,7 @@ pub enum Rejection {
     /// Junk between frames, truncated frame, bad CRC, unsupported incompatibility flags or a
     /// payload the dialect cannot decode.
     Malformed,
-    /// Valid framing and a message id the `common` dialect lacks.
+    /// Valid framing and a message id the `common` dialect (and [`super::extra`]) lacks.
     UnknownId(u32),
     /// Unsigned (or MAVLink 1) while signing is required.
     Unsigned,
@@ -52,12 +58,43 @@ pub enum Received {
         /// The datagram's source (UDP only).
         from: Option<SocketAddr>,
     },
+    /// A valid frame of a message outside the `common` dialect ([`super::extra`]).
+    Extra {
+        /// Its header.
+        header: MavHeader,
+        /// The message.
+        msg: Extra,
+        /// The datagram's source (UDP only).
+        from: Option<SocketAddr>,
+    },
     /// Something was dropped (see [`Rejection`]).
     Rejected(Rejection),
 }
 
+/// A decoded frame: a `common` message or one of [`super::extra`].
+#[allow(clippy::large_enum_variant)] // see `Received`
+#[derive(Debug)]
+pub enum Inbound {
+    /// A message of the `common` dialect.
+    Mav(MavMessage),
+    /// One of the ArduPilot messages of [`super::extra`].
+    Extra(Extra),
+}
+
+impl Received {
+    /// The [`Received`] of a walker output, from `from` (UDP) or a stream (`None`).
+    pub fn of(r: Result<(MavHeader, Inbound), Rejection>, from: Option<SocketAddr>) -> Self {
+        match r {
+            Ok((header, Inbound::Mav(msg))) => Received::Message { header, msg, from },
+            Ok((header, Inbound::Extra(msg))) => Received::Extra { header, msg, from },
+            Err(why) => Received::Rejected(why),
+        }
+    }
+}
+
 /// Walk every frame of `buf` (MAVLink 1 and 2, signed or not), calling `out` with each decoded
-/// message or rejection, in order. A run of junk bytes counts as one `Malformed`.
+/// message or rejection, in order. A run of junk bytes counts as one `Malformed`; so does a
+/// frame cut short by the end of the datagram.
 ///
 /// `signing`: verify signed frames with it (and drop replays). `require`: drop unsigned
 /// frames, MAVLink 1 included.
@@ -65,8 +102,30 @@ pub fn parse_datagram(
     buf: &[u8],
     signing: Option<&SigningData>,
     require: bool,
-    mut out: impl FnMut(Result<(MavHeader, MavMessage), Rejection>),
+    out: impl FnMut(Result<(MavHeader, Inbound), Rejection>),
 ) {
+    walk(buf, signing, require, false, out);
+}
+
+/// [`parse_datagram`] for a byte stream (TCP, serial): a frame that may still be completed by
+/// the bytes that follow is left alone. Returns how many bytes of `buf` were consumed; the
+/// caller keeps the rest and appends the next read to it.
+pub fn parse_stream(
+    buf: &[u8],
+    signing: Option<&SigningData>,
+    require: bool,
+    out: impl FnMut(Result<(MavHeader, Inbound), Rejection>),
+) -> usize {
+    walk(buf, signing, require, true, out)
+}
+
+fn walk(
+    buf: &[u8],
+    signing: Option<&SigningData>,
+    require: bool,
+    stream: bool,
+    mut out: impl FnMut(Result<(MavHeader, Inbound), Rejection>),
+) -> usize {
     let mut i = 0;
     let mut junk = false;
     while i < buf.len() {
@@ -87,7 +146,8 @@ pub fn parse_datagram(
                 out(res);
                 i += len;
             }
-            Step::Resync => {
+            Step::Incomplete if stream => return i,
+            Step::Resync | Step::Incomplete => {
                 out(Err(Rejection::Malformed));
                 i += 1;
                 while i < buf.len() && buf[i] != STX_V1 && buf[i] != STX_V2 {
@@ -99,14 +159,18 @@ pub fn parse_datagram(
     if junk {
         out(Err(Rejection::Malformed));
     }
+    i
 }
 
 #[allow(clippy::large_enum_variant)] // short-lived, on the stack; see `Received`
 enum Step {
     /// A complete frame of this length (valid or not).
-    Frame(usize, Result<(MavHeader, MavMessage), Rejection>),
+    Frame(usize, Result<(MavHeader, Inbound), Rejection>),
     /// Not a frame here: skip to the next start byte.
     Resync,
+    /// The buffer ends before the frame would: a frame cut short (datagram), or one still
+    /// arriving (stream).
+    Incomplete,
 }
 
 fn known(msgid: u32) -> bool {
@@ -115,7 +179,7 @@ fn known(msgid: u32) -> bool {
 
 fn parse_v2(b: &[u8], signing: Option<&SigningData>, require: bool) -> Step {
     if b.len() < V2_OVERHEAD {
-        return Step::Resync;
+        return Step::Incomplete;
     }
     let len = b[1] as usize;
     let incompat = b[2];
@@ -125,16 +189,21 @@ fn parse_v2(b: &[u8], signing: Option<&SigningData>, require: bool) -> Step {
     let signed = incompat & IFLAG_SIGNED != 0;
     let total = V2_OVERHEAD + len + if signed { SIGNATURE_LEN } else { 0 };
     if b.len() < total {
-        return Step::Resync;
+        return Step::Incomplete;
     }
     let mut raw = MAVLinkV2MessageRaw::new();
     raw.as_mut_slice()[..total].copy_from_slice(&b[..total]);
     let msgid = raw.message_id();
-    if !known(msgid) {
+    let extra_crc = extra::crc_extra(msgid);
+    if !known(msgid) && extra_crc.is_none() {
         // Can't check the CRC without CRC_EXTRA: a whole frame of an unknown message.
         return Step::Frame(total, Err(Rejection::UnknownId(msgid)));
     }
-    if !raw.has_valid_crc::<MavMessage>() {
+    let crc_ok = match extra_crc {
+        Some(x) => raw.has_valid_crc_with_extra_crc(x),
+        None => raw.has_valid_crc::<MavMessage>(),
+    };
+    if !crc_ok {
         return Step::Resync;
     }
     if signed {
@@ -153,28 +222,44 @@ fn parse_v2(b: &[u8], signing: Option<&SigningData>, require: bool) -> Step {
         system_id: raw.system_id(),
         component_id: raw.component_id(),
     };
-    match MavMessage::parse(MavlinkVersion::V2, msgid, raw.payload()) {
-        Ok(m) => Step::Frame(total, Ok((header, m))),
-        Err(_) => Step::Frame(total, Err(Rejection::Malformed)),
+    Step::Frame(
+        total,
+        decode(MavlinkVersion::V2, msgid, raw.payload()).map(|m| (header, m)),
+    )
+}
+
+fn decode(v: MavlinkVersion, msgid: u32, payload: &[u8]) -> Result<Inbound, Rejection> {
+    if extra::crc_extra(msgid).is_some() {
+        return extra::decode(msgid, payload)
+            .map(Inbound::Extra)
+            .ok_or(Rejection::Malformed);
     }
+    MavMessage::parse(v, msgid, payload)
+        .map(Inbound::Mav)
+        .map_err(|_| Rejection::Malformed)
 }
 
 fn parse_v1(b: &[u8], require: bool) -> Step {
     if b.len() < V1_OVERHEAD {
-        return Step::Resync;
+        return Step::Incomplete;
     }
     let len = b[1] as usize;
     let total = V1_OVERHEAD + len;
     if b.len() < total {
-        return Step::Resync;
+        return Step::Incomplete;
     }
     let mut raw = MAVLinkV1MessageRaw::new();
     raw.as_mut_slice()[..total].copy_from_slice(&b[..total]);
     let msgid = u32::from(raw.message_id());
-    if !known(msgid) {
+    let extra_crc = extra::crc_extra(msgid);
+    if !known(msgid) && extra_crc.is_none() {
         return Step::Frame(total, Err(Rejection::UnknownId(msgid)));
     }
-    if !raw.has_valid_crc::<MavMessage>() {
+    let crc_ok = match extra_crc {
+        Some(x) => raw.has_valid_crc_with_extra_crc(x),
+        None => raw.has_valid_crc::<MavMessage>(),
+    };
+    if !crc_ok {
         return Step::Resync;
     }
     if require {
@@ -185,10 +270,10 @@ fn parse_v1(b: &[u8], require: bool) -> Step {
         system_id: u32::from(raw.system_id()),
         component_id: raw.component_id(),
     };
-    match MavMessage::parse(MavlinkVersion::V1, msgid, raw.payload()) {
-        Ok(m) => Step::Frame(total, Ok((header, m))),
-        Err(_) => Step::Frame(total, Err(Rejection::Malformed)),
-    }
+    Step::Frame(
+        total,
+        decode(MavlinkVersion::V1, msgid, raw.payload()).map(|m| (header, m)),
+    )
 }
 
 /// Frames for the tests of the walker and of the transports.
@@ -236,13 +321,15 @@ mod tests {
     }
     fn walk(buf: &[u8], s: Option<&SigningData>, require: bool) -> Vec<Result<u32, Rejection>> {
         let mut v = Vec::new();
-        parse_datagram(buf, s, require, |r| {
-            v.push(r.map(|(_, m)| match m {
-                MavMessage::LOCAL_POSITION_NED(p) => p.time_boot_ms,
-                _ => u32::MAX,
-            }))
-        });
+        parse_datagram(buf, s, require, |r| v.push(r.map(|(_, m)| time_of(m))));
         v
+    }
+    fn time_of(m: Inbound) -> u32 {
+        match m {
+            Inbound::Mav(MavMessage::LOCAL_POSITION_NED(p)) => p.time_boot_ms,
+            Inbound::Extra(Extra::EkfStatusReport(r)) => 1_000_000 + r.flags as u32,
+            _ => u32::MAX,
+        }
     }
 
     #[test]
@@ -276,6 +363,53 @@ mod tests {
         );
         assert_eq!(walk(b"", None, false), vec![]);
         assert_eq!(walk(&[0xFD], None, false), vec![Err(Rejection::Malformed)]);
+    }
+
+    #[test]
+    fn a_stream_keeps_an_unfinished_frame_for_the_next_read() {
+        let mut bytes = frame(MavlinkVersion::V2, 1, &pos(10));
+        bytes.extend(b"xx");
+        bytes.extend(frame(MavlinkVersion::V1, 1, &pos(20)));
+        bytes.extend(frame(MavlinkVersion::V2, 1, &pos(30)));
+        // Fed in every split: the same frames come out, the junk once per split at most.
+        for cut in 0..bytes.len() {
+            let mut got = Vec::new();
+            let mut buf = bytes[..cut].to_vec();
+            let used = parse_stream(&buf, None, false, |r| got.push(r.map(|(_, m)| time_of(m))));
+            buf.drain(..used);
+            buf.extend(&bytes[cut..]);
+            let used = parse_stream(&buf, None, false, |r| got.push(r.map(|(_, m)| time_of(m))));
+            assert_eq!(used, buf.len(), "cut {cut}: everything consumed");
+            let ok: Vec<u32> = got
+                .iter()
+                .filter_map(|r| r.as_ref().ok().copied())
+                .collect();
+            assert_eq!(ok, vec![10, 20, 30], "cut {cut}");
+            assert!(
+                got.iter().filter(|r| r.is_err()).count() <= 2,
+                "cut {cut}: {got:?}"
+            );
+        }
+        // A frame still arriving is not consumed; in a datagram it is a malformed one.
+        let half = &bytes[..15];
+        assert_eq!(
+            parse_stream(half, None, false, |_| panic!("nothing yet")),
+            0
+        );
+        assert_eq!(walk(half, None, false), vec![Err(Rejection::Malformed)]);
+    }
+
+    #[test]
+    fn ardupilot_ekf_status_report_is_decoded_and_crc_checked() {
+        // pymavlink 2.4.50 (ardupilotmega): EKF_STATUS_REPORT flags 0x033f from 1/1.
+        let good = hex::decode(
+            "fd1a0000000101c10000cdcccc3dcdcc4c3e9a99993ecdcccc3e0000003f3f039a99193fc961",
+        )
+        .unwrap();
+        assert_eq!(walk(&good, None, false), vec![Ok(1_000_000 + 0x033f)]);
+        let mut bad = good.clone();
+        bad[20] ^= 1;
+        assert_eq!(walk(&bad, None, false), vec![Err(Rejection::Malformed)]);
     }
 
     #[test]

@@ -1,7 +1,10 @@
 //! Transports (tokio): the bridge's own UDP link ([`udp::UdpLink`]: pinned peer, counted
-//! rejections) for `udpin:`/`udpout:`, rust-mavlink's async connection for everything else
-//! (TCP, serial, broadcast, file). Addresses are parsed by [`crate::link::address`].
+//! rejections) for `udpin:`/`udpout:`, its own stream link ([`stream::StreamLink`]: counted
+//! rejections, a dead link named at once, reopen) for `tcpout:`/`tcpin:`/`serial:`, and
+//! rust-mavlink's async connection for the rest (broadcast, file). Addresses are parsed by
+//! [`crate::link::address`].
 
+pub mod stream;
 pub mod udp;
 
 use mavlink::dialects::common::MavMessage;
@@ -11,13 +14,14 @@ use mavlink::{AsyncMavConnection, MavHeader};
 use crate::link::signing::{self, SigningKey};
 use crate::link::{LinkError, Received, Rejection, address};
 
-/// The bridge's connection: its own UDP transport ([`udp::UdpLink`]: pinned peer, counted
-/// rejections) for `udpin:`/`udpout:`, rust-mavlink's connection for everything else (TCP,
-/// serial, broadcast, file). One `Arc` feeds the receive task and every sender.
+/// The bridge's connection (see the module docs). One `Arc` feeds the receive task and every
+/// sender.
 pub enum Conn {
     /// `udpin:` / `udpout:`.
     Udp(udp::UdpLink),
-    /// Any other rust-mavlink address.
+    /// `tcpout:` / `tcpin:` / `serial:`.
+    Stream(stream::StreamLink),
+    /// Any other rust-mavlink address (`udpbcast:`, `file:`).
     Mav(mavlink::AsyncConnection<MavMessage>),
 }
 
@@ -26,6 +30,7 @@ impl Conn {
     pub async fn send(&self, header: &MavHeader, msg: &MavMessage) -> std::io::Result<usize> {
         match self {
             Conn::Udp(u) => u.send(header, msg).await,
+            Conn::Stream(s) => s.send(header, msg).await,
             Conn::Mav(c) => c.send(header, msg).await.map_err(|e| match e {
                 mavlink::error::MessageWriteError::Io(e) => e,
                 e => std::io::Error::other(e.to_string()),
@@ -33,12 +38,14 @@ impl Conn {
         }
     }
 
-    /// The next message or rejection; `Err` only when the transport fails. rust-mavlink's
-    /// reader skips bad-CRC frames and wrongly signed ones without a trace, so on non-UDP
-    /// transports only undecodable payloads are seen as rejections.
+    /// The next message or rejection; `Err` only when the transport fails (named: which link,
+    /// what happened). rust-mavlink's reader (broadcast, file) skips bad-CRC frames and
+    /// wrongly signed ones without a trace, so there only undecodable payloads are seen as
+    /// rejections.
     pub async fn recv(&self) -> std::io::Result<Received> {
         match self {
             Conn::Udp(u) => u.recv().await,
+            Conn::Stream(s) => s.recv().await,
             Conn::Mav(c) => match c.recv().await {
                 Ok((header, msg)) => Ok(Received::Message {
                     header,
@@ -73,10 +80,24 @@ impl Conn {
         matches!(self, Conn::Udp(u) if u.pinned().is_none())
     }
 
+    /// Whether the link can be opened again after it died ([`Conn::reopen`]): TCP and serial.
+    pub fn can_reopen(&self) -> bool {
+        matches!(self, Conn::Stream(_))
+    }
+
+    /// Open a dead link again (TCP: connect / accept the next client; serial: open the device).
+    pub async fn reopen(&self) -> std::io::Result<()> {
+        match self {
+            Conn::Stream(s) => s.reopen().await,
+            _ => Err(std::io::Error::other("this link cannot be reopened")),
+        }
+    }
+
     /// MAVLink 2 signing with `key` (`None`: off); unsigned input dropped if `require`d.
     pub fn setup_signing(&mut self, key: Option<&SigningKey>, require: bool) {
         match self {
             Conn::Udp(u) => u.setup_signing(key.map(|k| *k.bytes()), signing::LINK_ID, require),
+            Conn::Stream(s) => s.setup_signing(key.map(|k| *k.bytes()), signing::LINK_ID, require),
             Conn::Mav(c) => c.setup_signing(key.map(|k| signing::config(k, require))),
         }
     }
@@ -121,6 +142,33 @@ pub async fn connect(addr: &str) -> Result<Conn, LinkError> {
         };
         let sock = std::net::UdpSocket::bind(any).map_err(open)?;
         return udp::UdpLink::to(sock, dest).map(Conn::Udp).map_err(open);
+    }
+    if let Some(hp) = norm.strip_prefix("tcpout:") {
+        let a = resolve(hp, &norm)?;
+        return stream::StreamLink::tcp_out(a, &norm)
+            .await
+            .map(Conn::Stream)
+            .map_err(open);
+    }
+    if let Some(hp) = norm.strip_prefix("tcpin:") {
+        let a = resolve(hp, &norm)?;
+        return stream::StreamLink::tcp_in(a, &norm)
+            .await
+            .map(Conn::Stream)
+            .map_err(open);
+    }
+    if let Some(rest) = norm.strip_prefix("serial:") {
+        let (path, baud) = rest
+            .rsplit_once(':')
+            .and_then(|(p, b)| Some((p, b.parse::<u32>().ok()?)))
+            .ok_or_else(|| LinkError::Address {
+                address: addr.to_string(),
+                reason: "expected serial:DEVICE:BAUD",
+            })?;
+        return stream::StreamLink::serial(path, baud, &norm)
+            .await
+            .map(Conn::Stream)
+            .map_err(open);
     }
     let conn = mavlink::connect_async::<MavMessage>(&norm)
         .await

@@ -164,22 +164,10 @@ impl UdpLink {
                 continue;
             }
             let mut any_valid = false;
-            parse_datagram(
-                &buf[..n],
-                self.signing.as_ref(),
-                self.require_signed,
-                |r| match r {
-                    Ok((header, msg)) => {
-                        any_valid = true;
-                        queue.push_back(Received::Message {
-                            header,
-                            msg,
-                            from: Some(from),
-                        });
-                    }
-                    Err(rej) => queue.push_back(Received::Rejected(rej)),
-                },
-            );
+            parse_datagram(&buf[..n], self.signing.as_ref(), self.require_signed, |r| {
+                any_valid |= r.is_ok();
+                queue.push_back(Received::of(r, Some(from)));
+            });
             if any_valid && !peer.pinned {
                 let mut p = self.peer.lock().unwrap_or_else(|e| e.into_inner());
                 if !p.pinned {
