@@ -5,6 +5,7 @@
 
 mod util;
 
+mod bridge_ardupilot;
 mod bridge_cli;
 mod bridge_e2e;
 mod bridge_safety;

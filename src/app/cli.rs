@@ -75,6 +75,10 @@ pub struct FlyArgs {
     /// Take over an already armed vehicle (`mission.takeover_armed`) instead of refusing it.
     #[arg(long)]
     pub takeover: bool,
+    /// ArduPilot: set GUID_OPTIONS bit 3 (thrust as thrust) if it is missing, checking the
+    /// echo (`ardupilot.set_guid_options`).
+    #[arg(long)]
+    pub set_guid_options: bool,
 }
 
 impl FlyArgs {
@@ -103,6 +107,9 @@ impl FlyArgs {
         }
         if self.takeover {
             cfg.mission.takeover_armed = true;
+        }
+        if self.set_guid_options {
+            cfg.ardupilot.set_guid_options = true;
         }
         if let Some(k) = &self.signing_key_file {
             cfg.link.signing_key_file = Some(k.clone());

@@ -48,8 +48,14 @@ pub enum StepTrigger {
 pub struct LinkConfig {
     /// LOCAL_POSITION_NED / ATTITUDE_QUATERNION rate requested with SET_MESSAGE_INTERVAL (Hz).
     pub telemetry_rate_hz: f64,
-    /// Fail unless the vehicle ACKs the rate requests (ACCEPTED).
+    /// `true`: a refused or unanswered rate request for the position or the attitude ends the
+    /// flight. `false` (default): ArduPilot is asked for the stream group instead
+    /// (REQUEST_DATA_STREAM), PX4 keeps its default rates; either way the position rate is
+    /// measured before OFFBOARD and too slow a stream is refused.
     pub require_rate_ack: bool,
+    /// How long to wait for the vehicle to be ready to arm (s): ArduPilot's EKF using an
+    /// absolute position (≈ 40 s after a SITL boot), a position stream, the pre-arm checks.
+    pub ready_timeout_s: f64,
     /// No fresh position for this long (ms) → stop the controller and command hold.
     pub stale_telemetry_ms: f64,
     /// No autopilot HEARTBEAT for this long (ms) → link lost.
@@ -79,7 +85,8 @@ impl Default for LinkConfig {
     fn default() -> Self {
         LinkConfig {
             telemetry_rate_hz: 100.0,
-            require_rate_ack: true,
+            require_rate_ack: false,
+            ready_timeout_s: 120.0,
             stale_telemetry_ms: 200.0,
             heartbeat_timeout_ms: 3000.0,
             connect_timeout_s: 30.0,
@@ -140,6 +147,16 @@ impl Default for VehicleConfig {
             attitude_lag_s: 0.20,
         }
     }
+}
+
+/// ArduPilot specifics.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArdupilotConfig {
+    /// Set GUID_OPTIONS bit 3 (SET_ATTITUDE_TARGET thrust as thrust) with PARAM_SET when it is
+    /// missing, and check the vehicle's echo (`--set-guid-options`); `false` (default): refuse
+    /// to fly without it, saying how to set it.
+    pub set_guid_options: bool,
 }
 
 /// The mission.
@@ -284,6 +301,8 @@ pub struct RawConfig {
     pub link: LinkConfig,
     /// Vehicle model.
     pub vehicle: VehicleConfig,
+    /// ArduPilot specifics.
+    pub ardupilot: ArdupilotConfig,
     /// Mission.
     pub mission: MissionConfig,
     /// Geofence.
@@ -304,6 +323,7 @@ impl Default for RawConfig {
             log: None,
             link: LinkConfig::default(),
             vehicle: VehicleConfig::default(),
+            ardupilot: ArdupilotConfig::default(),
             mission: MissionConfig::default(),
             geofence: Geofence::default(),
             control: ControlConfig::default(),
@@ -356,6 +376,8 @@ pub struct Config {
     pub link: LinkConfig,
     /// Vehicle model.
     pub vehicle: VehicleConfig,
+    /// ArduPilot specifics.
+    pub ardupilot: ArdupilotConfig,
     /// Mission (`mission.trajectory` as written; parsed: [`Config::trajectory`]).
     pub mission: MissionConfig,
     /// Geofence.
@@ -383,6 +405,7 @@ impl TryFrom<RawConfig> for Config {
         pos("link.stale_telemetry_ms", l.stale_telemetry_ms)?;
         pos("link.heartbeat_timeout_ms", l.heartbeat_timeout_ms)?;
         pos("link.connect_timeout_s", l.connect_timeout_s)?;
+        pos("link.ready_timeout_s", l.ready_timeout_s)?;
         pos("link.command_timeout_ms", l.command_timeout_ms)?;
         pos("link.dt_min_ms", l.dt_min_ms)?;
         pos("link.dt_max_ms", l.dt_max_ms)?;
@@ -508,6 +531,7 @@ impl TryFrom<RawConfig> for Config {
             log: raw.log,
             link: raw.link,
             vehicle: raw.vehicle,
+            ardupilot: raw.ardupilot,
             mission: raw.mission,
             geofence: raw.geofence,
             control: raw.control,

@@ -108,5 +108,8 @@ pub async fn run_on(
         outcome,
         armed_at_end: view.armed,
         landed_at_end: view.landed,
+        landed_source: view.health.landed_source,
+        answers: sup.answers,
+        telemetry: sup.telemetry.clone(),
     })
 }

@@ -9,15 +9,18 @@ use tokio::time::Instant;
 
 use super::{Event, PosSample, Shared};
 use crate::link::clock::{Tick, VehicleClock};
-use crate::link::messages::{Telemetry, decode};
-use crate::link::{Received, Rejection, VehicleFilter};
-use mavlink::dialects::common::{MavModeFlag, MavSeverity};
+use crate::link::extra::Extra;
+use crate::link::health::{self, LandedSource};
+use crate::link::messages::{AttitudeSource, Landed, Telemetry, decode};
+use crate::link::{Profile, Received, Rejection, VehicleFilter};
+use mavlink::dialects::common::{MavModeFlag, MavSeverity, MavState};
 
 /// Run until cancelled or the transport fails.
 pub async fn run(shared: Arc<Shared>) {
     let mut filter = VehicleFilter::new(shared.cfg.target_sysid);
     let mut clock = VehicleClock::default();
     let mut seq = 0u64;
+    let mut last_quaternion: Option<Instant> = None;
     loop {
         let r = tokio::select! {
             () = shared.token.cancelled() => break,
@@ -29,9 +32,8 @@ pub async fn run(shared: Arc<Shared>) {
                 count_rejection(&shared, why);
                 continue;
             }
-            Ok(Received::Extra { .. }) => {
-                // ArduPilot's EKF_STATUS_REPORT: not used yet.
-                shared.stats.rx_ignored.fetch_add(1, Ordering::Relaxed);
+            Ok(Received::Extra { header, msg, .. }) => {
+                observe_extra(&shared, &header, msg);
                 continue;
             }
             Err(e) => {
@@ -95,27 +97,55 @@ pub async fn run(shared: Arc<Shared>) {
                 autopilot,
                 base_mode,
                 custom_mode,
+                system_status,
                 ..
             } => {
+                let profile = shared.cfg.profile;
                 shared.vehicle.send_modify(|v| {
                     v.last_heartbeat = Some(now);
                     v.heartbeats += 1;
                     v.custom_mode = custom_mode;
                     v.armed = base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                     v.autopilot = autopilot;
+                    landed_from_heartbeat(v, profile, system_status);
                 });
             }
-            Telemetry::Attitude { attitude, .. } => {
+            Telemetry::Attitude {
+                attitude, source, ..
+            } => {
+                // The quaternion when it streams; ATTITUDE (Euler) only without it.
+                let use_it = match source {
+                    AttitudeSource::Quaternion => {
+                        last_quaternion = Some(now);
+                        true
+                    }
+                    AttitudeSource::Euler => last_quaternion.is_none_or(|t| now - t > EULER_AFTER),
+                };
                 shared.vehicle.send_if_modified(|v| {
-                    v.attitude = Some(attitude);
-                    v.q_received = Some(now);
+                    match source {
+                        AttitudeSource::Quaternion => v.health.attitude_quaternions += 1,
+                        AttitudeSource::Euler => v.health.attitude_eulers += 1,
+                    }
+                    if use_it {
+                        v.attitude = Some(attitude);
+                        v.q_received = Some(now);
+                    }
                     false // attitude alone does not wake the supervisor
                 });
             }
             Telemetry::ExtendedSysState { landed } => {
                 shared.vehicle.send_if_modified(|v| {
-                    let changed = v.landed != landed;
+                    let changed = v.landed != landed
+                        || v.health.landed_source != LandedSource::ExtendedSysState;
                     v.landed = landed;
+                    v.health.landed_source = LandedSource::ExtendedSysState;
+                    changed
+                });
+            }
+            Telemetry::SysStatus(bits) => {
+                shared.vehicle.send_if_modified(|v| {
+                    let changed = v.health.sys_status != Some(bits);
+                    v.health.sys_status = Some(bits);
                     changed
                 });
             }
@@ -143,7 +173,55 @@ pub async fn run(shared: Arc<Shared>) {
                 } else {
                     tracing::info!(target: "vehicle", "{text}");
                 }
+                // The supervisor quotes it (a refused arm's reason).
+                shared
+                    .events
+                    .send(Event::StatusText { severity, text })
+                    .ok();
             }
+        }
+    }
+}
+
+/// An ATTITUDE (Euler) is used only when no ATTITUDE_QUATERNION came for this long.
+const EULER_AFTER: std::time::Duration = std::time::Duration::from_millis(200);
+
+/// ArduPilot's landed state from HEARTBEAT.system_status, until EXTENDED_SYS_STATE reports it
+/// (ArduPilot streams EXTENDED_SYS_STATE only when asked; no stream group carries it).
+fn landed_from_heartbeat(v: &mut super::VehicleView, profile: Profile, status: MavState) {
+    v.health.system_status = Some(status);
+    if v.health.landed_source == LandedSource::ExtendedSysState {
+        return;
+    }
+    if let Some(on_ground) = health::landed_from_heartbeat(profile, status) {
+        v.landed = if on_ground {
+            Landed::OnGround
+        } else {
+            Landed::InAir
+        };
+        v.health.landed_source = LandedSource::Heartbeat;
+    }
+}
+
+/// A message outside the `common` dialect (ArduPilot's EKF_STATUS_REPORT), from the target
+/// autopilot only.
+fn observe_extra(shared: &Shared, header: &mavlink::MavHeader, msg: Extra) {
+    let from_target = shared
+        .target()
+        .is_some_and(|t| u32::from(t) == header.system_id)
+        && header.component_id == crate::link::messages::AUTOPILOT_COMPID;
+    if !from_target {
+        shared.stats.rx_ignored.fetch_add(1, Ordering::Relaxed);
+        return;
+    }
+    shared.stats.rx_msgs.fetch_add(1, Ordering::Relaxed);
+    match msg {
+        Extra::EkfStatusReport(r) => {
+            shared.vehicle.send_if_modified(|v| {
+                let changed = v.health.ekf.map(|e| e.flags) != Some(r.flags);
+                v.health.ekf = Some(r);
+                changed
+            });
         }
     }
 }

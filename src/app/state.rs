@@ -13,6 +13,7 @@ use super::mission;
 
 use crate::control::MeasuredState;
 use crate::flightlog::Phase;
+use crate::link::health::Health;
 use crate::link::messages;
 use crate::link::messages::{Attitude, Landed};
 use crate::transport::Conn;
@@ -54,6 +55,9 @@ pub struct VehicleView {
     pub attitude: Option<Attitude>,
     /// When it arrived (wall).
     pub q_received: Option<Instant>,
+    /// What it reports about its readiness (SYS_STATUS, EKF_STATUS_REPORT, system status),
+    /// where the landed state and the attitude come from.
+    pub health: Health,
 }
 
 impl Default for VehicleView {
@@ -67,6 +71,7 @@ impl Default for VehicleView {
             landed: Landed::Undefined,
             attitude: None,
             q_received: None,
+            health: Health::default(),
         }
     }
 }
@@ -138,6 +143,13 @@ pub enum Event {
     HeartbeatBack,
     /// The transport failed (fatal).
     LinkFailed(String),
+    /// STATUSTEXT from the target (also logged by the receive task).
+    StatusText {
+        /// Severity.
+        severity: mavlink::dialects::common::MavSeverity,
+        /// Text.
+        text: String,
+    },
 }
 
 /// What the control loop does on each fresh position.
@@ -361,6 +373,56 @@ pub struct Timeline {
     pub disarmed: Option<f64>,
 }
 
+/// The autopilot's final COMMAND_ACKs, counted by result (issue 14: nothing the bridge sends
+/// may be DENIED or UNSUPPORTED).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CommandAnswers {
+    /// ACCEPTED.
+    pub accepted: u64,
+    /// TEMPORARILY_REJECTED.
+    pub temporarily_rejected: u64,
+    /// DENIED.
+    pub denied: u64,
+    /// UNSUPPORTED.
+    pub unsupported: u64,
+    /// FAILED.
+    pub failed: u64,
+    /// IN_PROGRESS (not final: the command goes on).
+    pub in_progress: u64,
+    /// CANCELLED and anything newer.
+    pub other: u64,
+}
+
+impl CommandAnswers {
+    /// Count `r`.
+    pub fn count(&mut self, r: mavlink::dialects::common::MavResult) {
+        use mavlink::dialects::common::MavResult as R;
+        *match r {
+            R::MAV_RESULT_ACCEPTED => &mut self.accepted,
+            R::MAV_RESULT_TEMPORARILY_REJECTED => &mut self.temporarily_rejected,
+            R::MAV_RESULT_DENIED => &mut self.denied,
+            R::MAV_RESULT_UNSUPPORTED => &mut self.unsupported,
+            R::MAV_RESULT_FAILED => &mut self.failed,
+            R::MAV_RESULT_IN_PROGRESS => &mut self.in_progress,
+            _ => &mut self.other,
+        } += 1;
+    }
+
+    /// The summary line (`command answers: ACCEPTED n, …`).
+    pub fn line(&self) -> String {
+        format!(
+            "command answers: ACCEPTED {}, TEMPORARILY_REJECTED {}, DENIED {}, UNSUPPORTED {}, FAILED {} (IN_PROGRESS {}, other {})",
+            self.accepted,
+            self.temporarily_rejected,
+            self.denied,
+            self.unsupported,
+            self.failed,
+            self.in_progress,
+            self.other
+        )
+    }
+}
+
 /// Result of a run.
 #[derive(Debug)]
 pub struct Summary {
@@ -378,6 +440,12 @@ pub struct Summary {
     pub armed_at_end: bool,
     /// Landed state at the end.
     pub landed_at_end: Landed,
+    /// Where it came from.
+    pub landed_source: crate::link::health::LandedSource,
+    /// The autopilot's answers to the bridge's commands.
+    pub answers: CommandAnswers,
+    /// How the telemetry was set up and what arrived.
+    pub telemetry: super::supervisor::telemetry::TelemetryReport,
 }
 
 /// How a run ended.
@@ -450,8 +518,21 @@ impl Summary {
             "positions skipped (a newer one was already there): {}",
             m.skipped_positions
         );
+        println!("{}", s.telemetry.line());
         println!(
-            "at the end: armed {}, landed {:?}; flight-log rows {}",
+            "observer told the measured attitude on {} of {} steps (the command on {}: observer_fallback_steps)",
+            m.steps.saturating_sub(m.observer_fallback_steps),
+            m.steps,
+            m.observer_fallback_steps
+        );
+        println!("{}", s.answers.line());
+        let source = match s.landed_source {
+            crate::link::health::LandedSource::None => "not reported",
+            crate::link::health::LandedSource::ExtendedSysState => "EXTENDED_SYS_STATE",
+            crate::link::health::LandedSource::Heartbeat => "HEARTBEAT.system_status",
+        };
+        println!(
+            "at the end: armed {}, landed {:?} (from {source}); flight-log rows {}",
             s.armed_at_end, s.landed_at_end, s.log_rows
         );
         if let Some(kb) = peak_rss_kb() {

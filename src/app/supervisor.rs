@@ -1,11 +1,13 @@
 //! Supervisor: the mission state machine.
 //!
-//! wait for the autopilot HEARTBEAT → SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED and
-//! ATTITUDE_QUATERNION (ACK checked) → hover thrust (config or parameter) → a valid position →
-//! setpoint stream ≥ `setpoint_warmup_s` → DO_SET_MODE OFFBOARD, confirmed in HEARTBEAT →
-//! arm, confirmed → climb + trajectory + end hover → land (wait for touchdown and disarm) or
-//! hold. Every refusal or timeout is retried `command_retries` times, then the flight ends with
-//! an error. Safety trips command hold and end the flight with an error.
+//! wait for the autopilot HEARTBEAT → telemetry rates ([`telemetry`]: SET_MESSAGE_INTERVAL,
+//! ArduPilot's stream groups where refused) → parameters ([`params`]: GUID_OPTIONS, hover
+//! thrust, tilt limit) → ready to arm ([`readiness`]: EKF, position, pre-arm checks, with
+//! progress lines) → setpoint stream ≥ `setpoint_warmup_s`, telemetry rates measured →
+//! DO_SET_MODE OFFBOARD, confirmed in HEARTBEAT → arm, confirmed (a refusal quotes the
+//! autopilot's reason) → climb + trajectory + end hover → land (wait for touchdown and disarm)
+//! or hold. Every refusal or timeout is retried `command_retries` times, then the flight ends
+//! with an error. Safety trips command hold and end the flight with an error.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -17,13 +19,17 @@ use mavlink::dialects::common::{MavParamType, MavResult};
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
+mod params;
+mod readiness;
+pub mod telemetry;
+
 use super::config::EndAction;
 use super::mission::FlyPlan;
 use super::{ControlMode, Event, SafetyTrip, Shared, Timeline, VehicleView};
 use crate::control::Vec3;
 use crate::flightlog::Phase;
 use crate::link::messages::{self, Command, Landed};
-use crate::link::{Mode, Profile, ardupilot};
+use crate::link::{Mode, Profile};
 
 /// Why a wait ended early: matched by the mission (`interrupt`), never searched for in text.
 #[derive(Debug, thiserror::Error)]
@@ -96,6 +102,12 @@ pub struct Supervisor {
     vehicle_tilt_deg: Option<f64>,
     /// Full-scale collective thrust (N), from the hover thrust (parameter or config).
     full_scale_n: f64,
+    /// The autopilot's recent STATUSTEXTs (quoted when it refuses).
+    texts: readiness::StatusTexts,
+    /// How the telemetry was asked for and what arrived.
+    pub telemetry: telemetry::TelemetryReport,
+    /// Every final COMMAND_ACK from the autopilot, counted by result.
+    pub answers: super::CommandAnswers,
 }
 
 enum Wait {
@@ -123,6 +135,9 @@ impl Supervisor {
             stopping: false,
             vehicle_tilt_deg: None,
             full_scale_n,
+            texts: readiness::StatusTexts::default(),
+            telemetry: telemetry::TelemetryReport::default(),
+            answers: super::CommandAnswers::default(),
         }
     }
 
@@ -201,6 +216,7 @@ impl Supervisor {
         match ev {
             Event::Ack { command, result } => {
                 self.ack_seq += 1;
+                self.answers.count(result);
                 tracing::debug!(?command, ?result, "COMMAND_ACK");
                 self.acks.insert(command as u32, (result, self.ack_seq));
                 Ok(())
@@ -223,6 +239,10 @@ impl Supervisor {
             Event::LinkFailed(e) => Err(Interrupt::LinkFailed(e)),
             Event::MissionDone => {
                 self.mission_done = true;
+                Ok(())
+            }
+            Event::StatusText { severity, text } => {
+                self.texts.push(severity, text);
                 Ok(())
             }
         }
@@ -429,49 +449,12 @@ impl Supervisor {
         if takeover {
             tracing::warn!("the vehicle is already armed: taking it over (mission.takeover_armed)");
         }
-        // Telemetry rates.
-        let hz = cfg.link.telemetry_rate_hz;
-        for (id, name) in [
-            (messages::MSG_LOCAL_POSITION_NED, "LOCAL_POSITION_NED"),
-            (messages::MSG_ATTITUDE_QUATERNION, "ATTITUDE_QUATERNION"),
-        ] {
-            let patience = self.acked();
-            let res = self
-                .command_until(
-                    &format!("SET_MESSAGE_INTERVAL {name} {hz} Hz"),
-                    Command::SetMessageInterval { id, hz },
-                    patience,
-                    |_, ack| ack == Some(MavResult::MAV_RESULT_ACCEPTED),
-                    |r| r != MavResult::MAV_RESULT_ACCEPTED,
-                )
-                .await;
-            match res {
-                Ok(_) => {}
-                Err(e) if cfg.link.require_rate_ack || interrupt(&e).is_some() => return Err(e),
-                Err(e) => tracing::warn!("{name} rate not acknowledged: {e:#}"),
-            }
-        }
-        // Landed state at 5 Hz: best effort.
-        self.shared.send(
-            Command::SetMessageInterval {
-                id: messages::MSG_EXTENDED_SYS_STATE,
-                hz: 5.0,
-            }
-            .message(self.target()),
-        );
+        // Telemetry rates (with ArduPilot's stream groups where refused).
+        self.request_telemetry().await?;
         self.timeline.rates.get_or_insert(self.shared.elapsed());
-        self.hover_thrust().await?;
-        // A valid position.
-        let t = self.wall(5.0);
-        let ok = self
-            .wait(t, |s| {
-                s.shared.pos.borrow().is_some_and(|p| p.state.is_finite())
-            })
-            .await
-            .context("waiting for a position")?;
-        if matches!(ok, Wait::Timeout) {
-            bail!("no valid LOCAL_POSITION_NED within 5 s");
-        }
+        self.vehicle_params().await?;
+        // Ready to arm: the EKF, a position, the pre-arm checks (visibly, bounded).
+        self.wait_ready().await?;
         // Proof of life, then OFFBOARD. An armed vehicle must never get the zero-thrust idle
         // stream (it would apply it the moment OFFBOARD engages): it gets the controller's
         // own setpoints, flying the plan from where it is.
@@ -484,6 +467,8 @@ impl Supervisor {
         }
         let sent0 = self.shared.stats.tx_setpoints.load(Ordering::Relaxed);
         let p0 = *self.shared.pos.borrow();
+        let h0 = self.view().health;
+        let warm_start = Instant::now();
         let warm = self.wall(cfg.link.setpoint_warmup_s);
         let _ = self
             .wait(warm, |_| false)
@@ -491,6 +476,12 @@ impl Supervisor {
             .context("setpoint warm-up")?;
         let p1 = *self.shared.pos.borrow();
         self.check_clock_rate(p0, p1);
+        self.check_rates(
+            p0,
+            p1,
+            (h0.attitude_quaternions, h0.attitude_eulers),
+            warm_start.elapsed().as_secs_f64(),
+        )?;
         let sent = self.shared.stats.tx_setpoints.load(Ordering::Relaxed) - sent0;
         let need = (cfg.link.setpoint_warmup_s * 10.0) as u64;
         if sent < need {
@@ -512,7 +503,7 @@ impl Supervisor {
             tracing::info!("took over the armed vehicle");
             return Ok(());
         }
-        self.arm_confirmed(true).await?;
+        self.arm_quoting_refusal().await?;
         self.armed_by_us = true;
         self.timeline.armed = Some(self.shared.elapsed());
         tracing::info!("armed");
@@ -541,74 +532,6 @@ impl Supervisor {
         } else {
             tracing::debug!(rate, scale, "vehicle clock rate");
         }
-    }
-
-    async fn hover_thrust(&mut self) -> Result<()> {
-        let cfg = self.shared.cfg.clone();
-        let v = &cfg.vehicle;
-        if self.profile() == Profile::Ardupilot {
-            match self.read_param("GUID_OPTIONS").await? {
-                Some((val, ty)) => {
-                    let opts = messages::param_as_int(val, ty, false);
-                    if opts & ardupilot::GUID_OPTIONS_THRUST_AS_THRUST == 0 {
-                        bail!(
-                            "ArduPilot GUID_OPTIONS = {opts}: bit 3 (8, SetAttitudeTarget_ThrustAsThrust) is not set, \
-                             so SET_ATTITUDE_TARGET.thrust would be read as a climb rate. \
-                             Set GUID_OPTIONS to {} and reboot",
-                            opts | 8
-                        );
-                    }
-                }
-                None => bail!(
-                    "could not read ArduPilot GUID_OPTIONS (needed to check thrust semantics)"
-                ),
-            }
-        }
-        let hover = match v.hover_thrust {
-            Some(h) => h,
-            None => {
-                let name = match self.profile() {
-                    Profile::Px4 => "MPC_THR_HOVER",
-                    Profile::Ardupilot => "MOT_THST_HOVER",
-                };
-                match self.read_param(name).await? {
-                    Some((val, _)) if val > 0.05 && val < 0.95 => {
-                        tracing::info!("{name} = {val}");
-                        val as f64
-                    }
-                    other => {
-                        tracing::warn!(
-                            "{name} unreadable or implausible ({other:?}); using {}",
-                            v.hover_thrust_fallback
-                        );
-                        v.hover_thrust_fallback
-                    }
-                }
-            }
-        };
-        self.full_scale_n = super::config::max_thrust_from_hover(v, Some(hover));
-        // The vehicle's own tilt limit: fly with the smaller of it and ours.
-        let (name, scale) = match self.profile() {
-            Profile::Px4 => ("MPC_TILTMAX_AIR", 1.0),
-            Profile::Ardupilot => ("ANGLE_MAX", 0.01),
-        };
-        // Best effort, one attempt: a vehicle without the parameter keeps ours.
-        match self.read_param_tries(name, 1).await? {
-            Some((val, _)) if val.is_finite() && val > 0.0 => {
-                let deg = val as f64 * scale;
-                let flown = deg.min(v.max_tilt_deg);
-                tracing::info!(
-                    "{name} = {deg:.1}°: tilt limit {flown:.1}° (vehicle.max_tilt_deg {:.1}°)",
-                    v.max_tilt_deg
-                );
-                self.vehicle_tilt_deg = Some(deg);
-            }
-            other => tracing::warn!(
-                "{name} unreadable ({other:?}): tilt limit vehicle.max_tilt_deg = {:.1}°",
-                v.max_tilt_deg
-            ),
-        }
-        Ok(())
     }
 
     /// The plan from where the vehicle is now, checked against the geofence (climb included).

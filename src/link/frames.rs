@@ -93,6 +93,14 @@ pub fn from_mavlink_q(q: [f32; 4]) -> Option<UnitQuaternion<f64>> {
     Some(UnitQuaternion::from_quaternion(raw))
 }
 
+/// MAVLink ATTITUDE's Euler angles (rad: roll, pitch, yaw of body FRD relative to NED, the
+/// ZYX convention) as MAVLink's body FRD → NED quaternion; `None` if any is not finite.
+pub fn q_ned_frd_from_euler(roll: f32, pitch: f32, yaw: f32) -> Option<UnitQuaternion<f64>> {
+    let (r, p, y) = (roll as f64, pitch as f64, yaw as f64);
+    (r.is_finite() && p.is_finite() && y.is_finite())
+        .then(|| UnitQuaternion::from_euler_angles(r, p, y))
+}
+
 /// ENU yaw (rad from East, CCW) of a body FLU → ENU attitude: the heading of the body x axis.
 pub fn yaw_of_enu_flu(q: &UnitQuaternion<f64>) -> f64 {
     let fwd = q * V3::x();
@@ -215,6 +223,27 @@ mod tests {
         // −q is sent as +q
         let neg = UnitQuaternion::new_unchecked(-q.into_inner());
         assert_eq!(to_mavlink_q(&neg), m);
+    }
+
+    #[test]
+    fn euler_attitude_is_the_zyx_rotation_of_body_frd_in_ned() {
+        // Level, heading East (yaw 90° in NED): body x points East.
+        let q = q_ned_frd_from_euler(0.0, 0.0, std::f32::consts::FRAC_PI_2).unwrap();
+        assert_relative_eq!(q * V3::x(), V3::new(0.0, 1.0, 0.0), epsilon = 1e-6);
+        // Nose up 10°, heading North: body x points North and up (NED z negative).
+        let p = 10f32.to_radians();
+        let q = q_ned_frd_from_euler(0.0, p, 0.0).unwrap();
+        let fwd = q * V3::x();
+        assert_relative_eq!(fwd.z, -(p as f64).sin(), epsilon = 1e-6);
+        // Right wing down 5°: body y (right) points down.
+        let r = 5f32.to_radians();
+        let q = q_ned_frd_from_euler(r, 0.0, 0.0).unwrap();
+        assert_relative_eq!((q * V3::y()).z, (r as f64).sin(), epsilon = 1e-6);
+        // The same rotation as from the quaternion ATTITUDE_QUATERNION would carry.
+        let q = q_ned_frd_from_euler(0.1, -0.2, 2.5).unwrap();
+        let back = from_mavlink_q(to_mavlink_q(&q)).unwrap();
+        assert!(q.angle_to(&back) < 1e-6, "f32 round trip");
+        assert!(q_ned_frd_from_euler(f32::NAN, 0.0, 0.0).is_none());
     }
 
     #[test]

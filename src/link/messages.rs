@@ -20,6 +20,10 @@ pub const MSG_LOCAL_POSITION_NED: u32 = mav::LOCAL_POSITION_NED_DATA::ID;
 pub const MSG_ATTITUDE_QUATERNION: u32 = mav::ATTITUDE_QUATERNION_DATA::ID;
 /// EXTENDED_SYS_STATE (landed state).
 pub const MSG_EXTENDED_SYS_STATE: u32 = mav::EXTENDED_SYS_STATE_DATA::ID;
+/// SYS_STATUS (sensor health, the pre-arm bit).
+pub const MSG_SYS_STATUS: u32 = mav::SYS_STATUS_DATA::ID;
+/// ArduPilot's EKF_STATUS_REPORT (not in `common`: [`super::extra`]).
+pub const MSG_EKF_STATUS_REPORT: u32 = super::extra::EKF_STATUS_REPORT_ID;
 
 /// Landed state from EXTENDED_SYS_STATE.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -44,7 +48,23 @@ pub struct Attitude {
     pub q_ned_frd: [f32; 4],
 }
 
+/// Which message an [`Attitude`] came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AttitudeSource {
+    /// ATTITUDE_QUATERNION (requested).
+    Quaternion,
+    /// ATTITUDE (Euler angles): what ArduPilot's stream groups carry (EXTRA1) when the
+    /// quaternion's rate request is refused.
+    Euler,
+}
+
 impl Attitude {
+    /// From ATTITUDE's Euler angles (body FRD relative to NED, ZYX); `None` if not finite.
+    pub fn from_euler(roll: f32, pitch: f32, yaw: f32) -> Option<Self> {
+        let q = frames::q_ned_frd_from_euler(roll, pitch, yaw)?;
+        Self::from_mavlink(frames::to_mavlink_q(&q))
+    }
+
     /// From MAVLink's `[w, x, y, z]` body FRD → NED; `None` if not a finite unit quaternion.
     pub fn from_mavlink(q_ned_frd: [f32; 4]) -> Option<Self> {
         let q_enu_flu = frames::q_enu_flu_from_ned_frd(&frames::from_mavlink_q(q_ned_frd)?);
@@ -79,13 +99,18 @@ pub enum Telemetry {
         /// Position and velocity, ENU (m, m/s).
         state: MeasuredState,
     },
-    /// ATTITUDE_QUATERNION (dropped if not a finite unit quaternion).
+    /// ATTITUDE_QUATERNION (dropped if not a finite unit quaternion) or ATTITUDE (Euler;
+    /// dropped if not finite).
     Attitude {
         /// Vehicle boot time, ms.
         time_boot_ms: u32,
         /// The attitude.
         attitude: Attitude,
+        /// Which message.
+        source: AttitudeSource,
     },
+    /// SYS_STATUS's sensor bitmasks.
+    SysStatus(super::health::SensorBits),
     /// COMMAND_ACK.
     CommandAck {
         /// The command answered.
@@ -153,7 +178,18 @@ pub fn decode(msg: &MavMessage) -> Option<Telemetry> {
         MavMessage::ATTITUDE_QUATERNION(a) => Telemetry::Attitude {
             time_boot_ms: a.time_boot_ms,
             attitude: Attitude::from_mavlink([a.q1, a.q2, a.q3, a.q4])?,
+            source: AttitudeSource::Quaternion,
         },
+        MavMessage::ATTITUDE(a) => Telemetry::Attitude {
+            time_boot_ms: a.time_boot_ms,
+            attitude: Attitude::from_euler(a.roll, a.pitch, a.yaw)?,
+            source: AttitudeSource::Euler,
+        },
+        MavMessage::SYS_STATUS(s) => Telemetry::SysStatus(super::health::SensorBits {
+            present: s.onboard_control_sensors_present.bits(),
+            enabled: s.onboard_control_sensors_enabled.bits(),
+            health: s.onboard_control_sensors_health.bits(),
+        }),
         MavMessage::COMMAND_ACK(a) => Telemetry::CommandAck {
             command: a.command,
             result: a.result,
@@ -305,6 +341,66 @@ pub fn param_request_read(target: u8, name: &str) -> MavMessage {
         target_system: target,
         target_component: AUTOPILOT_COMPID,
         param_id: name.into(),
+    })
+}
+
+/// PARAM_SET `name` = `value` as `param_type` (the type the vehicle reported; ArduPilot
+/// sends every parameter as a float value whatever its type, so an integer goes as its
+/// float value). The vehicle answers with a PARAM_VALUE echo.
+pub fn param_set(target: u8, name: &str, value: f32, param_type: mav::MavParamType) -> MavMessage {
+    MavMessage::PARAM_SET(mav::PARAM_SET_DATA {
+        param_value: value,
+        target_system: target,
+        target_component: AUTOPILOT_COMPID,
+        param_id: name.into(),
+        param_type,
+    })
+}
+
+/// A MAVLink stream group (MAV_DATA_STREAM) and what ArduPilot Copter puts in it that the
+/// bridge reads (ArduCopter/GCS_Mavlink.cpp, `STREAM_*_msgs`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DataStream {
+    /// EXTENDED_STATUS (2): SYS_STATUS, GPS_RAW_INT, …
+    ExtendedStatus,
+    /// POSITION (6): GLOBAL_POSITION_INT, LOCAL_POSITION_NED.
+    Position,
+    /// EXTRA1 (10): ATTITUDE (Euler; no ATTITUDE_QUATERNION in any group), …
+    Extra1,
+    /// EXTRA3 (12): EKF_STATUS_REPORT, …
+    Extra3,
+}
+
+impl DataStream {
+    /// MAV_DATA_STREAM id.
+    pub fn id(self) -> u8 {
+        match self {
+            DataStream::ExtendedStatus => 2,
+            DataStream::Position => 6,
+            DataStream::Extra1 => 10,
+            DataStream::Extra3 => 12,
+        }
+    }
+}
+
+/// REQUEST_DATA_STREAM: start `stream` at `hz` (whole Hz, at least 1). MAVLink deprecated
+/// the stream groups for SET_MESSAGE_INTERVAL, but ArduPilot still honours them (they are
+/// its MAVx_ rate parameters) and PX4 ignores them: the fallback for a refused rate request.
+/// It has no answer: the caller measures what arrives.
+#[allow(deprecated)]
+pub fn request_data_stream(target: u8, stream: DataStream, hz: f64) -> MavMessage {
+    use mav::MavDataStream as S;
+    MavMessage::REQUEST_DATA_STREAM(mav::REQUEST_DATA_STREAM_DATA {
+        req_message_rate: hz.round().clamp(1.0, u16::MAX as f64) as u16,
+        target_system: target,
+        target_component: AUTOPILOT_COMPID,
+        req_stream_id: match stream {
+            DataStream::ExtendedStatus => S::MAV_DATA_STREAM_EXTENDED_STATUS,
+            DataStream::Position => S::MAV_DATA_STREAM_POSITION,
+            DataStream::Extra1 => S::MAV_DATA_STREAM_EXTRA1,
+            DataStream::Extra3 => S::MAV_DATA_STREAM_EXTRA3,
+        },
+        start_stop: 1,
     })
 }
 

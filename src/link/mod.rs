@@ -7,6 +7,7 @@ pub mod address;
 pub mod clock;
 pub mod extra;
 pub mod frames;
+pub mod health;
 pub mod messages;
 pub mod parser;
 pub mod signing;

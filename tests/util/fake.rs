@@ -44,6 +44,23 @@ pub struct FakeOpts {
     /// The vehicle is displaced by this NED offset (m) at this time after arming (a gust, an
     /// estimator reset).
     pub position_jump_after: Option<(f64, [f64; 3])>,
+    /// Vehicle seconds after boot before it is ready to arm: until then SYS_STATUS's pre-arm
+    /// bit is clear and, ArduPilot-like, the EKF reports constant-position mode (flags
+    /// 0x00a7) and no LOCAL_POSITION_NED is sent (as ArduPilot SITL before "EKF3 IMU0 is using
+    /// GPS"); then flags 0x033f and positions.
+    pub ready_after: f64,
+    /// Answer every SET_MESSAGE_INTERVAL with this instead of ACCEPTED (and ignore it).
+    pub interval_answer: Option<mav::MavResult>,
+    /// ArduPilot: REQUEST_DATA_STREAM rates are capped at this (Hz).
+    pub data_stream_max_hz: f64,
+    /// Refuse arming: COMMAND_ACK FAILED, then this STATUSTEXT (ArduPilot's order).
+    pub refuse_arm: Option<&'static str>,
+    /// Close the link (drop the connection) at this vehicle time after boot.
+    pub die_at: Option<f64>,
+    /// Close the link this long (vehicle s) after arming.
+    pub die_after_arm: Option<f64>,
+    /// Send no SYS_STATUS.
+    pub no_sys_status: bool,
 }
 
 impl Default for FakeOpts {
@@ -62,6 +79,13 @@ impl Default for FakeOpts {
             ardupilot_guid_options: None,
             signing_key: None,
             position_jump_after: None,
+            ready_after: 0.0,
+            interval_answer: None,
+            data_stream_max_hz: 50.0,
+            refuse_arm: None,
+            die_at: None,
+            die_after_arm: None,
+            no_sys_status: false,
         }
     }
 }
@@ -85,6 +109,23 @@ pub struct FakeLog {
     pub p_ned: [f64; 3],
     /// HEARTBEATs from the bridge: (sysid, compid, type, autopilot).
     pub bridge_heartbeats: Vec<(u8, u8, u8, u8)>,
+    /// REQUEST_DATA_STREAMs: (stream id, rate).
+    pub data_streams: Vec<(u8, u16)>,
+    /// PARAM_SETs: (name, value).
+    pub param_sets: Vec<(String, f32)>,
+    /// Wall time the link was closed (`die_at`, `die_after_arm`), and when.
+    pub died_at: Option<f64>,
+    /// When the link was closed.
+    pub died: Option<Instant>,
+    /// When the fake was stopped ([`Fake::stop`]: the test's run had returned).
+    pub stopped: Option<Instant>,
+}
+
+impl FakeLog {
+    /// How long after the fake closed the link it was stopped (the bridge's run had ended).
+    pub fn closed_to_stopped(&self) -> Option<Duration> {
+        Some(self.stopped?.duration_since(self.died?))
+    }
 }
 
 impl FakeLog {
@@ -115,6 +156,8 @@ pub struct Fake {
     pub log: Arc<Mutex<FakeLog>>,
     stop: CancellationToken,
     task: tokio::task::JoinHandle<()>,
+    /// Its TCP port ([`Fake::start_tcp`]).
+    pub port: Option<u16>,
 }
 
 impl Fake {
@@ -134,11 +177,51 @@ impl Fake {
         let log = Arc::new(Mutex::new(FakeLog::default()));
         let stop = CancellationToken::new();
         let task = tokio::spawn(run_fake(conn, opts, log.clone(), stop.clone()));
-        Fake { log, stop, task }
+        Fake {
+            log,
+            stop,
+            task,
+            port: None,
+        }
+    }
+
+    /// Start it as a TCP server on 127.0.0.1:`port` (0: a free one; see [`Fake::port`]), like
+    /// ArduPilot SITL's SERIAL0: it serves the first client that connects
+    /// (`tcpout:127.0.0.1:PORT`), with TCP_NODELAY as ArduPilot's SITL sockets (Nagle's
+    /// batching would starve a 100 Hz stream on a sped-up or paused clock).
+    pub async fn start_tcp(port: u16, opts: FakeOpts) -> Fake {
+        let listener = std::net::TcpListener::bind(("127.0.0.1", port)).expect("fake TCP listener");
+        let port = listener.local_addr().unwrap().port();
+        listener.set_nonblocking(true).unwrap();
+        let listener = tokio::net::TcpListener::from_std(listener).unwrap();
+        let log = Arc::new(Mutex::new(FakeLog::default()));
+        let stop = CancellationToken::new();
+        let (l, st) = (log.clone(), stop.clone());
+        let task = tokio::spawn(async move {
+            let stream = tokio::select! {
+                a = listener.accept() => a.expect("accept").0,
+                () = st.cancelled() => return,
+            };
+            drop(listener); // one client, as SITL's SERIAL0
+            stream.set_nodelay(true).unwrap();
+            let cfg = mavlink::TcpConfig::from_stream(stream.into_std().unwrap()).unwrap();
+            let mut conn = mavlink::AsyncConnectable::connect_async::<MavMessage>(&cfg)
+                .await
+                .expect("fake vehicle TCP connection");
+            conn.set_allow_recv_any_version(true);
+            run_fake(conn, opts, l, st).await;
+        });
+        Fake {
+            log,
+            stop,
+            task,
+            port: Some(port),
+        }
     }
 
     /// Stop it and return its log.
     pub async fn stop(self) -> FakeLog {
+        self.log.lock().unwrap().stopped = Some(Instant::now());
         self.stop.cancel();
         tokio::time::timeout(Duration::from_secs(5), self.task)
             .await
@@ -174,7 +257,7 @@ fn ardupilot_mode(mode: u32) -> u32 {
     }
 }
 
-fn hb(ardupilot: bool, mode: u32, armed: bool) -> MavMessage {
+fn hb(ardupilot: bool, mode: u32, armed: bool, on_ground: bool) -> MavMessage {
     let mut base = mav::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
     if armed {
         base |= mav::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
@@ -192,12 +275,77 @@ fn hb(ardupilot: bool, mode: u32, armed: bool) -> MavMessage {
             mav::MavAutopilot::MAV_AUTOPILOT_PX4
         },
         base_mode: base,
-        system_status: if armed {
-            mav::MavState::MAV_STATE_ACTIVE
-        } else {
+        // PX4: STANDBY disarmed; ArduPilot: STANDBY while landed (land_complete).
+        system_status: if (ardupilot && on_ground) || (!ardupilot && !armed) {
             mav::MavState::MAV_STATE_STANDBY
+        } else {
+            mav::MavState::MAV_STATE_ACTIVE
         },
         mavlink_version: 3,
+    })
+}
+
+/// Stream rates (Hz, 0 = off) the fake sends at, from its 100 Hz tick.
+#[derive(Clone, Copy, Debug)]
+struct Rates {
+    position: f64,
+    quaternion: f64,
+    euler: f64,
+    ext_state: f64,
+    sys_status: f64,
+    ekf: f64,
+}
+
+impl Rates {
+    /// PX4 streams everything by default; ArduPilot SITL (default parameters) nothing until
+    /// asked.
+    fn initial(ardupilot: bool) -> Rates {
+        if ardupilot {
+            Rates {
+                position: 0.0,
+                quaternion: 0.0,
+                euler: 0.0,
+                ext_state: 0.0,
+                sys_status: 0.0,
+                ekf: 0.0,
+            }
+        } else {
+            Rates {
+                position: 100.0,
+                quaternion: 100.0,
+                euler: 0.0,
+                ext_state: 5.0,
+                sys_status: 5.0,
+                ekf: 0.0,
+            }
+        }
+    }
+}
+
+/// Due at tick `k` for a stream at `hz` (100 Hz tick).
+fn due(k: u64, hz: f64) -> bool {
+    hz > 0.0 && k.is_multiple_of(((100.0 / hz).round() as u64).max(1))
+}
+
+/// ArduPilot's EKF_STATUS_REPORT (not in the common dialect), framed by hand: MAVLink 2 from
+/// 1/1, CRC_EXTRA 71.
+fn ekf_status_frame(flags: u16, seq: u8) -> mavlink::MAVLinkMessageRaw {
+    let mut raw = mavlink::MAVLinkV2MessageRaw::new();
+    let b = raw.as_mut_slice();
+    b[..10].copy_from_slice(&[0xFD, 22, 0, 0, seq, 1, 1, 193, 0, 0]);
+    b[10..32].fill(0);
+    b[30..32].copy_from_slice(&flags.to_le_bytes());
+    let crc = mavlink::calculate_crc(&b[1..32], 71);
+    b[32..34].copy_from_slice(&crc.to_le_bytes());
+    mavlink::MAVLinkMessageRaw::V2(raw)
+}
+
+fn statustext(severity: mav::MavSeverity, text: &str) -> MavMessage {
+    MavMessage::STATUSTEXT(mav::STATUSTEXT_DATA {
+        severity,
+        text: text.into(),
+        id: 0,
+        chunk_seq: 0,
     })
 }
 
@@ -249,6 +397,20 @@ async fn run_fake(
     };
     let mut armed_t: Option<f64> = None;
     let ap = o.ardupilot_guid_options.is_some();
+    let mut rates = Rates::initial(ap);
+    let mut params: std::collections::HashMap<String, f32> = [
+        ("MPC_THR_HOVER", HOVER as f32),
+        ("MOT_THST_HOVER", HOVER as f32),
+        ("MPC_TILTMAX_AIR", 45.0),
+        ("ANGLE_MAX", 3000.0),
+    ]
+    .into_iter()
+    .map(|(n, v)| (n.to_string(), v))
+    .collect();
+    if let Some(g) = o.ardupilot_guid_options {
+        params.insert("GUID_OPTIONS".into(), g);
+    }
+    let mut seq = 0u8;
     let mut rebooted = false;
     let mut jumped = false;
     loop {
@@ -280,7 +442,22 @@ async fn run_fake(
                         if c.target_system != 1 { continue; }
                         match c.command {
                             mav::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
-                                out.push(ack(c.command, mav::MavResult::MAV_RESULT_ACCEPTED));
+                                match o.interval_answer {
+                                    Some(r) => out.push(ack(c.command, r)),
+                                    None => {
+                                        let hz = if c.param2 > 0.0 { 1e6 / c.param2 as f64 } else { 0.0 };
+                                        match c.param1 as u32 {
+                                            32 => rates.position = hz,
+                                            31 => rates.quaternion = hz,
+                                            30 => rates.euler = hz,
+                                            245 => rates.ext_state = hz,
+                                            1 => rates.sys_status = hz,
+                                            193 if ap => rates.ekf = hz,
+                                            _ => {}
+                                        }
+                                        out.push(ack(c.command, mav::MavResult::MAV_RESULT_ACCEPTED));
+                                    }
+                                }
                             }
                             mav::MavCmd::MAV_CMD_DO_SET_MODE => {
                                 let m = if ap {
@@ -299,8 +476,15 @@ async fn run_fake(
                                 } else {
                                     veh.mode = m;
                                     out.push(ack(c.command, mav::MavResult::MAV_RESULT_ACCEPTED));
-                                    out.push(hb(ap, veh.mode, veh.armed));
+                                    out.push(hb(ap, veh.mode, veh.armed, on_ground(&veh)));
                                 }
+                            }
+                            mav::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM
+                                if c.param1 == 1.0 && o.refuse_arm.is_some() =>
+                            {
+                                out.push(ack(c.command, mav::MavResult::MAV_RESULT_FAILED));
+                                let text = o.refuse_arm.unwrap_or_default();
+                                out.push(statustext(mav::MavSeverity::MAV_SEVERITY_CRITICAL, text));
                             }
                             mav::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
                                 let arm = c.param1 == 1.0;
@@ -310,27 +494,53 @@ async fn run_fake(
                                     log.lock().unwrap().armed_at = Some(now);
                                 }
                                 out.push(ack(c.command, mav::MavResult::MAV_RESULT_ACCEPTED));
-                                out.push(hb(ap, veh.mode, veh.armed));
+                                out.push(hb(ap, veh.mode, veh.armed, on_ground(&veh)));
                             }
                             mav::MavCmd::MAV_CMD_NAV_LAND => {
                                 veh.mode = LAND;
                                 out.push(ack(c.command, mav::MavResult::MAV_RESULT_ACCEPTED));
-                                out.push(hb(ap, veh.mode, veh.armed));
+                                out.push(hb(ap, veh.mode, veh.armed, on_ground(&veh)));
                             }
                             _ => out.push(ack(c.command, mav::MavResult::MAV_RESULT_UNSUPPORTED)),
                         }
                     }
                     MavMessage::PARAM_REQUEST_READ(p) if p.target_system == 1 => {
+                        let name = p.param_id.to_str().unwrap_or_default().to_string();
                         out.push(MavMessage::PARAM_VALUE(mav::PARAM_VALUE_DATA {
-                            param_value: match (o.ardupilot_guid_options, p.param_id.to_str()) {
-                                (Some(g), Ok("GUID_OPTIONS")) => g,
-                                _ => HOVER as f32,
-                            },
+                            param_value: params.get(&name).copied().unwrap_or(HOVER as f32),
                             param_count: 1,
                             param_index: 0,
                             param_id: p.param_id,
                             param_type: mav::MavParamType::MAV_PARAM_TYPE_REAL32,
                         }));
+                    }
+                    MavMessage::PARAM_SET(p) if p.target_system == 1 => {
+                        let name = p.param_id.to_str().unwrap_or_default().to_string();
+                        log.lock().unwrap().param_sets.push((name.clone(), p.param_value));
+                        params.insert(name, p.param_value);
+                        out.push(MavMessage::PARAM_VALUE(mav::PARAM_VALUE_DATA {
+                            param_value: p.param_value,
+                            param_count: 1,
+                            param_index: 0,
+                            param_id: p.param_id,
+                            param_type: p.param_type,
+                        }));
+                    }
+                    #[allow(deprecated)]
+                    MavMessage::REQUEST_DATA_STREAM(r) if r.target_system == 1 => {
+                        let id = r.req_stream_id as u8;
+                        log.lock().unwrap().data_streams.push((id, r.req_message_rate));
+                        if ap {
+                            let hz = (r.req_message_rate as f64).min(o.data_stream_max_hz);
+                            let hz = if r.start_stop == 0 { 0.0 } else { hz };
+                            match id {
+                                2 => rates.sys_status = hz,
+                                6 => rates.position = hz,
+                                10 => rates.euler = hz,
+                                12 => rates.ekf = hz,
+                                _ => {}
+                            }
+                        }
                     }
                     _ => {}
                 }
@@ -372,12 +582,35 @@ async fn run_fake(
                     .heartbeat_gap_since_boot
                     .is_some_and(|(s0, len)| t >= s0 && t < s0 + len);
                 if k % 100 == 1 && !hb_gap {
-                    conn.send(&h1, &hb(ap, veh.mode, veh.armed)).await.ok();
+                    conn.send(&h1, &hb(ap, veh.mode, veh.armed, on_ground(&veh))).await.ok();
                     if o.second_autopilot && k > 100 {
-                        conn.send(&h2, &hb(ap, OFFBOARD, true)).await.ok();
+                        conn.send(&h2, &hb(ap, OFFBOARD, true, false)).await.ok();
                     }
                 }
-                if k.is_multiple_of(20) {
+                if o.die_at.is_some_and(|d| t >= d) || after(o.die_after_arm) {
+                    let mut l = log.lock().unwrap();
+                    l.died_at = Some(wall(()));
+                    l.died = Some(Instant::now());
+                    break; // drops the connection: the link closes
+                }
+                let ready = t >= o.ready_after;
+                if due(k, rates.sys_status) && !o.no_sys_status {
+                    let base = mav::MavSysStatusSensor::from_bits_retain(0x2f);
+                    let prearm = mav::MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+                    let health = if ready { base | prearm } else { base };
+                    conn.send(&h1, &MavMessage::SYS_STATUS(mav::SYS_STATUS_DATA {
+                        onboard_control_sensors_present: base | prearm,
+                        onboard_control_sensors_enabled: base | prearm,
+                        onboard_control_sensors_health: health,
+                        ..Default::default()
+                    })).await.ok();
+                }
+                if ap && due(k, rates.ekf) {
+                    seq = seq.wrapping_add(1);
+                    let flags = if ready { 0x033f } else { 0x00a7 };
+                    conn.send_raw(&ekf_status_frame(flags, seq)).await.ok();
+                }
+                if due(k, rates.ext_state) {
                     let landed = if veh.p.z >= -0.01 && veh.v.z.abs() < 0.1 {
                         mav::MavLandedState::MAV_LANDED_STATE_ON_GROUND
                     } else {
@@ -389,13 +622,25 @@ async fn run_fake(
                     })).await.ok();
                 }
                 let q = veh.q;
-                conn.send(&h1, &MavMessage::ATTITUDE_QUATERNION(mav::ATTITUDE_QUATERNION_DATA {
-                    time_boot_ms: boot_ms,
-                    q1: q.w as f32, q2: q.i as f32, q3: q.j as f32, q4: q.k as f32,
-                    rollspeed: 0.0, pitchspeed: 0.0, yawspeed: 0.0,
-                    repr_offset_q: [0.0; 4],
-                })).await.ok();
-                let stopped = after(o.stop_position_after);
+                if due(k, rates.quaternion) {
+                    conn.send(&h1, &MavMessage::ATTITUDE_QUATERNION(mav::ATTITUDE_QUATERNION_DATA {
+                        time_boot_ms: boot_ms,
+                        q1: q.w as f32, q2: q.i as f32, q3: q.j as f32, q4: q.k as f32,
+                        rollspeed: 0.0, pitchspeed: 0.0, yawspeed: 0.0,
+                        repr_offset_q: [0.0; 4],
+                    })).await.ok();
+                }
+                if due(k, rates.euler) {
+                    let (roll, pitch, yaw) = q.euler_angles();
+                    conn.send(&h1, &MavMessage::ATTITUDE(mav::ATTITUDE_DATA {
+                        time_boot_ms: boot_ms,
+                        roll: roll as f32, pitch: pitch as f32, yaw: yaw as f32,
+                        ..Default::default()
+                    })).await.ok();
+                }
+                let stopped = after(o.stop_position_after)
+                    || !due(k, rates.position)
+                    || (ap && !ready);
                 if !stopped {
                     let nan = after(o.nan_after);
                     let f = |x: f64| if nan { f32::NAN } else { x as f32 };
@@ -419,6 +664,10 @@ async fn run_fake(
     l.armed = veh.armed;
     l.mode = veh.mode;
     l.p_ned = [veh.p.x, veh.p.y, veh.p.z];
+}
+
+fn on_ground(v: &Vehicle) -> bool {
+    v.p.z >= -0.01 && v.v.z.abs() < 0.1
 }
 
 /// Point-mass physics, NED; ideal attitude in OFFBOARD; kinematic hold / land otherwise.
@@ -520,6 +769,42 @@ pub async fn fly_fake(
         .expect("bridge run timed out");
     let log = fake.stop().await;
     (r, log)
+}
+
+/// The bridge's `tcpout` link to a fake TCP server on `port`, retried while the fake's
+/// listener comes up.
+pub async fn connect_tcp(port: u16) -> adp_bridge::transport::Conn {
+    for _ in 0..200 {
+        if let Ok(c) = adp_bridge::transport::connect(&format!("tcpout:127.0.0.1:{port}")).await {
+            return c;
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    panic!("no fake vehicle on tcp {port}");
+}
+
+/// [`fly_fake`] over TCP (the fake is the server, as ArduPilot SITL): the bridge connects to
+/// `tcpout:127.0.0.1:PORT`. Returns the port too. Whole run under a 60 s timeout.
+pub async fn fly_fake_tcp(
+    mut cfg: RawConfig,
+    opts: FakeOpts,
+) -> (anyhow::Result<Summary>, FakeLog, u16) {
+    cfg.time_scale = opts.speed;
+    let fake = Fake::start_tcp(0, opts).await;
+    let port = fake.port.expect("tcp");
+    cfg.connect = format!("tcpout:127.0.0.1:{port}");
+    let conn = connect_tcp(port).await;
+    let cfg = match Config::try_from(cfg) {
+        Ok(c) => c,
+        Err(e) => return (Err(e), fake.stop().await, port),
+    };
+    let r = tokio::time::timeout(
+        Duration::from_secs(60),
+        app::run_on(cfg, conn, std::future::pending::<()>()),
+    )
+    .await
+    .expect("bridge run timed out");
+    (r, fake.stop().await, port)
 }
 
 /// Tilt (rad) of a MAVLink `[w, x, y, z]` attitude.

@@ -1,0 +1,294 @@
+//! Telemetry streams before the flight: ask for them ([`Supervisor::request_telemetry`]:
+//! SET_MESSAGE_INTERVAL, and where the autopilot refuses or does not answer, ArduPilot's stream
+//! groups — REQUEST_DATA_STREAM, what its MAVx_ rate parameters set — saying so), then measure
+//! what really arrives during the setpoint warm-up ([`Supervisor::check_rates`]) and refuse to
+//! fly when the position stream is too slow for the stale-telemetry limit.
+
+use anyhow::{Result, bail};
+use mavlink::dialects::common::MavResult;
+
+use super::Supervisor;
+use crate::app::PosSample;
+use crate::link::Profile;
+use crate::link::messages::{self, Command, DataStream};
+
+/// How one stream was asked for, and what came of it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StreamSetup {
+    /// The rate asked (Hz).
+    pub requested_hz: f64,
+    /// The autopilot's answer to SET_MESSAGE_INTERVAL (`None`: no answer).
+    pub answer: Option<MavResult>,
+    /// The stream group asked for instead (REQUEST_DATA_STREAM), if any.
+    pub fallback: Option<DataStream>,
+}
+
+impl StreamSetup {
+    fn how(&self) -> String {
+        let answer = match self.answer {
+            Some(r) => format!("{r:?}")
+                .trim_start_matches("MAV_RESULT_")
+                .to_string(),
+            None => "no answer".into(),
+        };
+        match self.fallback {
+            Some(g) => format!(
+                "SET_MESSAGE_INTERVAL {answer}, then REQUEST_DATA_STREAM {g:?} {:.0} Hz",
+                self.requested_hz
+            ),
+            None => format!("SET_MESSAGE_INTERVAL {:.0} Hz {answer}", self.requested_hz),
+        }
+    }
+}
+
+/// The telemetry as set up and measured (for the summary).
+#[derive(Clone, Debug, Default)]
+pub struct TelemetryReport {
+    /// LOCAL_POSITION_NED.
+    pub position: StreamSetup,
+    /// ATTITUDE_QUATERNION.
+    pub attitude: StreamSetup,
+    /// Measured over the warm-up (Hz): positions, ATTITUDE_QUATERNION, ATTITUDE (Euler).
+    pub measured: Option<(f64, f64, f64)>,
+}
+
+impl TelemetryReport {
+    /// One line for the flight summary.
+    pub fn line(&self) -> String {
+        let Some((p, q, e)) = self.measured else {
+            return "telemetry: not measured (the flight ended before the warm-up)".into();
+        };
+        let att = if q > 0.0 {
+            format!("ATTITUDE_QUATERNION {q:.1} Hz ({})", self.attitude.how())
+        } else if e > 0.0 {
+            format!(
+                "ATTITUDE (Euler) {e:.1} Hz — ATTITUDE_QUATERNION not streamed ({})",
+                self.attitude.how()
+            )
+        } else {
+            format!(
+                "NONE — neither ATTITUDE_QUATERNION nor ATTITUDE streamed ({}): the observer \
+                 was told the commanded attitude",
+                self.attitude.how()
+            )
+        };
+        format!(
+            "telemetry (measured before OFFBOARD): LOCAL_POSITION_NED {p:.1} Hz ({}), attitude {att}",
+            self.position.how()
+        )
+    }
+}
+
+/// The slowest position stream the bridge flies on (Hz): four positions per stale-telemetry
+/// limit (one lost position never trips it) and one per longest control step.
+pub fn min_position_hz(stale_telemetry_ms: f64, dt_max_ms: f64) -> f64 {
+    (4000.0 / stale_telemetry_ms).max(1000.0 / dt_max_ms)
+}
+
+impl Supervisor {
+    /// SET_MESSAGE_INTERVAL for `id` at `hz`: its final answer, retried only while there is
+    /// none (a refusal is an answer: asking again would only repeat it).
+    async fn ask_interval(&mut self, name: &str, id: u32, hz: f64) -> Result<Option<MavResult>> {
+        let patience = self.acked();
+        let what = format!("SET_MESSAGE_INTERVAL {name} {hz} Hz");
+        let seq0 = self.ack_seq;
+        let r = self
+            .command_until(
+                &what,
+                Command::SetMessageInterval { id, hz },
+                patience,
+                |_, ack| ack.is_some(),
+                |_| false,
+            )
+            .await;
+        match r {
+            Ok(_) => Ok(self.ack_since(id_of_interval(), seq0)),
+            Err(e) if super::interrupt(&e).is_some() => Err(e),
+            Err(_) => Ok(None),
+        }
+    }
+
+    /// Ask for the streams the flight needs: LOCAL_POSITION_NED and ATTITUDE_QUATERNION at
+    /// `link.telemetry_rate_hz`, EXTENDED_SYS_STATE (landed state) at 5 Hz and, on ArduPilot,
+    /// its readiness reports (SYS_STATUS, EKF_STATUS_REPORT) at 2 Hz. A refused or unanswered
+    /// request falls back, on ArduPilot, to the stream group that carries the message
+    /// (REQUEST_DATA_STREAM; ATTITUDE stands in for the quaternion, HEARTBEAT.system_status
+    /// for the landed state); `link.require_rate_ack` makes it fatal instead. Said in the log.
+    pub(super) async fn request_telemetry(&mut self) -> Result<()> {
+        let cfg = self.shared.cfg.clone();
+        let hz = cfg.link.telemetry_rate_hz;
+        let ap = self.profile() == Profile::Ardupilot;
+        let mut wanted = vec![
+            (
+                "LOCAL_POSITION_NED",
+                messages::MSG_LOCAL_POSITION_NED,
+                hz,
+                Some(DataStream::Position),
+                true,
+            ),
+            (
+                "ATTITUDE_QUATERNION",
+                messages::MSG_ATTITUDE_QUATERNION,
+                hz,
+                Some(DataStream::Extra1),
+                true,
+            ),
+            (
+                "EXTENDED_SYS_STATE",
+                messages::MSG_EXTENDED_SYS_STATE,
+                5.0,
+                None,
+                false,
+            ),
+        ];
+        if ap {
+            wanted.push((
+                "SYS_STATUS",
+                messages::MSG_SYS_STATUS,
+                2.0,
+                Some(DataStream::ExtendedStatus),
+                false,
+            ));
+            wanted.push((
+                "EKF_STATUS_REPORT",
+                messages::MSG_EKF_STATUS_REPORT,
+                2.0,
+                Some(DataStream::Extra3),
+                false,
+            ));
+        }
+        for (name, id, rate, group, needed) in wanted {
+            let answer = self.ask_interval(name, id, rate).await?;
+            let mut setup = StreamSetup {
+                requested_hz: rate,
+                answer,
+                fallback: None,
+            };
+            if answer != Some(MavResult::MAV_RESULT_ACCEPTED) {
+                let said = match answer {
+                    Some(r) => format!("refused ({r:?})"),
+                    None => "not answered".into(),
+                };
+                if needed && cfg.link.require_rate_ack {
+                    bail!(
+                        "SET_MESSAGE_INTERVAL {name} {rate} Hz {said} and link.require_rate_ack = true: not flying"
+                    );
+                }
+                match (ap, group) {
+                    (true, Some(g)) => {
+                        tracing::warn!(
+                            "SET_MESSAGE_INTERVAL {name} {said}: asking ArduPilot for its stream group {g:?} \
+                             at {rate:.0} Hz instead (REQUEST_DATA_STREAM)"
+                        );
+                        self.shared
+                            .send(messages::request_data_stream(self.target(), g, rate));
+                        setup.fallback = Some(g);
+                    }
+                    (true, None) => tracing::warn!(
+                        "SET_MESSAGE_INTERVAL {name} {said}: no stream group carries it; the landed \
+                         state comes from HEARTBEAT.system_status"
+                    ),
+                    (false, _) => tracing::warn!(
+                        "SET_MESSAGE_INTERVAL {name} {said}: the autopilot keeps its default rate"
+                    ),
+                }
+            }
+            match name {
+                "LOCAL_POSITION_NED" => self.telemetry.position = setup,
+                "ATTITUDE_QUATERNION" => self.telemetry.attitude = setup,
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// Measure the streams between two positions `p0`, `p1` (the warm-up) and refuse to fly on
+    /// a position stream too slow for `link.stale_telemetry_ms` ([`min_position_hz`]). `att0`:
+    /// the attitude counts (quaternion, Euler) when `p0` was taken.
+    pub(super) fn check_rates(
+        &mut self,
+        p0: Option<PosSample>,
+        p1: Option<PosSample>,
+        att0: (u64, u64),
+        wall_s: f64,
+    ) -> Result<()> {
+        let cfg = &self.shared.cfg;
+        let secs = wall_s * cfg.time_scale;
+        if secs <= 0.0 {
+            return Ok(());
+        }
+        let n = match (p0, p1) {
+            (Some(a), Some(b)) => b.seq - a.seq,
+            _ => 0,
+        };
+        let h = self.view().health;
+        let pos_hz = n as f64 / secs;
+        let q_hz = (h.attitude_quaternions - att0.0) as f64 / secs;
+        let e_hz = (h.attitude_eulers - att0.1) as f64 / secs;
+        self.telemetry.measured = Some((pos_hz, q_hz, e_hz));
+        let need = min_position_hz(cfg.link.stale_telemetry_ms, cfg.link.dt_max_ms);
+        tracing::info!("{}", self.telemetry.line());
+        if pos_hz < need {
+            bail!(
+                "LOCAL_POSITION_NED arrives at {pos_hz:.1} Hz ({}): too slow for \
+                 link.stale_telemetry_ms = {:.0} ms (the bridge needs ≥ {need:.0} Hz: four \
+                 positions per stale limit, one per longest step link.dt_max_ms); not flying",
+                self.telemetry.position.how(),
+                cfg.link.stale_telemetry_ms
+            );
+        }
+        if q_hz == 0.0 && e_hz == 0.0 {
+            tracing::warn!(
+                "no attitude telemetry (ATTITUDE_QUATERNION or ATTITUDE): the observer will be \
+                 told the commanded attitude (observer_fallback_steps in the summary)"
+            );
+        } else if q_hz == 0.0 {
+            tracing::warn!(
+                "ATTITUDE_QUATERNION does not stream: the observer is told the measured attitude \
+                 from ATTITUDE (Euler, {e_hz:.1} Hz)"
+            );
+        }
+        Ok(())
+    }
+}
+
+fn id_of_interval() -> u32 {
+    mavlink::dialects::common::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL as u32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_position_rate_floor_follows_the_stale_limit() {
+        assert_eq!(min_position_hz(200.0, 50.0), 20.0);
+        assert_eq!(min_position_hz(100.0, 50.0), 40.0);
+        assert_eq!(min_position_hz(1000.0, 50.0), 20.0);
+    }
+
+    #[test]
+    fn the_summary_line_says_where_the_attitude_came_from() {
+        let mut t = TelemetryReport {
+            position: StreamSetup {
+                requested_hz: 100.0,
+                answer: Some(MavResult::MAV_RESULT_ACCEPTED),
+                fallback: None,
+            },
+            attitude: StreamSetup {
+                requested_hz: 100.0,
+                answer: Some(MavResult::MAV_RESULT_DENIED),
+                fallback: Some(DataStream::Extra1),
+            },
+            measured: Some((99.0, 0.0, 10.0)),
+        };
+        let l = t.line();
+        assert!(
+            l.contains("LOCAL_POSITION_NED 99.0 Hz (SET_MESSAGE_INTERVAL 100 Hz ACCEPTED)"),
+            "{l}"
+        );
+        assert!(l.contains("ATTITUDE (Euler) 10.0 Hz — ATTITUDE_QUATERNION not streamed (SET_MESSAGE_INTERVAL DENIED, then REQUEST_DATA_STREAM Extra1 100 Hz)"), "{l}");
+        t.measured = Some((99.0, 0.0, 0.0));
+        assert!(t.line().contains("attitude NONE"));
+    }
+}
