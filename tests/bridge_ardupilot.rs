@@ -2,7 +2,7 @@
 //! pre-arm checks, a position), a refused arm quoting the autopilot, refused rate requests
 //! falling back to ArduPilot's stream groups (and a too-slow stream refused), the landed
 //! state from ArduPilot's HEARTBEAT, the GUID_OPTIONS opt-in, and a dead TCP link named at
-//! once.
+//! once (and reopened with `link.reconnect`).
 //!
 //! Flights run on tokio's paused clock (see `bridge_safety`); the link-death timing tests run
 //! on the real clock, since what they measure is how soon a closed socket is noticed.
@@ -274,4 +274,54 @@ fn a_killed_vehicle_in_flight_is_named_within_a_second() {
         noticed < Duration::from_secs(1),
         "named {noticed:?} after the link closed"
     );
+}
+
+#[test]
+fn with_reconnect_a_restarted_vehicle_is_flown_after_the_preflight_starts_over() {
+    // The first vehicle dies before it is ready; the same port serves a fresh one.
+    rt().block_on(async {
+        let (mut cfg, mut opts) = ardupilot();
+        let first = {
+            let mut o = opts.clone();
+            o.ready_after = 1e6;
+            o.die_at = Some(5.0);
+            Fake::start_tcp(0, o).await
+        };
+        let port = first.port.expect("tcp");
+        cfg.connect = format!("tcpout:127.0.0.1:{port}");
+        cfg.link.reconnect = true;
+        cfg.time_scale = opts.speed;
+        let conn = connect_tcp(port).await;
+        let cfg = adp_bridge::app::Config::try_from(cfg).unwrap();
+        let bridge = tokio::spawn(adp_bridge::app::run_on(
+            cfg,
+            conn,
+            std::future::pending::<()>(),
+        ));
+        // Wait for the first to die, then start the second on the same port.
+        loop {
+            if first.log.lock().unwrap().died_at.is_some() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        let first = first.stop().await;
+        assert!(
+            first.commands_of(400).is_empty(),
+            "the first was never armed"
+        );
+        opts.ready_after = 0.0;
+        let second = Fake::start_tcp(port, opts).await;
+        let r = tokio::time::timeout(Duration::from_secs(120), bridge)
+            .await
+            .expect("bridge timed out")
+            .unwrap();
+        let log = second.stop().await;
+        let s = r.expect("flight on the second vehicle");
+        assert_eq!(s.outcome, Outcome::Completed);
+        assert!(
+            log.armed_at.is_some() && !log.armed,
+            "flown, landed, disarmed"
+        );
+    });
 }

@@ -79,6 +79,9 @@ pub struct FlyArgs {
     /// echo (`ardupilot.set_guid_options`).
     #[arg(long)]
     pub set_guid_options: bool,
+    /// TCP/serial: reopen a dead link with backoff instead of ending the run (`link.reconnect`).
+    #[arg(long)]
+    pub reconnect: bool,
 }
 
 impl FlyArgs {
@@ -110,6 +113,9 @@ impl FlyArgs {
         }
         if self.set_guid_options {
             cfg.ardupilot.set_guid_options = true;
+        }
+        if self.reconnect {
+            cfg.link.reconnect = true;
         }
         if let Some(k) = &self.signing_key_file {
             cfg.link.signing_key_file = Some(k.clone());

@@ -56,6 +56,11 @@ pub struct LinkConfig {
     /// How long to wait for the vehicle to be ready to arm (s): ArduPilot's EKF using an
     /// absolute position (≈ 40 s after a SITL boot), a position stream, the pre-arm checks.
     pub ready_timeout_s: f64,
+    /// TCP / serial: when the link dies, open it again (backoff 0.5 s doubling to 8 s, for up
+    /// to `connect_timeout_s`): before take-off the pre-flight starts over; in flight it is a
+    /// heartbeat loss (controller stopped, the shutdown action once the vehicle is back).
+    /// `false`: a dead link ends the run at once, named.
+    pub reconnect: bool,
     /// No fresh position for this long (ms) → stop the controller and command hold.
     pub stale_telemetry_ms: f64,
     /// No autopilot HEARTBEAT for this long (ms) → link lost.
@@ -87,6 +92,7 @@ impl Default for LinkConfig {
             telemetry_rate_hz: 100.0,
             require_rate_ack: false,
             ready_timeout_s: 120.0,
+            reconnect: false,
             stale_telemetry_ms: 200.0,
             heartbeat_timeout_ms: 3000.0,
             connect_timeout_s: 30.0,

@@ -18,8 +18,33 @@ use crate::transport::Conn;
 /// Run the daemon until the mission ends or `shutdown` resolves. `Err` = the flight failed
 /// (clear message; the caller exits non-zero).
 pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> Result<Summary> {
-    let conn = crate::transport::connect(&cfg.connect).await?;
+    tokio::pin!(shutdown);
+    let conn = tokio::select! {
+        c = connect(&cfg) => c?,
+        () = &mut shutdown => anyhow::bail!("interrupted before the link was open"),
+    };
     run_on(cfg, conn, shutdown).await
+}
+
+/// Open the link; with `link.reconnect`, retry with backoff (0.5 s doubling to 8 s) for up to
+/// `link.connect_timeout_s` (an autopilot still booting).
+async fn connect(cfg: &Config) -> Result<Conn> {
+    let deadline = Instant::now() + cfg.wall(cfg.link.connect_timeout_s);
+    let mut wait = std::time::Duration::from_millis(500);
+    loop {
+        match crate::transport::connect(&cfg.connect).await {
+            Ok(c) => return Ok(c),
+            Err(e) if cfg.link.reconnect && Instant::now() + wait < deadline => {
+                tracing::warn!(
+                    "{e}; retrying in {:.1} s (link.reconnect)",
+                    wait.as_secs_f64()
+                );
+                tokio::time::sleep(wait).await;
+                wait = (wait * 2).min(std::time::Duration::from_secs(8));
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
 }
 
 /// [`run`] on an already open connection (tests and the demo bind their socket first).

@@ -36,6 +36,14 @@ pub async fn run(shared: Arc<Shared>) {
                 observe_extra(&shared, &header, msg);
                 continue;
             }
+            Err(e) if shared.cfg.link.reconnect && shared.conn.can_reopen() => {
+                // link.reconnect: the supervisor treats it as a heartbeat loss meanwhile.
+                shared.events.send(Event::LinkDown(e.to_string())).ok();
+                if !reconnect(&shared, &e).await {
+                    break;
+                }
+                continue;
+            }
             Err(e) => {
                 // Reported once, by the supervisor.
                 shared.events.send(Event::LinkFailed(e.to_string())).ok();
@@ -179,6 +187,33 @@ pub async fn run(shared: Arc<Shared>) {
                     .send(Event::StatusText { severity, text })
                     .ok();
             }
+        }
+    }
+}
+
+/// Reopen the dead link with backoff for up to `link.connect_timeout_s`; `false` if it never
+/// came back (reported as the link's failure) or the daemon stopped.
+async fn reconnect(shared: &Shared, e: &std::io::Error) -> bool {
+    let budget = shared.cfg.wall(shared.cfg.link.connect_timeout_s);
+    tracing::warn!("{e}: reconnecting (link.reconnect)");
+    let r = tokio::select! {
+        () = shared.token.cancelled() => return false,
+        r = shared.conn.reopen_with_backoff(budget, |n, wait, err| {
+            tracing::warn!(attempt = n, "reconnect failed ({err}); next try in {:.1} s", wait.as_secs_f64());
+        }) => r,
+    };
+    match r {
+        Ok(()) => {
+            tracing::info!("link re-established");
+            true
+        }
+        Err(last) => {
+            let msg = format!(
+                "{e}; not re-established within {:.0} s (last attempt: {last})",
+                shared.cfg.link.connect_timeout_s
+            );
+            shared.events.send(Event::LinkFailed(msg)).ok();
+            false
         }
     }
 }

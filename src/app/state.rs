@@ -143,6 +143,9 @@ pub enum Event {
     HeartbeatBack,
     /// The transport failed (fatal).
     LinkFailed(String),
+    /// The transport died and is being reopened (`link.reconnect`): a heartbeat loss until
+    /// the autopilot is heard again.
+    LinkDown(String),
     /// STATUSTEXT from the target (also logged by the receive task).
     StatusText {
         /// Severity.

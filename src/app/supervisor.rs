@@ -237,6 +237,11 @@ impl Supervisor {
             Event::HeartbeatLost => Err(Interrupt::HeartbeatLost),
             Event::HeartbeatBack => Ok(()),
             Event::LinkFailed(e) => Err(Interrupt::LinkFailed(e)),
+            // Reconnecting (link.reconnect): the heartbeat-loss rules apply until it is back.
+            Event::LinkDown(e) => {
+                tracing::warn!("link lost: {e}");
+                Err(Interrupt::HeartbeatLost)
+            }
             Event::MissionDone => {
                 self.mission_done = true;
                 Ok(())

@@ -93,6 +93,39 @@ impl Conn {
         }
     }
 
+    /// [`Conn::reopen`] until it works or `budget` runs out, waiting 0.5 s before the first
+    /// attempt and doubling up to 8 s; `on_retry(attempt, wait, error)` is told before each
+    /// wait after a failed attempt. The last error if it never worked.
+    pub async fn reopen_with_backoff(
+        &self,
+        budget: std::time::Duration,
+        mut on_retry: impl FnMut(u32, std::time::Duration, &std::io::Error),
+    ) -> std::io::Result<()> {
+        use std::time::Duration;
+        let deadline = tokio::time::Instant::now() + budget;
+        let mut wait = Duration::from_millis(500);
+        let mut attempt = 1;
+        loop {
+            let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+            tokio::time::sleep(wait.min(left)).await;
+            let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+            // A tcpin listener waits for its next client: bounded by the budget too.
+            let e = match tokio::time::timeout(left.max(Duration::from_millis(1)), self.reopen())
+                .await
+            {
+                Ok(Ok(())) => return Ok(()),
+                Ok(Err(e)) => e,
+                Err(_) => std::io::Error::new(std::io::ErrorKind::TimedOut, "no connection"),
+            };
+            if tokio::time::Instant::now() >= deadline {
+                return Err(e);
+            }
+            wait = (wait * 2).min(Duration::from_secs(8));
+            on_retry(attempt, wait, &e);
+            attempt += 1;
+        }
+    }
+
     /// MAVLink 2 signing with `key` (`None`: off); unsigned input dropped if `require`d.
     pub fn setup_signing(&mut self, key: Option<&SigningKey>, require: bool) {
         match self {
