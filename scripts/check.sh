@@ -30,6 +30,11 @@ px4out=$(mktemp -d)
 scripts/px4_sitl_flight.sh "$px4out/px4"   # on failure its logs stay in $px4out
 rm -rf "$px4out"
 
+step "real ArduPilot SITL: the paper trajectory on ../shared/ardupilot-sitl right after boot (default parameters, float traps on, --set-guid-options), bounds of issue 14"
+apout=$(mktemp -d)
+scripts/ardupilot_sitl_flight.sh "$apout/ap"   # on failure its logs stay in $apout
+rm -rf "$apout"
+
 step "pymavlink and MAVSDK missions against adp-sim"
 # Python tools for the mission scripts (pymavlink; MAVSDK-Python's classic API, which bundles
 # mavsdk_server), from PyPI into a project-local venv.
