@@ -325,3 +325,23 @@ fn with_reconnect_a_restarted_vehicle_is_flown_after_the_preflight_starts_over()
         );
     });
 }
+
+#[test]
+fn stream_groups_only_asks_ardupilot_for_its_groups_and_flies_on_them() {
+    let (mut cfg, opts) = ardupilot();
+    cfg.link.rate_request = adp_bridge::app::config::RateRequest::StreamGroups;
+    let (r, log) = rt().block_on(fly_fake(cfg, opts, None));
+    let s = r.expect("flight");
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(log.commands_of(511).is_empty(), "no SET_MESSAGE_INTERVAL");
+    let groups: Vec<u8> = log.data_streams.iter().map(|d| d.0).collect();
+    assert_eq!(groups, vec![6, 10, 2, 12]);
+    assert_eq!(s.landed_source, LandedSource::Heartbeat);
+    let (_, q_hz, euler_hz) = s.telemetry.measured.expect("measured");
+    assert!(q_hz == 0.0 && euler_hz > 0.0);
+    // PX4 ignores the groups: refused with the config.
+    let mut px4 = quick_config(5.0);
+    px4.link.rate_request = adp_bridge::app::config::RateRequest::StreamGroups;
+    let e = adp_bridge::app::Config::try_from(px4).expect_err("PX4 has no stream groups");
+    assert!(format!("{e:#}").contains("rate_request"));
+}

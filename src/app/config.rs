@@ -42,12 +42,28 @@ pub enum StepTrigger {
     FixedRate,
 }
 
+/// How telemetry rates are asked for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum RateRequest {
+    /// SET_MESSAGE_INTERVAL per message (the MAVLink way); ArduPilot's stream groups where it
+    /// is refused.
+    #[default]
+    MessageInterval,
+    /// ArduPilot only: its stream groups (REQUEST_DATA_STREAM, what the MAVx_ rate parameters
+    /// set) and nothing else, e.g. on a link whose rates a GCS manages. The attitude then
+    /// comes from ATTITUDE (Euler), the landed state from HEARTBEAT.system_status.
+    StreamGroups,
+}
+
 /// Link and timing.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LinkConfig {
     /// LOCAL_POSITION_NED / ATTITUDE_QUATERNION rate requested with SET_MESSAGE_INTERVAL (Hz).
     pub telemetry_rate_hz: f64,
+    /// `message_interval` (default) or `stream_groups` (ArduPilot only).
+    pub rate_request: RateRequest,
     /// `true`: a refused or unanswered rate request for the position or the attitude ends the
     /// flight. `false` (default): ArduPilot is asked for the stream group instead
     /// (REQUEST_DATA_STREAM), PX4 keeps its default rates; either way the position rate is
@@ -90,6 +106,7 @@ impl Default for LinkConfig {
     fn default() -> Self {
         LinkConfig {
             telemetry_rate_hz: 100.0,
+            rate_request: RateRequest::MessageInterval,
             require_rate_ack: false,
             ready_timeout_s: 120.0,
             reconnect: false,
@@ -412,6 +429,11 @@ impl TryFrom<RawConfig> for Config {
         pos("link.heartbeat_timeout_ms", l.heartbeat_timeout_ms)?;
         pos("link.connect_timeout_s", l.connect_timeout_s)?;
         pos("link.ready_timeout_s", l.ready_timeout_s)?;
+        if l.rate_request == RateRequest::StreamGroups && raw.profile != Profile::Ardupilot {
+            bail!(
+                "config `link.rate_request = \"stream_groups\"` is ArduPilot's (PX4 ignores REQUEST_DATA_STREAM): set profile = \"ardupilot\""
+            );
+        }
         pos("link.command_timeout_ms", l.command_timeout_ms)?;
         pos("link.dt_min_ms", l.dt_min_ms)?;
         pos("link.dt_max_ms", l.dt_max_ms)?;

@@ -9,6 +9,7 @@ use mavlink::dialects::common::MavResult;
 
 use super::Supervisor;
 use crate::app::PosSample;
+use crate::app::config::RateRequest;
 use crate::link::Profile;
 use crate::link::messages::{self, Command, DataStream};
 
@@ -17,6 +18,8 @@ use crate::link::messages::{self, Command, DataStream};
 pub struct StreamSetup {
     /// The rate asked (Hz).
     pub requested_hz: f64,
+    /// Asked with SET_MESSAGE_INTERVAL (not with `link.rate_request = "stream_groups"`).
+    pub interval_asked: bool,
     /// The autopilot's answer to SET_MESSAGE_INTERVAL (`None`: no answer).
     pub answer: Option<MavResult>,
     /// The stream group asked for instead (REQUEST_DATA_STREAM), if any.
@@ -25,6 +28,15 @@ pub struct StreamSetup {
 
 impl StreamSetup {
     fn how(&self) -> String {
+        if !self.interval_asked {
+            return match self.fallback {
+                Some(g) => format!(
+                    "REQUEST_DATA_STREAM {g:?} {:.0} Hz, link.rate_request = stream_groups",
+                    self.requested_hz
+                ),
+                None => "not asked".into(),
+            };
+        }
         let answer = match self.answer {
             Some(r) => format!("{r:?}")
                 .trim_start_matches("MAV_RESULT_")
@@ -157,10 +169,31 @@ impl Supervisor {
                 false,
             ));
         }
+        let groups_only = cfg.link.rate_request == RateRequest::StreamGroups;
         for (name, id, rate, group, needed) in wanted {
+            if groups_only {
+                // Checked with the config: ArduPilot only.
+                let setup = StreamSetup {
+                    requested_hz: rate,
+                    interval_asked: false,
+                    answer: None,
+                    fallback: group,
+                };
+                if let Some(g) = group {
+                    self.shared
+                        .send(messages::request_data_stream(self.target(), g, rate));
+                }
+                match name {
+                    "LOCAL_POSITION_NED" => self.telemetry.position = setup,
+                    "ATTITUDE_QUATERNION" => self.telemetry.attitude = setup,
+                    _ => {}
+                }
+                continue;
+            }
             let answer = self.ask_interval(name, id, rate).await?;
             let mut setup = StreamSetup {
                 requested_hz: rate,
+                interval_asked: true,
                 answer,
                 fallback: None,
             };
@@ -272,11 +305,13 @@ mod tests {
         let mut t = TelemetryReport {
             position: StreamSetup {
                 requested_hz: 100.0,
+                interval_asked: true,
                 answer: Some(MavResult::MAV_RESULT_ACCEPTED),
                 fallback: None,
             },
             attitude: StreamSetup {
                 requested_hz: 100.0,
+                interval_asked: true,
                 answer: Some(MavResult::MAV_RESULT_DENIED),
                 fallback: Some(DataStream::Extra1),
             },
