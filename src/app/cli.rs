@@ -75,6 +75,13 @@ pub struct FlyArgs {
     /// Take over an already armed vehicle (`mission.takeover_armed`) instead of refusing it.
     #[arg(long)]
     pub takeover: bool,
+    /// ArduPilot: set GUID_OPTIONS bit 3 (thrust as thrust) if it is missing, checking the
+    /// echo (`ardupilot.set_guid_options`).
+    #[arg(long)]
+    pub set_guid_options: bool,
+    /// TCP/serial: reopen a dead link with backoff instead of ending the run (`link.reconnect`).
+    #[arg(long)]
+    pub reconnect: bool,
 }
 
 impl FlyArgs {
@@ -103,6 +110,12 @@ impl FlyArgs {
         }
         if self.takeover {
             cfg.mission.takeover_armed = true;
+        }
+        if self.set_guid_options {
+            cfg.ardupilot.set_guid_options = true;
+        }
+        if self.reconnect {
+            cfg.link.reconnect = true;
         }
         if let Some(k) = &self.signing_key_file {
             cfg.link.signing_key_file = Some(k.clone());

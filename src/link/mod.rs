@@ -5,7 +5,9 @@
 
 pub mod address;
 pub mod clock;
+pub mod extra;
 pub mod frames;
+pub mod health;
 pub mod messages;
 pub mod parser;
 pub mod signing;
@@ -13,7 +15,7 @@ pub mod signing;
 use mavlink::dialects::common::MavMessage;
 use serde::{Deserialize, Serialize};
 
-pub use parser::{Received, Rejection};
+pub use parser::{Inbound, Received, Rejection};
 
 /// Errors of the link layer.
 #[derive(Debug, thiserror::Error)]
