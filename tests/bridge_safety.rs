@@ -267,6 +267,45 @@ fn second_autopilot_on_the_link_is_ignored() {
 }
 
 #[test]
+fn a_foreign_armed_autopilot_heard_first_is_never_locked_onto() {
+    // sysid 42 says it is PX4, armed, in OFFBOARD, at 10 Hz, from before the bridge starts.
+    // Without target_sysid: refused, naming both, nothing sent to anyone.
+    let (r, log, foreign) = rt().block_on(fly_fake_full(
+        quick_config(5.0),
+        FakeOpts::default(),
+        None,
+        Some(42),
+    ));
+    let e = err_text(&r);
+    println!("refused: {e}");
+    assert!(e.contains("several autopilots"), "{e}");
+    assert!(
+        e.contains("sysid 1 (PX4") && e.contains("sysid 42 (PX4"),
+        "{e}"
+    );
+    assert!(e.contains("target_sysid"), "{e}");
+    assert!(foreign.heartbeats_sent >= 10, "{foreign:?}");
+    assert_eq!(foreign.received, 0, "the bridge sent something to sysid 42");
+    assert!(log.commands.is_empty() && log.setpoints.is_empty());
+
+    // With target_sysid = 1: the real vehicle is flown, sysid 42 gets nothing.
+    let mut cfg = quick_config(5.0);
+    cfg.target_sysid = Some(1);
+    let (r, log, foreign) = rt().block_on(fly_fake_full(cfg, FakeOpts::default(), None, Some(42)));
+    let s = r.expect("flight with target_sysid");
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(!s.armed_at_end && !log.armed, "landed and disarmed");
+    assert!(foreign.heartbeats_sent > 100, "{foreign:?}");
+    assert_eq!(foreign.received, 0, "the bridge sent something to sysid 42");
+    assert!(log.commands.iter().all(|(_, c)| c.target_system == 1));
+    assert!(log.setpoints.iter().all(|(_, _, sp)| sp.target_system == 1));
+    assert!(
+        s.link.rx_foreign_addr > 0,
+        "the foreign's datagrams were refused"
+    );
+}
+
+#[test]
 fn ctrl_c_mid_flight_lands_completes_the_log_and_exits_ok() {
     let dir = temp_dir("ctrlc-fake");
     let mut cfg = quick_config(5.0);
@@ -375,7 +414,7 @@ fn critic_weights_stay_within_their_bound() {
 #[test]
 fn heartbeat_loss_before_arming_restarts_the_preflight() {
     let opts = FakeOpts {
-        heartbeat_gap_since_boot: Some((0.5, 5.0)),
+        heartbeat_gap_since_boot: Some((2.2, 5.0)), // after discovery locked (≈ 2 s)
         ..Default::default()
     };
     let (r, log) = rt().block_on(fly_fake(quick_config(5.0), opts, None));

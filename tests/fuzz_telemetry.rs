@@ -13,9 +13,9 @@ use mavlink::dialects::common::MavMessage;
 use proptest::prelude::*;
 
 use crate::util::junk::{self, Kind, Spec};
-use adp_bridge::link::VehicleFilter;
 use adp_bridge::link::messages::{Telemetry, decode};
 use adp_bridge::link::parser::parse_datagram;
+use adp_bridge::link::{Discovery, VehicleFilter};
 
 #[derive(Default, Debug)]
 struct Tally {
@@ -28,9 +28,15 @@ struct Tally {
     non_finite_positions: u64,
 }
 
-/// Everything the bridge's receive path does with a datagram `bytes`: its UDP transport's
-/// frame walker (`link::parser::parse_datagram`, no signing) → the filter → the decoder.
-fn feed(filter: &mut VehicleFilter, bytes: &[u8], t: &mut Tally) -> Vec<(u8, MavMessage)> {
+/// Everything the bridge's receive path does with a datagram `bytes`, received at `now` s: its
+/// UDP transport's frame walker (`link::parser::parse_datagram`, no signing) → the filter →
+/// the decoder.
+fn feed_at(
+    filter: &mut VehicleFilter,
+    bytes: &[u8],
+    now: f64,
+    t: &mut Tally,
+) -> Vec<(u8, MavMessage)> {
     let mut out = Vec::new();
     let mut events = 0usize;
     parse_datagram(bytes, None, false, |r| {
@@ -42,7 +48,7 @@ fn feed(filter: &mut VehicleFilter, bytes: &[u8], t: &mut Tally) -> Vec<(u8, Mav
                     t.ignored += 1;
                     return;
                 };
-                if filter.accept(sysid, h.component_id, &m) {
+                if filter.accept(sysid, h.component_id, &m, now) {
                     t.accepted += 1;
                     if let Some(tel) = decode(&m) {
                         t.decoded += 1;
@@ -65,8 +71,17 @@ fn feed(filter: &mut VehicleFilter, bytes: &[u8], t: &mut Tally) -> Vec<(u8, Mav
     out
 }
 
+/// [`feed_at`] one second after discovery started.
+fn feed(filter: &mut VehicleFilter, bytes: &[u8], t: &mut Tally) -> Vec<(u8, MavMessage)> {
+    feed_at(filter, bytes, 1.0, t)
+}
+
+fn new_filter() -> VehicleFilter {
+    VehicleFilter::new(None, Discovery::default())
+}
+
 fn locked_filter() -> VehicleFilter {
-    let mut f = VehicleFilter::new(None);
+    let mut f = new_filter();
     let hb = junk::encode(
         true,
         1,
@@ -77,7 +92,9 @@ fn locked_filter() -> VehicleFilter {
         }),
     );
     let mut t = Tally::default();
-    feed(&mut f, &hb, &mut t);
+    // Heard twice, the discovery window over: locked.
+    feed_at(&mut f, &hb, 0.0, &mut t);
+    feed_at(&mut f, &hb, 2.0, &mut t);
     assert_eq!(f.target(), Some(1));
     f
 }
@@ -93,7 +110,7 @@ proptest! {
     #[test]
     fn telemetry_path_never_panics(specs in proptest::collection::vec(junk::spec(0..=255), 1..8)) {
         let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
-        for mut filter in [VehicleFilter::new(None), locked_filter()] {
+        for mut filter in [new_filter(), locked_filter()] {
             let mut t = Tally::default();
             for s in &specs {
                 t.frames += 1;

@@ -56,6 +56,10 @@ pub struct LinkConfig {
     pub heartbeat_timeout_ms: f64,
     /// How long to wait for the first HEARTBEAT, or for it to come back after a loss (s).
     pub connect_timeout_s: f64,
+    /// Without `target_sysid`: listen this long (s) after the first autopilot HEARTBEAT before
+    /// locking onto the one autopilot heard (at least twice); several → refuse, naming them
+    /// (`link::discovery`).
+    pub discovery_s: f64,
     /// Per-attempt wait for a COMMAND_ACK / PARAM_VALUE / mode or arming confirmation (ms).
     pub command_timeout_ms: f64,
     /// Attempts per command before the flight is aborted.
@@ -83,6 +87,7 @@ impl Default for LinkConfig {
             stale_telemetry_ms: 200.0,
             heartbeat_timeout_ms: 3000.0,
             connect_timeout_s: 30.0,
+            discovery_s: 1.5,
             command_timeout_ms: 1000.0,
             command_retries: 5,
             setpoint_warmup_s: 1.2,
@@ -274,7 +279,8 @@ pub struct RawConfig {
     pub connect: String,
     /// `px4` or `ardupilot`.
     pub profile: Profile,
-    /// Talk only to this system id; default: the first autopilot seen.
+    /// Talk only to this system id; default: the one autopilot heard during discovery
+    /// (`link.discovery_s`; several → refused).
     pub target_sysid: Option<u8>,
     /// Vehicle clock rate ÷ wall clock rate (sim `--speed`), scales every wall timeout.
     pub time_scale: f64,
@@ -346,7 +352,8 @@ pub struct Config {
     pub connect: String,
     /// `px4` or `ardupilot`.
     pub profile: Profile,
-    /// Talk only to this system id; default: the first autopilot seen.
+    /// Talk only to this system id; default: the one autopilot heard during discovery
+    /// (`link.discovery_s`; several → refused).
     pub target_sysid: Option<u8>,
     /// Vehicle clock rate ÷ wall clock rate (sim `--speed`), scales every wall timeout.
     pub time_scale: f64,
@@ -383,6 +390,10 @@ impl TryFrom<RawConfig> for Config {
         pos("link.stale_telemetry_ms", l.stale_telemetry_ms)?;
         pos("link.heartbeat_timeout_ms", l.heartbeat_timeout_ms)?;
         pos("link.connect_timeout_s", l.connect_timeout_s)?;
+        pos("link.discovery_s", l.discovery_s)?;
+        if l.discovery_s >= l.connect_timeout_s {
+            bail!("config `link.discovery_s` must be < `link.connect_timeout_s`");
+        }
         pos("link.command_timeout_ms", l.command_timeout_ms)?;
         pos("link.dt_min_ms", l.dt_min_ms)?;
         pos("link.dt_max_ms", l.dt_max_ms)?;

@@ -10,12 +10,20 @@ use tokio::time::Instant;
 use super::{Event, PosSample, Shared};
 use crate::link::clock::{Tick, VehicleClock};
 use crate::link::messages::{Telemetry, decode};
-use crate::link::{Received, Rejection, VehicleFilter};
+use crate::link::{Discovery, Received, Rejection, VehicleFilter, Verdict};
 use mavlink::dialects::common::{MavModeFlag, MavSeverity};
 
 /// Run until cancelled or the transport fails.
 pub async fn run(shared: Arc<Shared>) {
-    let mut filter = VehicleFilter::new(shared.cfg.target_sysid);
+    let cfg = &shared.cfg;
+    let rule = Discovery {
+        window_s: cfg.wall(cfg.link.discovery_s).as_secs_f64(),
+        alive_s: cfg
+            .wall(cfg.link.heartbeat_timeout_ms / 1000.0)
+            .as_secs_f64(),
+    };
+    let mut filter = VehicleFilter::new(cfg.target_sysid, rule);
+    let mut refused = false;
     let mut clock = VehicleClock::default();
     let mut seq = 0u64;
     loop {
@@ -40,15 +48,35 @@ pub async fn run(shared: Arc<Shared>) {
             shared.stats.rx_ignored.fetch_add(1, Ordering::Relaxed);
             continue;
         };
-        if !filter.accept(sysid, header.component_id, &msg) {
+        let now_s = shared.start.elapsed().as_secs_f64();
+        if !filter.accept(sysid, header.component_id, &msg, now_s) {
             shared.stats.rx_ignored.fetch_add(1, Ordering::Relaxed);
+            if !refused && let Verdict::Ambiguous(all) = filter.verdict() {
+                // Reported once, by the supervisor, as the flight's error.
+                refused = true;
+                shared.events.send(Event::Ambiguous(all.clone())).ok();
+            }
             continue;
         }
         if shared.target().is_none()
             && let Some(t) = filter.target()
         {
             shared.target.store(t, Ordering::Relaxed);
-            tracing::info!(sysid = t, "locked onto autopilot");
+            let heard = filter.heard();
+            if heard.len() > 1 {
+                tracing::warn!(
+                    sysid = t,
+                    "locked onto autopilot; also heard, no longer alive: {}",
+                    heard
+                        .iter()
+                        .filter(|h| h.sysid != t)
+                        .map(|h| h.to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+            } else {
+                tracing::info!(sysid = t, "locked onto autopilot");
+            }
         }
         if let Some(addr) = from
             && matches!(msg, mavlink::dialects::common::MavMessage::HEARTBEAT(_))

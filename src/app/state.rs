@@ -138,6 +138,8 @@ pub enum Event {
     HeartbeatBack,
     /// The transport failed (fatal).
     LinkFailed(String),
+    /// Discovery heard several autopilots and no `target_sysid` is set (fatal).
+    Ambiguous(Vec<crate::link::Heard>),
 }
 
 /// What the control loop does on each fresh position.

@@ -37,6 +37,12 @@ pub enum Interrupt {
     /// The transport failed.
     #[error("link failed: {0}")]
     LinkFailed(String),
+    /// Several autopilots on the link and no `target_sysid`.
+    #[error(
+        "several autopilots on the link: {}; refusing to choose (set target_sysid to the one to fly)",
+        .0.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(", ")
+    )]
+    Ambiguous(Vec<crate::link::Heard>),
 }
 
 /// The [`Interrupt`] that ended `e`, if one did (anywhere in its chain of contexts).
@@ -221,6 +227,7 @@ impl Supervisor {
             Event::HeartbeatLost => Err(Interrupt::HeartbeatLost),
             Event::HeartbeatBack => Ok(()),
             Event::LinkFailed(e) => Err(Interrupt::LinkFailed(e)),
+            Event::Ambiguous(all) => Err(Interrupt::Ambiguous(all)),
             Event::MissionDone => {
                 self.mission_done = true;
                 Ok(())

@@ -34,7 +34,8 @@ async fn send(shared: &Shared, msg: &MavMessage) {
     }
 }
 
-/// 1 Hz (vehicle time) HEARTBEAT.
+/// 1 Hz (vehicle time) HEARTBEAT. On a UDP listener not yet locked onto an autopilot nothing
+/// is sent: whoever spoke last may be a foreign system (`link::discovery`).
 pub async fn heartbeat(shared: Arc<Shared>) {
     let mut tick = tokio::time::interval(shared.cfg.wall(1.0));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -42,7 +43,12 @@ pub async fn heartbeat(shared: Arc<Shared>) {
     loop {
         tokio::select! {
             () = shared.token.cancelled() => break,
-            _ = tick.tick() => send(&shared, &hb).await,
+            _ = tick.tick() => {
+                if shared.target().is_none() && shared.conn.wants_pin() {
+                    continue;
+                }
+                send(&shared, &hb).await
+            }
         }
     }
 }

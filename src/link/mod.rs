@@ -5,14 +5,15 @@
 
 pub mod address;
 pub mod clock;
+pub mod discovery;
 pub mod frames;
 pub mod messages;
 pub mod parser;
 pub mod signing;
 
-use mavlink::dialects::common::MavMessage;
 use serde::{Deserialize, Serialize};
 
+pub use discovery::{Discovery, Heard, VehicleFilter, Verdict};
 pub use parser::{Received, Rejection};
 
 /// Errors of the link layer.
@@ -124,53 +125,6 @@ impl Profile {
     }
 }
 
-/// Picks the vehicle to talk to and filters everyone else out: a configured sysid, else the
-/// first autopilot HEARTBEAT (compid 1, autopilot ≠ MAV_AUTOPILOT_INVALID). Once locked, other systems
-/// (a second autopilot, a GCS, another companion) are ignored.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct VehicleFilter {
-    configured: Option<u8>,
-    locked: Option<u8>,
-}
-
-impl VehicleFilter {
-    /// `target_sysid`: `Some(id)` to talk only to that system.
-    pub fn new(target_sysid: Option<u8>) -> Self {
-        VehicleFilter {
-            configured: target_sysid,
-            locked: None,
-        }
-    }
-
-    /// The locked vehicle's sysid.
-    pub fn target(&self) -> Option<u8> {
-        self.locked
-    }
-
-    /// Should a message from (`sysid`, `compid`) be processed? Locks onto the vehicle on its
-    /// first autopilot HEARTBEAT.
-    pub fn accept(&mut self, sysid: u8, compid: u8, msg: &MavMessage) -> bool {
-        if let Some(t) = self.locked {
-            return sysid == t && compid == messages::AUTOPILOT_COMPID;
-        }
-        if compid != messages::AUTOPILOT_COMPID {
-            return false;
-        }
-        if let Some(c) = self.configured
-            && c != sysid
-        {
-            return false;
-        }
-        if let MavMessage::HEARTBEAT(h) = msg
-            && h.autopilot != mavlink::dialects::common::MavAutopilot::MAV_AUTOPILOT_INVALID
-        {
-            self.locked = Some(sysid);
-            return true;
-        }
-        false
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -182,40 +136,5 @@ mod tests {
         assert_eq!(px4::LAND.custom_mode(Profile::Px4), 100925440);
         assert_eq!(px4::POSCTL.custom_mode(Profile::Px4), 196608);
         assert_eq!(ardupilot::GUIDED_NOGPS.custom_mode(Profile::Ardupilot), 20);
-    }
-
-    fn hb(autopilot: mavlink::dialects::common::MavAutopilot) -> MavMessage {
-        use mavlink::dialects::common as m;
-        MavMessage::HEARTBEAT(m::HEARTBEAT_DATA {
-            custom_mode: 0,
-            mavtype: m::MavType::MAV_TYPE_QUADROTOR,
-            autopilot,
-            base_mode: m::MavModeFlag::empty(),
-            system_status: m::MavState::MAV_STATE_STANDBY,
-            mavlink_version: 3,
-        })
-    }
-
-    #[test]
-    fn filter_locks_onto_first_autopilot() {
-        use mavlink::dialects::common::MavAutopilot as A;
-        let mut f = VehicleFilter::new(None);
-        // a GCS / companion heartbeat does not lock
-        assert!(!f.accept(255, 190, &hb(A::MAV_AUTOPILOT_INVALID)));
-        assert!(!f.accept(7, 1, &hb(A::MAV_AUTOPILOT_INVALID)));
-        assert!(f.accept(1, 1, &hb(A::MAV_AUTOPILOT_PX4)));
-        assert_eq!(f.target(), Some(1));
-        // a second autopilot is ignored afterwards
-        assert!(!f.accept(2, 1, &hb(A::MAV_AUTOPILOT_PX4)));
-        assert!(f.accept(1, 1, &hb(A::MAV_AUTOPILOT_PX4)));
-    }
-
-    #[test]
-    fn filter_honours_configured_sysid() {
-        use mavlink::dialects::common::MavAutopilot as A;
-        let mut f = VehicleFilter::new(Some(2));
-        assert!(!f.accept(1, 1, &hb(A::MAV_AUTOPILOT_PX4)));
-        assert!(f.accept(2, 1, &hb(A::MAV_AUTOPILOT_PX4)));
-        assert_eq!(f.target(), Some(2));
     }
 }

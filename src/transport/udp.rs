@@ -6,8 +6,10 @@
 //!   Here, replies go to the sender of the last *valid* frame only until the receive task
 //!   [`pin`](UdpLink::pin)s the autopilot's address (its first accepted HEARTBEAT); from then
 //!   on datagrams from any other address are dropped and counted, and nothing else can move
-//!   the destination. [`unpin`](UdpLink::unpin) (on heartbeat loss) lets the vehicle come
-//!   back from a new address; the receive task pins it again on its next HEARTBEAT.
+//!   the destination. [`unpin`](UdpLink::unpin) (on heartbeat loss) accepts datagrams from any
+//!   address again so the vehicle can come back from a new one, but replies keep going to the
+//!   last pinned address until the receive task pins the vehicle again (on its next HEARTBEAT,
+//!   by sysid): a foreign system's datagram never moves the destination once it was pinned.
 //! - **Counted rejections** ([`Rejection`]), from the frame walker, plus foreign addresses.
 //!
 //! `udpout:` sends to its fixed address and accepts frames from anyone (the system-id filter
@@ -35,6 +37,8 @@ struct Peer {
     pinned: bool,
     /// `udpout`: accept frames from any address.
     fixed: bool,
+    /// Pinned at least once: the destination no longer follows senders.
+    ever_pinned: bool,
 }
 
 struct RxState {
@@ -72,6 +76,7 @@ impl UdpLink {
                 dest,
                 pinned: dest.is_some(),
                 fixed: dest.is_some(),
+                ever_pinned: dest.is_some(),
             }),
             rx: tokio::sync::Mutex::new(RxState {
                 buf: vec![0; MAX_DATAGRAM],
@@ -104,11 +109,12 @@ impl UdpLink {
         if !p.fixed {
             p.dest = Some(addr);
             p.pinned = true;
+            p.ever_pinned = true;
         }
     }
 
-    /// Forget the pinned address (`udpin`): the next valid frame's sender is replied to until
-    /// [`pin`](Self::pin) is called again. Datagrams already sent keep their destination.
+    /// Accept datagrams from any address again (`udpin`), e.g. after a heartbeat loss; replies
+    /// still go to the last pinned address until [`pin`](Self::pin) is called again.
     pub fn unpin(&self) {
         let mut p = self.peer.lock().unwrap_or_else(|e| e.into_inner());
         if !p.fixed {
@@ -180,9 +186,9 @@ impl UdpLink {
                     Err(rej) => queue.push_back(Received::Rejected(rej)),
                 },
             );
-            if any_valid && !peer.pinned {
+            if any_valid && !peer.pinned && !peer.ever_pinned {
                 let mut p = self.peer.lock().unwrap_or_else(|e| e.into_inner());
-                if !p.pinned {
+                if !p.pinned && !p.ever_pinned {
                     p.dest = Some(from);
                 }
             }
@@ -243,7 +249,8 @@ mod tests {
         let mut buf = [0u8; 300];
         assert!(vehicle.recv_from(&mut buf).is_ok(), "vehicle got the reply");
         assert!(rogue.recv_from(&mut buf).is_err(), "rogue got nothing");
-        // Unpinned (heartbeat loss): the next valid sender is replied to.
+        // Unpinned (heartbeat loss): anyone's frames are read again (the vehicle may come back
+        // from a new address), but replies stay with the vehicle until it is pinned again.
         link.unpin();
         rogue
             .send_to(&frame(MavlinkVersion::V2, 1, &hb()), me)
@@ -253,7 +260,11 @@ mod tests {
             Received::Message { .. }
         ));
         assert!(link.send(&h(255), &hb()).await.unwrap() > 0);
-        assert!(rogue.recv_from(&mut buf).is_ok());
+        assert!(vehicle.recv_from(&mut buf).is_ok(), "still the vehicle");
+        assert!(rogue.recv_from(&mut buf).is_err(), "rogue got nothing");
+        link.pin(rogue.local_addr().unwrap());
+        assert!(link.send(&h(255), &hb()).await.unwrap() > 0);
+        assert!(rogue.recv_from(&mut buf).is_ok(), "re-pinned by the caller");
     }
 
     #[tokio::test]

@@ -29,7 +29,8 @@ pub struct FakeOpts {
     pub nan_after: Option<f64>,
     /// time_boot_ms restarts from 0 at this time after arming.
     pub reboot_after: Option<f64>,
-    /// A second autopilot (sysid 2) on the same link, with garbage telemetry.
+    /// A second autopilot (sysid 2) on the same link, with garbage telemetry, from arming on
+    /// (after the bridge locked onto sysid 1).
     pub second_autopilot: bool,
     /// Talk MAVLink 1.
     pub mavlink1: bool,
@@ -371,9 +372,10 @@ async fn run_fake(
                 } || o
                     .heartbeat_gap_since_boot
                     .is_some_and(|(s0, len)| t >= s0 && t < s0 + len);
+                let second = o.second_autopilot && armed_t.is_some();
                 if k % 100 == 1 && !hb_gap {
                     conn.send(&h1, &hb(ap, veh.mode, veh.armed)).await.ok();
-                    if o.second_autopilot && k > 100 {
+                    if second {
                         conn.send(&h2, &hb(ap, OFFBOARD, true)).await.ok();
                     }
                 }
@@ -406,7 +408,7 @@ async fn run_fake(
                     })).await.ok();
                     log.lock().unwrap().last_position_sent = wall(());
                 }
-                if o.second_autopilot && k > 100 {
+                if second {
                     conn.send(&h2, &MavMessage::LOCAL_POSITION_NED(mav::LOCAL_POSITION_NED_DATA {
                         time_boot_ms: 5, x: 1000.0, y: -1000.0, z: 50.0,
                         vx: 9.0, vy: 9.0, vz: 9.0,
@@ -483,19 +485,91 @@ pub fn quick_config(speed: f64) -> RawConfig {
     c
 }
 
+/// What a foreign autopilot (another sysid, its own socket) received from the bridge.
+#[derive(Clone, Debug, Default)]
+pub struct ForeignLog {
+    /// HEARTBEATs it sent.
+    pub heartbeats_sent: u64,
+    /// Datagrams it received from the bridge (anything: it must get nothing).
+    pub received: u64,
+}
+
+/// A foreign autopilot on its own socket: `sysid`, PX4, **armed** in OFFBOARD, HEARTBEAT at
+/// 10 Hz (vehicle time) and garbage positions, until `stop`.
+async fn run_foreign(
+    bridge_port: u16,
+    sysid: u8,
+    speed: f64,
+    log: Arc<Mutex<ForeignLog>>,
+    stop: CancellationToken,
+) {
+    let conn = mavlink::connect_async::<MavMessage>(&format!("udpout:127.0.0.1:{bridge_port}"))
+        .await
+        .expect("foreign socket");
+    let h = MavHeader {
+        system_id: sysid.into(),
+        component_id: 1,
+        sequence: 0,
+    };
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(0.1 / speed));
+    let mut k = 0u32;
+    loop {
+        tokio::select! {
+            () = stop.cancelled() => break,
+            r = conn.recv() => if r.is_ok() { log.lock().unwrap().received += 1 },
+            _ = tick.tick() => {
+                k += 1;
+                conn.send(&h, &hb(false, OFFBOARD, true)).await.ok();
+                conn.send(&h, &MavMessage::LOCAL_POSITION_NED(mav::LOCAL_POSITION_NED_DATA {
+                    time_boot_ms: k * 100, x: 500.0, y: 500.0, z: -80.0,
+                    vx: 5.0, vy: 5.0, vz: 5.0,
+                })).await.ok();
+                log.lock().unwrap().heartbeats_sent += 1;
+            }
+        }
+    }
+}
+
 /// Fly `cfg` against the fake vehicle; `shutdown_after` (vehicle s after arming) cancels the
 /// shutdown future like Ctrl-C. Whole run under a 60 s timeout.
 pub async fn fly_fake(
-    mut cfg: RawConfig,
+    cfg: RawConfig,
     opts: FakeOpts,
     shutdown_after: Option<f64>,
 ) -> (anyhow::Result<Summary>, FakeLog) {
+    let (r, log, _) = fly_fake_full(cfg, opts, shutdown_after, None).await;
+    (r, log)
+}
+
+/// [`fly_fake`] with a foreign autopilot (`foreign` = its sysid; see [`run_foreign`]) sending
+/// from before the bridge starts.
+pub async fn fly_fake_full(
+    mut cfg: RawConfig,
+    opts: FakeOpts,
+    shutdown_after: Option<f64>,
+    foreign: Option<u8>,
+) -> (anyhow::Result<Summary>, FakeLog, ForeignLog) {
     let (sock, port) = bridge_socket();
     cfg.time_scale = opts.speed;
     let speed = opts.speed;
     let conn = adp_bridge::transport::connect_udp_socket(sock)
         .await
         .unwrap();
+    let foreign_log = Arc::new(Mutex::new(ForeignLog::default()));
+    let foreign_stop = CancellationToken::new();
+    let foreign_task = foreign.map(|id| {
+        tokio::spawn(run_foreign(
+            port,
+            id,
+            speed,
+            foreign_log.clone(),
+            foreign_stop.clone(),
+        ))
+    });
+    if foreign.is_some() {
+        // It was there first: a few of its heartbeats before the vehicle and the bridge.
+        tokio::time::sleep(Duration::from_secs_f64(0.35 / speed)).await;
+    }
     let fake = Fake::start(port, opts).await;
     let flog = fake.log.clone();
     let shutdown = async move {
@@ -511,15 +585,27 @@ pub async fn fly_fake(
             None => std::future::pending::<()>().await,
         }
     };
+    let finish = |fake: Fake| async {
+        let log = fake.stop().await;
+        foreign_stop.cancel();
+        if let Some(t) = foreign_task {
+            t.await.ok();
+        }
+        let f = foreign_log.lock().unwrap().clone();
+        (log, f)
+    };
     let cfg = match Config::try_from(cfg) {
         Ok(c) => c,
-        Err(e) => return (Err(e), fake.stop().await),
+        Err(e) => {
+            let (log, f) = finish(fake).await;
+            return (Err(e), log, f);
+        }
     };
     let r = tokio::time::timeout(Duration::from_secs(60), app::run_on(cfg, conn, shutdown))
         .await
         .expect("bridge run timed out");
-    let log = fake.stop().await;
-    (r, log)
+    let (log, f) = finish(fake).await;
+    (r, log, f)
 }
 
 /// Tilt (rad) of a MAVLink `[w, x, y, z]` attitude.
