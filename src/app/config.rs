@@ -68,7 +68,8 @@ pub struct LinkConfig {
     pub setpoint_warmup_s: f64,
     /// Clamp of the step period taken from vehicle timestamps (ms), PX4-style.
     pub dt_min_ms: f64,
-    /// Upper clamp (ms); also capped by `controller.dt_max`.
+    /// Upper clamp (ms); also capped by `controller.dt_max`. 100: a 10 Hz position link steps
+    /// at its own period.
     pub dt_max_ms: f64,
     /// Our system id; default: the vehicle's (a companion on the same system), compid 191.
     pub our_sysid: Option<u8>,
@@ -92,7 +93,7 @@ impl Default for LinkConfig {
             command_retries: 5,
             setpoint_warmup_s: 1.2,
             dt_min_ms: 0.5,
-            dt_max_ms: 50.0,
+            dt_max_ms: 100.0,
             our_sysid: None,
             signing_key_file: None,
             require_signing: false,

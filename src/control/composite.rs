@@ -98,10 +98,13 @@ impl ControllerConfig {
 
     /// What the bridge flies: the paper's ADP1 with the full backstepping reading of (13)
     /// ([`DrReading::BacksteppingFull`]: the ESO's position rows too, since a real vehicle's
-    /// position and velocity estimates disagree). The reproduction uses [`Self::paper_adp1`].
+    /// position and velocity estimates disagree), accepting steps up to `dt_max = 0.1` s (the
+    /// longest `w0 = 10` allows: a 10 Hz position link steps at its own period instead of
+    /// being clamped to half of it). The reproduction uses [`Self::paper_adp1`].
     pub fn flight() -> Self {
         Self {
             reading: DrReading::BacksteppingFull,
+            dt_max: 0.1,
             ..Self::paper_adp1()
         }
     }

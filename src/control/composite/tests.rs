@@ -185,6 +185,7 @@ fn paper_configs_are_valid_and_as_printed() {
     assert_eq!(
         ControllerConfig {
             reading: DrReading::Backstepping,
+            dt_max: 0.05,
             ..ControllerConfig::flight()
         },
         ControllerConfig::paper_adp1()
