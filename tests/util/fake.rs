@@ -325,6 +325,9 @@ async fn run_fake(
                         out.push(MavMessage::PARAM_VALUE(mav::PARAM_VALUE_DATA {
                             param_value: match (o.ardupilot_guid_options, p.param_id.to_str()) {
                                 (Some(g), Ok("GUID_OPTIONS")) => g,
+                                // PX4's and ArduPilot's defaults (deg, cdeg)
+                                (_, Ok("MPC_TILTMAX_AIR")) => 45.0,
+                                (_, Ok("ANGLE_MAX")) => 3000.0,
                                 _ => HOVER as f32,
                             },
                             param_count: 1,
