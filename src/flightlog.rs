@@ -31,6 +31,8 @@ pub enum Phase {
     Hold,
     /// Landing (autopilot's land mode).
     Land,
+    /// After a telemetry gap: the transfer from where the vehicle held back onto the plan.
+    Rejoin,
 }
 
 impl Phase {
@@ -41,6 +43,7 @@ impl Phase {
             Phase::Track => "track",
             Phase::Hold => "hold",
             Phase::Land => "land",
+            Phase::Rejoin => "rejoin",
         }
     }
 }

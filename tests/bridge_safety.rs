@@ -116,14 +116,19 @@ fn offboard_refused_every_time_fails_cleanly_without_arming() {
 }
 
 #[test]
-fn stale_telemetry_stops_controller_and_commands_hold() {
+fn stale_telemetry_stops_controller_holds_then_lands() {
+    // Positions stop for good (heartbeats go on): HOLD at once, then — not back within
+    // resume_within_s — the end action, LAND, since the link carries commands.
     let opts = FakeOpts {
         stop_position_after: Some(1.5),
         ..Default::default()
     };
     let (r, log) = rt().block_on(fly_fake(quick_config(5.0), opts, None));
     let e = err_text(&r);
-    assert!(e.contains("stale telemetry"), "{e}");
+    assert!(
+        e.contains("stale telemetry") && e.contains("not back within"),
+        "{e}"
+    );
     assert!(log.set_modes(4.0, 3.0) >= 1, "HOLD (AUTO_LOITER) commanded");
     // nothing streamed after the last position: never a stale attitude
     let late = log
@@ -132,7 +137,140 @@ fn stale_telemetry_stops_controller_and_commands_hold() {
         .filter(|s| s.0 > log.last_position_sent + 0.05)
         .count();
     assert_eq!(late, 0);
-    assert_eq!(log.mode, HOLD);
+    let hold = log
+        .commands
+        .iter()
+        .find(|(_, c)| c.command as u32 == 176 && c.param2 == 4.0)
+        .map(|(t, _)| *t)
+        .unwrap();
+    let land = log
+        .commands
+        .iter()
+        .find(|(_, c)| c.command as u32 == 21)
+        .map(|(t, _)| *t)
+        .expect("LAND commanded");
+    let waited = (land - hold) * 5.0;
+    assert!(
+        (9.5..11.0).contains(&waited),
+        "LAND {waited:.2} s after HOLD"
+    );
+    assert!(!log.armed && log.mode == LAND, "landed and disarmed");
+}
+
+/// A 10 s circle after the 3 s climb (speed 5).
+fn track_config() -> adp_bridge::app::RawConfig {
+    let mut c = quick_config(5.0);
+    c.mission.trajectory = "circle".into();
+    c.mission.circle_radius = 2.0;
+    c.mission.circle_period = 10.0;
+    c.mission.duration_s = Some(10.0);
+    c
+}
+
+/// A blackout of `len` s (both ways) 5 s after arming (2 s into the circle): ridden through
+/// (HOLD), resumed (OFFBOARD again, the plan rejoined), completed, landed, disarmed.
+fn blackout_resumes(len: f64) {
+    let opts = FakeOpts {
+        blackout: Some((5.0, len)),
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(track_config(), opts, None));
+    let s = r.unwrap_or_else(|e| panic!("{len} s blackout: the flight failed: {e:#}"));
+    s.print();
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(!s.armed_at_end && !log.armed, "landed and disarmed");
+    let gaps = &s.timeline.gaps;
+    assert_eq!(gaps.len(), 1, "{gaps:?}");
+    let g = &gaps[0];
+    assert_eq!(g.outcome, adp_bridge::app::GapOutcome::Resumed, "{g}");
+    let (hold, back, resumed) = (
+        g.hold_at.unwrap(),
+        g.back_at.unwrap(),
+        g.resumed_at.unwrap(),
+    );
+    assert!(g.at < back && back <= hold && hold < resumed, "{g}");
+    let vgap = g.vehicle_gap_s.unwrap();
+    assert!(
+        (vgap - len).abs() < 0.05,
+        "vehicle gap {vgap} s for a {len} s blackout"
+    );
+    assert!(
+        g.plan_t > 4.5 && g.plan_t < 5.5,
+        "stopped 2 s into the track: {g}"
+    );
+    assert_eq!(s.timeline.resumes, 1);
+    assert_eq!(log.commands_of(400).len(), 1, "armed once");
+    assert_eq!(log.set_modes(6.0, 0.0), 2, "OFFBOARD entered twice");
+    assert!(log.set_modes(4.0, 3.0) >= 1, "HOLD commanded");
+    assert_eq!(log.commands_of(21).len(), 1, "one NAV_LAND, at the end");
+    // The whole circle but the rejoin's 3 s is tracked: ≥ (10 − 3) s at 100 Hz.
+    assert!(
+        s.metrics.track_steps >= 690,
+        "{} track steps",
+        s.metrics.track_steps
+    );
+    assert!(s.metrics.rms() < 0.2, "RMS {}", s.metrics.rms());
+}
+
+#[test]
+fn a_2s_blackout_mid_track_is_ridden_through_and_resumed() {
+    blackout_resumes(2.0);
+}
+
+#[test]
+fn a_single_300ms_gap_is_ridden_through_and_resumed() {
+    blackout_resumes(0.3);
+}
+
+#[test]
+fn a_30s_blackout_lands_the_vehicle_when_the_link_returns() {
+    let opts = FakeOpts {
+        blackout: Some((5.0, 30.0)),
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(track_config(), opts, None));
+    let e = err_text(&r);
+    println!("{e}");
+    assert!(
+        e.contains("stale telemetry") && e.contains("not back within"),
+        "{e}"
+    );
+    assert!(e.contains("LAND; landed and disarmed"), "{e}");
+    assert!(!log.armed, "disarmed");
+    let back = log.armed_at.unwrap() + 35.0 / 5.0;
+    let lands = log.commands_of(21);
+    assert!(!lands.is_empty(), "NAV_LAND commanded");
+    let first_land = log
+        .commands
+        .iter()
+        .find(|(_, c)| c.command as u32 == 21)
+        .map(|(t, _)| *t)
+        .unwrap();
+    assert!(
+        first_land >= back && first_land < back + 2.0 / 5.0,
+        "LAND {:.2} s (vehicle) after the link returned",
+        (first_land - back) * 5.0
+    );
+    assert_eq!(log.set_modes(6.0, 0.0), 1, "OFFBOARD never re-entered");
+    assert_eq!(log.commands_of(400).len(), 1, "never re-armed");
+}
+
+#[test]
+fn a_10hz_position_link_flies() {
+    // Positions and attitude at 10 Hz: the stale limit follows the measured period (5 × 100 ms,
+    // the default 200 ms would trip on every lost sample) and the loop steps at 0.1 s (the
+    // default dt clamp, 100 ms; with the old 50 ms one this flew with RMS 0.95 m).
+    let opts = FakeOpts {
+        position_every: 10,
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(track_config(), opts, None));
+    let s = r.unwrap_or_else(|e| panic!("10 Hz link: {e:#}"));
+    s.print();
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(s.timeline.gaps.is_empty(), "{:?}", s.timeline.gaps);
+    assert!(!log.armed);
+    assert!(s.metrics.rms() < 0.1, "RMS {}", s.metrics.rms());
 }
 
 #[test]
@@ -182,9 +320,9 @@ fn non_finite_state_commands_hold() {
 }
 
 #[test]
-fn geofence_breach_commands_hold() {
+fn geofence_breach_commands_hold_then_lands() {
     // The plan (a hover 3 m above the origin) lies inside the fence, so it is accepted; then
-    // the vehicle is pushed 8 m north, past the fence's 5 m.
+    // the vehicle is pushed 8 m north, past the fence's 5 m: HOLD at once, then the end action.
     let mut cfg = quick_config(5.0);
     cfg.geofence.max = [5.0, 5.0, 30.0];
     let opts = FakeOpts {
@@ -194,8 +332,10 @@ fn geofence_breach_commands_hold() {
     let (r, log) = rt().block_on(fly_fake(cfg, opts, None));
     let e = err_text(&r);
     assert!(e.contains("geofence breach"), "{e}");
-    assert!(log.set_modes(4.0, 3.0) >= 1);
-    assert_eq!(log.mode, HOLD);
+    assert!(e.contains("LAND; landed and disarmed"), "{e}");
+    assert!(log.set_modes(4.0, 3.0) >= 1, "HOLD first");
+    assert_eq!(log.commands_of(21).len(), 1, "then LAND");
+    assert!(!log.armed && log.mode == LAND);
     let breach = log.armed_at.unwrap() + 2.0 / 5.0;
     let after = log.setpoints.iter().filter(|s| s.0 > breach + 0.05).count();
     assert_eq!(after, 0, "no setpoint once the vehicle is outside");

@@ -212,9 +212,11 @@ async fn reordering_is_not_a_reboot() {
     assert!(f.rms < 0.3);
 }
 
-/// A 2 s (vehicle time) blackout both ways in the middle of the trajectory.
+/// A 2 s (vehicle time) blackout both ways in the middle of the trajectory: detected at the
+/// stale limit, no setpoint from stale state, HOLD once the link returns, then the flight
+/// resumes (OFFBOARD again, the plan rejoined), completes, lands and disarms.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn blackout_2s_detected_then_hold() {
+async fn blackout_2s_detected_held_then_resumed() {
     init_tracing();
     let _slot = flight_slot().await;
     let mut rig = Rig::start(SPEED, 7, demo_sim());
@@ -223,6 +225,7 @@ async fn blackout_2s_detected_then_hold() {
     let conn = rig.connect().await;
     let climb_s = cfg.mission.climb_s;
     let times = std::sync::Mutex::new(None::<(Instant, Instant)>);
+    let held = std::sync::Mutex::new(None::<f64>);
     let r = fly_with(cfg, conn, LIMIT, async {
         // Mid-trajectory: armed, climbed, 3 s into the track.
         let t = rig
@@ -243,9 +246,14 @@ async fn blackout_2s_detected_then_hold() {
         rig.proxy.blackout_both(false);
         let end = Instant::now();
         *times.lock().unwrap() = Some((start, end));
-        // Wait for the bridge's hold to arrive.
-        rig.wait_truth(Duration::from_secs(10), |t| t.mode.name() == "AUTO_LOITER")
+        // The bridge's HOLD arrives, then OFFBOARD again.
+        let h = rig
+            .wait_truth(Duration::from_secs(10), |t| t.mode.name() == "AUTO_LOITER")
             .await;
+        *held.lock().unwrap() = h.map(|t| t.p.z);
+        rig.wait_truth(Duration::from_secs(10), |t| t.mode.name() == "OFFBOARD")
+            .await
+            .expect("OFFBOARD never re-entered");
     })
     .await;
     let truth = rig.truth().expect("truth");
@@ -253,11 +261,14 @@ async fn blackout_2s_detected_then_hold() {
     let (b0, b1) = times.lock().unwrap().expect("blackout ran");
     let ev = rig.proxy.events();
     let report = rig.proxy.report();
-    let err = match r {
-        Ok(s) => panic!("the flight should end with a stale-telemetry error, got {s:?}"),
-        Err(e) => format!("{e:#}"),
-    };
-    println!("bridge: {err}");
+    let s = r.unwrap_or_else(|e| panic!("the flight should resume and complete: {e:#}\n{report}"));
+    s.print();
+    let g = s
+        .timeline
+        .gaps
+        .first()
+        .expect("the gap was recorded")
+        .clone();
     // Last position the bridge got before the blackout.
     let last_pos = ev
         .iter()
@@ -276,9 +287,12 @@ async fn blackout_2s_detected_then_hold() {
             .map(|e| e.at)
             .collect::<Vec<_>>()
     };
-    // Setpoints the bridge sent after its last fresh position (5 ms for one in flight).
+    // Setpoints the bridge sent after its last fresh position (5 ms for one in flight) and
+    // before the link returned.
     let stale_sp = from_bridge(&|e| {
-        e.msg_ids.contains(&ids::SET_ATTITUDE_TARGET) && e.at > last_pos + Duration::from_millis(5)
+        e.msg_ids.contains(&ids::SET_ATTITUDE_TARGET)
+            && e.at > last_pos + Duration::from_millis(5)
+            && e.at < b1
     });
     // First command after the blackout started = the hold, queued by the supervisor.
     let first_cmd = from_bridge(&|e| e.msg_ids.contains(&ids::COMMAND_LONG) && e.at > b0)
@@ -286,13 +300,8 @@ async fn blackout_2s_detected_then_hold() {
         .min()
         .expect("the bridge sent no command after the blackout started");
     let detect_ms = (first_cmd - last_pos).as_secs_f64() * 1000.0 * SPEED;
-    let reported_ms: f64 = err
-        .split("no fresh position for ")
-        .nth(1)
-        .and_then(|s| s.split(' ').next())
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(f64::NAN);
-    let hold_cmd_after_return = from_bridge(&|e| {
+    let reported_ms = g.stale_ms;
+    let cmd_after_return = from_bridge(&|e| {
         e.msg_ids.contains(&ids::COMMAND_LONG) && e.at >= b1 && e.fate == Fate::Forwarded
     })
     .into_iter()
@@ -301,17 +310,20 @@ async fn blackout_2s_detected_then_hold() {
     println!(
         "blackout {:.2} s vehicle; detection (last position → hold command): {detect_ms:.0} ms \
          (bridge reported {reported_ms:.0} ms, limit {stale_ms:.0} ms); setpoints after the last \
-         fresh position: {}; first command through after the link returned: {:?} s; sim: mode {}, \
-         armed {}, z {:.2} m, failsafes {}; {report}",
+         fresh position: {}; first command through after the link returned: {:?} s; held at z \
+         {:?} m; resumed {:.2} s after the link returned; RMS {:.3} m over {} track steps; \
+         sim at the end: armed {}, z {:.2} m, failsafes {}; {report}",
         (b1 - b0).as_secs_f64() * SPEED,
         stale_sp.len(),
-        hold_cmd_after_return,
-        truth.mode.name(),
+        cmd_after_return,
+        *held.lock().unwrap(),
+        g.resumed_at.unwrap_or(f64::NAN) - g.at - (b1 - b0).as_secs_f64(),
+        s.metrics.rms(),
+        s.metrics.track_steps,
         truth.armed,
         truth.p.z,
         sim.failsafes,
     );
-    assert!(err.contains("stale telemetry"), "unexpected error: {err}");
     // The watchdog wakes when the newest position turns stale (1 ms timer resolution = 4 ms
     // vehicle at speed 4); allow scheduling slack for a loaded CI machine (150 ms vehicle =
     // 37 ms wall).
@@ -324,9 +336,18 @@ async fn blackout_2s_detected_then_hold() {
         "hold sent {detect_ms:.0} ms after the last position"
     );
     assert_eq!(stale_sp.len(), 0, "setpoints sent on stale state");
-    assert_eq!(truth.mode.name(), "AUTO_LOITER", "vehicle not holding");
     assert!(
-        truth.armed && truth.p.z > 3.0,
-        "vehicle not holding in the air"
+        held.lock().unwrap().is_some_and(|z| z > 3.0),
+        "the vehicle did not hold in the air"
+    );
+    assert_eq!(g.outcome, adp_bridge::app::GapOutcome::Resumed, "{g}");
+    assert!(g.hold_at.is_some() && g.back_at.is_some(), "{g}");
+    assert_eq!(s.outcome, adp_bridge::app::Outcome::Completed);
+    assert!(!s.armed_at_end && !truth.armed, "disarmed at the end");
+    assert!(truth.p.z < 0.3, "landed: z {:.2} m", truth.p.z);
+    assert!(
+        s.metrics.rms() < 0.3,
+        "RMS after the resume {:.3} m",
+        s.metrics.rms()
     );
 }

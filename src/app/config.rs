@@ -168,6 +168,15 @@ pub struct MissionConfig {
     pub on_shutdown: EndAction,
     /// Landing (touchdown + disarm) must finish within this (s).
     pub land_timeout_s: f64,
+    /// Stale telemetry in flight stops the controller and commands HOLD; if fresh telemetry
+    /// comes back within this (s) the flight resumes: OFFBOARD again, the plan rejoined from
+    /// where the vehicle holds. Else the end action (`end`), as soon as the link allows. 0 =
+    /// never resume.
+    pub resume_within_s: f64,
+    /// Length of the transfer back onto the plan after a gap (s).
+    pub rejoin_s: f64,
+    /// Resumes allowed per flight; the next gap ends it with the end action.
+    pub max_resumes: u32,
     /// Heading: omit to keep the heading at take-off; else rad, ENU (from East, CCW).
     pub yaw_enu: Option<f64>,
     /// `circle` radius (m) and period (s).
@@ -201,6 +210,9 @@ impl Default for MissionConfig {
             end: EndAction::Land,
             on_shutdown: EndAction::Land,
             land_timeout_s: 60.0,
+            resume_within_s: 10.0,
+            rejoin_s: 3.0,
+            max_resumes: 3,
             yaw_enu: None,
             circle_radius: 3.0,
             circle_period: 20.0,
@@ -463,6 +475,13 @@ impl TryFrom<RawConfig> for Config {
         let m = &raw.mission;
         pos("mission.climb_s", m.climb_s)?;
         pos("mission.land_timeout_s", m.land_timeout_s)?;
+        if !(m.resume_within_s.is_finite() && m.resume_within_s >= 0.0) {
+            bail!(
+                "config `mission.resume_within_s` must be finite and ≥ 0, got {}",
+                m.resume_within_s
+            );
+        }
+        pos("mission.rejoin_s", m.rejoin_s)?;
         if let Some(d) = m.duration_s {
             pos("mission.duration_s", d)?;
         }

@@ -11,7 +11,7 @@ use std::time::Duration;
 use nalgebra::UnitQuaternion;
 
 use super::config::{Config, StepTrigger};
-use super::mission::FlyPlan;
+use super::mission::Leg;
 use super::{ControlMode, Event, Metrics, PosSample, SafetyTrip, Shared};
 use crate::control::flight::{FlightLaw, FlightLawConfig};
 use crate::control::{MeasuredState, StepStatus, Vec3};
@@ -20,8 +20,11 @@ use crate::link::frames;
 use crate::link::messages::{self, Attitude};
 
 struct FlyCtx {
-    plan: Arc<FlyPlan>,
-    t0_ms: u32,
+    /// The plan or leg engaged (its `Arc`'s address): a new one re-engages the controller.
+    key: usize,
+    leg: Arc<Leg>,
+    /// The leg's clock origin (vehicle ms); `None` while a resumed leg waits for OFFBOARD.
+    t0_ms: Option<u32>,
     done_sent: bool,
 }
 
@@ -110,7 +113,6 @@ pub async fn run(shared: Arc<Shared>, law: FlightLaw, log: Option<LogSender>) ->
         },
         StepTrigger::FixedRate => {
             let period = cfg.wall(1.0 / cfg.control.rate_hz);
-            let stale = cfg.wall(cfg.link.stale_telemetry_ms / 1000.0);
             let mut tick = tokio::time::interval(period.max(Duration::from_micros(100)));
             tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
             loop {
@@ -118,7 +120,7 @@ pub async fn run(shared: Arc<Shared>, law: FlightLaw, log: Option<LogSender>) ->
                     () = shared.token.cancelled() => break,
                     _ = tick.tick() => {
                         let s = *pos_rx.borrow();
-                        if let Some(s) = s && s.received.elapsed() <= stale {
+                        if let Some(s) = s && s.received.elapsed() <= shared.stale_limit() {
                             lp.on_sample(&s, Some(1.0 / cfg.control.rate_hz)).await;
                         }
                     }
@@ -161,11 +163,8 @@ impl Loop {
 
     /// The latest measured attitude, if it is fresher than the stale limit.
     fn measured_attitude(&self) -> Option<Attitude> {
+        let stale = self.shared.stale_limit();
         let v = self.shared.vehicle.borrow();
-        let stale = self
-            .shared
-            .cfg
-            .wall(self.shared.cfg.link.stale_telemetry_ms / 1000.0);
         match (v.attitude, v.q_received) {
             (Some(a), Some(at)) if at.elapsed() <= stale => Some(a),
             _ => None,
@@ -245,28 +244,64 @@ impl Loop {
                 }
             }
             ControlMode::Fly(plan) => {
-                let fresh = match &self.fly {
-                    Some(f) => !Arc::ptr_eq(&f.plan, &plan),
-                    None => true,
-                };
-                if fresh {
-                    self.law.reset(&x);
-                    // Rows logged after the controller hands over keep the mission clock.
-                    self.observe_t0 = Some(s.time_boot_ms);
-                    self.fly = Some(FlyCtx {
-                        plan: plan.clone(),
-                        t0_ms: s.time_boot_ms,
-                        done_sent: false,
-                    });
-                    tracing::info!(trajectory = %plan.traj.name, "controller engaged");
-                }
-                self.fly_step(s, &x, dt, &plan).await;
+                let key = Arc::as_ptr(&plan) as usize;
+                self.fly(s, &x, dt, key, || Arc::new(Leg::first(plan.clone())))
+                    .await;
+            }
+            ControlMode::Rejoin(leg) => {
+                let key = Arc::as_ptr(&leg) as usize;
+                self.fly(s, &x, dt, key, || leg.clone()).await;
             }
         }
     }
 
-    async fn fly_step(&mut self, s: &PosSample, x: &MeasuredState, dt: f64, plan: &FlyPlan) {
-        let t0 = self.fly.as_ref().map(|f| f.t0_ms).unwrap_or(s.time_boot_ms);
+    /// A step of the plan or leg `key` (engaged afresh, from `x`, if it is a new one).
+    async fn fly(
+        &mut self,
+        s: &PosSample,
+        x: &MeasuredState,
+        dt: f64,
+        key: usize,
+        leg: impl FnOnce() -> Arc<Leg>,
+    ) {
+        if self.fly.as_ref().is_none_or(|f| f.key != key) {
+            let leg = leg();
+            self.law.reset(x);
+            // Rows keep the flight's clock (from the first engagement) through every resume.
+            self.observe_t0.get_or_insert(s.time_boot_ms);
+            tracing::info!(
+                trajectory = %leg.plan.traj.name,
+                resume = leg.resume,
+                plan_t = format!("{:.2}", leg.from_t),
+                "controller engaged"
+            );
+            self.fly = Some(FlyCtx {
+                key,
+                t0_ms: (!leg.wait_offboard).then_some(s.time_boot_ms),
+                leg,
+                done_sent: false,
+            });
+        }
+        let Some(f) = self.fly.as_mut() else { return };
+        if f.t0_ms.is_none() {
+            let offboard = self.shared.cfg.profile.offboard();
+            let mode = self.shared.vehicle.borrow().custom_mode;
+            if mode == offboard.custom_mode(self.shared.cfg.profile) {
+                f.t0_ms = Some(s.time_boot_ms);
+                tracing::info!("OFFBOARD again: rejoining the plan");
+            }
+        }
+        let tau = f
+            .t0_ms
+            .map_or(0.0, |t0| s.time_boot_ms.saturating_sub(t0) as f64 / 1000.0);
+        let leg = f.leg.clone();
+        self.fly_step(s, x, dt, &leg, tau).await;
+    }
+
+    /// One controller step `tau` s into `leg`.
+    async fn fly_step(&mut self, s: &PosSample, x: &MeasuredState, dt: f64, leg: &Leg, tau: f64) {
+        let plan = &*leg.plan;
+        let t0 = self.observe_t0.unwrap_or(s.time_boot_ms);
         let t = s.time_boot_ms.saturating_sub(t0) as f64 / 1000.0;
         if !x.is_finite() {
             self.trip(SafetyTrip::NonFinite("vehicle state"));
@@ -277,11 +312,14 @@ impl Loop {
             self.trip(SafetyTrip::Geofence(p));
             return;
         }
-        let (phase, r) = plan.sample(t);
+        let (phase, r, plan_t) = leg.sample(tau);
+        self.shared
+            .plan_t_bits
+            .store(plan_t.to_bits(), Ordering::Relaxed);
         // The reference's jerk by central difference (the feed-forward lead).
         let eps = 1e-3;
-        let t_lo = (t - eps).max(0.0);
-        let j_d = (plan.sample(t + eps).1.a - plan.sample(t_lo).1.a) / (t + eps - t_lo);
+        let lo = (tau - eps).max(0.0);
+        let j_d = (leg.sample(tau + eps).1.a - leg.sample(lo).1.a) / (tau + eps - lo);
         let q_meas = self.measured_attitude();
         let q_meas_enu = q_meas.as_ref().map(|a| a.q_enu_flu);
         let st = self
@@ -362,7 +400,8 @@ impl Loop {
         }
         if let Some(f) = &mut self.fly
             && !f.done_sent
-            && t >= plan.end_time()
+            && f.t0_ms.is_some()
+            && leg.done(tau)
         {
             f.done_sent = true;
             self.shared.events.send(Event::MissionDone).ok();

@@ -107,6 +107,27 @@ impl Entry {
             yaw,
         })
     }
+
+    /// From rest at `p0` to the state of `end` in `duration` s, every axis over the whole of it
+    /// (the rejoin after a gap: the vehicle holds, the plan is moving).
+    pub fn transfer(p0: Vec3, end: &RefSample, duration: f64, yaw: f64) -> Result<Self> {
+        if !(duration.is_finite() && duration > 0.0) {
+            bail!("rejoin duration must be > 0");
+        }
+        let ax = |i: usize| {
+            AxisQuintic::new(
+                0.0,
+                duration,
+                (p0[i], 0.0, 0.0),
+                (end.p[i], end.v[i], end.a[i]),
+            )
+        };
+        Ok(Entry {
+            axes: [ax(0), ax(1), ax(2)],
+            t_end: duration,
+            yaw,
+        })
+    }
 }
 
 impl Reference for Entry {
@@ -478,9 +499,145 @@ impl FlyPlan {
     }
 }
 
+/// One stretch of the plan flown without a gap: the first from the take-off (the plan from its
+/// start), each later one after a telemetry gap from where the vehicle holds — a quintic
+/// [`Entry::transfer`] onto the plan at `from_t + rejoin_s`, then the plan from there. The plan's
+/// clock stands still during the gap: nothing of the trajectory is skipped but the stretch the
+/// transfer replaces.
+pub struct Leg {
+    /// The plan.
+    pub plan: std::sync::Arc<FlyPlan>,
+    /// Plan time (s) at which this leg starts.
+    pub from_t: f64,
+    /// The rejoin transfer (none for the first leg) and its length (s).
+    pub rejoin: Option<(Entry, f64)>,
+    /// Start the leg's clock only once the vehicle reports the offboard mode (a resumed leg is
+    /// streamed while the autopilot still holds, before OFFBOARD is re-entered).
+    pub wait_offboard: bool,
+    /// 0 for the first leg, n for the n-th resume.
+    pub resume: u32,
+}
+
+impl Leg {
+    /// The plan from its start.
+    pub fn first(plan: std::sync::Arc<FlyPlan>) -> Self {
+        Leg {
+            plan,
+            from_t: 0.0,
+            rejoin: None,
+            wait_offboard: false,
+            resume: 0,
+        }
+    }
+
+    /// Resume number `resume` of `plan`, stopped at plan time `from_t`, from rest at `p0`: a
+    /// transfer of `rejoin_s` onto the plan at `from_t + rejoin_s` (clamped to its end).
+    pub fn rejoin(
+        plan: std::sync::Arc<FlyPlan>,
+        from_t: f64,
+        p0: Vec3,
+        rejoin_s: f64,
+        resume: u32,
+    ) -> Result<Self> {
+        let join_t = (from_t + rejoin_s).min(plan.end_time());
+        let len = (join_t - from_t).max(0.5);
+        let (_, target) = plan.sample(join_t);
+        let entry = Entry::transfer(p0, &target, len, plan.yaw)?;
+        Ok(Leg {
+            plan,
+            from_t: join_t - len,
+            rejoin: Some((entry, len)),
+            wait_offboard: true,
+            resume,
+        })
+    }
+
+    /// Phase and reference `tau` s into the leg, and the plan time then.
+    pub fn sample(&self, tau: f64) -> (crate::flightlog::Phase, RefSample, f64) {
+        let t = self.from_t + tau;
+        if let Some((entry, len)) = &self.rejoin
+            && tau < *len
+        {
+            return (crate::flightlog::Phase::Rejoin, entry.sample(tau), t);
+        }
+        let (phase, r) = self.plan.sample(t);
+        (phase, r, t)
+    }
+
+    /// Flown to the plan's end `tau` s into the leg.
+    pub fn done(&self, tau: f64) -> bool {
+        self.from_t + tau >= self.plan.end_time()
+    }
+
+    /// The first point of the leg (every 50 ms) outside `fence`: (s into the leg, ENU m).
+    pub fn first_breach(&self, fence: &Geofence) -> Option<(f64, [f64; 3])> {
+        let len = self.plan.end_time() - self.from_t;
+        let n = (len / 0.05).ceil().max(0.0) as usize;
+        (0..=n)
+            .map(|k| (k as f64 * 0.05).min(len))
+            .map(|tau| {
+                let p = self.sample(tau).1.p;
+                (tau, [p.x, p.y, p.z])
+            })
+            .find(|(_, p)| !fence.contains(p))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_rejoin_leg_meets_the_plan_smoothly() {
+        let m = MissionConfig {
+            trajectory: "circle".into(),
+            duration_s: Some(20.0),
+            ..MissionConfig::default()
+        };
+        let limits = crate::control::AllocationLimits {
+            mass: 2.0,
+            gravity: 9.8,
+            max_tilt_rad: 0.7,
+            min_thrust_n: 0.0,
+            max_thrust_n: 39.2,
+        };
+        let plan = std::sync::Arc::new(
+            FlyPlan::new(
+                &m,
+                &TrajectorySpec::Circle,
+                Vec3::zeros(),
+                0.0,
+                limits,
+                39.2,
+            )
+            .unwrap(),
+        );
+        // Stopped 5 s into the circle; the vehicle held 0.8 m off the plan.
+        let stop_t = plan.climb_s + 5.0;
+        let p0 = plan.sample(stop_t).1.p + Vec3::new(0.8, 0.0, 0.0);
+        let leg = Leg::rejoin(plan.clone(), stop_t, p0, 3.0, 1).unwrap();
+        let (ph, r0, t0) = leg.sample(0.0);
+        assert_eq!(ph, crate::flightlog::Phase::Rejoin);
+        assert!((r0.p - p0).norm() < 1e-12 && r0.v.norm() < 1e-12 && r0.a.norm() < 1e-12);
+        assert!((t0 - stop_t).abs() < 1e-12, "the plan's clock stood still");
+        // Continuous in p, v, a where the transfer hands over to the plan.
+        let (_, a, _) = leg.sample(3.0 - 1e-9);
+        let (ph1, b, t1) = leg.sample(3.0);
+        assert_eq!(ph1, crate::flightlog::Phase::Track);
+        assert!((t1 - (stop_t + 3.0)).abs() < 1e-12);
+        assert!(
+            (a.p - b.p).norm() < 1e-6 && (a.v - b.v).norm() < 1e-6 && (a.a - b.a).norm() < 1e-5
+        );
+        // A modest transfer: no acceleration beyond what the plan itself asks plus a little.
+        for k in 0..=30 {
+            assert!(leg.sample(k as f64 * 0.1).1.a.norm() < 4.0);
+        }
+        assert!(!leg.done(0.0) && leg.done(plan.end_time() - stop_t));
+        assert!(leg.first_breach(&Geofence::default()).is_none());
+        // Near the end: the transfer is clamped to the plan's end.
+        let late = Leg::rejoin(plan.clone(), plan.end_time() - 1.0, p0, 3.0, 2).unwrap();
+        assert!(late.done(late.rejoin.as_ref().unwrap().1));
+    }
 
     #[test]
     fn entry_meets_both_ends() {

@@ -2,7 +2,7 @@
 
 use std::future::Future;
 use std::sync::Arc;
-use std::sync::atomic::AtomicU8;
+use std::sync::atomic::{AtomicU8, AtomicU64};
 use tokio::time::Instant;
 
 use anyhow::{Context, Result};
@@ -48,7 +48,10 @@ pub async fn run_on(
     let log_tx: Option<LogSender> = log.as_ref().map(|l| l.sender());
     let (events_tx, events_rx) = mpsc::unbounded_channel();
     let (out_tx, out_rx) = mpsc::unbounded_channel();
+    let stale_us = cfg.wall(cfg.link.stale_telemetry_ms / 1000.0).as_micros() as u64;
     let shared = Arc::new(Shared {
+        stale_limit_us: AtomicU64::new(stale_us),
+        plan_t_bits: AtomicU64::new(0),
         cfg,
         conn: Arc::new(conn),
         token: CancellationToken::new(),

@@ -8,7 +8,7 @@ use std::sync::atomic::Ordering;
 use tokio::time::Instant;
 
 use super::{Event, PosSample, Shared};
-use crate::link::clock::{Tick, VehicleClock};
+use crate::link::clock::{PositionPeriod, Tick, VehicleClock, stale_limit_ms};
 use crate::link::messages::{Telemetry, decode};
 use crate::link::{Discovery, Received, Rejection, VehicleFilter, Verdict};
 use mavlink::dialects::common::{MavModeFlag, MavSeverity};
@@ -25,6 +25,8 @@ pub async fn run(shared: Arc<Shared>) {
     let mut filter = VehicleFilter::new(cfg.target_sysid, rule);
     let mut refused = false;
     let mut clock = VehicleClock::default();
+    let mut period = PositionPeriod::default();
+    let mut stale_ms = cfg.link.stale_telemetry_ms;
     let mut seq = 0u64;
     loop {
         let r = tokio::select! {
@@ -102,8 +104,13 @@ pub async fn run(shared: Arc<Shared>) {
                     Tick::Reboot { was_ms, now_ms } => {
                         // Passed on: the control loop stops on the clock going backwards.
                         tracing::warn!(was_ms, now_ms, "vehicle clock restarted");
+                        period.reset();
                     }
-                    Tick::First | Tick::Fresh(_) | Tick::Duplicate => {}
+                    Tick::Fresh(d) => {
+                        period.observe(d);
+                        update_stale_limit(&shared, &period, &mut stale_ms);
+                    }
+                    Tick::First | Tick::Duplicate => {}
                 }
                 seq += 1;
                 shared.pos.send_replace(Some(PosSample {
@@ -168,6 +175,24 @@ pub async fn run(shared: Arc<Shared>) {
                 }
             }
         }
+    }
+}
+
+/// The stale limit from the measured position period (`link::clock::stale_limit_ms`),
+/// published to the watchdog and the control loop; logged when it moves by more than 10 %.
+fn update_stale_limit(shared: &Shared, period: &PositionPeriod, current_ms: &mut f64) {
+    let cfg = &shared.cfg;
+    let ms = stale_limit_ms(cfg.link.stale_telemetry_ms, period.period_ms());
+    if (ms - *current_ms).abs() > 0.1 * *current_ms {
+        tracing::info!(
+            "stale-telemetry limit {ms:.0} ms (link.stale_telemetry_ms {:.0} ms; measured position period {:.0} ms)",
+            cfg.link.stale_telemetry_ms,
+            period.period_ms().unwrap_or(f64::NAN)
+        );
+        *current_ms = ms;
+        shared
+            .stale_limit_us
+            .store(cfg.wall(ms / 1000.0).as_micros() as u64, Ordering::Relaxed);
     }
 }
 

@@ -151,6 +151,8 @@ pub enum ControlMode {
     Idle,
     /// Fly the plan (climb → track → hold) on the composite controller.
     Fly(Arc<mission::FlyPlan>),
+    /// Fly the rest of the plan after a telemetry gap: rejoin from where the vehicle holds.
+    Rejoin(Arc<mission::Leg>),
     /// The autopilot has control (land / hold): log rows, send nothing.
     Observe(Phase),
 }
@@ -162,8 +164,14 @@ impl ControlMode {
             ControlMode::Off => "off",
             ControlMode::Idle => "idle",
             ControlMode::Fly(_) => "fly",
+            ControlMode::Rejoin(_) => "rejoin",
             ControlMode::Observe(_) => "observe",
         }
+    }
+
+    /// The controller flies (the stale-telemetry rule applies).
+    pub fn is_flying(&self) -> bool {
+        matches!(self, ControlMode::Fly(_) | ControlMode::Rejoin(_))
     }
 }
 
@@ -216,6 +224,11 @@ pub struct Shared {
     pub stats: Stats,
     /// Daemon start.
     pub start: Instant,
+    /// The stale-telemetry limit now (wall µs): `link.stale_telemetry_ms`, raised by the receive
+    /// task to 5 measured position periods (`link::clock::stale_limit_ms`).
+    pub stale_limit_us: AtomicU64,
+    /// Plan time (s, f64 bits) of the last step the controller flew: where a resume rejoins.
+    pub plan_t_bits: AtomicU64,
 }
 
 impl Stats {
@@ -298,6 +311,18 @@ impl Shared {
     pub fn set_mode(&self, m: ControlMode) {
         self.mode.send_replace(m);
     }
+    /// Plan time (s) of the last step flown.
+    pub fn plan_t(&self) -> f64 {
+        f64::from_bits(self.plan_t_bits.load(Ordering::Relaxed))
+    }
+    /// The stale-telemetry limit now (wall).
+    pub fn stale_limit(&self) -> std::time::Duration {
+        std::time::Duration::from_micros(self.stale_limit_us.load(Ordering::Relaxed))
+    }
+    /// The stale-telemetry limit now, vehicle ms.
+    pub fn stale_limit_ms(&self) -> f64 {
+        self.stale_limit().as_secs_f64() * 1000.0 * self.cfg.time_scale
+    }
 }
 
 /// Tracking metrics over the `track` phase.
@@ -361,6 +386,66 @@ pub struct Timeline {
     pub landed: Option<f64>,
     /// Disarmed confirmed.
     pub disarmed: Option<f64>,
+    /// Telemetry gaps in flight, in order.
+    pub gaps: Vec<Gap>,
+    /// Flights resumed after a gap.
+    pub resumes: u32,
+}
+
+/// How a telemetry gap in flight ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum GapOutcome {
+    /// Still being ridden through (the run ended in it).
+    Open,
+    /// Telemetry came back in time: OFFBOARD re-entered, the plan rejoined.
+    Resumed,
+    /// Not back within `mission.resume_within_s`: the end action was commanded.
+    EndAction(EndAction),
+    /// Not resumed for another reason (the reason).
+    Abandoned(String),
+}
+
+/// One telemetry gap in flight. Times are wall seconds since the start.
+#[derive(Clone, Debug)]
+pub struct Gap {
+    /// The controller stopped (the watchdog's trip).
+    pub at: f64,
+    /// Plan time it stopped at (s).
+    pub plan_t: f64,
+    /// Age of the newest position then and the limit (vehicle ms).
+    pub stale_ms: f64,
+    /// The stale limit then (vehicle ms).
+    pub limit_ms: f64,
+    /// HOLD confirmed.
+    pub hold_at: Option<f64>,
+    /// Fresh telemetry back.
+    pub back_at: Option<f64>,
+    /// Length of the gap in the vehicle's clock: newest position before it → first after (s).
+    pub vehicle_gap_s: Option<f64>,
+    /// OFFBOARD re-entered.
+    pub resumed_at: Option<f64>,
+    /// How it ended.
+    pub outcome: GapOutcome,
+}
+
+impl std::fmt::Display for Gap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let rel = |t: Option<f64>| t.map_or("-".to_string(), |t| format!("+{:.2} s", t - self.at));
+        write!(
+            f,
+            "at {:.2} s (plan {:.2} s): no fresh position for {:.0} ms (limit {:.0} ms); HOLD {}; telemetry back {} (vehicle gap {}); OFFBOARD again {}; {:?}",
+            self.at,
+            self.plan_t,
+            self.stale_ms,
+            self.limit_ms,
+            rel(self.hold_at),
+            rel(self.back_at),
+            self.vehicle_gap_s
+                .map_or("-".to_string(), |g| format!("{g:.2} s")),
+            rel(self.resumed_at),
+            self.outcome
+        )
+    }
 }
 
 /// Result of a run.
@@ -448,6 +533,12 @@ impl Summary {
             t(tl.landed),
             t(tl.disarmed)
         );
+        for (i, g) in tl.gaps.iter().enumerate() {
+            println!("telemetry gap {} (wall s since start): {g}", i + 1);
+        }
+        if !tl.gaps.is_empty() {
+            println!("resumed flights: {}", tl.resumes);
+        }
         println!(
             "positions skipped (a newer one was already there): {}",
             m.skipped_positions

@@ -5,7 +5,8 @@
 //! setpoint stream ≥ `setpoint_warmup_s` → DO_SET_MODE OFFBOARD, confirmed in HEARTBEAT →
 //! arm, confirmed → climb + trajectory + end hover → land (wait for touchdown and disarm) or
 //! hold. Every refusal or timeout is retried `command_retries` times, then the flight ends with
-//! an error. Safety trips command hold and end the flight with an error.
+//! an error. In flight ([`inflight`]): a telemetry gap is ridden through (HOLD, then resumed if
+//! the telemetry comes back in time); every other way a flight can fail commands the end action.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -24,6 +25,8 @@ use crate::control::Vec3;
 use crate::flightlog::Phase;
 use crate::link::messages::{self, Command, Landed};
 use crate::link::{Mode, Profile, ardupilot};
+
+mod inflight;
 
 /// Why a wait ended early: matched by the mission (`interrupt`), never searched for in text.
 #[derive(Debug, thiserror::Error)]
@@ -499,7 +502,8 @@ impl Supervisor {
         let p1 = *self.shared.pos.borrow();
         self.check_clock_rate(p0, p1);
         let sent = self.shared.stats.tx_setpoints.load(Ordering::Relaxed) - sent0;
-        let need = (cfg.link.setpoint_warmup_s * 10.0) as u64;
+        // ≥ 10 Hz, within one sample (a 10 Hz position link streams 11 or 12 in 1.2 s).
+        let need = ((cfg.link.setpoint_warmup_s * 10.0) as u64).saturating_sub(1);
         if sent < need {
             bail!(
                 "setpoint stream too slow before OFFBOARD: {sent} in {:.1} s (need > 10 Hz)",
@@ -701,48 +705,8 @@ impl Supervisor {
             duration_s = plan.traj.duration,
             "flying"
         );
-        self.shared.set_mode(ControlMode::Fly(plan.clone()));
-        let budget = self.wall(plan.end_time() + 30.0);
-        let offboard = self.profile().offboard();
-        let what = format!("flying ({:.0} s in all)", plan.end_time());
-        let r = self
-            .wait_reporting(budget, &what, |s| {
-                s.mission_done || !s.view().armed || !s.in_mode(offboard)
-            })
-            .await;
-        match r {
-            Ok(Wait::Met) if !self.mission_done => {
-                // Someone else took over (pilot mode switch, failsafe, disarm): stop at once.
-                self.shared.set_mode(ControlMode::Off);
-                let v = self.view();
-                bail!(
-                    "the vehicle left OFFBOARD in flight (custom_mode {}, armed {}): controller stopped",
-                    v.custom_mode,
-                    v.armed
-                );
-            }
-            Ok(Wait::Met) => {}
-            Ok(Wait::Timeout) => {
-                self.safe_stop(EndAction::Hold).await.ok();
-                bail!("mission did not finish in time (no telemetry progress?)");
-            }
-            Err(Interrupt::Safety(t)) => {
-                // The control loop / watchdog already stopped the stream.
-                self.safe_stop(EndAction::Hold).await?;
-                bail!("{t}: controller stopped, vehicle commanded to HOLD");
-            }
-            Err(Interrupt::HeartbeatLost) => {
-                self.shared.set_mode(ControlMode::Off);
-                return self.after_heartbeat_loss().await;
-            }
-            Err(i) => {
-                self.shared.set_mode(ControlMode::Off);
-                bail!("{i}");
-            }
-        }
-        let end = self.shared.cfg.mission.end;
-        tracing::info!(?end, "trajectory done");
-        self.finish(end).await
+        // In flight: `inflight` (legs, gaps ridden through and resumed, the end action).
+        self.fly_plan(plan).await
     }
 
     async fn wait_heartbeat_back(&mut self) -> Result<()> {
@@ -766,24 +730,6 @@ impl Supervisor {
                 Err(i) => bail!("{i}"),
             }
         }
-    }
-
-    /// Heartbeat lost in flight: the stream is already stopped; wait for the link to come
-    /// back, never re-arm or re-enter OFFBOARD, command the shutdown action if still armed.
-    async fn after_heartbeat_loss(&mut self) -> Result<()> {
-        tracing::warn!(
-            "autopilot HEARTBEAT lost in flight: controller stopped, waiting to re-acquire"
-        );
-        self.wait_heartbeat_back().await?;
-        let v = self.view();
-        if v.armed {
-            let action = self.shared.cfg.mission.on_shutdown;
-            self.safe_stop(action).await?;
-            bail!(
-                "heartbeat lost in flight; re-acquired, vehicle commanded to {action:?}; not resuming offboard"
-            );
-        }
-        bail!("heartbeat lost in flight; re-acquired, vehicle is disarmed: not re-arming");
     }
 
     /// Command `action` (hold or land) with retries, stop streaming once confirmed.

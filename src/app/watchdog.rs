@@ -1,5 +1,7 @@
-//! Watchdog: stale telemetry (no fresh LOCAL_POSITION_NED for `stale_telemetry_ms` while the
-//! controller flies → stop it at once, then the supervisor commands hold) and heartbeat loss.
+//! Watchdog: stale telemetry (no fresh LOCAL_POSITION_NED for the stale limit while the
+//! controller flies → stop it at once, then the supervisor rides the gap through) and heartbeat
+//! loss. The limit is `link.stale_telemetry_ms`, raised to 5 measured position periods on a
+//! slower link ([`Shared::stale_limit`], `link::clock::stale_limit_ms`).
 //!
 //! While flying it sleeps until the exact moment the newest position would turn stale (not to
 //! the next periodic tick), so the stale rule trips at the limit plus the timer's resolution
@@ -15,10 +17,11 @@ use super::{ControlMode, Event, SafetyTrip, Shared};
 /// Run until cancelled.
 pub async fn run(shared: Arc<Shared>) {
     let cfg = &shared.cfg;
-    let stale = cfg.wall(cfg.link.stale_telemetry_ms / 1000.0);
     let hb_timeout = cfg.wall(cfg.link.heartbeat_timeout_ms / 1000.0);
-    let period = (stale / 5).clamp(Duration::from_micros(500), Duration::from_millis(20));
     let mut hb_lost = false;
+    let tick =
+        |stale: Duration| (stale / 5).clamp(Duration::from_micros(500), Duration::from_millis(20));
+    let period = tick(shared.stale_limit());
     let mut flying_since: Option<Instant> = None;
     let mut wake = Instant::now() + period;
     loop {
@@ -27,8 +30,9 @@ pub async fn run(shared: Arc<Shared>) {
             () = tokio::time::sleep_until(wake) => {}
         }
         let now = Instant::now();
-        wake = now + period;
-        let flying = matches!(*shared.mode.borrow(), ControlMode::Fly(_));
+        let stale = shared.stale_limit();
+        wake = now + tick(stale);
+        let flying = shared.mode.borrow().is_flying();
         if flying {
             let since = *flying_since.get_or_insert(now);
             let last = shared.pos.borrow().map(|p| p.received);

@@ -81,9 +81,101 @@ impl VehicleClock {
     }
 }
 
+/// A position older than this many of the link's measured position periods is stale.
+pub const STALE_PERIODS: f64 = 5.0;
+/// The stale limit never grows past this (ms): PX4's COM_OF_LOSS_T (1 s) — the setpoints stop
+/// with the positions, so past it the autopilot's own offboard-loss failsafe has already acted.
+pub const STALE_CAP_MS: f64 = 1000.0;
+/// Fresh-sample intervals the period estimate is the median of.
+const PERIOD_WINDOW: usize = 32;
+/// Intervals needed before the estimate is used.
+const PERIOD_MIN_SAMPLES: usize = 8;
+
+/// The link's position period as delivered (vehicle ms between fresh samples, losses included):
+/// the median of the last 32 intervals, so a single gap or burst does not move it.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PositionPeriod {
+    ring: [u32; PERIOD_WINDOW],
+    n: usize,
+    next: usize,
+}
+
+impl PositionPeriod {
+    /// A fresh sample `delta_ms` after the previous one ([`Tick::Fresh`]).
+    pub fn observe(&mut self, delta_ms: u32) {
+        self.ring[self.next] = delta_ms;
+        self.next = (self.next + 1) % PERIOD_WINDOW;
+        self.n = (self.n + 1).min(PERIOD_WINDOW);
+    }
+
+    /// The median interval (ms), once 8 have been seen.
+    pub fn period_ms(&self) -> Option<f64> {
+        if self.n < PERIOD_MIN_SAMPLES {
+            return None;
+        }
+        let mut v = self.ring;
+        let s = &mut v[..self.n];
+        s.sort_unstable();
+        Some(f64::from(s[self.n / 2]))
+    }
+
+    /// Forget everything (a reboot).
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+}
+
+/// The stale-telemetry limit (ms, vehicle time) for a link delivering positions every
+/// `period_ms` (measured; `None` before it is known): [`STALE_PERIODS`] periods, never below
+/// the configured `floor_ms` (`link.stale_telemetry_ms`) and never above [`STALE_CAP_MS`]
+/// (unless the floor is higher). 100 Hz → the floor (200 ms); 30 Hz → 200 ms; 10 Hz → 500 ms;
+/// below 5 Hz the cap (1 s), which a link that slow cannot fly under (PX4 wants > 2 Hz of
+/// setpoints, and the bridge sends one per position).
+pub fn stale_limit_ms(floor_ms: f64, period_ms: Option<f64>) -> f64 {
+    match period_ms {
+        Some(p) if p.is_finite() && p > 0.0 => (STALE_PERIODS * p).min(STALE_CAP_MS).max(floor_ms),
+        _ => floor_ms,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_stale_limit_scales_with_the_measured_period() {
+        let mut p = PositionPeriod::default();
+        assert_eq!(stale_limit_ms(200.0, p.period_ms()), 200.0);
+        for _ in 0..7 {
+            p.observe(100);
+        }
+        assert_eq!(p.period_ms(), None, "too few samples");
+        p.observe(100);
+        assert_eq!(p.period_ms(), Some(100.0));
+        assert_eq!(stale_limit_ms(200.0, p.period_ms()), 500.0, "10 Hz link");
+        // One blackout interval and a few losses do not move the median.
+        p.observe(2000);
+        p.observe(200);
+        p.observe(200);
+        assert_eq!(p.period_ms(), Some(100.0));
+        // A 100 Hz link keeps the floor; a 1 Hz one is capped.
+        let mut fast = PositionPeriod::default();
+        for _ in 0..40 {
+            fast.observe(10);
+        }
+        assert_eq!(stale_limit_ms(200.0, fast.period_ms()), 200.0);
+        let mut slow = PositionPeriod::default();
+        for _ in 0..40 {
+            slow.observe(1000);
+        }
+        assert_eq!(stale_limit_ms(200.0, slow.period_ms()), STALE_CAP_MS);
+        assert_eq!(stale_limit_ms(1500.0, slow.period_ms()), 1500.0);
+        // The window forgets: a link that slows down is followed.
+        for _ in 0..PERIOD_WINDOW {
+            fast.observe(100);
+        }
+        assert_eq!(fast.period_ms(), Some(100.0));
+    }
 
     #[test]
     fn reordered_samples_are_late_not_a_reboot() {

@@ -45,6 +45,11 @@ pub struct FakeOpts {
     /// The vehicle is displaced by this NED offset (m) at this time after arming (a gust, an
     /// estimator reset).
     pub position_jump_after: Option<(f64, [f64; 3])>,
+    /// Link blackout both ways over (start, length) after arming: nothing sent, everything
+    /// received dropped (the vehicle flies on: offboard loss → POSCTL after 1 s).
+    pub blackout: Option<(f64, f64)>,
+    /// LOCAL_POSITION_NED and ATTITUDE_QUATERNION every this many 10 ms ticks (1 = 100 Hz).
+    pub position_every: u64,
 }
 
 impl Default for FakeOpts {
@@ -63,6 +68,8 @@ impl Default for FakeOpts {
             ardupilot_guid_options: None,
             signing_key: None,
             position_jump_after: None,
+            blackout: None,
+            position_every: 1,
         }
     }
 }
@@ -257,6 +264,7 @@ async fn run_fake(
             () = stop.cancelled() => break,
             r = conn.recv() => {
                 let Ok((h, msg)) = r else { continue };
+                if in_blackout(&o, armed_t, t) { continue; }
                 let now = wall(());
                 let mut out: Vec<MavMessage> = Vec::new();
                 match msg {
@@ -369,6 +377,7 @@ async fn run_fake(
                     boot_offset = t;
                 }
                 let boot_ms = ((t - boot_offset) * 1000.0).round() as u32;
+                if in_blackout(&o, armed_t, t) { continue; }
                 let hb_gap = match (o.heartbeat_gap, since_arm) {
                     (Some((s0, len)), Some(s)) => s >= s0 && s < s0 + len,
                     _ => false,
@@ -393,6 +402,7 @@ async fn run_fake(
                         landed_state: landed,
                     })).await.ok();
                 }
+                if !k.is_multiple_of(o.position_every.max(1)) { continue; }
                 let q = veh.q;
                 conn.send(&h1, &MavMessage::ATTITUDE_QUATERNION(mav::ATTITUDE_QUATERNION_DATA {
                     time_boot_ms: boot_ms,
@@ -424,6 +434,13 @@ async fn run_fake(
     l.armed = veh.armed;
     l.mode = veh.mode;
     l.p_ned = [veh.p.x, veh.p.y, veh.p.z];
+}
+
+fn in_blackout(o: &FakeOpts, armed_t: Option<f64>, t: f64) -> bool {
+    match (o.blackout, armed_t) {
+        (Some((s0, len)), Some(a)) => t - a >= s0 && t - a < s0 + len,
+        _ => false,
+    }
 }
 
 /// Point-mass physics, NED; ideal attitude in OFFBOARD; kinematic hold / land otherwise.
