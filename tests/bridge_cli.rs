@@ -100,6 +100,15 @@ fn fly_bin_against_fake(
     args: &[&str],
     until_sent: bool,
 ) -> (bool, String, bridge_common::FakeLog, String) {
+    fly_bin_against_fake_with(args, until_sent, bridge_common::FakeOpts::default())
+}
+
+/// [`fly_bin_against_fake`] with the fake vehicle's faults `opts`.
+fn fly_bin_against_fake_with(
+    args: &[&str],
+    until_sent: bool,
+    opts: bridge_common::FakeOpts,
+) -> (bool, String, bridge_common::FakeLog, String) {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
@@ -107,10 +116,7 @@ fn fly_bin_against_fake(
         .unwrap();
     let (sock, port) = bridge_common::bridge_socket();
     drop(sock); // the bridge binds it itself
-    let fake = rt.block_on(bridge_common::Fake::start(
-        port,
-        bridge_common::FakeOpts::default(),
-    ));
+    let fake = rt.block_on(bridge_common::Fake::start(port, opts));
     let log = fake.log.clone();
     // Heard before the bridge starts: a bridge that sent anything would be seen.
     std::thread::sleep(Duration::from_millis(300));
@@ -216,6 +222,37 @@ fn input_errors_exit_before_anything_reaches_the_vehicle() {
     assert!(stdout.contains("no tracking step flown"), "{stdout}");
     assert!(!stdout.contains("NaN"), "{stdout}");
     std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn a_failed_flight_prints_its_summary_and_its_error_once() {
+    // A pilot takes over 1.5 s after arming: the flight fails (exit 1), the summary is printed
+    // (stdout), the error once (stderr).
+    let _slot = crate::util::rig::flight_slot_blocking(); // a wall-clock flight
+    let opts = bridge_common::FakeOpts {
+        pilot_takeover_after: Some(1.5),
+        ..Default::default()
+    };
+    let (ok, stderr, log, stdout) =
+        fly_bin_against_fake_with(&["--trajectory", "hover"], false, opts);
+    assert!(!ok, "must fail\n{stderr}");
+    assert!(log.armed_at.is_some(), "it flew\n{stderr}");
+    assert!(
+        stdout.contains("== adp-bridge flight summary =="),
+        "{stdout}"
+    );
+    assert!(stdout.contains("outcome: Failed"), "{stdout}");
+    let errors: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("error:") || l.contains(" ERROR "))
+        .collect();
+    assert_eq!(errors.len(), 1, "the error is printed once:\n{stderr}");
+    assert!(errors[0].contains("left OFFBOARD"), "{stderr}");
+    assert_eq!(
+        stderr.matches("left OFFBOARD").count(),
+        1,
+        "the cause is printed once:\n{stderr}"
+    );
 }
 
 #[test]

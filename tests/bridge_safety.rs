@@ -415,6 +415,7 @@ fn a_foreign_armed_autopilot_heard_first_is_never_locked_onto() {
         FakeOpts::default(),
         None,
         Some(42),
+        None,
     ));
     let e = err_text(&r);
     println!("refused: {e}");
@@ -431,7 +432,13 @@ fn a_foreign_armed_autopilot_heard_first_is_never_locked_onto() {
     // With target_sysid = 1: the real vehicle is flown, sysid 42 gets nothing.
     let mut cfg = quick_config(5.0);
     cfg.target_sysid = Some(1);
-    let (r, log, foreign) = rt().block_on(fly_fake_full(cfg, FakeOpts::default(), None, Some(42)));
+    let (r, log, foreign) = rt().block_on(fly_fake_full(
+        cfg,
+        FakeOpts::default(),
+        None,
+        Some(42),
+        None,
+    ));
     let s = r.expect("flight with target_sysid");
     assert_eq!(s.outcome, Outcome::Completed);
     assert!(!s.armed_at_end && !log.armed, "landed and disarmed");
@@ -443,6 +450,40 @@ fn a_foreign_armed_autopilot_heard_first_is_never_locked_onto() {
         s.link.rx_foreign_addr > 0,
         "the foreign's datagrams were refused"
     );
+}
+
+#[test]
+fn a_panic_in_the_control_task_triggers_the_failsafe_path() {
+    // The control task panics 1.5 s into the flight: nothing streams any more; the supervisor
+    // sees the task end, commands HOLD, then the end action; the failed flight has a summary.
+    let (r, log, _) = rt().block_on(fly_fake_full(
+        quick_config(5.0),
+        FakeOpts::default(),
+        None,
+        None,
+        Some(1.5),
+    ));
+    let e = r.expect_err("a failed flight");
+    let text = format!("{e:#}");
+    assert!(
+        text.contains("the control task panicked: injected fault in the control task"),
+        "{text}"
+    );
+    assert!(text.contains("LAND; landed and disarmed"), "{text}");
+    assert!(log.set_modes(4.0, 3.0) >= 1, "HOLD");
+    assert_eq!(log.commands_of(21).len(), 1, "LAND");
+    assert!(!log.armed);
+    let s = adp_bridge::app::FlightFailed::summary_of(&e).expect("the failed flight's summary");
+    assert_eq!(s.outcome, Outcome::Failed);
+    assert!(!s.armed_at_end);
+    let armed = log.armed_at.unwrap();
+    let panic_at = armed + 1.5 / 5.0;
+    let late = log
+        .setpoints
+        .iter()
+        .filter(|s| s.0 > panic_at + 0.02)
+        .count();
+    assert_eq!(late, 0, "setpoints after the control task died");
 }
 
 #[test]

@@ -117,7 +117,18 @@ impl FlyArgs {
 /// `adp-bridge fly`.
 pub fn fly(args: &FlyArgs) -> Result<()> {
     let cfg = args.config()?;
-    let summary: Summary = runtime()?.block_on(super::run(cfg, shutdown_signal()))?;
-    summary.print();
-    Ok(())
+    let r: Result<Summary> = runtime()?.block_on(super::run(cfg, shutdown_signal()));
+    match r {
+        Ok(summary) => {
+            summary.print();
+            Ok(())
+        }
+        Err(e) => {
+            // A failed flight still has its summary; the error is printed once, by `main`.
+            if let Some(s) = super::FlightFailed::summary_of(&e) {
+                s.print();
+            }
+            Err(e)
+        }
+    }
 }

@@ -137,7 +137,7 @@ impl Loop {
         tracing::debug!("safety: {t}");
         self.shared.set_mode(ControlMode::Off);
         self.fly = None;
-        self.shared.events.send(Event::Safety(t)).ok();
+        self.shared.event(Event::Safety(t));
     }
 
     async fn send_setpoint(&self, q: [f32; 4], thrust: f32) {
@@ -404,7 +404,7 @@ impl Loop {
             && leg.done(tau)
         {
             f.done_sent = true;
-            self.shared.events.send(Event::MissionDone).ok();
+            self.shared.event(Event::MissionDone);
         }
     }
 }

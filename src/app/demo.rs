@@ -110,13 +110,20 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let sim = demo_sim(&args.attitude, &args.disturbance)?;
     let rt = super::runtime::runtime()?;
     let t0 = std::time::Instant::now();
-    let run = rt.block_on(fly_sim(
-        cfg,
-        sim,
-        args.speed,
-        &args.out,
-        super::runtime::shutdown_signal(),
-    ))?;
+    let run = rt
+        .block_on(fly_sim(
+            cfg,
+            sim,
+            args.speed,
+            &args.out,
+            super::runtime::shutdown_signal(),
+        ))
+        .inspect_err(|e| {
+            // A failed flight still has its summary; the error is printed once, by `main`.
+            if let Some(s) = super::FlightFailed::summary_of(e) {
+                s.print();
+            }
+        })?;
     let wall = t0.elapsed().as_secs_f64();
     if !args.no_plots {
         let files = crate::report::run(&run.flight_log, &args.out)?;

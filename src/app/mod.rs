@@ -35,5 +35,5 @@ pub mod tx;
 pub mod watchdog;
 
 pub use config::{Config, EndAction, RawConfig};
-pub use run::{run, run_on};
+pub use run::{FlightFailed, run, run_on};
 pub use state::*;

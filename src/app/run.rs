@@ -23,11 +23,28 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> Result<Summ
 }
 
 /// [`run`] on an already open connection (tests and the demo bind their socket first).
+/// A failed flight's error is a [`FlightFailed`], which carries the flight's summary.
 pub async fn run_on(
+    cfg: Config,
+    conn: Conn,
+    shutdown: impl Future<Output = ()>,
+) -> Result<Summary> {
+    run_on_with(cfg, conn, shutdown, control_loop::run).await
+}
+
+/// [`run_on`] with the control task `control` in place of [`control_loop::run`]: the tests of
+/// its supervision give it one that fails.
+#[doc(hidden)]
+pub async fn run_on_with<C, F>(
     cfg: Config,
     mut conn: Conn,
     shutdown: impl Future<Output = ()>,
-) -> Result<Summary> {
+    control: C,
+) -> Result<Summary>
+where
+    C: FnOnce(Arc<Shared>, crate::control::FlightLaw, Option<LogSender>) -> F,
+    F: Future<Output = Metrics> + Send + 'static,
+{
     if let Some(key) = &cfg.signing_key {
         conn.setup_signing(Some(key), cfg.link.require_signing);
         tracing::info!(require = cfg.link.require_signing, "MAVLink 2 signing on");
@@ -35,19 +52,22 @@ pub async fn run_on(
     // The controller, built once (its configuration was checked with the rest).
     let law = crate::control::FlightLaw::new(&control_loop::flight_law_config(&cfg))
         .context("building the controller")?;
-    let log = match &cfg.log {
-        Some(p) => Some(
-            FlightLog::create(
-                p,
-                crate::flightlog::MAX_WEIGHTS.min(law.controller().weights().len()),
+    // Opening the file is a blocking call: not on the runtime's threads.
+    let log = match cfg.log.clone() {
+        Some(p) => {
+            let n = crate::flightlog::MAX_WEIGHTS.min(law.controller().weights().len());
+            Some(
+                tokio::task::spawn_blocking(move || FlightLog::create(&p, n))
+                    .await
+                    .context("opening the flight log")?
+                    .context("opening the flight log")?,
             )
-            .context("opening the flight log")?,
-        ),
+        }
         None => None,
     };
     let log_tx: Option<LogSender> = log.as_ref().map(|l| l.sender());
-    let (events_tx, events_rx) = mpsc::unbounded_channel();
-    let (out_tx, out_rx) = mpsc::unbounded_channel();
+    let (events_tx, events_rx) = mpsc::channel(super::state::EVENTS_CAP);
+    let (out_tx, out_rx) = mpsc::channel(super::state::OUTGOING_CAP);
     let stale_us = cfg.wall(cfg.link.stale_telemetry_ms / 1000.0).as_micros() as u64;
     let shared = Arc::new(Shared {
         stale_limit_us: AtomicU64::new(stale_us),
@@ -69,11 +89,13 @@ pub async fn run_on(
     tracker.spawn(tx::run(shared.clone(), out_rx));
     tracker.spawn(tx::heartbeat(shared.clone()));
     tracker.spawn(watchdog::run(shared.clone()));
-    let control = tokio::spawn(control_loop::run(shared.clone(), law, log_tx));
+    // Supervised: if it ends before the mission does (a panic, an error), the failsafe path.
+    let mut control = tokio::spawn(control(shared.clone(), law, log_tx));
     tracker.close();
 
     let mut sup = supervisor::Supervisor::new(shared.clone(), events_rx);
     tokio::pin!(shutdown);
+    let mut ended: Option<Metrics> = None;
     let result = tokio::select! {
         r = sup.mission() => r.map(|()| Outcome::Completed),
         () = &mut shutdown => {
@@ -81,13 +103,33 @@ pub async fn run_on(
             tracing::warn!(?action, "shutdown requested");
             sup.on_shutdown(action).await.map(|()| Outcome::Interrupted(action))
         }
+        j = &mut control => {
+            let why = match j {
+                Ok(m) => {
+                    ended = Some(m);
+                    "the control task stopped".to_string()
+                }
+                Err(e) if e.is_panic() => {
+                    ended = Some(Metrics::default()); // its state went with it
+                    format!("the control task panicked: {}", panic_text(e.into_panic()))
+                }
+                Err(e) => {
+                    ended = Some(Metrics::default());
+                    format!("the control task failed: {e}")
+                }
+            };
+            Err(sup.control_lost(&why).await)
+        }
     };
     // Stop streaming, stop the tasks, finish the log.
     shared.set_mode(ControlMode::Off);
     shared.token.cancel();
-    let metrics = match tokio::time::timeout(std::time::Duration::from_secs(3), control).await {
-        Ok(Ok(m)) => m,
-        _ => Metrics::default(),
+    let metrics = match ended {
+        Some(m) => m,
+        None => match tokio::time::timeout(std::time::Duration::from_secs(3), control).await {
+            Ok(Ok(m)) => m,
+            _ => Metrics::default(),
+        },
     };
     if tokio::time::timeout(std::time::Duration::from_secs(3), tracker.wait())
         .await
@@ -102,14 +144,55 @@ pub async fn run_on(
         None => 0,
     };
     let view = *shared.vehicle.borrow();
-    let outcome = result?;
-    Ok(Summary {
+    let summary = Summary {
         metrics,
         timeline: sup.timeline.clone(),
         log_rows,
         link: shared.stats.snapshot(),
-        outcome,
+        outcome: result.as_ref().map_or(Outcome::Failed, Clone::clone),
         armed_at_end: view.armed,
         landed_at_end: view.landed,
-    })
+    };
+    match result {
+        Ok(_) => Ok(summary),
+        Err(error) => Err(FlightFailed {
+            error,
+            summary: Box::new(summary),
+        }
+        .into()),
+    }
+}
+
+/// A failed flight: its error (printed once, by the caller) and its summary (printed too).
+#[derive(Debug)]
+pub struct FlightFailed {
+    /// Why it failed.
+    pub error: anyhow::Error,
+    /// What was flown.
+    pub summary: Box<Summary>,
+}
+
+impl std::fmt::Display for FlightFailed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:#}", self.error)
+    }
+}
+
+impl std::error::Error for FlightFailed {}
+
+impl FlightFailed {
+    /// The summary of the flight `e` ended, if `e` is a failed flight.
+    pub fn summary_of(e: &anyhow::Error) -> Option<&Summary> {
+        e.downcast_ref::<FlightFailed>().map(|f| &*f.summary)
+    }
+}
+
+fn panic_text(p: Box<dyn std::any::Any + Send>) -> String {
+    match p.downcast::<String>() {
+        Ok(s) => *s,
+        Err(p) => match p.downcast::<&'static str>() {
+            Ok(s) => (*s).to_string(),
+            Err(_) => "(no message)".to_string(),
+        },
+    }
 }

@@ -41,7 +41,7 @@ pub async fn run(shared: Arc<Shared>) {
             }
             Err(e) => {
                 // Reported once, by the supervisor.
-                shared.events.send(Event::LinkFailed(e.to_string())).ok();
+                shared.event(Event::LinkFailed(e.to_string()));
                 break;
             }
         };
@@ -56,7 +56,7 @@ pub async fn run(shared: Arc<Shared>) {
             if !refused && let Verdict::Ambiguous(all) = filter.verdict() {
                 // Reported once, by the supervisor, as the flight's error.
                 refused = true;
-                shared.events.send(Event::Ambiguous(all.clone())).ok();
+                shared.event(Event::Ambiguous(all.clone()));
             }
             continue;
         }
@@ -150,21 +150,18 @@ pub async fn run(shared: Arc<Shared>) {
                 });
             }
             Telemetry::CommandAck { command, result } => {
-                shared.events.send(Event::Ack { command, result }).ok();
+                shared.event(Event::Ack { command, result });
             }
             Telemetry::ParamValue {
                 name,
                 value,
                 param_type,
             } => {
-                shared
-                    .events
-                    .send(Event::Param {
-                        name,
-                        value,
-                        param_type,
-                    })
-                    .ok();
+                shared.event(Event::Param {
+                    name,
+                    value,
+                    param_type,
+                });
             }
             Telemetry::StatusText { severity, text } => {
                 // EMERGENCY … WARNING: the autopilot wants attention.

@@ -198,7 +198,19 @@ pub struct Stats {
     pub tx_setpoints: AtomicU64,
     /// Other messages sent.
     pub tx_other: AtomicU64,
+    /// Events dropped because the supervisor's queue was full (ACKs and parameters first).
+    pub events_dropped: AtomicU64,
+    /// Outgoing messages dropped because the send queue was full.
+    pub tx_dropped: AtomicU64,
 }
+
+/// Capacity of the supervisor's event queue.
+pub const EVENTS_CAP: usize = 1024;
+/// Slots of it kept for the daemon's own events (safety trips, heartbeat loss, link failure,
+/// mission done): a vehicle flooding COMMAND_ACK / PARAM_VALUE cannot crowd them out.
+pub const EVENTS_RESERVED: usize = 64;
+/// Capacity of the outgoing (non-setpoint) queue.
+pub const OUTGOING_CAP: usize = 256;
 
 /// State shared by the tasks (handles only; no locks held across `.await`).
 pub struct Shared {
@@ -216,10 +228,10 @@ pub struct Shared {
     pub pos: watch::Sender<Option<PosSample>>,
     /// Control mode.
     pub mode: watch::Sender<ControlMode>,
-    /// Supervisor events.
-    pub events: mpsc::UnboundedSender<Event>,
-    /// Non-setpoint outgoing messages (to the tx task).
-    pub outgoing: mpsc::UnboundedSender<mavlink::dialects::common::MavMessage>,
+    /// Supervisor events (bounded, [`EVENTS_CAP`]: see [`Shared::event`]).
+    pub events: mpsc::Sender<Event>,
+    /// Non-setpoint outgoing messages to the tx task (bounded, [`OUTGOING_CAP`]).
+    pub outgoing: mpsc::Sender<mavlink::dialects::common::MavMessage>,
     /// Counters.
     pub stats: Stats,
     /// Daemon start.
@@ -246,6 +258,8 @@ impl Stats {
             rx_late: l(&self.rx_late),
             tx_setpoints: l(&self.tx_setpoints),
             tx_other: l(&self.tx_other),
+            events_dropped: l(&self.events_dropped),
+            tx_dropped: l(&self.tx_dropped),
         }
     }
 }
@@ -273,6 +287,10 @@ pub struct LinkCounts {
     pub tx_setpoints: u64,
     /// Other messages sent.
     pub tx_other: u64,
+    /// See [`Stats::events_dropped`].
+    pub events_dropped: u64,
+    /// See [`Stats::tx_dropped`].
+    pub tx_dropped: u64,
 }
 
 impl LinkCounts {
@@ -303,9 +321,30 @@ impl Shared {
     pub fn elapsed(&self) -> f64 {
         self.start.elapsed().as_secs_f64()
     }
-    /// Queue a non-setpoint message.
+    /// Queue a non-setpoint message (dropped and counted if the queue is full).
     pub fn send(&self, msg: mavlink::dialects::common::MavMessage) {
-        self.outgoing.send(msg).ok();
+        if let Err(mpsc::error::TrySendError::Full(_)) = self.outgoing.try_send(msg)
+            && self.stats.tx_dropped.fetch_add(1, Ordering::Relaxed) == 0
+        {
+            tracing::warn!("send queue full: dropping outgoing messages (counted)");
+        }
+    }
+    /// Tell the supervisor. What the vehicle sends (COMMAND_ACK, PARAM_VALUE) is dropped, and
+    /// counted, once the queue is down to its last [`EVENTS_RESERVED`] slots; the daemon's own
+    /// events use those.
+    pub fn event(&self, ev: Event) {
+        let from_vehicle = matches!(ev, Event::Ack { .. } | Event::Param { .. });
+        let full = from_vehicle && self.events.capacity() <= EVENTS_RESERVED;
+        let dropped = full
+            || matches!(
+                self.events.try_send(ev),
+                Err(mpsc::error::TrySendError::Full(_))
+            );
+        if dropped && self.stats.events_dropped.fetch_add(1, Ordering::Relaxed) == 0 {
+            tracing::warn!(
+                "supervisor queue full: dropping the vehicle's ACKs and parameters (counted)"
+            );
+        }
     }
     /// Set the control mode.
     pub fn set_mode(&self, m: ControlMode) {
@@ -474,6 +513,8 @@ pub enum Outcome {
     Completed,
     /// Ctrl-C / SIGTERM; the configured action was commanded.
     Interrupted(EndAction),
+    /// The flight failed (the error says why; printed once, after the summary).
+    Failed,
 }
 
 /// Peak resident set size of this process (kB), from /proc/self/status VmHWM.
@@ -540,8 +581,8 @@ impl Summary {
             println!("resumed flights: {}", tl.resumes);
         }
         println!(
-            "positions skipped (a newer one was already there): {}",
-            m.skipped_positions
+            "positions skipped (a newer one was already there): {}; queues full: {} events, {} outgoing messages dropped",
+            m.skipped_positions, s.link.events_dropped, s.link.tx_dropped
         );
         println!(
             "at the end: armed {}, landed {:?}; flight-log rows {}",
@@ -550,5 +591,60 @@ impl Summary {
         if let Some(kb) = peak_rss_kb() {
             println!("peak RSS (VmHWM): {:.1} MB", kb as f64 / 1024.0);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn a_flood_of_acks_cannot_crowd_out_the_daemons_own_events() {
+        let cfg = Config::try_from(super::super::RawConfig::default()).unwrap();
+        let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let conn = crate::transport::connect_udp_socket(sock).await.unwrap();
+        let (events, mut rx) = mpsc::channel(EVENTS_CAP);
+        let (outgoing, _out_rx) = mpsc::channel(OUTGOING_CAP);
+        let shared = Shared {
+            stale_limit_us: AtomicU64::new(200_000),
+            plan_t_bits: AtomicU64::new(0),
+            cfg,
+            conn: Arc::new(conn),
+            token: CancellationToken::new(),
+            target: AtomicU8::new(1),
+            vehicle: watch::Sender::new(VehicleView::default()),
+            pos: watch::Sender::new(None),
+            mode: watch::Sender::new(ControlMode::Off),
+            events,
+            outgoing,
+            stats: Stats::default(),
+            start: Instant::now(),
+        };
+        let ack = || Event::Ack {
+            command: mavlink::dialects::common::MavCmd::MAV_CMD_NAV_LAND,
+            result: mavlink::dialects::common::MavResult::MAV_RESULT_ACCEPTED,
+        };
+        for _ in 0..5000 {
+            shared.event(ack());
+        }
+        shared.event(Event::HeartbeatLost);
+        let dropped = shared.stats.events_dropped.load(Ordering::Relaxed);
+        assert_eq!(dropped, 5000 - (EVENTS_CAP - EVENTS_RESERVED) as u64);
+        let mut acks = 0;
+        let mut lost = false;
+        while let Ok(ev) = rx.try_recv() {
+            match ev {
+                Event::Ack { .. } => acks += 1,
+                Event::HeartbeatLost => lost = true,
+                e => panic!("{e:?}"),
+            }
+        }
+        assert_eq!(acks, EVENTS_CAP - EVENTS_RESERVED);
+        assert!(lost, "the daemon's own event got through");
+        // The outgoing queue drops and counts too.
+        for _ in 0..OUTGOING_CAP + 10 {
+            shared.send(crate::link::messages::heartbeat());
+        }
+        assert_eq!(shared.stats.tx_dropped.load(Ordering::Relaxed), 10);
     }
 }

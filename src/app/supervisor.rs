@@ -86,7 +86,7 @@ struct Patience {
 /// The mission state machine (owned by `app::run`).
 pub struct Supervisor {
     shared: Arc<Shared>,
-    events: mpsc::UnboundedReceiver<Event>,
+    events: mpsc::Receiver<Event>,
     vehicle: tokio::sync::watch::Receiver<VehicleView>,
     /// Latest COMMAND_ACK per command id, and its arrival number.
     acks: HashMap<u32, (MavResult, u64)>,
@@ -114,7 +114,7 @@ enum Wait {
 
 impl Supervisor {
     /// New supervisor over `shared`, consuming its events.
-    pub fn new(shared: Arc<Shared>, events: mpsc::UnboundedReceiver<Event>) -> Self {
+    pub fn new(shared: Arc<Shared>, events: mpsc::Receiver<Event>) -> Self {
         let vehicle = shared.vehicle.subscribe();
         let v = &shared.cfg.vehicle;
         let full_scale_n = super::config::max_thrust_from_hover(v, v.hover_thrust);

@@ -11,7 +11,7 @@ use super::Shared;
 use crate::link::messages;
 
 /// Drain the outgoing queue until cancelled.
-pub async fn run(shared: Arc<Shared>, mut rx: mpsc::UnboundedReceiver<MavMessage>) {
+pub async fn run(shared: Arc<Shared>, mut rx: mpsc::Receiver<MavMessage>) {
     loop {
         let msg = tokio::select! {
             () = shared.token.cancelled() => break,

@@ -49,10 +49,7 @@ pub async fn run(shared: Arc<Shared>) {
                 let ms = age.as_secs_f64() * 1000.0 * cfg.time_scale;
                 // Reported once, by the supervisor.
                 tracing::debug!("stale telemetry: {ms:.0} ms without a fresh position");
-                shared
-                    .events
-                    .send(Event::Safety(SafetyTrip::StaleTelemetry(ms)))
-                    .ok();
+                shared.event(Event::Safety(SafetyTrip::StaleTelemetry(ms)));
                 flying_since = None;
             }
         } else {
@@ -66,10 +63,10 @@ pub async fn run(shared: Arc<Shared>) {
                 // Let the vehicle come back from another address (a restarted SITL, a new
                 // radio route); the receive task pins it again on its next HEARTBEAT.
                 shared.conn.unpin();
-                shared.events.send(Event::HeartbeatLost).ok();
+                shared.event(Event::HeartbeatLost);
             } else if !lost && hb_lost {
                 tracing::info!("autopilot HEARTBEAT back");
-                shared.events.send(Event::HeartbeatBack).ok();
+                shared.event(Event::HeartbeatBack);
             }
             hb_lost = lost;
         }

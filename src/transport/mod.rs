@@ -89,13 +89,14 @@ fn configure(mut conn: mavlink::AsyncConnection<MavMessage>) -> Conn {
     Conn::Mav(conn)
 }
 
-fn resolve(addr: &str, norm: &str) -> Result<std::net::SocketAddr, LinkError> {
-    use std::net::ToSocketAddrs;
+/// Resolve `host:port` (tokio's resolver: the blocking lookup runs off the runtime's threads).
+async fn resolve(addr: &str, norm: &str) -> Result<std::net::SocketAddr, LinkError> {
     let open = |source| LinkError::Open {
         address: norm.to_string(),
         source,
     };
-    addr.to_socket_addrs()
+    tokio::net::lookup_host(addr)
+        .await
         .map_err(open)?
         .next()
         .ok_or_else(|| open(std::io::Error::other("the host resolves to no address")))
@@ -109,11 +110,11 @@ pub async fn connect(addr: &str) -> Result<Conn, LinkError> {
         source,
     };
     if let Some(hp) = norm.strip_prefix("udpin:") {
-        let sock = std::net::UdpSocket::bind(resolve(hp, &norm)?).map_err(open)?;
+        let sock = std::net::UdpSocket::bind(resolve(hp, &norm).await?).map_err(open)?;
         return udp::UdpLink::listen(sock).map(Conn::Udp).map_err(open);
     }
     if let Some(hp) = norm.strip_prefix("udpout:") {
-        let dest = resolve(hp, &norm)?;
+        let dest = resolve(hp, &norm).await?;
         let any: std::net::SocketAddr = if dest.is_ipv4() {
             (std::net::Ipv4Addr::UNSPECIFIED, 0).into()
         } else {

@@ -557,17 +557,19 @@ pub async fn fly_fake(
     opts: FakeOpts,
     shutdown_after: Option<f64>,
 ) -> (anyhow::Result<Summary>, FakeLog) {
-    let (r, log, _) = fly_fake_full(cfg, opts, shutdown_after, None).await;
+    let (r, log, _) = fly_fake_full(cfg, opts, shutdown_after, None, None).await;
     (r, log)
 }
 
 /// [`fly_fake`] with a foreign autopilot (`foreign` = its sysid; see [`run_foreign`]) sending
-/// from before the bridge starts.
+/// from before the bridge starts, and a control task that panics `control_panic_after` vehicle
+/// s after the controller engaged.
 pub async fn fly_fake_full(
     mut cfg: RawConfig,
     opts: FakeOpts,
     shutdown_after: Option<f64>,
     foreign: Option<u8>,
+    control_panic_after: Option<f64>,
 ) -> (anyhow::Result<Summary>, FakeLog, ForeignLog) {
     let (sock, port) = bridge_socket();
     cfg.time_scale = opts.speed;
@@ -621,7 +623,33 @@ pub async fn fly_fake_full(
             return (Err(e), log, f);
         }
     };
-    let r = tokio::time::timeout(Duration::from_secs(60), app::run_on(cfg, conn, shutdown))
+    let run = async {
+        match control_panic_after {
+            None => app::run_on(cfg, conn, shutdown).await,
+            Some(after) => {
+                let control = move |shared: Arc<app::Shared>, law, log| async move {
+                    // The real control loop, until `after` vehicle s into the flight: then a panic.
+                    let mut mode = shared.mode.subscribe();
+                    let fly = app::control_loop::run(shared.clone(), law, log);
+                    tokio::pin!(fly);
+                    let flying = async {
+                        while !mode.borrow_and_update().is_flying() {
+                            if mode.changed().await.is_err() {
+                                std::future::pending::<()>().await;
+                            }
+                        }
+                        tokio::time::sleep(Duration::from_secs_f64(after / speed)).await;
+                    };
+                    tokio::select! {
+                        m = &mut fly => m,
+                        () = flying => panic!("injected fault in the control task"),
+                    }
+                };
+                app::run::run_on_with(cfg, conn, shutdown, control).await
+            }
+        }
+    };
+    let r = tokio::time::timeout(Duration::from_secs(60), run)
         .await
         .expect("bridge run timed out");
     let (log, f) = finish(fake).await;

@@ -149,6 +149,17 @@ impl Supervisor {
         }
     }
 
+    /// The control task ended before the mission (`why`: a panic, an error): nothing streams
+    /// any more; if the vehicle is armed, HOLD then the end action. The flight's error.
+    pub async fn control_lost(&mut self, why: &str) -> anyhow::Error {
+        self.shared.set_mode(ControlMode::Off);
+        if self.view().armed {
+            self.hold_then_end_action(why).await
+        } else {
+            anyhow!("{why}")
+        }
+    }
+
     /// HOLD now (best effort), then the end action: the flight's error (`why` and what was done).
     async fn hold_then_end_action(&mut self, why: &str) -> anyhow::Error {
         if let Err(e) = self.safe_stop(EndAction::Hold).await {
