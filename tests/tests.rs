@@ -10,6 +10,7 @@ mod bridge_e2e;
 mod bridge_safety;
 mod closed_loop;
 mod configs;
+mod delay_loop;
 mod faults_link;
 mod faults_restart;
 mod faults_signing;

@@ -320,6 +320,7 @@ fn dispatch<T: Learn>(
     ctx: StepCtx<'_>,
     l: &mut T,
     x: &MeasuredState,
+    x_ctl: &MeasuredState,
     r: &RefSample,
     dt: f64,
 ) -> Output {
@@ -328,11 +329,11 @@ fn dispatch<T: Learn>(
         // SAFETY: `avx2` is only set when the CPU supports AVX2 and FMA (see
         // `super::fma_available`, checked in `Controller::new`).
         #[allow(unsafe_code)]
-        return unsafe { step_avx2(ctx, l, x, r, dt) };
+        return unsafe { step_avx2(ctx, l, x, x_ctl, r, dt) };
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = avx2;
-    step_plain(ctx, l, x, r, dt)
+    step_plain(ctx, l, x, x_ctl, r, dt)
 }
 
 /// [`step_with`] for the baseline target (kept out of line so [`Controller::step`] stays a
@@ -342,10 +343,11 @@ fn step_plain<T: Learn>(
     ctx: StepCtx<'_>,
     l: &mut T,
     x: &MeasuredState,
+    x_ctl: &MeasuredState,
     r: &RefSample,
     dt: f64,
 ) -> Output {
-    step_with::<false, T>(ctx, l, x, r, dt)
+    step_with::<false, T>(ctx, l, x, x_ctl, r, dt)
 }
 
 /// [`step_with`] compiled for AVX2 + FMA (the same code; only the encoding differs, and the
@@ -356,19 +358,22 @@ fn step_avx2<T: Learn>(
     ctx: StepCtx<'_>,
     l: &mut T,
     x: &MeasuredState,
+    x_ctl: &MeasuredState,
     r: &RefSample,
     dt: f64,
 ) -> Output {
-    step_with::<true, T>(ctx, l, x, r, dt)
+    step_with::<true, T>(ctx, l, x, x_ctl, r, dt)
 }
 
 /// The body of [`Controller::step`] for one learner type (see the module docs for the order
-/// and the invalid-input policy).
+/// and the invalid-input policy): the observer steps on the measurement `x`, the law on
+/// `x_ctl` (the same state, or its prediction: [`Controller::step_split`]).
 #[inline(always)]
 fn step_with<const F: bool, T: Learn>(
     ctx: StepCtx<'_>,
     l: &mut T,
     x: &MeasuredState,
+    x_ctl: &MeasuredState,
     r: &RefSample,
     dt: f64,
 ) -> Output {
@@ -376,7 +381,7 @@ fn step_with<const F: bool, T: Learn>(
     if !(dt.is_finite() && dt > 0.0 && dt <= cfg.dt_max) {
         return ctx.held(StepStatus::HeldBadDt);
     }
-    if !x.is_finite() || !r.is_finite() {
+    if !x.is_finite() || !x_ctl.is_finite() || !r.is_finite() {
         return ctx.held(StepStatus::HeldNonFiniteInput);
     }
     if !*ctx.initialized {
@@ -385,7 +390,7 @@ fn step_with<const F: bool, T: Learn>(
     }
     // Inputs checked above; `u_applied` is finite by construction.
     let (xh, dh) = ctx.eso.propose_unchecked(x, ctx.u_applied, dt);
-    let e = stack(&(x.p - r.p), &(x.v - r.v));
+    let e = stack(&(x_ctl.p - r.p), &(x_ctl.v - r.v));
     let u_d = dr_law(cfg.reading, &cfg.kp, &cfg.kv, &e, &r.a, &dh);
     if !all_finite3(&u_d) {
         return ctx.held(StepStatus::HeldNonFiniteOutput);
@@ -500,6 +505,21 @@ impl Controller {
     /// One control step of length `dt` (s) at measurement `x` and reference sample `r`.
     #[inline]
     pub fn step(&mut self, x: &MeasuredState, r: &RefSample, dt: f64) -> Output {
+        self.step_split(x, x, r, dt)
+    }
+
+    /// [`Self::step`] with the observer stepped on the measurement `x` and the law (error,
+    /// `u_d`, `u_e`, learning) on `x_ctl`: a prediction of the state at the time the command
+    /// takes effect, with `r` the reference then (`super::flight`'s delay compensation).
+    /// `x_ctl = x` is [`Self::step`].
+    #[inline]
+    pub fn step_split(
+        &mut self,
+        x: &MeasuredState,
+        x_ctl: &MeasuredState,
+        r: &RefSample,
+        dt: f64,
+    ) -> Output {
         let Self {
             cfg,
             eso,
@@ -522,13 +542,13 @@ impl Controller {
         // One monomorphised step per learner (a compact path each), each dispatched to its
         // AVX2 + FMA build when the CPU has it.
         let out = match learner {
-            Learner::None => step_with::<false, _>(ctx, &mut NoLearner, x, r, dt),
-            Learner::Adp1G(l) => dispatch(*avx2, ctx, l, x, r, dt),
-            Learner::Adp1Qp(l) => dispatch(*avx2, ctx, l, x, r, dt),
-            Learner::Adp1Qa(l) => dispatch(*avx2, ctx, l, x, r, dt),
-            Learner::Adp2G(l) => dispatch(*avx2, ctx, l, x, r, dt),
-            Learner::Adp2Qp(l) => dispatch(*avx2, ctx, l, x, r, dt),
-            Learner::Adp2Qa(l) => dispatch(*avx2, ctx, l, x, r, dt),
+            Learner::None => step_with::<false, _>(ctx, &mut NoLearner, x, x_ctl, r, dt),
+            Learner::Adp1G(l) => dispatch(*avx2, ctx, l, x, x_ctl, r, dt),
+            Learner::Adp1Qp(l) => dispatch(*avx2, ctx, l, x, x_ctl, r, dt),
+            Learner::Adp1Qa(l) => dispatch(*avx2, ctx, l, x, x_ctl, r, dt),
+            Learner::Adp2G(l) => dispatch(*avx2, ctx, l, x, x_ctl, r, dt),
+            Learner::Adp2Qp(l) => dispatch(*avx2, ctx, l, x, x_ctl, r, dt),
+            Learner::Adp2Qa(l) => dispatch(*avx2, ctx, l, x, x_ctl, r, dt),
         };
         let every = self.cfg.critic.sigma_every as u64;
         if out.status.is_ok() && every > 0 && self.steps.is_multiple_of(every) {

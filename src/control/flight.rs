@@ -12,11 +12,16 @@
 //!    ([`allocate`]); the commanded acceleration of the result is recorded as the fallback for
 //!    the next step, and the thrust enters the motor-lag model.
 //!
+//! Over a delayed link, [`FlightLaw::step_delayed`] steps the law (2–4) on the state predicted
+//! `delay_s` ahead ([`super::delay`]) while the observer (1–2) stays on the measurement;
+//! [`FlightLaw::step`] is `delay_s = 0`.
+//!
 //! ENU / body FLU, SI units.
 
 use nalgebra::UnitQuaternion;
 use serde::{Deserialize, Serialize};
 
+use super::delay::{CommandHistory, PredictFrom, predict};
 use super::inner_loop::{AppliedAcceleration, LeadCompensation, max_observer_bandwidth};
 use super::{
     AllocationLimits, AttitudeThrust, ControlError, Controller, ControllerConfig, MeasuredState,
@@ -122,6 +127,10 @@ pub struct FlightStep {
     pub att: AttitudeThrust,
     /// The observer had to be told the command (no measured attitude or motor history).
     pub observer_fallback: bool,
+    /// The state the law acted on: the measurement, or its prediction `delay_s` ahead.
+    pub x_ctl: MeasuredState,
+    /// The delay compensated (s, clamped to [`super::delay::MAX_DELAY_S`]).
+    pub delay_s: f64,
 }
 
 /// The composite law with what a real inner loop needs. See the module docs.
@@ -132,6 +141,10 @@ pub struct FlightLaw {
     lead: LeadCompensation,
     input: ObserverInput,
     bandwidth: Bandwidth,
+    /// The commands sent (for the delay prediction).
+    history: CommandHistory,
+    /// The inner loop's lag the prediction runs the commands through (s).
+    lag_s: f64,
 }
 
 impl FlightLaw {
@@ -146,6 +159,12 @@ impl FlightLaw {
             lead: LeadCompensation::new(cfg.lead_s, 1.0 / flown.w0),
             input: cfg.observer_input,
             bandwidth,
+            history: CommandHistory::new(),
+            lag_s: if cfg.attitude_lag_s.is_finite() {
+                cfg.attitude_lag_s.max(0.0)
+            } else {
+                0.0
+            },
         })
     }
 
@@ -154,6 +173,7 @@ impl FlightLaw {
         self.ctrl.reset(x0);
         self.applied.reset();
         self.lead.reset();
+        self.history.clear();
     }
 
     /// One step at the measurement `x` with the attitude measured now (`q_meas`, body FLU →
@@ -170,6 +190,26 @@ impl FlightLaw {
         limits: &AllocationLimits,
         dt: f64,
     ) -> FlightStep {
+        self.step_delayed(x, q_meas, r, j_d, yaw, limits, dt, 0.0)
+    }
+
+    /// [`Self::step`] over a link delaying the measurement and the command by `delay_s` in all
+    /// (telemetry down + setpoint up, s; 0 = [`Self::step`] exactly): the observer steps on the
+    /// measurement `x` (taken `delay_s` before the command will act), the law on `x` predicted
+    /// `delay_s` ahead through the commands in flight ([`super::delay`]); `r` and `j_d` are the
+    /// reference and its jerk at that time.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_delayed(
+        &mut self,
+        x: &MeasuredState,
+        q_meas: Option<&UnitQuaternion<f64>>,
+        r: &RefSample,
+        j_d: &Vec3,
+        yaw: f64,
+        limits: &AllocationLimits,
+        dt: f64,
+        delay_s: f64,
+    ) -> FlightStep {
         let mut observer_fallback = false;
         if self.input == ObserverInput::Measured {
             match q_meas.and_then(|q| self.applied.applied(q)) {
@@ -180,19 +220,59 @@ impl FlightLaw {
             }
         }
         let u_told = self.ctrl.applied();
-        let out = self.ctrl.step(x, r, dt);
+        let delay_s = if delay_s.is_finite() {
+            delay_s.clamp(0.0, super::delay::MAX_DELAY_S)
+        } else {
+            0.0
+        };
+        let x_ctl = if delay_s > 0.0 {
+            let last = self.ctrl.last_output();
+            let from = PredictFrom {
+                p: x.p,
+                v: x.v,
+                a: u_told,
+                delta: Vec3::new(last.delta_hat[3], last.delta_hat[4], last.delta_hat[5]),
+                delta_rate: self.lead.disturbance_rate(),
+            };
+            let (p, v) = predict(&from, &self.history, dt, self.lag_s, delay_s);
+            MeasuredState { p, v }
+        } else {
+            *x
+        };
+        let out = self.ctrl.step_split(x, &x_ctl, r, dt);
         let dh_v = Vec3::new(out.delta_hat[3], out.delta_hat[4], out.delta_hat[5]);
-        let u_cmd = self.lead.command(&out.u, &dh_v, j_d, dt);
+        let mut u_cmd = self.lead.command(&out.u, &dh_v, j_d, dt);
+        if delay_s > 0.0 {
+            // The disturbance is cancelled when the command acts: δ̂ a round trip later.
+            u_cmd -= self.lead.disturbance_rate() * delay_s;
+        }
         let att = allocate(&u_cmd, yaw, limits);
-        self.ctrl
-            .record_applied(&acceleration_from(&att, limits.mass, limits.gravity));
-        self.applied.commanded(att.thrust_n, dt);
+        let a_cmd = acceleration_from(&att, limits.mass, limits.gravity);
+        if out.status.is_ok() {
+            self.history.push(a_cmd, att.thrust_n, dt);
+        }
+        if delay_s > 0.0 {
+            // What acts at the vehicle over the coming step of the *measurement's* clock is
+            // the command sent a round trip ago: the observer's input stays in the same time
+            // as the (delayed) attitude and velocity it is measured against.
+            let (a, thrust) = self
+                .history
+                .sent_ago(delay_s)
+                .unwrap_or((a_cmd, att.thrust_n));
+            self.ctrl.record_applied(&a);
+            self.applied.commanded(thrust, dt);
+        } else {
+            self.ctrl.record_applied(&a_cmd);
+            self.applied.commanded(att.thrust_n, dt);
+        }
         FlightStep {
             out,
             u_told,
             u_cmd,
             att,
             observer_fallback,
+            x_ctl,
+            delay_s,
         }
     }
 
@@ -209,5 +289,97 @@ impl FlightLaw {
     /// The bandwidth rule's outcome.
     pub fn bandwidth(&self) -> Bandwidth {
         self.bandwidth
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn law() -> FlightLaw {
+        FlightLaw::new(&FlightLawConfig {
+            controller: ControllerConfig::flight(),
+            observer_input: ObserverInput::Measured,
+            thrust_tau_s: 0.05,
+            attitude_lag_s: 0.20,
+            lead_s: 0.20,
+            telemetry_period_s: 0.01,
+            mass: 2.0,
+            gravity: 9.8,
+        })
+        .unwrap()
+    }
+
+    fn limits() -> AllocationLimits {
+        AllocationLimits {
+            mass: 2.0,
+            gravity: 9.8,
+            max_tilt_rad: 0.6,
+            min_thrust_n: 0.0,
+            max_thrust_n: 39.2,
+        }
+    }
+
+    #[test]
+    fn no_delay_is_the_plain_step_bit_for_bit_and_a_delay_predicts_ahead() {
+        let (mut a, mut b, mut c) = (law(), law(), law());
+        let x0 = MeasuredState {
+            p: Vec3::new(0.0, 0.0, 5.0),
+            v: Vec3::new(1.0, 0.0, 0.0),
+        };
+        for l in [&mut a, &mut b, &mut c] {
+            l.reset(&x0);
+        }
+        let q = UnitQuaternion::from_euler_angles(0.02, -0.01, 1.0);
+        let (mut last_b, mut last_c) = (None, None);
+        for k in 0..300 {
+            let t = k as f64 * 0.01;
+            let x = MeasuredState {
+                p: Vec3::new(t, 0.1 * t.sin(), 5.0),
+                v: Vec3::new(1.0, 0.1 * t.cos(), 0.0),
+            };
+            let r = RefSample {
+                p: Vec3::new(t, 0.0, 5.0),
+                v: Vec3::new(1.0, 0.0, 0.0),
+                ..RefSample::default()
+            };
+            let j = Vec3::zeros();
+            let sa = a.step(&x, Some(&q), &r, &j, 1.0, &limits(), 0.01);
+            let sb = b.step_delayed(&x, Some(&q), &r, &j, 1.0, &limits(), 0.01, 0.0);
+            assert_eq!(format!("{sa:?}"), format!("{sb:?}"), "step {k}");
+            let sc = c.step_delayed(&x, Some(&q), &r, &j, 1.0, &limits(), 0.01, 0.2);
+            assert_eq!(sb.x_ctl, x);
+            last_b = Some(sb);
+            last_c = Some((sc, x));
+        }
+        // Moving east at 1 m/s: the state acted on is about 0.2 s ahead.
+        let (sc, x) = last_c.unwrap();
+        assert_eq!(sc.delay_s, 0.2);
+        let ahead = sc.x_ctl.p.x - x.p.x;
+        assert!((ahead - 0.2).abs() < 0.05, "{ahead}");
+        assert!(last_b.unwrap().delay_s == 0.0);
+        // Non-finite or excessive delays are clamped.
+        let s = c.step_delayed(
+            &x0,
+            Some(&q),
+            &RefSample::default(),
+            &Vec3::zeros(),
+            1.0,
+            &limits(),
+            0.01,
+            f64::NAN,
+        );
+        assert_eq!(s.delay_s, 0.0);
+        let s = c.step_delayed(
+            &x0,
+            Some(&q),
+            &RefSample::default(),
+            &Vec3::zeros(),
+            1.0,
+            &limits(),
+            0.01,
+            9.0,
+        );
+        assert_eq!(s.delay_s, super::super::delay::MAX_DELAY_S);
     }
 }

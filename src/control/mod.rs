@@ -19,6 +19,7 @@ pub mod allocation;
 pub mod basis;
 pub mod composite;
 pub mod critic;
+pub mod delay;
 pub mod dr;
 pub mod eso;
 pub mod flight;

@@ -1,0 +1,143 @@
+//! Delay compensation in-process: adp-sim's `px4` attitude model (PX4 SITL's identified inner
+//! loop) flown by the flight law at 100 Hz along the paper's trajectory under its Table 1
+//! disturbance, with the measurement delayed `D/2` on its way to the controller and the command
+//! `D/2` on its way back (a pure round trip `D`, no loss, no jitter). Without compensation
+//! the tracking error grows with `D`; `FlightLaw::step_delayed` (the state predicted `D` ahead
+//! through the commands in flight, `control::delay`) must take most of that growth back.
+//! Deterministic: no sockets, no clock.
+
+use std::collections::VecDeque;
+
+use adp_bridge::control::{
+    AllocationLimits, ControllerConfig, FlightLaw, FlightLawConfig, MeasuredState, ObserverInput,
+    PaperTrajectory, Reference,
+};
+use adp_sim::disturbance::Disturbance;
+use adp_sim::quadrotor::{AttitudeCommand, AttitudeModelKind, InitialState, QuadConfig, Quadrotor};
+use nalgebra::UnitQuaternion;
+
+fn shipped() -> FlightLawConfig {
+    FlightLawConfig {
+        controller: ControllerConfig::flight(),
+        observer_input: ObserverInput::Measured,
+        thrust_tau_s: 0.05,
+        attitude_lag_s: 0.20,
+        lead_s: 0.20,
+        telemetry_period_s: 0.01,
+        mass: 2.0,
+        gravity: 9.8,
+    }
+}
+
+/// RMS position error (m) over [8, 20] s of the paper's trajectory with a round trip of
+/// `round_trip_steps` × 10 ms, compensated or not.
+fn fly(round_trip_steps: usize, compensate: bool) -> f64 {
+    fly_with(round_trip_steps, compensate, shipped())
+}
+
+fn fly_with(round_trip_steps: usize, compensate: bool, law_cfg: FlightLawConfig) -> f64 {
+    let cfg = QuadConfig {
+        attitude: AttitudeModelKind::Px4,
+        ..QuadConfig::default()
+    };
+    let (m, g) = (cfg.params.mass, cfg.params.gravity);
+    let reference = PaperTrajectory { altitude: 9.0 };
+    let r0 = reference.sample(0.0);
+    let yaw = std::f64::consts::FRAC_PI_2;
+    let mut quad = Quadrotor::new(
+        cfg.clone(),
+        &Disturbance::Table1,
+        &InitialState {
+            position: [r0.p.x, r0.p.y, r0.p.z],
+            velocity: [r0.v.x, r0.v.y, r0.v.z],
+            yaw,
+        },
+    )
+    .unwrap();
+    let limits = AllocationLimits {
+        mass: m,
+        gravity: g,
+        max_tilt_rad: 35f64.to_radians(),
+        min_thrust_n: 0.0,
+        max_thrust_n: cfg.max_thrust_n(),
+    };
+    let mut law = FlightLaw::new(&law_cfg).unwrap();
+    let dt = 0.01;
+    let down = round_trip_steps / 2;
+    let up = round_trip_steps - down;
+    let d = round_trip_steps as f64 * dt;
+    // Measurements on their way down: (taken at, x, q); commands on their way up.
+    let mut down_q: VecDeque<(f64, MeasuredState, UnitQuaternion<f64>)> = VecDeque::new();
+    let mut up_q: VecDeque<AttitudeCommand> = VecDeque::new();
+    let hover = AttitudeCommand {
+        q: adp_sim::frames::level_with_yaw(yaw),
+        thrust: cfg.newtons_to_thrust(m * g),
+        body_rates: None,
+    };
+    for _ in 0..up {
+        up_q.push_back(hover);
+    }
+    let (mut sum_sq, mut n) = (0.0, 0usize);
+    let mut started = false;
+    for k in 0..2000 {
+        let t = k as f64 * dt;
+        let s = quad.state();
+        let x = MeasuredState { p: s.p, v: s.v };
+        if t >= 8.0 {
+            let e = x.p - reference.sample(t).p;
+            sum_sq += e.norm_squared();
+            n += 1;
+        }
+        down_q.push_back((t, x, s.q));
+        let cmd = if down_q.len() > down {
+            let (t_m, xm, qm) = down_q.pop_front().unwrap();
+            if !started {
+                law.reset(&xm);
+                started = true;
+            }
+            let (horizon, delay) = if compensate { (t_m + d, d) } else { (t_m, 0.0) };
+            let r = reference.sample(horizon);
+            let eps = 1e-3;
+            let j = (reference.sample(horizon + eps).a - reference.sample(horizon - eps).a)
+                / (2.0 * eps);
+            let st = law.step_delayed(&xm, Some(&qm), &r, &j, yaw, &limits, dt, delay);
+            AttitudeCommand {
+                q: st.att.q_enu_flu,
+                thrust: cfg.newtons_to_thrust(st.att.thrust_n),
+                body_rates: None,
+            }
+        } else {
+            hover
+        };
+        up_q.push_back(cmd);
+        quad.set_command(up_q.pop_front().unwrap());
+        quad.run_until(t + dt);
+    }
+    (sum_sq / n as f64).sqrt()
+}
+
+#[test]
+fn predicting_the_state_over_the_round_trip_takes_back_most_of_the_delays_cost() {
+    let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
+    let clean = fly(0, false);
+    println!("round trip 0 ms: RMS {clean:.3} m");
+    // Measured: 100 ms 0.310 → 0.139 m (1.35× clean), 200 ms 1.467 → 0.180 m (1.75×); without
+    // compensation 200 ms is all but unstable (≈ 14× clean).
+    for (steps, vs_clean, vs_plain) in [(10usize, 1.5, 0.6), (20, 2.2, 0.3)] {
+        let plain = fly(steps, false);
+        let comp = fly(steps, true);
+        println!(
+            "round trip {} ms: RMS {plain:.3} m uncompensated ({:.2}× clean), {comp:.3} m compensated ({:.2}×)",
+            steps * 10,
+            plain / clean,
+            comp / clean
+        );
+        assert!(
+            comp <= vs_clean * clean && comp <= vs_plain * plain,
+            "{} ms: compensated {comp:.3} m vs clean {clean:.3} m, uncompensated {plain:.3} m",
+            steps * 10
+        );
+    }
+    // No delay: step_delayed(…, 0) is step, exactly.
+    assert_eq!(fly(0, true).to_bits(), clean.to_bits());
+}
