@@ -122,6 +122,9 @@ pub struct Row {
     /// The acceleration commanded (m/s², ENU): `u` through the inner-loop lead
     /// (`control::LeadCompensation`), before the tilt and thrust limits.
     pub u_cmd: [f64; 3],
+    /// The link delay the step compensated (s): the law acted on the state predicted this far
+    /// ahead, against the reference then (`control::delay`); 0 = none.
+    pub delay_s: f64,
 }
 
 impl Default for Row {
@@ -160,6 +163,7 @@ impl Default for Row {
             q_meas: [f64::NAN; 4],
             u_applied: [f64::NAN; 3],
             u_cmd: [f64::NAN; 3],
+            delay_s: f64::NAN,
         }
     }
 }
@@ -262,6 +266,7 @@ fn columns(r: &Row, n_weights: usize) -> Vec<(std::borrow::Cow<'static, str>, Ce
     }
     f3(&mut c, ["ua_x", "ua_y", "ua_z"], &r.u_applied);
     f3(&mut c, ["uc_x", "uc_y", "uc_z"], &r.u_cmd);
+    c.push((Borrowed("delay_s"), Cell::F(r.delay_s)));
     c
 }
 

@@ -189,7 +189,7 @@ fn invalid_bridge_configs_are_rejected_naming_key_and_reason() {
             &["link.setpoint_warmup_s", "1 s"],
         ),
         (
-            "[link]\ndt_min_ms = 60.0",
+            "[link]\ndt_min_ms = 120.0",
             &["link.dt_min_ms", "link.dt_max_ms"],
         ),
         ("[mission]\naltitude = -1.0", &["mission.altitude", "> 0"]),

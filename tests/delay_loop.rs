@@ -36,8 +36,22 @@ fn fly(round_trip_steps: usize, compensate: bool) -> f64 {
 }
 
 fn fly_with(round_trip_steps: usize, compensate: bool, law_cfg: FlightLawConfig) -> f64 {
+    fly_model(
+        round_trip_steps,
+        compensate,
+        law_cfg,
+        AttitudeModelKind::Px4,
+    )
+}
+
+fn fly_model(
+    round_trip_steps: usize,
+    compensate: bool,
+    law_cfg: FlightLawConfig,
+    model: AttitudeModelKind,
+) -> f64 {
     let cfg = QuadConfig {
-        attitude: AttitudeModelKind::Px4,
+        attitude: model,
         ..QuadConfig::default()
     };
     let (m, g) = (cfg.params.mass, cfg.params.gravity);

@@ -157,8 +157,12 @@ async fn delay_100ms_jitter_50ms_stays_stable() {
         "100 ± 50 ms delay: RMS {:.3} m, max {:.3} m, failsafes {}; {}",
         f.rms, f.max_err, f.failsafes, f.report
     );
-    // Stable = flown to the end, no failsafe, bounded error. Measured: RMS ≈ 1.5 m, max ≈ 2.2 m
-    // (≈ 15× the clean run): 200 ms of round trip costs this controller most of its margin.
+    // Stable = flown to the end, no failsafe, bounded error. Measured: RMS ≈ 1.4 m, max ≈ 2.1 m
+    // (≈ 20× the clean run). The delay compensation does not help here, by construction: this
+    // sim's attitude model is `first-order` with τ = 0.05 s while the bridge's config describes
+    // PX4's inner loop (`vehicle.attitude_lag_s` = 0.20), and a prediction through the wrong
+    // inner loop is no better than none. With the matching model: `faults_delay` (px4 model,
+    // RMS ≈ 2× clean at this delay).
     assert_eq!(f.failsafes, 0);
     assert!(
         f.rms < 2.5 && f.max_err < 3.5,

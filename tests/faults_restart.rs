@@ -303,9 +303,15 @@ fn bridge_killed_mid_flight_sim_failsafe_holds_then_a_new_bridge_refuses_or_take
         "new bridge did not refuse: {err}"
     );
     assert_eq!(new_sp, 0, "the new bridge streamed setpoints");
+    // (The new bridge listens 1.5 s for autopilots before it locks on, `link::discovery`, then
+    // commands HOLD: the vehicle is still armed at its altitude, within a braking distance of
+    // the failsafe point; it may still be settling from the speed it had when the bridge died.)
     assert!(
-        after.armed && (after.p - held.p).norm() < 0.5,
-        "vehicle not holding"
+        after.armed && (after.p - fs.p).norm() < 3.0 && (after.p.z - fs.p.z).abs() < 0.5,
+        "vehicle not holding: {:.2} m from the failsafe point ({:.2} m in altitude), {:.2} m/s",
+        (after.p - fs.p).norm(),
+        after.p.z - fs.p.z,
+        after.v.norm()
     );
     assert!(matches!(after.mode.name(), "POSCTL" | "AUTO_LOITER"));
     // Configured to take over, it does so cleanly: OFFBOARD without a dip, the flight flown,

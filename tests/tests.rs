@@ -11,6 +11,7 @@ mod bridge_safety;
 mod closed_loop;
 mod configs;
 mod delay_loop;
+mod faults_delay;
 mod faults_link;
 mod faults_restart;
 mod faults_signing;

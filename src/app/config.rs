@@ -270,6 +270,11 @@ pub struct ControlConfig {
     /// follows the law despite the autopilot's attitude lag (`control::LeadCompensation`);
     /// default `vehicle.attitude_lag_s`; 0 = off.
     pub lead_s: Option<f64>,
+    /// Compensate the link's delay: the law acts on the state predicted over the round trip
+    /// (`control::delay`), measured with TIMESYNC unless `delay_ms` is given.
+    pub compensate_delay: bool,
+    /// A fixed round trip (ms) to compensate instead of the measured one.
+    pub delay_ms: Option<f64>,
 }
 
 impl Default for ControlConfig {
@@ -279,6 +284,8 @@ impl Default for ControlConfig {
             rate_hz: 50.0,
             observer_input: ObserverInput::Measured,
             lead_s: None,
+            compensate_delay: true,
+            delay_ms: None,
         }
     }
 }
@@ -517,6 +524,14 @@ impl TryFrom<RawConfig> for Config {
         {
             bail!("config `control.lead_s` must be in [0, 1] s, got {h}");
         }
+        if let Some(d) = raw.control.delay_ms
+            && !(d.is_finite() && (0.0..=1000.0 * crate::control::delay::MAX_DELAY_S).contains(&d))
+        {
+            bail!(
+                "config `control.delay_ms` must be in [0, {:.0}] ms, got {d}",
+                1000.0 * crate::control::delay::MAX_DELAY_S
+            );
+        }
         raw.controller.validate().context("config `controller`")?;
         let trajectory = TrajectorySpec::parse(&m.trajectory, m.waypoint_speed)
             .context("config `mission.trajectory`")?;
@@ -578,6 +593,15 @@ impl Config {
     /// The lead through the inner loop (s): `control.lead_s`, default the attitude loop's lag.
     pub fn lead_s(&self) -> f64 {
         self.control.lead_s.unwrap_or(self.vehicle.attitude_lag_s)
+    }
+
+    /// How the link's delay is compensated, in words.
+    pub fn compensation(&self) -> String {
+        match (self.control.compensate_delay, self.control.delay_ms) {
+            (false, _) => "off".into(),
+            (true, Some(ms)) => format!("fixed round trip {ms:.0} ms (control.delay_ms)"),
+            (true, None) => "the measured round trip".into(),
+        }
     }
 
     /// A wall-clock duration for `secs` of vehicle time.

@@ -14,7 +14,7 @@ use super::config::{Config, StepTrigger};
 use super::mission::Leg;
 use super::{ControlMode, Event, Metrics, PosSample, SafetyTrip, Shared};
 use crate::control::flight::{FlightLaw, FlightLawConfig};
-use crate::control::{MeasuredState, StepStatus, Vec3};
+use crate::control::{MeasuredState, StepStatus};
 use crate::flightlog::{LogSender, MAX_WEIGHTS, Phase, Row};
 use crate::link::frames;
 use crate::link::messages::{self, Attitude};
@@ -159,6 +159,34 @@ impl Loop {
             }
             Err(e) => tracing::warn!("setpoint send failed: {e}"),
         }
+    }
+
+    /// The round trip (vehicle s) the step on `s` compensates: from the measurement to when the
+    /// command acts (`control.compensate_delay`, `control.delay_ms`, else the measured one,
+    /// `link::latency`), plus the time the sample waited here (the fixed-rate trigger); 0 off
+    /// or before the vehicle answered a TIMESYNC.
+    fn delay_for(&self, s: &PosSample) -> f64 {
+        let cfg = &self.shared.cfg;
+        if !cfg.control.compensate_delay {
+            return 0.0;
+        }
+        let base = match cfg.control.delay_ms {
+            Some(ms) => ms / 1000.0,
+            None => {
+                let arrival = s.received.duration_since(self.shared.start).as_secs_f64();
+                match self
+                    .shared
+                    .delay
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .horizon_s(s.time_boot_ms, arrival)
+                {
+                    Some(d) => d,
+                    None => return 0.0,
+                }
+            }
+        };
+        base + s.received.elapsed().as_secs_f64() * cfg.time_scale
     }
 
     /// The latest measured attitude, if it is fresher than the stale limit.
@@ -312,19 +340,35 @@ impl Loop {
             self.trip(SafetyTrip::Geofence(p));
             return;
         }
-        let (phase, r, plan_t) = leg.sample(tau);
+        // The reference at the measurement's time (what the tracking error is measured
+        // against) and when the command will act, a round trip later (what the law aims at).
+        let (phase, r_now, plan_t) = leg.sample(tau);
         self.shared
             .plan_t_bits
             .store(plan_t.to_bits(), Ordering::Relaxed);
+        let delay_s = self.delay_for(s);
+        let ahead = tau + delay_s;
+        let r = if delay_s > 0.0 {
+            leg.sample(ahead).1
+        } else {
+            r_now
+        };
         // The reference's jerk by central difference (the feed-forward lead).
         let eps = 1e-3;
-        let lo = (tau - eps).max(0.0);
-        let j_d = (leg.sample(tau + eps).1.a - leg.sample(lo).1.a) / (tau + eps - lo);
+        let lo = (ahead - eps).max(0.0);
+        let j_d = (leg.sample(ahead + eps).1.a - leg.sample(lo).1.a) / (ahead + eps - lo);
         let q_meas = self.measured_attitude();
         let q_meas_enu = q_meas.as_ref().map(|a| a.q_enu_flu);
-        let st = self
-            .law
-            .step(x, q_meas_enu.as_ref(), &r, &j_d, plan.yaw, &plan.limits, dt);
+        let st = self.law.step_delayed(
+            x,
+            q_meas_enu.as_ref(),
+            &r,
+            &j_d,
+            plan.yaw,
+            &plan.limits,
+            dt,
+            delay_s,
+        );
         let out = st.out;
         if st.observer_fallback {
             self.m.observer_fallback_steps += 1;
@@ -353,7 +397,11 @@ impl Loop {
         let u_cmd = st.u_cmd;
 
         // Off the critical path: metrics and the log row.
-        let ep = Vec3::new(out.e[0], out.e[1], out.e[2]).norm();
+        // Measured: the position against the reference at the measurement's time.
+        let ep = (x.p - r_now.p).norm();
+        if st.delay_s > 0.0 {
+            self.m.compensated_steps += 1;
+        }
         let m = &mut self.m;
         m.steps += 1;
         m.tilt_limited += att.tilt_limited as u64;
@@ -370,8 +418,9 @@ impl Loop {
         m.weight_clamps += out.weight_clamped as u64;
         if let Some(l) = &self.log {
             let mut row = self.base_row(s, x, phase, t, dt);
-            row.ref_p = [r.p.x, r.p.y, r.p.z];
-            row.ref_v = [r.v.x, r.v.y, r.v.z];
+            row.ref_p = [r_now.p.x, r_now.p.y, r_now.p.z];
+            row.ref_v = [r_now.v.x, r_now.v.y, r_now.v.z];
+            row.delay_s = st.delay_s;
             row.e.copy_from_slice(out.e.as_slice());
             row.delta_hat = [out.delta_hat[3], out.delta_hat[4], out.delta_hat[5]];
             row.u_d = [out.u_d.x, out.u_d.y, out.u_d.z];

@@ -72,6 +72,7 @@ where
     let shared = Arc::new(Shared {
         stale_limit_us: AtomicU64::new(stale_us),
         plan_t_bits: AtomicU64::new(0),
+        delay: std::sync::Mutex::new(crate::link::latency::LinkDelay::new(cfg.time_scale)),
         cfg,
         conn: Arc::new(conn),
         token: CancellationToken::new(),
@@ -88,6 +89,7 @@ where
     tracker.spawn(rx::run(shared.clone()));
     tracker.spawn(tx::run(shared.clone(), out_rx));
     tracker.spawn(tx::heartbeat(shared.clone()));
+    tracker.spawn(tx::timesync(shared.clone()));
     tracker.spawn(watchdog::run(shared.clone()));
     // Supervised: if it ends before the mission does (a panic, an error), the failsafe path.
     let mut control = tokio::spawn(control(shared.clone(), law, log_tx));
@@ -150,6 +152,12 @@ where
         log_rows,
         link: shared.stats.snapshot(),
         outcome: result.as_ref().map_or(Outcome::Failed, Clone::clone),
+        link_delay: shared
+            .delay
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .summary(),
+        compensation: shared.cfg.compensation(),
         armed_at_end: view.armed,
         landed_at_end: view.landed,
     };

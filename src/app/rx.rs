@@ -27,6 +27,7 @@ pub async fn run(shared: Arc<Shared>) {
     let mut clock = VehicleClock::default();
     let mut period = PositionPeriod::default();
     let mut stale_ms = cfg.link.stale_telemetry_ms;
+    let mut logged_rtt: Option<f64> = None;
     let mut seq = 0u64;
     loop {
         let r = tokio::select! {
@@ -105,6 +106,11 @@ pub async fn run(shared: Arc<Shared>) {
                         // Passed on: the control loop stops on the clock going backwards.
                         tracing::warn!(was_ms, now_ms, "vehicle clock restarted");
                         period.reset();
+                        shared
+                            .delay
+                            .lock()
+                            .unwrap_or_else(|e| e.into_inner())
+                            .reset_ages();
                     }
                     Tick::Fresh(d) => {
                         period.observe(d);
@@ -113,6 +119,11 @@ pub async fn run(shared: Arc<Shared>) {
                     Tick::First | Tick::Duplicate => {}
                 }
                 seq += 1;
+                shared
+                    .delay
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .on_position(time_boot_ms, now.duration_since(shared.start).as_secs_f64());
                 shared.pos.send_replace(Some(PosSample {
                     time_boot_ms,
                     boot: clock.boot(),
@@ -163,6 +174,15 @@ pub async fn run(shared: Arc<Shared>) {
                     param_type,
                 });
             }
+            Telemetry::TimeSync { tc1, ts1 } => {
+                let rtt = {
+                    let mut d = shared.delay.lock().unwrap_or_else(|e| e.into_inner());
+                    d.on_timesync(tc1, ts1, now_s).and(d.round_trip_s())
+                };
+                if let Some(rtt) = rtt {
+                    log_delay(&mut logged_rtt, rtt);
+                }
+            }
             Telemetry::StatusText { severity, text } => {
                 // EMERGENCY … WARNING: the autopilot wants attention.
                 if severity as u8 <= MavSeverity::MAV_SEVERITY_WARNING as u8 {
@@ -172,6 +192,20 @@ pub async fn run(shared: Arc<Shared>) {
                 }
             }
         }
+    }
+}
+
+/// Log the measured round trip when it first comes and whenever it moves by more than 10 ms
+/// and 10 %.
+fn log_delay(logged: &mut Option<f64>, rtt: f64) {
+    let moved = logged.is_none_or(|l| (rtt - l).abs() > 0.010_f64.max(0.1 * l));
+    if moved {
+        tracing::info!(
+            "link delay (TIMESYNC): round trip {:.0} ms, one way ≈ {:.0} ms",
+            rtt * 1e3,
+            rtt * 5e2
+        );
+        *logged = Some(rtt);
     }
 }
 

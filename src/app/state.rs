@@ -241,6 +241,9 @@ pub struct Shared {
     pub stale_limit_us: AtomicU64,
     /// Plan time (s, f64 bits) of the last step the controller flew: where a resume rejoins.
     pub plan_t_bits: AtomicU64,
+    /// The link's delay as measured (TIMESYNC, positions' timestamps): written by the receive
+    /// task, read by the control loop (never held across an `.await`).
+    pub delay: std::sync::Mutex<crate::link::latency::LinkDelay>,
 }
 
 impl Stats {
@@ -393,6 +396,8 @@ pub struct Metrics {
     /// Steps where the observer had to be told the commanded acceleration because no fresh
     /// measured attitude was there (`control.observer_input = "measured"`).
     pub observer_fallback_steps: u64,
+    /// Steps that compensated a link delay (the law acted on the predicted state).
+    pub compensated_steps: u64,
 }
 
 impl Metrics {
@@ -500,6 +505,10 @@ pub struct Summary {
     pub link: LinkCounts,
     /// How the run ended.
     pub outcome: Outcome,
+    /// The link's delay over the flight (TIMESYNC), if the vehicle answered.
+    pub link_delay: Option<crate::link::latency::DelaySummary>,
+    /// How the delay was compensated (`control.compensate_delay`, `control.delay_ms`).
+    pub compensation: String,
     /// Vehicle armed at the end (last HEARTBEAT).
     pub armed_at_end: bool,
     /// Landed state at the end.
@@ -574,6 +583,21 @@ impl Summary {
             t(tl.landed),
             t(tl.disarmed)
         );
+        match &s.link_delay {
+            Some(d) => println!(
+                "link delay (TIMESYNC): round trip median {:.1} ms (min {:.1}, max {:.1}) over {} answers, one way ≈ {:.1} ms; delay compensation: {}",
+                d.rtt_median_s * 1e3,
+                d.rtt_min_s * 1e3,
+                d.rtt_max_s * 1e3,
+                d.samples,
+                d.one_way_s() * 1e3,
+                s.compensation
+            ),
+            None => println!(
+                "link delay (TIMESYNC): no answer from the vehicle; delay compensation: {}",
+                s.compensation
+            ),
+        }
         for (i, g) in tl.gaps.iter().enumerate() {
             println!("telemetry gap {} (wall s since start): {g}", i + 1);
         }
@@ -608,6 +632,7 @@ mod tests {
         let shared = Shared {
             stale_limit_us: AtomicU64::new(200_000),
             plan_t_bits: AtomicU64::new(0),
+            delay: std::sync::Mutex::new(crate::link::latency::LinkDelay::new(1.0)),
             cfg,
             conn: Arc::new(conn),
             token: CancellationToken::new(),

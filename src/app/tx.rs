@@ -34,6 +34,23 @@ async fn send(shared: &Shared, msg: &MavMessage) {
     }
 }
 
+/// TIMESYNC requests to the locked autopilot, 4 per second (vehicle time): the round trip the
+/// delay compensation predicts over (`link::latency`).
+pub async fn timesync(shared: Arc<Shared>) {
+    let mut tick = tokio::time::interval(shared.cfg.wall(0.25));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        tokio::select! {
+            () = shared.token.cancelled() => break,
+            _ = tick.tick() => {
+                let Some(target) = shared.target() else { continue };
+                let ts1 = crate::link::latency::LinkDelay::request_ts1(shared.elapsed());
+                send(&shared, &messages::timesync_request(target, ts1)).await;
+            }
+        }
+    }
+}
+
 /// 1 Hz (vehicle time) HEARTBEAT. On a UDP listener not yet locked onto an autopilot nothing
 /// is sent: whoever spoke last may be a foreign system (`link::discovery`).
 pub async fn heartbeat(shared: Arc<Shared>) {

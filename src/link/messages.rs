@@ -114,6 +114,14 @@ pub enum Telemetry {
         /// Text.
         text: String,
     },
+    /// TIMESYNC: a request (`tc1 = 0`) or the answer to one (`tc1` = the answerer's clock, ns;
+    /// `ts1` echoes the requester's).
+    TimeSync {
+        /// The answerer's time (ns), 0 in a request.
+        tc1: i64,
+        /// The requester's time (ns).
+        ts1: i64,
+    },
 }
 
 impl Telemetry {
@@ -176,6 +184,10 @@ pub fn decode(msg: &MavMessage) -> Option<Telemetry> {
             severity: s.severity,
             text: char_array_str(&s.text),
         },
+        MavMessage::TIMESYNC(t) => Telemetry::TimeSync {
+            tc1: t.tc1,
+            ts1: t.ts1,
+        },
         _ => return None,
     })
 }
@@ -205,6 +217,17 @@ pub fn header(our_sysid: u8) -> MavHeader {
         component_id: OUR_COMPID,
         sequence: 0,
     }
+}
+
+/// A TIMESYNC request to `target` stamped `ts1_ns` (our clock): PX4 and ArduPilot answer with
+/// their own clock in `tc1` and `ts1` echoed, which gives the round trip.
+pub fn timesync_request(target: u8, ts1_ns: i64) -> MavMessage {
+    MavMessage::TIMESYNC(mav::TIMESYNC_DATA {
+        tc1: 0,
+        ts1: ts1_ns,
+        target_system: target,
+        target_component: AUTOPILOT_COMPID,
+    })
 }
 
 /// Our 1 Hz HEARTBEAT: type ONBOARD_CONTROLLER (18), autopilot INVALID (8).

@@ -7,6 +7,7 @@ pub mod address;
 pub mod clock;
 pub mod discovery;
 pub mod frames;
+pub mod latency;
 pub mod messages;
 pub mod parser;
 pub mod signing;

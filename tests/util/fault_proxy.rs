@@ -75,6 +75,8 @@ pub struct Event {
     pub fate: Fate,
     /// The raw bytes (kept only for bridge → sim, for replay tests).
     pub bytes: Option<Vec<u8>>,
+    /// The delay the proxy gave it (its first copy; jitter and FIFO order included).
+    pub delay: Option<Duration>,
 }
 
 /// Counters for one direction.
@@ -322,6 +324,21 @@ impl FaultProxy {
         self.shared.counters[idx(dir)].snapshot()
     }
 
+    /// Median delay (wall) the proxy gave the datagrams it forwarded in direction `dir`.
+    pub fn median_delay(&self, dir: Dir) -> Option<Duration> {
+        let mut d: Vec<Duration> = self
+            .shared
+            .log
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|e| e.dir == dir)
+            .filter_map(|e| e.delay)
+            .collect();
+        d.sort();
+        d.get(d.len() / 2).copied()
+    }
+
     /// A copy of the datagram log.
     pub fn events(&self) -> Vec<Event> {
         self.shared.log.lock().unwrap().clone()
@@ -371,6 +388,7 @@ fn pump(sh: &Shared, dir: Dir, rx: &UdpSocket, tx: &UdpSocket, mut rng: Rng) {
     let mut heap: BinaryHeap<Due> = BinaryHeap::new();
     let mut seq = 0u64;
     let mut last_due = Instant::now();
+    let mut applied: Option<Duration> = None;
     let mut buf = vec![0u8; 65536];
     while !sh.stop.load(Ordering::SeqCst) {
         // Send what is due.
@@ -402,6 +420,7 @@ fn pump(sh: &Shared, dir: Dir, rx: &UdpSocket, tx: &UdpSocket, mut rng: Rng) {
             Fate::Blackout
         } else {
             let f = sh.faults.lock().unwrap()[idx(dir)];
+            applied = None;
             if rng.chance(f.loss) {
                 c.lost.fetch_add(1, Ordering::Relaxed);
                 Fate::Lost
@@ -420,6 +439,7 @@ fn pump(sh: &Shared, dir: Dir, rx: &UdpSocket, tx: &UdpSocket, mut rng: Rng) {
                         at = last_due;
                     }
                     last_due = last_due.max(at);
+                    applied.get_or_insert(at - now);
                     // Reorder: this one is held back (outside the FIFO), later ones overtake.
                     if rng.chance(f.reorder) {
                         c.reordered.fetch_add(1, Ordering::Relaxed);
@@ -441,6 +461,11 @@ fn pump(sh: &Shared, dir: Dir, rx: &UdpSocket, tx: &UdpSocket, mut rng: Rng) {
             msg_ids: msg_ids(&bytes),
             fate,
             bytes: (dir == Dir::ToSim).then_some(bytes),
+            delay: if fate == Fate::Forwarded {
+                applied
+            } else {
+                None
+            },
         });
     }
 }
