@@ -185,7 +185,7 @@ fn a_position_stream_too_slow_for_the_stale_limit_is_refused_before_offboard() {
     let e = err_text(&r);
     assert!(e.contains("LOCAL_POSITION_NED arrives at"), "{e}");
     assert!(
-        e.contains("too slow for link.stale_telemetry_ms = 200 ms"),
+        e.contains("too slow (the bridge needs ≥ 10 Hz") && e.contains("link.dt_max_ms = 100 ms"),
         "{e}"
     );
     assert!(e.contains("REQUEST_DATA_STREAM Position"), "{e}");

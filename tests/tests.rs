@@ -11,6 +11,8 @@ mod bridge_e2e;
 mod bridge_safety;
 mod closed_loop;
 mod configs;
+mod delay_loop;
+mod faults_delay;
 mod faults_link;
 mod faults_restart;
 mod faults_signing;

@@ -83,6 +83,10 @@ pub struct LinkConfig {
     pub heartbeat_timeout_ms: f64,
     /// How long to wait for the first HEARTBEAT, or for it to come back after a loss (s).
     pub connect_timeout_s: f64,
+    /// Without `target_sysid`: listen this long (s) after the first autopilot HEARTBEAT before
+    /// locking onto the one autopilot heard (at least twice); several → refuse, naming them
+    /// (`link::discovery`).
+    pub discovery_s: f64,
     /// Per-attempt wait for a COMMAND_ACK / PARAM_VALUE / mode or arming confirmation (ms).
     pub command_timeout_ms: f64,
     /// Attempts per command before the flight is aborted.
@@ -91,7 +95,8 @@ pub struct LinkConfig {
     pub setpoint_warmup_s: f64,
     /// Clamp of the step period taken from vehicle timestamps (ms), PX4-style.
     pub dt_min_ms: f64,
-    /// Upper clamp (ms); also capped by `controller.dt_max`.
+    /// Upper clamp (ms); also capped by `controller.dt_max`. 100: a 10 Hz position link steps
+    /// at its own period.
     pub dt_max_ms: f64,
     /// Our system id; default: the vehicle's (a companion on the same system), compid 191.
     pub our_sysid: Option<u8>,
@@ -113,11 +118,12 @@ impl Default for LinkConfig {
             stale_telemetry_ms: 200.0,
             heartbeat_timeout_ms: 3000.0,
             connect_timeout_s: 30.0,
+            discovery_s: 1.5,
             command_timeout_ms: 1000.0,
             command_retries: 5,
             setpoint_warmup_s: 1.2,
             dt_min_ms: 0.5,
-            dt_max_ms: 50.0,
+            dt_max_ms: 100.0,
             our_sysid: None,
             signing_key_file: None,
             require_signing: false,
@@ -202,6 +208,15 @@ pub struct MissionConfig {
     pub on_shutdown: EndAction,
     /// Landing (touchdown + disarm) must finish within this (s).
     pub land_timeout_s: f64,
+    /// Stale telemetry in flight stops the controller and commands HOLD; if fresh telemetry
+    /// comes back within this (s) the flight resumes: OFFBOARD again, the plan rejoined from
+    /// where the vehicle holds. Else the end action (`end`), as soon as the link allows. 0 =
+    /// never resume.
+    pub resume_within_s: f64,
+    /// Length of the transfer back onto the plan after a gap (s).
+    pub rejoin_s: f64,
+    /// Resumes allowed per flight; the next gap ends it with the end action.
+    pub max_resumes: u32,
     /// Heading: omit to keep the heading at take-off; else rad, ENU (from East, CCW).
     pub yaw_enu: Option<f64>,
     /// `circle` radius (m) and period (s).
@@ -235,6 +250,9 @@ impl Default for MissionConfig {
             end: EndAction::Land,
             on_shutdown: EndAction::Land,
             land_timeout_s: 60.0,
+            resume_within_s: 10.0,
+            rejoin_s: 3.0,
+            max_resumes: 3,
             yaw_enu: None,
             circle_radius: 3.0,
             circle_period: 20.0,
@@ -292,6 +310,11 @@ pub struct ControlConfig {
     /// follows the law despite the autopilot's attitude lag (`control::LeadCompensation`);
     /// default `vehicle.attitude_lag_s`; 0 = off.
     pub lead_s: Option<f64>,
+    /// Compensate the link's delay: the law acts on the state predicted over the round trip
+    /// (`control::delay`), measured with TIMESYNC unless `delay_ms` is given.
+    pub compensate_delay: bool,
+    /// A fixed round trip (ms) to compensate instead of the measured one.
+    pub delay_ms: Option<f64>,
 }
 
 impl Default for ControlConfig {
@@ -301,6 +324,8 @@ impl Default for ControlConfig {
             rate_hz: 50.0,
             observer_input: ObserverInput::Measured,
             lead_s: None,
+            compensate_delay: true,
+            delay_ms: None,
         }
     }
 }
@@ -314,7 +339,8 @@ pub struct RawConfig {
     pub connect: String,
     /// `px4` or `ardupilot`.
     pub profile: Profile,
-    /// Talk only to this system id; default: the first autopilot seen.
+    /// Talk only to this system id; default: the one autopilot heard during discovery
+    /// (`link.discovery_s`; several → refused).
     pub target_sysid: Option<u8>,
     /// Vehicle clock rate ÷ wall clock rate (sim `--speed`), scales every wall timeout.
     pub time_scale: f64,
@@ -389,7 +415,8 @@ pub struct Config {
     pub connect: String,
     /// `px4` or `ardupilot`.
     pub profile: Profile,
-    /// Talk only to this system id; default: the first autopilot seen.
+    /// Talk only to this system id; default: the one autopilot heard during discovery
+    /// (`link.discovery_s`; several → refused).
     pub target_sysid: Option<u8>,
     /// Vehicle clock rate ÷ wall clock rate (sim `--speed`), scales every wall timeout.
     pub time_scale: f64,
@@ -433,6 +460,10 @@ impl TryFrom<RawConfig> for Config {
             bail!(
                 "config `link.rate_request = \"stream_groups\"` is ArduPilot's (PX4 ignores REQUEST_DATA_STREAM): set profile = \"ardupilot\""
             );
+        }
+        pos("link.discovery_s", l.discovery_s)?;
+        if l.discovery_s >= l.connect_timeout_s {
+            bail!("config `link.discovery_s` must be < `link.connect_timeout_s`");
         }
         pos("link.command_timeout_ms", l.command_timeout_ms)?;
         pos("link.dt_min_ms", l.dt_min_ms)?;
@@ -502,6 +533,13 @@ impl TryFrom<RawConfig> for Config {
         let m = &raw.mission;
         pos("mission.climb_s", m.climb_s)?;
         pos("mission.land_timeout_s", m.land_timeout_s)?;
+        if !(m.resume_within_s.is_finite() && m.resume_within_s >= 0.0) {
+            bail!(
+                "config `mission.resume_within_s` must be finite and ≥ 0, got {}",
+                m.resume_within_s
+            );
+        }
+        pos("mission.rejoin_s", m.rejoin_s)?;
         if let Some(d) = m.duration_s {
             pos("mission.duration_s", d)?;
         }
@@ -536,6 +574,14 @@ impl TryFrom<RawConfig> for Config {
             && !(h.is_finite() && (0.0..=1.0).contains(&h))
         {
             bail!("config `control.lead_s` must be in [0, 1] s, got {h}");
+        }
+        if let Some(d) = raw.control.delay_ms
+            && !(d.is_finite() && (0.0..=1000.0 * crate::control::delay::MAX_DELAY_S).contains(&d))
+        {
+            bail!(
+                "config `control.delay_ms` must be in [0, {:.0}] ms, got {d}",
+                1000.0 * crate::control::delay::MAX_DELAY_S
+            );
         }
         raw.controller.validate().context("config `controller`")?;
         let trajectory = TrajectorySpec::parse(&m.trajectory, m.waypoint_speed)
@@ -599,6 +645,15 @@ impl Config {
     /// The lead through the inner loop (s): `control.lead_s`, default the attitude loop's lag.
     pub fn lead_s(&self) -> f64 {
         self.control.lead_s.unwrap_or(self.vehicle.attitude_lag_s)
+    }
+
+    /// How the link's delay is compensated, in words.
+    pub fn compensation(&self) -> String {
+        match (self.control.compensate_delay, self.control.delay_ms) {
+            (false, _) => "off".into(),
+            (true, Some(ms)) => format!("fixed round trip {ms:.0} ms (control.delay_ms)"),
+            (true, None) => "the measured round trip".into(),
+        }
     }
 
     /// A wall-clock duration for `secs` of vehicle time.

@@ -8,17 +8,28 @@ use std::sync::atomic::Ordering;
 use tokio::time::Instant;
 
 use super::{Event, PosSample, Shared};
-use crate::link::clock::{Tick, VehicleClock};
+use crate::link::clock::{PositionPeriod, Tick, VehicleClock, stale_limit_ms};
 use crate::link::extra::Extra;
 use crate::link::health::{self, LandedSource};
 use crate::link::messages::{AttitudeSource, Landed, Telemetry, decode};
-use crate::link::{Profile, Received, Rejection, VehicleFilter};
+use crate::link::{Discovery, Profile, Received, Rejection, VehicleFilter, Verdict};
 use mavlink::dialects::common::{MavModeFlag, MavSeverity, MavState};
 
 /// Run until cancelled or the transport fails.
 pub async fn run(shared: Arc<Shared>) {
-    let mut filter = VehicleFilter::new(shared.cfg.target_sysid);
+    let cfg = &shared.cfg;
+    let rule = Discovery {
+        window_s: cfg.wall(cfg.link.discovery_s).as_secs_f64(),
+        alive_s: cfg
+            .wall(cfg.link.heartbeat_timeout_ms / 1000.0)
+            .as_secs_f64(),
+    };
+    let mut filter = VehicleFilter::new(cfg.target_sysid, rule);
+    let mut refused = false;
     let mut clock = VehicleClock::default();
+    let mut period = PositionPeriod::default();
+    let mut stale_ms = cfg.link.stale_telemetry_ms;
+    let mut logged_rtt: Option<f64> = None;
     let mut seq = 0u64;
     let mut last_quaternion: Option<Instant> = None;
     loop {
@@ -38,7 +49,7 @@ pub async fn run(shared: Arc<Shared>) {
             }
             Err(e) if shared.cfg.link.reconnect && shared.conn.can_reopen() => {
                 // link.reconnect: the supervisor treats it as a heartbeat loss meanwhile.
-                shared.events.send(Event::LinkDown(e.to_string())).ok();
+                shared.event(Event::LinkDown(e.to_string()));
                 if !reconnect(&shared, &e).await {
                     break;
                 }
@@ -46,7 +57,7 @@ pub async fn run(shared: Arc<Shared>) {
             }
             Err(e) => {
                 // Reported once, by the supervisor.
-                shared.events.send(Event::LinkFailed(e.to_string())).ok();
+                shared.event(Event::LinkFailed(e.to_string()));
                 break;
             }
         };
@@ -55,15 +66,35 @@ pub async fn run(shared: Arc<Shared>) {
             shared.stats.rx_ignored.fetch_add(1, Ordering::Relaxed);
             continue;
         };
-        if !filter.accept(sysid, header.component_id, &msg) {
+        let now_s = shared.start.elapsed().as_secs_f64();
+        if !filter.accept(sysid, header.component_id, &msg, now_s) {
             shared.stats.rx_ignored.fetch_add(1, Ordering::Relaxed);
+            if !refused && let Verdict::Ambiguous(all) = filter.verdict() {
+                // Reported once, by the supervisor, as the flight's error.
+                refused = true;
+                shared.event(Event::Ambiguous(all.clone()));
+            }
             continue;
         }
         if shared.target().is_none()
             && let Some(t) = filter.target()
         {
             shared.target.store(t, Ordering::Relaxed);
-            tracing::info!(sysid = t, "locked onto autopilot");
+            let heard = filter.heard();
+            if heard.len() > 1 {
+                tracing::warn!(
+                    sysid = t,
+                    "locked onto autopilot; also heard, no longer alive: {}",
+                    heard
+                        .iter()
+                        .filter(|h| h.sysid != t)
+                        .map(|h| h.to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+            } else {
+                tracing::info!(sysid = t, "locked onto autopilot");
+            }
         }
         if let Some(addr) = from
             && matches!(msg, mavlink::dialects::common::MavMessage::HEARTBEAT(_))
@@ -89,10 +120,25 @@ pub async fn run(shared: Arc<Shared>) {
                     Tick::Reboot { was_ms, now_ms } => {
                         // Passed on: the control loop stops on the clock going backwards.
                         tracing::warn!(was_ms, now_ms, "vehicle clock restarted");
+                        period.reset();
+                        shared
+                            .delay
+                            .lock()
+                            .unwrap_or_else(|e| e.into_inner())
+                            .reset_ages();
                     }
-                    Tick::First | Tick::Fresh(_) | Tick::Duplicate => {}
+                    Tick::Fresh(d) => {
+                        period.observe(d);
+                        update_stale_limit(&shared, &period, &mut stale_ms);
+                    }
+                    Tick::First | Tick::Duplicate => {}
                 }
                 seq += 1;
+                shared
+                    .delay
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .on_position(time_boot_ms, now.duration_since(shared.start).as_secs_f64());
                 shared.pos.send_replace(Some(PosSample {
                     time_boot_ms,
                     boot: clock.boot(),
@@ -158,21 +204,27 @@ pub async fn run(shared: Arc<Shared>) {
                 });
             }
             Telemetry::CommandAck { command, result } => {
-                shared.events.send(Event::Ack { command, result }).ok();
+                shared.event(Event::Ack { command, result });
             }
             Telemetry::ParamValue {
                 name,
                 value,
                 param_type,
             } => {
-                shared
-                    .events
-                    .send(Event::Param {
-                        name,
-                        value,
-                        param_type,
-                    })
-                    .ok();
+                shared.event(Event::Param {
+                    name,
+                    value,
+                    param_type,
+                });
+            }
+            Telemetry::TimeSync { tc1, ts1 } => {
+                let rtt = {
+                    let mut d = shared.delay.lock().unwrap_or_else(|e| e.into_inner());
+                    d.on_timesync(tc1, ts1, now_s).and(d.round_trip_s())
+                };
+                if let Some(rtt) = rtt {
+                    log_delay(&mut logged_rtt, rtt);
+                }
             }
             Telemetry::StatusText { severity, text } => {
                 // EMERGENCY … WARNING: the autopilot wants attention.
@@ -182,10 +234,7 @@ pub async fn run(shared: Arc<Shared>) {
                     tracing::info!(target: "vehicle", "{text}");
                 }
                 // The supervisor quotes it (a refused arm's reason).
-                shared
-                    .events
-                    .send(Event::StatusText { severity, text })
-                    .ok();
+                shared.event(Event::StatusText { severity, text });
             }
         }
     }
@@ -212,7 +261,7 @@ async fn reconnect(shared: &Shared, e: &std::io::Error) -> bool {
                 "{e}; not re-established within {:.0} s (last attempt: {last})",
                 shared.cfg.link.connect_timeout_s
             );
-            shared.events.send(Event::LinkFailed(msg)).ok();
+            shared.event(Event::LinkFailed(msg));
             false
         }
     }
@@ -258,6 +307,38 @@ fn observe_extra(shared: &Shared, header: &mavlink::MavHeader, msg: Extra) {
                 changed
             });
         }
+    }
+}
+
+/// Log the measured round trip when it first comes and whenever it moves by more than 10 ms
+/// and 10 %.
+fn log_delay(logged: &mut Option<f64>, rtt: f64) {
+    let moved = logged.is_none_or(|l| (rtt - l).abs() > 0.010_f64.max(0.1 * l));
+    if moved {
+        tracing::info!(
+            "link delay (TIMESYNC): round trip {:.0} ms, one way ≈ {:.0} ms",
+            rtt * 1e3,
+            rtt * 5e2
+        );
+        *logged = Some(rtt);
+    }
+}
+
+/// The stale limit from the measured position period (`link::clock::stale_limit_ms`),
+/// published to the watchdog and the control loop; logged when it moves by more than 10 %.
+fn update_stale_limit(shared: &Shared, period: &PositionPeriod, current_ms: &mut f64) {
+    let cfg = &shared.cfg;
+    let ms = stale_limit_ms(cfg.link.stale_telemetry_ms, period.period_ms());
+    if (ms - *current_ms).abs() > 0.1 * *current_ms {
+        tracing::info!(
+            "stale-telemetry limit {ms:.0} ms (link.stale_telemetry_ms {:.0} ms; measured position period {:.0} ms)",
+            cfg.link.stale_telemetry_ms,
+            period.period_ms().unwrap_or(f64::NAN)
+        );
+        *current_ms = ms;
+        shared
+            .stale_limit_us
+            .store(cfg.wall(ms / 1000.0).as_micros() as u64, Ordering::Relaxed);
     }
 }
 

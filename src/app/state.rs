@@ -153,6 +153,8 @@ pub enum Event {
         /// Text.
         text: String,
     },
+    /// Discovery heard several autopilots and no `target_sysid` is set (fatal).
+    Ambiguous(Vec<crate::link::Heard>),
 }
 
 /// What the control loop does on each fresh position.
@@ -164,6 +166,8 @@ pub enum ControlMode {
     Idle,
     /// Fly the plan (climb → track → hold) on the composite controller.
     Fly(Arc<mission::FlyPlan>),
+    /// Fly the rest of the plan after a telemetry gap: rejoin from where the vehicle holds.
+    Rejoin(Arc<mission::Leg>),
     /// The autopilot has control (land / hold): log rows, send nothing.
     Observe(Phase),
 }
@@ -175,8 +179,14 @@ impl ControlMode {
             ControlMode::Off => "off",
             ControlMode::Idle => "idle",
             ControlMode::Fly(_) => "fly",
+            ControlMode::Rejoin(_) => "rejoin",
             ControlMode::Observe(_) => "observe",
         }
+    }
+
+    /// The controller flies (the stale-telemetry rule applies).
+    pub fn is_flying(&self) -> bool {
+        matches!(self, ControlMode::Fly(_) | ControlMode::Rejoin(_))
     }
 }
 
@@ -203,7 +213,19 @@ pub struct Stats {
     pub tx_setpoints: AtomicU64,
     /// Other messages sent.
     pub tx_other: AtomicU64,
+    /// Events dropped because the supervisor's queue was full (ACKs and parameters first).
+    pub events_dropped: AtomicU64,
+    /// Outgoing messages dropped because the send queue was full.
+    pub tx_dropped: AtomicU64,
 }
+
+/// Capacity of the supervisor's event queue.
+pub const EVENTS_CAP: usize = 1024;
+/// Slots of it kept for the daemon's own events (safety trips, heartbeat loss, link failure,
+/// mission done): a vehicle flooding COMMAND_ACK / PARAM_VALUE cannot crowd them out.
+pub const EVENTS_RESERVED: usize = 64;
+/// Capacity of the outgoing (non-setpoint) queue.
+pub const OUTGOING_CAP: usize = 256;
 
 /// State shared by the tasks (handles only; no locks held across `.await`).
 pub struct Shared {
@@ -221,14 +243,22 @@ pub struct Shared {
     pub pos: watch::Sender<Option<PosSample>>,
     /// Control mode.
     pub mode: watch::Sender<ControlMode>,
-    /// Supervisor events.
-    pub events: mpsc::UnboundedSender<Event>,
-    /// Non-setpoint outgoing messages (to the tx task).
-    pub outgoing: mpsc::UnboundedSender<mavlink::dialects::common::MavMessage>,
+    /// Supervisor events (bounded, [`EVENTS_CAP`]: see [`Shared::event`]).
+    pub events: mpsc::Sender<Event>,
+    /// Non-setpoint outgoing messages to the tx task (bounded, [`OUTGOING_CAP`]).
+    pub outgoing: mpsc::Sender<mavlink::dialects::common::MavMessage>,
     /// Counters.
     pub stats: Stats,
     /// Daemon start.
     pub start: Instant,
+    /// The stale-telemetry limit now (wall µs): `link.stale_telemetry_ms`, raised by the receive
+    /// task to 5 measured position periods (`link::clock::stale_limit_ms`).
+    pub stale_limit_us: AtomicU64,
+    /// Plan time (s, f64 bits) of the last step the controller flew: where a resume rejoins.
+    pub plan_t_bits: AtomicU64,
+    /// The link's delay as measured (TIMESYNC, positions' timestamps): written by the receive
+    /// task, read by the control loop (never held across an `.await`).
+    pub delay: std::sync::Mutex<crate::link::latency::LinkDelay>,
 }
 
 impl Stats {
@@ -246,6 +276,8 @@ impl Stats {
             rx_late: l(&self.rx_late),
             tx_setpoints: l(&self.tx_setpoints),
             tx_other: l(&self.tx_other),
+            events_dropped: l(&self.events_dropped),
+            tx_dropped: l(&self.tx_dropped),
         }
     }
 }
@@ -273,6 +305,10 @@ pub struct LinkCounts {
     pub tx_setpoints: u64,
     /// Other messages sent.
     pub tx_other: u64,
+    /// See [`Stats::events_dropped`].
+    pub events_dropped: u64,
+    /// See [`Stats::tx_dropped`].
+    pub tx_dropped: u64,
 }
 
 impl LinkCounts {
@@ -303,13 +339,49 @@ impl Shared {
     pub fn elapsed(&self) -> f64 {
         self.start.elapsed().as_secs_f64()
     }
-    /// Queue a non-setpoint message.
+    /// Queue a non-setpoint message (dropped and counted if the queue is full).
     pub fn send(&self, msg: mavlink::dialects::common::MavMessage) {
-        self.outgoing.send(msg).ok();
+        if let Err(mpsc::error::TrySendError::Full(_)) = self.outgoing.try_send(msg)
+            && self.stats.tx_dropped.fetch_add(1, Ordering::Relaxed) == 0
+        {
+            tracing::warn!("send queue full: dropping outgoing messages (counted)");
+        }
+    }
+    /// Tell the supervisor. What the vehicle sends (COMMAND_ACK, PARAM_VALUE) is dropped, and
+    /// counted, once the queue is down to its last [`EVENTS_RESERVED`] slots; the daemon's own
+    /// events use those.
+    pub fn event(&self, ev: Event) {
+        let from_vehicle = matches!(
+            ev,
+            Event::Ack { .. } | Event::Param { .. } | Event::StatusText { .. }
+        );
+        let full = from_vehicle && self.events.capacity() <= EVENTS_RESERVED;
+        let dropped = full
+            || matches!(
+                self.events.try_send(ev),
+                Err(mpsc::error::TrySendError::Full(_))
+            );
+        if dropped && self.stats.events_dropped.fetch_add(1, Ordering::Relaxed) == 0 {
+            tracing::warn!(
+                "supervisor queue full: dropping the vehicle's ACKs, parameters and STATUSTEXTs (counted)"
+            );
+        }
     }
     /// Set the control mode.
     pub fn set_mode(&self, m: ControlMode) {
         self.mode.send_replace(m);
+    }
+    /// Plan time (s) of the last step flown.
+    pub fn plan_t(&self) -> f64 {
+        f64::from_bits(self.plan_t_bits.load(Ordering::Relaxed))
+    }
+    /// The stale-telemetry limit now (wall).
+    pub fn stale_limit(&self) -> std::time::Duration {
+        std::time::Duration::from_micros(self.stale_limit_us.load(Ordering::Relaxed))
+    }
+    /// The stale-telemetry limit now, vehicle ms.
+    pub fn stale_limit_ms(&self) -> f64 {
+        self.stale_limit().as_secs_f64() * 1000.0 * self.cfg.time_scale
     }
 }
 
@@ -342,6 +414,8 @@ pub struct Metrics {
     /// Steps where the observer had to be told the commanded acceleration because no fresh
     /// measured attitude was there (`control.observer_input = "measured"`).
     pub observer_fallback_steps: u64,
+    /// Steps that compensated a link delay (the law acted on the predicted state).
+    pub compensated_steps: u64,
 }
 
 impl Metrics {
@@ -374,6 +448,66 @@ pub struct Timeline {
     pub landed: Option<f64>,
     /// Disarmed confirmed.
     pub disarmed: Option<f64>,
+    /// Telemetry gaps in flight, in order.
+    pub gaps: Vec<Gap>,
+    /// Flights resumed after a gap.
+    pub resumes: u32,
+}
+
+/// How a telemetry gap in flight ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum GapOutcome {
+    /// Still being ridden through (the run ended in it).
+    Open,
+    /// Telemetry came back in time: OFFBOARD re-entered, the plan rejoined.
+    Resumed,
+    /// Not back within `mission.resume_within_s`: the end action was commanded.
+    EndAction(EndAction),
+    /// Not resumed for another reason (the reason).
+    Abandoned(String),
+}
+
+/// One telemetry gap in flight. Times are wall seconds since the start.
+#[derive(Clone, Debug)]
+pub struct Gap {
+    /// The controller stopped (the watchdog's trip).
+    pub at: f64,
+    /// Plan time it stopped at (s).
+    pub plan_t: f64,
+    /// Age of the newest position then and the limit (vehicle ms).
+    pub stale_ms: f64,
+    /// The stale limit then (vehicle ms).
+    pub limit_ms: f64,
+    /// HOLD confirmed.
+    pub hold_at: Option<f64>,
+    /// Fresh telemetry back.
+    pub back_at: Option<f64>,
+    /// Length of the gap in the vehicle's clock: newest position before it → first after (s).
+    pub vehicle_gap_s: Option<f64>,
+    /// OFFBOARD re-entered.
+    pub resumed_at: Option<f64>,
+    /// How it ended.
+    pub outcome: GapOutcome,
+}
+
+impl std::fmt::Display for Gap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let rel = |t: Option<f64>| t.map_or("-".to_string(), |t| format!("+{:.2} s", t - self.at));
+        write!(
+            f,
+            "at {:.2} s (plan {:.2} s): no fresh position for {:.0} ms (limit {:.0} ms); HOLD {}; telemetry back {} (vehicle gap {}); OFFBOARD again {}; {:?}",
+            self.at,
+            self.plan_t,
+            self.stale_ms,
+            self.limit_ms,
+            rel(self.hold_at),
+            rel(self.back_at),
+            self.vehicle_gap_s
+                .map_or("-".to_string(), |g| format!("{g:.2} s")),
+            rel(self.resumed_at),
+            self.outcome
+        )
+    }
 }
 
 /// The autopilot's final COMMAND_ACKs, counted by result (issue 14: nothing the bridge sends
@@ -439,6 +573,10 @@ pub struct Summary {
     pub link: LinkCounts,
     /// How the run ended.
     pub outcome: Outcome,
+    /// The link's delay over the flight (TIMESYNC), if the vehicle answered.
+    pub link_delay: Option<crate::link::latency::DelaySummary>,
+    /// How the delay was compensated (`control.compensate_delay`, `control.delay_ms`).
+    pub compensation: String,
     /// Vehicle armed at the end (last HEARTBEAT).
     pub armed_at_end: bool,
     /// Landed state at the end.
@@ -458,6 +596,8 @@ pub enum Outcome {
     Completed,
     /// Ctrl-C / SIGTERM; the configured action was commanded.
     Interrupted(EndAction),
+    /// The flight failed (the error says why; printed once, after the summary).
+    Failed,
 }
 
 /// Peak resident set size of this process (kB), from /proc/self/status VmHWM.
@@ -517,9 +657,30 @@ impl Summary {
             t(tl.landed),
             t(tl.disarmed)
         );
+        match &s.link_delay {
+            Some(d) => println!(
+                "link delay (TIMESYNC): round trip median {:.1} ms (min {:.1}, max {:.1}) over {} answers, one way ≈ {:.1} ms; delay compensation: {}",
+                d.rtt_median_s * 1e3,
+                d.rtt_min_s * 1e3,
+                d.rtt_max_s * 1e3,
+                d.samples,
+                d.one_way_s() * 1e3,
+                s.compensation
+            ),
+            None => println!(
+                "link delay (TIMESYNC): no answer from the vehicle; delay compensation: {}",
+                s.compensation
+            ),
+        }
+        for (i, g) in tl.gaps.iter().enumerate() {
+            println!("telemetry gap {} (wall s since start): {g}", i + 1);
+        }
+        if !tl.gaps.is_empty() {
+            println!("resumed flights: {}", tl.resumes);
+        }
         println!(
-            "positions skipped (a newer one was already there): {}",
-            m.skipped_positions
+            "positions skipped (a newer one was already there): {}; queues full: {} events, {} outgoing messages dropped",
+            m.skipped_positions, s.link.events_dropped, s.link.tx_dropped
         );
         println!("{}", s.telemetry.line());
         println!(
@@ -541,5 +702,61 @@ impl Summary {
         if let Some(kb) = peak_rss_kb() {
             println!("peak RSS (VmHWM): {:.1} MB", kb as f64 / 1024.0);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn a_flood_of_acks_cannot_crowd_out_the_daemons_own_events() {
+        let cfg = Config::try_from(super::super::RawConfig::default()).unwrap();
+        let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let conn = crate::transport::connect_udp_socket(sock).await.unwrap();
+        let (events, mut rx) = mpsc::channel(EVENTS_CAP);
+        let (outgoing, _out_rx) = mpsc::channel(OUTGOING_CAP);
+        let shared = Shared {
+            stale_limit_us: AtomicU64::new(200_000),
+            plan_t_bits: AtomicU64::new(0),
+            delay: std::sync::Mutex::new(crate::link::latency::LinkDelay::new(1.0)),
+            cfg,
+            conn: Arc::new(conn),
+            token: CancellationToken::new(),
+            target: AtomicU8::new(1),
+            vehicle: watch::Sender::new(VehicleView::default()),
+            pos: watch::Sender::new(None),
+            mode: watch::Sender::new(ControlMode::Off),
+            events,
+            outgoing,
+            stats: Stats::default(),
+            start: Instant::now(),
+        };
+        let ack = || Event::Ack {
+            command: mavlink::dialects::common::MavCmd::MAV_CMD_NAV_LAND,
+            result: mavlink::dialects::common::MavResult::MAV_RESULT_ACCEPTED,
+        };
+        for _ in 0..5000 {
+            shared.event(ack());
+        }
+        shared.event(Event::HeartbeatLost);
+        let dropped = shared.stats.events_dropped.load(Ordering::Relaxed);
+        assert_eq!(dropped, 5000 - (EVENTS_CAP - EVENTS_RESERVED) as u64);
+        let mut acks = 0;
+        let mut lost = false;
+        while let Ok(ev) = rx.try_recv() {
+            match ev {
+                Event::Ack { .. } => acks += 1,
+                Event::HeartbeatLost => lost = true,
+                e => panic!("{e:?}"),
+            }
+        }
+        assert_eq!(acks, EVENTS_CAP - EVENTS_RESERVED);
+        assert!(lost, "the daemon's own event got through");
+        // The outgoing queue drops and counts too.
+        for _ in 0..OUTGOING_CAP + 10 {
+            shared.send(crate::link::messages::heartbeat());
+        }
+        assert_eq!(shared.stats.tx_dropped.load(Ordering::Relaxed), 10);
     }
 }

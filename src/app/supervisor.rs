@@ -1,13 +1,15 @@
 //! Supervisor: the mission state machine.
 //!
-//! wait for the autopilot HEARTBEAT → telemetry rates ([`telemetry`]: SET_MESSAGE_INTERVAL,
-//! ArduPilot's stream groups where refused) → parameters ([`params`]: GUID_OPTIONS, hover
-//! thrust, tilt limit) → ready to arm ([`readiness`]: EKF, position, pre-arm checks, with
-//! progress lines) → setpoint stream ≥ `setpoint_warmup_s`, telemetry rates measured →
-//! DO_SET_MODE OFFBOARD, confirmed in HEARTBEAT → arm, confirmed (a refusal quotes the
-//! autopilot's reason) → climb + trajectory + end hover → land (wait for touchdown and disarm)
-//! or hold. Every refusal or timeout is retried `command_retries` times, then the flight ends
-//! with an error. Safety trips command hold and end the flight with an error.
+//! wait for the autopilot HEARTBEAT (discovery: [`crate::link::discovery`]) → telemetry rates
+//! ([`telemetry`]: SET_MESSAGE_INTERVAL, ArduPilot's stream groups where refused) → parameters
+//! ([`params`]: GUID_OPTIONS, hover thrust, tilt limit) → ready to arm ([`readiness`]: EKF,
+//! position, pre-arm checks, with progress lines) → setpoint stream ≥ `setpoint_warmup_s`,
+//! telemetry rates measured → DO_SET_MODE OFFBOARD, confirmed in HEARTBEAT → arm, confirmed (a
+//! refusal quotes the autopilot's reason) → climb + trajectory + end hover → land (wait for
+//! touchdown and disarm) or hold. Every refusal or timeout is retried `command_retries` times,
+//! then the flight ends with an error. In flight ([`inflight`]): a telemetry gap is ridden
+//! through (HOLD, then resumed if the telemetry comes back in time); every other way a flight
+//! can fail commands the end action.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -31,6 +33,8 @@ use crate::flightlog::Phase;
 use crate::link::messages::{self, Command, Landed};
 use crate::link::{Mode, Profile};
 
+mod inflight;
+
 /// Why a wait ended early: matched by the mission (`interrupt`), never searched for in text.
 #[derive(Debug, thiserror::Error)]
 pub enum Interrupt {
@@ -43,6 +47,12 @@ pub enum Interrupt {
     /// The transport failed.
     #[error("link failed: {0}")]
     LinkFailed(String),
+    /// Several autopilots on the link and no `target_sysid`.
+    #[error(
+        "several autopilots on the link: {}; refusing to choose (set target_sysid to the one to fly)",
+        .0.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(", ")
+    )]
+    Ambiguous(Vec<crate::link::Heard>),
 }
 
 /// The [`Interrupt`] that ended `e`, if one did (anywhere in its chain of contexts).
@@ -83,7 +93,7 @@ struct Patience {
 /// The mission state machine (owned by `app::run`).
 pub struct Supervisor {
     shared: Arc<Shared>,
-    events: mpsc::UnboundedReceiver<Event>,
+    events: mpsc::Receiver<Event>,
     vehicle: tokio::sync::watch::Receiver<VehicleView>,
     /// Latest COMMAND_ACK per command id, and its arrival number.
     acks: HashMap<u32, (MavResult, u64)>,
@@ -117,7 +127,7 @@ enum Wait {
 
 impl Supervisor {
     /// New supervisor over `shared`, consuming its events.
-    pub fn new(shared: Arc<Shared>, events: mpsc::UnboundedReceiver<Event>) -> Self {
+    pub fn new(shared: Arc<Shared>, events: mpsc::Receiver<Event>) -> Self {
         let vehicle = shared.vehicle.subscribe();
         let v = &shared.cfg.vehicle;
         let full_scale_n = super::config::max_thrust_from_hover(v, v.hover_thrust);
@@ -242,6 +252,7 @@ impl Supervisor {
                 tracing::warn!("link lost: {e}");
                 Err(Interrupt::HeartbeatLost)
             }
+            Event::Ambiguous(all) => Err(Interrupt::Ambiguous(all)),
             Event::MissionDone => {
                 self.mission_done = true;
                 Ok(())
@@ -488,7 +499,8 @@ impl Supervisor {
             warm_start.elapsed().as_secs_f64(),
         )?;
         let sent = self.shared.stats.tx_setpoints.load(Ordering::Relaxed) - sent0;
-        let need = (cfg.link.setpoint_warmup_s * 10.0) as u64;
+        // ≥ 10 Hz, within one sample (a 10 Hz position link streams 11 or 12 in 1.2 s).
+        let need = ((cfg.link.setpoint_warmup_s * 10.0) as u64).saturating_sub(1);
         if sent < need {
             bail!(
                 "setpoint stream too slow before OFFBOARD: {sent} in {:.1} s (need > 10 Hz)",
@@ -622,48 +634,8 @@ impl Supervisor {
             duration_s = plan.traj.duration,
             "flying"
         );
-        self.shared.set_mode(ControlMode::Fly(plan.clone()));
-        let budget = self.wall(plan.end_time() + 30.0);
-        let offboard = self.profile().offboard();
-        let what = format!("flying ({:.0} s in all)", plan.end_time());
-        let r = self
-            .wait_reporting(budget, &what, |s| {
-                s.mission_done || !s.view().armed || !s.in_mode(offboard)
-            })
-            .await;
-        match r {
-            Ok(Wait::Met) if !self.mission_done => {
-                // Someone else took over (pilot mode switch, failsafe, disarm): stop at once.
-                self.shared.set_mode(ControlMode::Off);
-                let v = self.view();
-                bail!(
-                    "the vehicle left OFFBOARD in flight (custom_mode {}, armed {}): controller stopped",
-                    v.custom_mode,
-                    v.armed
-                );
-            }
-            Ok(Wait::Met) => {}
-            Ok(Wait::Timeout) => {
-                self.safe_stop(EndAction::Hold).await.ok();
-                bail!("mission did not finish in time (no telemetry progress?)");
-            }
-            Err(Interrupt::Safety(t)) => {
-                // The control loop / watchdog already stopped the stream.
-                self.safe_stop(EndAction::Hold).await?;
-                bail!("{t}: controller stopped, vehicle commanded to HOLD");
-            }
-            Err(Interrupt::HeartbeatLost) => {
-                self.shared.set_mode(ControlMode::Off);
-                return self.after_heartbeat_loss().await;
-            }
-            Err(i) => {
-                self.shared.set_mode(ControlMode::Off);
-                bail!("{i}");
-            }
-        }
-        let end = self.shared.cfg.mission.end;
-        tracing::info!(?end, "trajectory done");
-        self.finish(end).await
+        // In flight: `inflight` (legs, gaps ridden through and resumed, the end action).
+        self.fly_plan(plan).await
     }
 
     async fn wait_heartbeat_back(&mut self) -> Result<()> {
@@ -687,24 +659,6 @@ impl Supervisor {
                 Err(i) => bail!("{i}"),
             }
         }
-    }
-
-    /// Heartbeat lost in flight: the stream is already stopped; wait for the link to come
-    /// back, never re-arm or re-enter OFFBOARD, command the shutdown action if still armed.
-    async fn after_heartbeat_loss(&mut self) -> Result<()> {
-        tracing::warn!(
-            "autopilot HEARTBEAT lost in flight: controller stopped, waiting to re-acquire"
-        );
-        self.wait_heartbeat_back().await?;
-        let v = self.view();
-        if v.armed {
-            let action = self.shared.cfg.mission.on_shutdown;
-            self.safe_stop(action).await?;
-            bail!(
-                "heartbeat lost in flight; re-acquired, vehicle commanded to {action:?}; not resuming offboard"
-            );
-        }
-        bail!("heartbeat lost in flight; re-acquired, vehicle is disarmed: not re-arming");
     }
 
     /// Command `action` (hold or land) with retries, stop streaming once confirmed.

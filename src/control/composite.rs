@@ -100,10 +100,13 @@ impl ControllerConfig {
 
     /// What the bridge flies: the paper's ADP1 with the full backstepping reading of (13)
     /// ([`DrReading::BacksteppingFull`]: the ESO's position rows too, since a real vehicle's
-    /// position and velocity estimates disagree). The reproduction uses [`Self::paper_adp1`].
+    /// position and velocity estimates disagree), accepting steps up to `dt_max = 0.1` s (the
+    /// longest `w0 = 10` allows: a 10 Hz position link steps at its own period instead of
+    /// being clamped to half of it). The reproduction uses [`Self::paper_adp1`].
     pub fn flight() -> Self {
         Self {
             reading: DrReading::BacksteppingFull,
+            dt_max: 0.1,
             ..Self::paper_adp1()
         }
     }
@@ -320,13 +323,14 @@ fn dispatch<T: Learn>(
     ctx: StepCtx<'_>,
     l: &mut T,
     x: &MeasuredState,
+    x_ctl: &MeasuredState,
     r: &RefSample,
     dt: f64,
 ) -> Output {
     if best {
-        step_best(ctx, l, x, r, dt)
+        step_best(ctx, l, x, x_ctl, r, dt)
     } else {
-        step_plain(ctx, l, x, r, dt)
+        step_plain(ctx, l, x, x_ctl, r, dt)
     }
 }
 
@@ -337,10 +341,11 @@ fn step_plain<T: Learn>(
     ctx: StepCtx<'_>,
     l: &mut T,
     x: &MeasuredState,
+    x_ctl: &MeasuredState,
     r: &RefSample,
     dt: f64,
 ) -> Output {
-    step_with::<false, T>(ctx, l, x, r, dt)
+    step_with::<false, T>(ctx, l, x, x_ctl, r, dt)
 }
 
 /// [`step_with`] compiled for AVX2 + FMA where the CPU has both, else portable (the
@@ -351,20 +356,23 @@ fn step_best<T: Learn>(
     ctx: StepCtx<'_>,
     l: &mut T,
     x: &MeasuredState,
+    x_ctl: &MeasuredState,
     r: &RefSample,
     dt: f64,
 ) -> Output {
     const FMA: bool = selected_target!().supports_feature_str("fma");
-    step_with::<FMA, T>(ctx, l, x, r, dt)
+    step_with::<FMA, T>(ctx, l, x, x_ctl, r, dt)
 }
 
 /// The body of [`Controller::step`] for one learner type (see the module docs for the order
-/// and the invalid-input policy).
+/// and the invalid-input policy): the observer steps on the measurement `x`, the law on
+/// `x_ctl` (the same state, or its prediction: [`Controller::step_split`]).
 #[inline(always)]
 fn step_with<const F: bool, T: Learn>(
     ctx: StepCtx<'_>,
     l: &mut T,
     x: &MeasuredState,
+    x_ctl: &MeasuredState,
     r: &RefSample,
     dt: f64,
 ) -> Output {
@@ -372,7 +380,7 @@ fn step_with<const F: bool, T: Learn>(
     if !(dt.is_finite() && dt > 0.0 && dt <= cfg.dt_max) {
         return ctx.held(StepStatus::HeldBadDt);
     }
-    if !x.is_finite() || !r.is_finite() {
+    if !x.is_finite() || !x_ctl.is_finite() || !r.is_finite() {
         return ctx.held(StepStatus::HeldNonFiniteInput);
     }
     if !*ctx.initialized {
@@ -381,7 +389,7 @@ fn step_with<const F: bool, T: Learn>(
     }
     // Inputs checked above; `u_applied` is finite by construction.
     let (xh, dh) = ctx.eso.propose_unchecked(x, ctx.u_applied, dt);
-    let e = stack(&(x.p - r.p), &(x.v - r.v));
+    let e = stack(&(x_ctl.p - r.p), &(x_ctl.v - r.v));
     let u_d = dr_law(cfg.reading, &cfg.kp, &cfg.kv, &e, &r.a, &dh);
     if !all_finite3(&u_d) {
         return ctx.held(StepStatus::HeldNonFiniteOutput);
@@ -495,6 +503,21 @@ impl Controller {
     /// One control step of length `dt` (s) at measurement `x` and reference sample `r`.
     #[inline]
     pub fn step(&mut self, x: &MeasuredState, r: &RefSample, dt: f64) -> Output {
+        self.step_split(x, x, r, dt)
+    }
+
+    /// [`Self::step`] with the observer stepped on the measurement `x` and the law (error,
+    /// `u_d`, `u_e`, learning) on `x_ctl`: a prediction of the state at the time the command
+    /// takes effect, with `r` the reference then (`super::flight`'s delay compensation).
+    /// `x_ctl = x` is [`Self::step`].
+    #[inline]
+    pub fn step_split(
+        &mut self,
+        x: &MeasuredState,
+        x_ctl: &MeasuredState,
+        r: &RefSample,
+        dt: f64,
+    ) -> Output {
         let Self {
             cfg,
             eso,
@@ -517,13 +540,13 @@ impl Controller {
         // One monomorphised step per learner (a compact path each), each dispatched to its
         // AVX2 + FMA build when the CPU has it.
         let out = match learner {
-            Learner::None => step_with::<false, _>(ctx, &mut NoLearner, x, r, dt),
-            Learner::Adp1G(l) => dispatch(*best, ctx, l, x, r, dt),
-            Learner::Adp1Qp(l) => dispatch(*best, ctx, l, x, r, dt),
-            Learner::Adp1Qa(l) => dispatch(*best, ctx, l, x, r, dt),
-            Learner::Adp2G(l) => dispatch(*best, ctx, l, x, r, dt),
-            Learner::Adp2Qp(l) => dispatch(*best, ctx, l, x, r, dt),
-            Learner::Adp2Qa(l) => dispatch(*best, ctx, l, x, r, dt),
+            Learner::None => step_with::<false, _>(ctx, &mut NoLearner, x, x_ctl, r, dt),
+            Learner::Adp1G(l) => dispatch(*best, ctx, l, x, x_ctl, r, dt),
+            Learner::Adp1Qp(l) => dispatch(*best, ctx, l, x, x_ctl, r, dt),
+            Learner::Adp1Qa(l) => dispatch(*best, ctx, l, x, x_ctl, r, dt),
+            Learner::Adp2G(l) => dispatch(*best, ctx, l, x, x_ctl, r, dt),
+            Learner::Adp2Qp(l) => dispatch(*best, ctx, l, x, x_ctl, r, dt),
+            Learner::Adp2Qa(l) => dispatch(*best, ctx, l, x, x_ctl, r, dt),
         };
         let every = self.cfg.critic.sigma_every as u64;
         if out.status.is_ok() && every > 0 && self.steps.is_multiple_of(every) {

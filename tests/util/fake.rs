@@ -29,7 +29,8 @@ pub struct FakeOpts {
     pub nan_after: Option<f64>,
     /// time_boot_ms restarts from 0 at this time after arming.
     pub reboot_after: Option<f64>,
-    /// A second autopilot (sysid 2) on the same link, with garbage telemetry.
+    /// A second autopilot (sysid 2) on the same link, with garbage telemetry, from arming on
+    /// (after the bridge locked onto sysid 1).
     pub second_autopilot: bool,
     /// Talk MAVLink 1.
     pub mavlink1: bool,
@@ -61,6 +62,11 @@ pub struct FakeOpts {
     pub die_after_arm: Option<f64>,
     /// Send no SYS_STATUS.
     pub no_sys_status: bool,
+    /// Link blackout both ways over (start, length) after arming: nothing sent, everything
+    /// received dropped (the vehicle flies on: offboard loss → POSCTL after 1 s).
+    pub blackout: Option<(f64, f64)>,
+    /// LOCAL_POSITION_NED and ATTITUDE_QUATERNION every this many 10 ms ticks (1 = 100 Hz).
+    pub position_every: u64,
 }
 
 impl Default for FakeOpts {
@@ -86,6 +92,8 @@ impl Default for FakeOpts {
             die_at: None,
             die_after_arm: None,
             no_sys_status: false,
+            blackout: None,
+            position_every: 1,
         }
     }
 }
@@ -418,6 +426,7 @@ async fn run_fake(
             () = stop.cancelled() => break,
             r = conn.recv() => {
                 let Ok((h, msg)) = r else { continue };
+                if in_blackout(&o, armed_t, t) { continue; }
                 let now = wall(());
                 let mut out: Vec<MavMessage> = Vec::new();
                 match msg {
@@ -575,15 +584,17 @@ async fn run_fake(
                     boot_offset = t;
                 }
                 let boot_ms = ((t - boot_offset) * 1000.0).round() as u32;
+                if in_blackout(&o, armed_t, t) { continue; }
                 let hb_gap = match (o.heartbeat_gap, since_arm) {
                     (Some((s0, len)), Some(s)) => s >= s0 && s < s0 + len,
                     _ => false,
                 } || o
                     .heartbeat_gap_since_boot
                     .is_some_and(|(s0, len)| t >= s0 && t < s0 + len);
+                let second = o.second_autopilot && armed_t.is_some();
                 if k % 100 == 1 && !hb_gap {
                     conn.send(&h1, &hb(ap, veh.mode, veh.armed, on_ground(&veh))).await.ok();
-                    if o.second_autopilot && k > 100 {
+                    if second {
                         conn.send(&h2, &hb(ap, OFFBOARD, true, false)).await.ok();
                     }
                 }
@@ -621,6 +632,7 @@ async fn run_fake(
                         landed_state: landed,
                     })).await.ok();
                 }
+                if !k.is_multiple_of(o.position_every.max(1)) { continue; }
                 let q = veh.q;
                 if due(k, rates.quaternion) {
                     conn.send(&h1, &MavMessage::ATTITUDE_QUATERNION(mav::ATTITUDE_QUATERNION_DATA {
@@ -651,7 +663,7 @@ async fn run_fake(
                     })).await.ok();
                     log.lock().unwrap().last_position_sent = wall(());
                 }
-                if o.second_autopilot && k > 100 {
+                if second {
                     conn.send(&h2, &MavMessage::LOCAL_POSITION_NED(mav::LOCAL_POSITION_NED_DATA {
                         time_boot_ms: 5, x: 1000.0, y: -1000.0, z: 50.0,
                         vx: 9.0, vy: 9.0, vz: 9.0,
@@ -668,6 +680,13 @@ async fn run_fake(
 
 fn on_ground(v: &Vehicle) -> bool {
     v.p.z >= -0.01 && v.v.z.abs() < 0.1
+}
+
+fn in_blackout(o: &FakeOpts, armed_t: Option<f64>, t: f64) -> bool {
+    match (o.blackout, armed_t) {
+        (Some((s0, len)), Some(a)) => t - a >= s0 && t - a < s0 + len,
+        _ => false,
+    }
 }
 
 /// Point-mass physics, NED; ideal attitude in OFFBOARD; kinematic hold / land otherwise.
@@ -732,19 +751,93 @@ pub fn quick_config(speed: f64) -> RawConfig {
     c
 }
 
+/// What a foreign autopilot (another sysid, its own socket) received from the bridge.
+#[derive(Clone, Debug, Default)]
+pub struct ForeignLog {
+    /// HEARTBEATs it sent.
+    pub heartbeats_sent: u64,
+    /// Datagrams it received from the bridge (anything: it must get nothing).
+    pub received: u64,
+}
+
+/// A foreign autopilot on its own socket: `sysid`, PX4, **armed** in OFFBOARD, HEARTBEAT at
+/// 10 Hz (vehicle time) and garbage positions, until `stop`.
+async fn run_foreign(
+    bridge_port: u16,
+    sysid: u8,
+    speed: f64,
+    log: Arc<Mutex<ForeignLog>>,
+    stop: CancellationToken,
+) {
+    let conn = mavlink::connect_async::<MavMessage>(&format!("udpout:127.0.0.1:{bridge_port}"))
+        .await
+        .expect("foreign socket");
+    let h = MavHeader {
+        system_id: sysid.into(),
+        component_id: 1,
+        sequence: 0,
+    };
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(0.1 / speed));
+    let mut k = 0u32;
+    loop {
+        tokio::select! {
+            () = stop.cancelled() => break,
+            r = conn.recv() => if r.is_ok() { log.lock().unwrap().received += 1 },
+            _ = tick.tick() => {
+                k += 1;
+                conn.send(&h, &hb(false, OFFBOARD, true, false)).await.ok();
+                conn.send(&h, &MavMessage::LOCAL_POSITION_NED(mav::LOCAL_POSITION_NED_DATA {
+                    time_boot_ms: k * 100, x: 500.0, y: 500.0, z: -80.0,
+                    vx: 5.0, vy: 5.0, vz: 5.0,
+                })).await.ok();
+                log.lock().unwrap().heartbeats_sent += 1;
+            }
+        }
+    }
+}
+
 /// Fly `cfg` against the fake vehicle; `shutdown_after` (vehicle s after arming) cancels the
 /// shutdown future like Ctrl-C. Whole run under a 60 s timeout.
 pub async fn fly_fake(
-    mut cfg: RawConfig,
+    cfg: RawConfig,
     opts: FakeOpts,
     shutdown_after: Option<f64>,
 ) -> (anyhow::Result<Summary>, FakeLog) {
+    let (r, log, _) = fly_fake_full(cfg, opts, shutdown_after, None, None).await;
+    (r, log)
+}
+
+/// [`fly_fake`] with a foreign autopilot (`foreign` = its sysid; see [`run_foreign`]) sending
+/// from before the bridge starts, and a control task that panics `control_panic_after` vehicle
+/// s after the controller engaged.
+pub async fn fly_fake_full(
+    mut cfg: RawConfig,
+    opts: FakeOpts,
+    shutdown_after: Option<f64>,
+    foreign: Option<u8>,
+    control_panic_after: Option<f64>,
+) -> (anyhow::Result<Summary>, FakeLog, ForeignLog) {
     let (sock, port) = bridge_socket();
     cfg.time_scale = opts.speed;
     let speed = opts.speed;
     let conn = adp_bridge::transport::connect_udp_socket(sock)
         .await
         .unwrap();
+    let foreign_log = Arc::new(Mutex::new(ForeignLog::default()));
+    let foreign_stop = CancellationToken::new();
+    let foreign_task = foreign.map(|id| {
+        tokio::spawn(run_foreign(
+            port,
+            id,
+            speed,
+            foreign_log.clone(),
+            foreign_stop.clone(),
+        ))
+    });
+    if foreign.is_some() {
+        // It was there first: a few of its heartbeats before the vehicle and the bridge.
+        tokio::time::sleep(Duration::from_secs_f64(0.35 / speed)).await;
+    }
     let fake = Fake::start(port, opts).await;
     let flog = fake.log.clone();
     let shutdown = async move {
@@ -760,15 +853,53 @@ pub async fn fly_fake(
             None => std::future::pending::<()>().await,
         }
     };
+    let finish = |fake: Fake| async {
+        let log = fake.stop().await;
+        foreign_stop.cancel();
+        if let Some(t) = foreign_task {
+            t.await.ok();
+        }
+        let f = foreign_log.lock().unwrap().clone();
+        (log, f)
+    };
     let cfg = match Config::try_from(cfg) {
         Ok(c) => c,
-        Err(e) => return (Err(e), fake.stop().await),
+        Err(e) => {
+            let (log, f) = finish(fake).await;
+            return (Err(e), log, f);
+        }
     };
-    let r = tokio::time::timeout(Duration::from_secs(60), app::run_on(cfg, conn, shutdown))
+    let run = async {
+        match control_panic_after {
+            None => app::run_on(cfg, conn, shutdown).await,
+            Some(after) => {
+                let control = move |shared: Arc<app::Shared>, law, log| async move {
+                    // The real control loop, until `after` vehicle s into the flight: then a panic.
+                    let mut mode = shared.mode.subscribe();
+                    let fly = app::control_loop::run(shared.clone(), law, log);
+                    tokio::pin!(fly);
+                    let flying = async {
+                        while !mode.borrow_and_update().is_flying() {
+                            if mode.changed().await.is_err() {
+                                std::future::pending::<()>().await;
+                            }
+                        }
+                        tokio::time::sleep(Duration::from_secs_f64(after / speed)).await;
+                    };
+                    tokio::select! {
+                        m = &mut fly => m,
+                        () = flying => panic!("injected fault in the control task"),
+                    }
+                };
+                app::run::run_on_with(cfg, conn, shutdown, control).await
+            }
+        }
+    };
+    let r = tokio::time::timeout(Duration::from_secs(60), run)
         .await
         .expect("bridge run timed out");
-    let log = fake.stop().await;
-    (r, log)
+    let (log, f) = finish(fake).await;
+    (r, log, f)
 }
 
 /// The bridge's `tcpout` link to a fake TCP server on `port`, retried while the fake's

@@ -11,6 +11,7 @@ use super::Supervisor;
 use crate::app::PosSample;
 use crate::app::config::RateRequest;
 use crate::link::Profile;
+use crate::link::clock::STALE_CAP_MS;
 use crate::link::messages::{self, Command, DataStream};
 
 /// How one stream was asked for, and what came of it.
@@ -91,10 +92,12 @@ impl TelemetryReport {
     }
 }
 
-/// The slowest position stream the bridge flies on (Hz): four positions per stale-telemetry
-/// limit (one lost position never trips it) and one per longest control step.
+/// The slowest position stream the bridge flies on (Hz): one position per longest control step
+/// (`link.dt_max_ms`) and four per stale-telemetry limit (one lost position never trips it). The
+/// limit grows with the measured period up to [`STALE_CAP_MS`] (or `link.stale_telemetry_ms`
+/// if larger, `link::clock::stale_limit_ms`), so it is the cap that bounds the rate here.
 pub fn min_position_hz(stale_telemetry_ms: f64, dt_max_ms: f64) -> f64 {
-    (4000.0 / stale_telemetry_ms).max(1000.0 / dt_max_ms)
+    (4000.0 / stale_telemetry_ms.max(STALE_CAP_MS)).max(1000.0 / dt_max_ms)
 }
 
 impl Supervisor {
@@ -250,12 +253,22 @@ impl Supervisor {
         if secs <= 0.0 {
             return Ok(());
         }
-        let n = match (p0, p1) {
-            (Some(a), Some(b)) => b.seq - a.seq,
-            _ => 0,
+        // Positions: n intervals over the span of their own timestamps (vehicle time, exact
+        // for a steady stream, unaffected by how late this task woke up); the wall window
+        // when the span is unusable (a reboot in between).
+        let pos_hz = match (p0, p1) {
+            (Some(a), Some(b)) => {
+                let n = (b.seq - a.seq) as f64;
+                let span_s = (f64::from(b.time_boot_ms) - f64::from(a.time_boot_ms)) / 1000.0;
+                if a.boot == b.boot && span_s > 0.0 {
+                    n / span_s
+                } else {
+                    n / secs
+                }
+            }
+            _ => 0.0,
         };
         let h = self.view().health;
-        let pos_hz = n as f64 / secs;
         let q_hz = (h.attitude_quaternions - att0.0) as f64 / secs;
         let e_hz = (h.attitude_eulers - att0.1) as f64 / secs;
         self.telemetry.measured = Some((pos_hz, q_hz, e_hz));
@@ -263,11 +276,14 @@ impl Supervisor {
         tracing::info!("{}", self.telemetry.line());
         if pos_hz < need {
             bail!(
-                "LOCAL_POSITION_NED arrives at {pos_hz:.1} Hz ({}): too slow for \
-                 link.stale_telemetry_ms = {:.0} ms (the bridge needs ≥ {need:.0} Hz: four \
-                 positions per stale limit, one per longest step link.dt_max_ms); not flying",
+                "LOCAL_POSITION_NED arrives at {pos_hz:.1} Hz ({}): too slow (the bridge needs \
+                 ≥ {need:.0} Hz: one position per longest control step, link.dt_max_ms = {:.0} \
+                 ms, and four per stale-telemetry limit, link.stale_telemetry_ms = {:.0} ms \
+                 raised to at most {:.0} ms on a slow link); not flying",
                 self.telemetry.position.how(),
-                cfg.link.stale_telemetry_ms
+                cfg.link.dt_max_ms,
+                cfg.link.stale_telemetry_ms,
+                cfg.link.stale_telemetry_ms.max(STALE_CAP_MS)
             );
         }
         if q_hz == 0.0 && e_hz == 0.0 {
@@ -295,9 +311,12 @@ mod tests {
 
     #[test]
     fn the_position_rate_floor_follows_the_stale_limit() {
+        // The step bounds it: 10 Hz for 100 ms steps (a 10 Hz link flies), 20 Hz for 50 ms.
+        assert_eq!(min_position_hz(200.0, 100.0), 10.0);
         assert_eq!(min_position_hz(200.0, 50.0), 20.0);
-        assert_eq!(min_position_hz(100.0, 50.0), 40.0);
-        assert_eq!(min_position_hz(1000.0, 50.0), 20.0);
+        // Steps allowed longer than the stale cap: four positions per limit bound it.
+        assert_eq!(min_position_hz(200.0, 2000.0), 4.0);
+        assert_eq!(min_position_hz(2000.0, 2000.0), 2.0);
     }
 
     #[test]
