@@ -37,6 +37,11 @@ apout=$(mktemp -d)
 scripts/ardupilot_sitl_flight.sh "$apout/ap"   # on failure its logs stay in $apout
 rm -rf "$apout"
 
+step "real ArduPilot SITL killed while the bridge waits for it: the dead link named within 1 s (issue 14)"
+killout=$(mktemp -d)
+scripts/ardupilot_sitl_killed.sh "$killout/ap"   # on failure its logs stay in $killout
+rm -rf "$killout"
+
 step "pymavlink and MAVSDK missions against adp-sim"
 # Python tools for the mission scripts (pymavlink; MAVSDK-Python's classic API, which bundles
 # mavsdk_server), from PyPI into a project-local venv.
