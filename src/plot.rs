@@ -10,8 +10,8 @@ use plotters::prelude::*;
 use std::path::Path;
 use std::sync::Once;
 
-/// The font family name figures use.
-const FONT: &str = "sans-serif";
+/// The font family name figures use (also the reproduction's, `reproduce::figures`).
+pub(crate) const FONT: &str = "sans-serif";
 static FONT_BYTES: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
 
@@ -76,7 +76,8 @@ impl Panel {
     }
 }
 
-fn register_font() -> Result<()> {
+/// Register the embedded font with plotters, once per process (every figure calls it first).
+pub(crate) fn register_font() -> Result<()> {
     let mut result = Ok(());
     REGISTER.call_once(|| {
         result = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES)
@@ -95,7 +96,8 @@ fn finite_points(s: &Series) -> Vec<(f64, f64)> {
         .collect()
 }
 
-fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+/// An axis range over `values` with 5 % padding; (−1, 1) without a finite value.
+pub(crate) fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in values {
         lo = lo.min(v);

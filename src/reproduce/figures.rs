@@ -7,11 +7,12 @@
 
 use super::closed_loop::RunResult;
 use super::find;
+// The embedded font and the axis padding are `crate::plot`'s (one copy of the font).
+use crate::plot::{FONT, range, register_font};
 use anyhow::{Context, Result, anyhow};
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::Path;
-use std::sync::Once;
 
 const AXES: [&str; 3] = ["x", "y", "z"];
 
@@ -66,20 +67,6 @@ pub fn write_csv(r: &RunResult, path: &Path) -> Result<()> {
 }
 
 // ---------------------------------------------------------------------------------- drawing
-
-/// The font family the figures use: DejaVu Sans, embedded (no system fonts needed).
-const FONT: &str = "sans-serif";
-static FONT_BYTES: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
-static REGISTER: Once = Once::new();
-
-fn register_font() -> Result<()> {
-    let mut result = Ok(());
-    REGISTER.call_once(|| {
-        result = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES)
-            .map_err(|_| anyhow!("the embedded DejaVu Sans font could not be parsed"));
-    });
-    result
-}
 
 /// Longest curve drawn point by point; longer ones are decimated.
 const MAX_POINTS: usize = 4000;
@@ -198,23 +185,6 @@ struct Figure<'a> {
     plot_height: u32,
     /// Same scale on both axes (x–y trajectories).
     equal_aspect: bool,
-}
-
-fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in values {
-        lo = lo.min(v);
-        hi = hi.max(v);
-    }
-    if !lo.is_finite() || !hi.is_finite() {
-        return (-1.0, 1.0);
-    }
-    if hi - lo < 1e-9 {
-        let pad = lo.abs().max(1.0) * 0.05;
-        return (lo - pad, hi + pad);
-    }
-    let pad = 0.05 * (hi - lo);
-    (lo - pad, hi + pad)
 }
 
 /// A tick label for `v` on an axis spanning `span`: as many decimals as the tick spacing

@@ -160,9 +160,25 @@ impl Spec {
                 b.truncate(keep);
             }
             Kind::Oversized => {
-                // Claim more payload than there is and append junk: the CRC cannot match.
+                // Claim more payload than there is and append junk: the CRC does not match
+                // (the 16-bit CRC over the claimed bytes equals the junk where it is read with
+                // p = 2⁻¹⁶, ≈ once in six runs of 20,000 cases: then it *is* a valid frame of
+                // that length, so one junk byte is changed to make it the damaged one meant).
                 b[1] = b[1].saturating_add((self.cut % 50) as u8 + 1);
                 b.extend(std::iter::repeat_n(0xA5, self.cut % 300 + 1));
+                let header = if v2 { 10 } else { 6 };
+                let end = header + b[1] as usize;
+                if end + 2 <= b.len() {
+                    let extra = if known_ids().binary_search(&id).is_ok() {
+                        MavMessage::extra_crc(id)
+                    } else {
+                        0
+                    };
+                    let crc = mavlink::calculate_crc(&b[1..end], extra).to_le_bytes();
+                    if b[end..end + 2] == crc {
+                        b[end] ^= 0xFF;
+                    }
+                }
             }
             Kind::BadFlags => {
                 if v2 {
