@@ -158,6 +158,12 @@ impl Item {
         [e, n, up]
     }
 
+    /// The item's x/y as east/north (m) of `origin`, taken literally (latitude/longitude 0 is
+    /// the point 0°/0°, not "unset": fence and rally points always carry a position).
+    pub fn east_north(&self, origin: &Home) -> (f64, f64) {
+        east_north_of(origin, f64::from(self.x) * 1e-7, f64::from(self.y) * 1e-7)
+    }
+
     /// Why PX4 would refuse this item in a plan of type `t`, if it would.
     fn check(&self, t: MavMissionType) -> Result<(), MavMissionResult> {
         use MavCmd::*;
@@ -179,13 +185,9 @@ impl Item {
                 if vertices && self.params[0] < 3.0 {
                     return Err(MAV_MISSION_INVALID_PARAM1);
                 }
-                let circle = matches!(
-                    self.command,
-                    MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION | MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
-                );
-                if circle && !(self.params[0].is_finite() && self.params[0] > 0.0) {
-                    return Err(MAV_MISSION_INVALID_PARAM1);
-                }
+                // A circle's radius is stored as given, as PX4 does (mavlink_mission.cpp
+                // checks only a polygon's vertex count): MAVSDK-Python's published
+                // `geofence.py` uploads a radius-0 inclusion circle beside its polygon.
                 Ok(())
             }
             MavMissionType::MAV_MISSION_TYPE_RALLY => {
@@ -310,8 +312,7 @@ impl Fence {
         let mut i = 0;
         while i < items.len() {
             let it = &items[i];
-            let [x, y, _] = it.local(home, 0.0);
-            let (x, y) = (x.unwrap_or(0.0), y.unwrap_or(0.0));
+            let (x, y) = it.east_north(home);
             match it.command {
                 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
                 | MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION => {
@@ -323,13 +324,7 @@ impl Fence {
                     {
                         return None;
                     }
-                    let vertices = group
-                        .iter()
-                        .map(|g| {
-                            let [x, y, _] = g.local(home, 0.0);
-                            (x.unwrap_or(0.0), y.unwrap_or(0.0))
-                        })
-                        .collect();
+                    let vertices = group.iter().map(|g| g.east_north(home)).collect();
                     regions.push(Region::Polygon {
                         inclusion: it.command == MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
                         vertices,

@@ -600,3 +600,48 @@ fn mission_mode_while_disarmed_is_accepted_then_arming_is_refused_without_a_miss
     g.advance(5.0);
     assert!(g.enu().z > 2.0, "the mission flies: {:?}", g.enu());
 }
+
+#[test]
+fn mavsdks_geofence_example_plan_is_accepted_and_fence_points_are_taken_literally() {
+    // MAVSDK-Python's published `geofence.py` uploads an inclusion polygon and, beside it, a
+    // radius-0 inclusion circle at latitude/longitude 0: PX4 stores both (it checks only a
+    // polygon's vertex count), so must we.
+    use MavCmd::*;
+    let g5 = MavFrame::MAV_FRAME_GLOBAL_INT;
+    let polygon = |cmd| -> Vec<Spec> {
+        [(-40.0, -40.0), (40.0, -40.0), (40.0, 40.0), (-40.0, 40.0)]
+            .into_iter()
+            .map(|ne| (cmd, g5, [4.0, 0.0, 0.0, 0.0], Some(ne), 0.0))
+            .collect()
+    };
+    for (circle, radius) in [
+        (MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0.0),
+        // Centred on 0°/0°, thousands of km away: it must not exclude the home area (a fence
+        // point at latitude/longitude 0 is that point, not "unset → home").
+        (MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 100.0),
+    ] {
+        let mut g = Gcs::ground();
+        let mut fence = polygon(MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION);
+        fence.push((circle, g5, [radius, 0.0, 0.0, 0.0], None, 0.0));
+        assert_eq!(
+            g.upload(&fence, FENCE).mavtype,
+            MavMissionResult::MAV_MISSION_ACCEPTED,
+            "{circle:?} radius {radius}"
+        );
+        let back = g.download(FENCE);
+        assert_eq!(back.len(), 5);
+        assert_eq!((back[4].param1, back[4].x, back[4].y), (radius, 0, 0));
+        // A mission inside the polygon is valid under this fence.
+        assert_eq!(
+            g.upload(&square(), MISSION).mavtype,
+            MavMissionResult::MAV_MISSION_ACCEPTED
+        );
+        g.advance(1.1);
+        let mc = g.mission_current();
+        assert_eq!(
+            mc.mission_state,
+            MissionState::MISSION_STATE_NOT_STARTED,
+            "{circle:?}: the square mission is outside the fence"
+        );
+    }
+}
