@@ -260,7 +260,15 @@ async fn blackout_2s_detected_held_then_resumed() {
             .expect("OFFBOARD never re-entered");
     })
     .await;
-    let truth = rig.truth().expect("truth");
+    // The sim publishes its truth once per loop, after sending what that loop produced: the
+    // HEARTBEAT that told the bridge "disarmed" can reach it before the truth says so (CI saw
+    // it once). Wait briefly for the truth to catch up; the asserts below still fail if the
+    // vehicle stays armed.
+    let truth = rig
+        .wait_truth(Duration::from_secs(2), |t| !t.armed)
+        .await
+        .or_else(|| rig.truth())
+        .expect("truth");
     let sim = rig.stop_sim();
     let (b0, b1) = times.lock().unwrap().expect("blackout ran");
     let ev = rig.proxy.events();

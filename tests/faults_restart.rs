@@ -254,6 +254,12 @@ fn bridge_killed_mid_flight_sim_failsafe_holds_then_a_new_bridge_refuses_or_take
     }
     let r3 = rt3.block_on(bridge3).expect("bridge task");
     drop(rt3);
+    // The truth lags the sim's own HEARTBEAT by up to one loop (see faults_link's blackout
+    // test): give it a moment to show the disarm the bridge saw.
+    let t_end = Instant::now() + Duration::from_secs(2);
+    while rig.truth().is_some_and(|t| t.armed) && Instant::now() < t_end {
+        std::thread::sleep(Duration::from_millis(2));
+    }
     let end = rig.truth().expect("truth");
     let takeover_sp = sp_after_kill(took_over_at);
     let sim = rig.stop_sim();
