@@ -7,9 +7,11 @@
 pub mod stream;
 pub mod udp;
 
+use std::sync::atomic::{AtomicU8, Ordering};
+
 use mavlink::dialects::common::MavMessage;
 use mavlink::error::{MessageReadError, ParserError};
-use mavlink::{AsyncMavConnection, MavHeader};
+use mavlink::{AsyncMavConnection, MAVLinkV2MessageRaw, MavHeader, SigningData};
 
 use crate::link::signing::{self, SigningKey};
 use crate::link::{LinkError, Received, Rejection, address};
@@ -134,6 +136,29 @@ impl Conn {
             Conn::Mav(c) => c.setup_signing(key.map(|k| signing::config(k, require))),
         }
     }
+}
+
+/// One message as the MAVLink 2 frame the bridge's own transports ([`udp`], [`stream`]) send:
+/// `header` with the link's next sequence number (`seq`), signed if `signing` is on.
+fn encode_v2(
+    header: &MavHeader,
+    seq: &AtomicU8,
+    signing: Option<&SigningData>,
+    msg: &MavMessage,
+) -> MAVLinkV2MessageRaw {
+    let header = MavHeader {
+        sequence: seq.fetch_add(1, Ordering::Relaxed),
+        ..*header
+    };
+    let mut raw = MAVLinkV2MessageRaw::new();
+    match signing {
+        Some(s) => {
+            raw.serialize_message_for_signing(header, msg);
+            s.sign_message(&mut raw);
+        }
+        None => raw.serialize_message(header, msg),
+    }
+    raw
 }
 
 fn configure(mut conn: mavlink::AsyncConnection<MavMessage>) -> Conn {

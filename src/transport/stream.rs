@@ -17,10 +17,10 @@ use std::collections::VecDeque;
 use std::io;
 use std::net::SocketAddr;
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::atomic::AtomicU8;
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::{MAVLinkV2MessageRaw, MavHeader, SigningConfig, SigningData};
+use mavlink::{MavHeader, SigningConfig, SigningData};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 
 use crate::link::parser::{Received, parse_stream};
@@ -206,18 +206,7 @@ impl StreamLink {
         if let Some(e) = self.dead_error() {
             return Err(e);
         }
-        let header = MavHeader {
-            sequence: self.seq.fetch_add(1, Ordering::Relaxed),
-            ..*header
-        };
-        let mut raw = MAVLinkV2MessageRaw::new();
-        match &self.signing {
-            Some(s) => {
-                raw.serialize_message_for_signing(header, msg);
-                s.sign_message(&mut raw);
-            }
-            None => raw.serialize_message(header, msg),
-        }
+        let raw = super::encode_v2(header, &self.seq, self.signing.as_ref(), msg);
         let bytes = raw.raw_bytes();
         let mut tx = self.tx.lock().await;
         let Some(w) = tx.as_mut() else {

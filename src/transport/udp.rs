@@ -19,10 +19,10 @@ use std::collections::VecDeque;
 use std::io;
 use std::net::SocketAddr;
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::atomic::AtomicU8;
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::{MAVLinkV2MessageRaw, MavHeader, SigningConfig, SigningData};
+use mavlink::{MavHeader, SigningConfig, SigningData};
 
 use crate::link::parser::{Received, Rejection, parse_datagram};
 
@@ -134,18 +134,7 @@ impl UdpLink {
         let Some(dest) = self.peer.lock().unwrap_or_else(|e| e.into_inner()).dest else {
             return Ok(0);
         };
-        let header = MavHeader {
-            sequence: self.seq.fetch_add(1, Ordering::Relaxed),
-            ..*header
-        };
-        let mut raw = MAVLinkV2MessageRaw::new();
-        match &self.signing {
-            Some(s) => {
-                raw.serialize_message_for_signing(header, msg);
-                s.sign_message(&mut raw);
-            }
-            _ => raw.serialize_message(header, msg),
-        }
+        let raw = super::encode_v2(header, &self.seq, self.signing.as_ref(), msg);
         self.socket.send_to(raw.raw_bytes(), dest).await
     }
 
