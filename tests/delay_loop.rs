@@ -9,30 +9,20 @@
 use std::collections::VecDeque;
 
 use adp_bridge::control::{
-    AllocationLimits, ControllerConfig, FlightLaw, FlightLawConfig, MeasuredState, ObserverInput,
-    PaperTrajectory, Reference,
+    AllocationLimits, FlightLaw, FlightLawConfig, MeasuredState, PaperTrajectory, Reference,
 };
 use adp_sim::disturbance::Disturbance;
 use adp_sim::quadrotor::{AttitudeCommand, AttitudeModelKind, InitialState, QuadConfig, Quadrotor};
 use nalgebra::UnitQuaternion;
 
-fn shipped() -> FlightLawConfig {
-    FlightLawConfig {
-        controller: ControllerConfig::flight(),
-        observer_input: ObserverInput::Measured,
-        thrust_tau_s: 0.05,
-        attitude_lag_s: 0.20,
-        lead_s: 0.20,
-        telemetry_period_s: 0.01,
-        mass: 2.0,
-        gravity: 9.8,
-    }
-}
-
 /// RMS position error (m) over [8, 20] s of the paper's trajectory with a round trip of
 /// `round_trip_steps` × 10 ms, compensated or not.
 fn fly(round_trip_steps: usize, compensate: bool) -> f64 {
-    fly_with(round_trip_steps, compensate, shipped())
+    fly_with(
+        round_trip_steps,
+        compensate,
+        FlightLawConfig::daemon_defaults(),
+    )
 }
 
 fn fly_with(round_trip_steps: usize, compensate: bool, law_cfg: FlightLawConfig) -> f64 {

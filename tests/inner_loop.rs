@@ -13,8 +13,8 @@
 //! The diagnosis is `adp-bridge report`'s ([`adp_bridge::diagnose`]).
 
 use adp_bridge::control::{
-    AllocationLimits, ControllerConfig, FlightLaw, FlightLawConfig, Hover, MeasuredState,
-    ObserverInput, Reference, Vec3,
+    AllocationLimits, FlightLaw, FlightLawConfig, Hover, MeasuredState, ObserverInput, Reference,
+    Vec3,
 };
 use adp_bridge::diagnose::{self, Oscillation};
 use adp_sim::disturbance::Disturbance;
@@ -98,20 +98,6 @@ fn hover(law_cfg: &FlightLawConfig, attitude: AttitudeModelKind, seconds: f64) -
     }
 }
 
-fn shipped() -> FlightLawConfig {
-    // The daemon's defaults (configs/bridge.toml): PX4's identified lags.
-    FlightLawConfig {
-        controller: ControllerConfig::flight(),
-        observer_input: ObserverInput::Measured,
-        thrust_tau_s: 0.05,
-        attitude_lag_s: 0.20,
-        lead_s: 0.20,
-        telemetry_period_s: 0.01,
-        mass: 2.0,
-        gravity: 9.8,
-    }
-}
-
 #[test]
 fn yesterdays_controller_limit_cycles_on_the_px4_model_and_todays_does_not() {
     let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
@@ -119,7 +105,7 @@ fn yesterdays_controller_limit_cycles_on_the_px4_model_and_todays_does_not() {
         observer_input: ObserverInput::Command,
         attitude_lag_s: 0.0,
         lead_s: 0.0,
-        ..shipped()
+        ..FlightLawConfig::daemon_defaults()
     };
     assert_eq!(FlightLaw::new(&old).unwrap().bandwidth().flown(), 10.0);
     let f_old = hover(&old, AttitudeModelKind::Px4, 25.0);
@@ -143,7 +129,11 @@ fn yesterdays_controller_limit_cycles_on_the_px4_model_and_todays_does_not() {
     );
     assert!(!f_fo.osc.limit_cycle && f_fo.rms < 0.01);
 
-    let f_new = hover(&shipped(), AttitudeModelKind::Px4, 25.0);
+    let f_new = hover(
+        &FlightLawConfig::daemon_defaults(),
+        AttitudeModelKind::Px4,
+        25.0,
+    );
     println!(
         "flight law as shipped, px4 model: {:?}, RMS {:.4} m",
         f_new.osc, f_new.rms
@@ -155,7 +145,7 @@ fn yesterdays_controller_limit_cycles_on_the_px4_model_and_todays_does_not() {
     let capped = FlightLawConfig {
         observer_input: ObserverInput::Command,
         lead_s: 0.0,
-        ..shipped()
+        ..FlightLawConfig::daemon_defaults()
     };
     let law = FlightLaw::new(&capped).unwrap();
     assert!(law.bandwidth().flown() < 5.0, "{:?}", law.bandwidth());

@@ -15,7 +15,7 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
 use super::mission::{self, TrajectorySpec};
-use crate::control::{AllocationLimits, ControllerConfig};
+use crate::control::{AllocationLimits, ControllerConfig, flight};
 use crate::flightlog::FlightLog;
 use crate::link::Profile;
 use crate::link::signing::SigningKey;
@@ -110,7 +110,7 @@ pub struct LinkConfig {
 impl Default for LinkConfig {
     fn default() -> Self {
         LinkConfig {
-            telemetry_rate_hz: 100.0,
+            telemetry_rate_hz: flight::DEFAULT_TELEMETRY_RATE_HZ,
             rate_request: RateRequest::MessageInterval,
             require_rate_ack: false,
             ready_timeout_s: 120.0,
@@ -165,15 +165,15 @@ pub struct VehicleConfig {
 impl Default for VehicleConfig {
     fn default() -> Self {
         VehicleConfig {
-            mass_kg: 2.0,
-            gravity: 9.8,
+            mass_kg: flight::DEFAULT_MASS_KG,
+            gravity: flight::DEFAULT_GRAVITY,
             hover_thrust: None,
             hover_thrust_fallback: 0.5,
             max_tilt_deg: 45.0,
             min_thrust_n: 0.0,
             max_thrust_n: None,
-            thrust_tau_s: 0.05,
-            attitude_lag_s: 0.20,
+            thrust_tau_s: flight::DEFAULT_THRUST_TAU_S,
+            attitude_lag_s: flight::DEFAULT_ATTITUDE_LAG_S,
         }
     }
 }
@@ -688,6 +688,16 @@ mod tests {
         assert_eq!(
             RawConfig::load(Path::new(path)).unwrap(),
             RawConfig::default()
+        );
+    }
+
+    #[test]
+    fn the_defaults_fly_the_control_layers_daemon_defaults() {
+        // `FlightLawConfig::daemon_defaults` (the closed-loop tests' law) is what these fly.
+        let cfg = check(RawConfig::default()).unwrap();
+        assert_eq!(
+            crate::app::control_loop::flight_law_config(&cfg),
+            flight::FlightLawConfig::daemon_defaults()
         );
     }
 

@@ -67,6 +67,19 @@ pub struct FlightLawConfig {
     pub gravity: f64,
 }
 
+/// The daemon's default motor time constant (s): PX4 SIH's `SIH_T_TAU`
+/// (`configs/px4-sih-identified.json`; `vehicle.thrust_tau_s`).
+pub const DEFAULT_THRUST_TAU_S: f64 = 0.05;
+/// The daemon's default attitude-loop lag (s): PX4 SIH's identified 2ζ/ω_n
+/// (`vehicle.attitude_lag_s`; also the default lead, `control.lead_s`).
+pub const DEFAULT_ATTITUDE_LAG_S: f64 = 0.20;
+/// The daemon's default telemetry rate (Hz, `link.telemetry_rate_hz`).
+pub const DEFAULT_TELEMETRY_RATE_HZ: f64 = 100.0;
+/// The daemon's default vehicle mass (kg, `vehicle.mass_kg`).
+pub const DEFAULT_MASS_KG: f64 = 2.0;
+/// The daemon's default gravity (m/s², `vehicle.gravity`).
+pub const DEFAULT_GRAVITY: f64 = 9.8;
+
 /// The bandwidth rule's outcome: the w0 flown and why.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Bandwidth {
@@ -86,6 +99,23 @@ impl Bandwidth {
 }
 
 impl FlightLawConfig {
+    /// What the daemon flies with its default configuration (`configs/bridge.toml`, the
+    /// `app::config` defaults, which use the same constants): [`ControllerConfig::flight`],
+    /// the measured attitude told to the observer, PX4 SIH's identified lags with the lead
+    /// equal to the attitude lag, 100 Hz telemetry, a 2 kg vehicle.
+    pub fn daemon_defaults() -> Self {
+        FlightLawConfig {
+            controller: ControllerConfig::flight(),
+            observer_input: ObserverInput::Measured,
+            thrust_tau_s: DEFAULT_THRUST_TAU_S,
+            attitude_lag_s: DEFAULT_ATTITUDE_LAG_S,
+            lead_s: DEFAULT_ATTITUDE_LAG_S,
+            telemetry_period_s: 1.0 / DEFAULT_TELEMETRY_RATE_HZ,
+            mass: DEFAULT_MASS_KG,
+            gravity: DEFAULT_GRAVITY,
+        }
+    }
+
     /// The lag the observer's input misses: one telemetry period plus the motor lag when it is
     /// told the measured attitude; the attitude loop's lag plus the motor lag when it is told
     /// the command.
@@ -179,6 +209,8 @@ impl FlightLaw {
     /// One step at the measurement `x` with the attitude measured now (`q_meas`, body FLU →
     /// ENU, if any), the reference `r` and its jerk `j_d` (m/s³), heading `yaw` (rad, ENU),
     /// the allocation limits and the step `dt` (s).
+    // Deliberately a wrapper with the same parameters as `step_delayed`: the API without a
+    // delay; the one implementation is `step_delayed` (`delay_s = 0` is this step exactly).
     #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
@@ -297,17 +329,7 @@ mod tests {
     use super::*;
 
     fn law() -> FlightLaw {
-        FlightLaw::new(&FlightLawConfig {
-            controller: ControllerConfig::flight(),
-            observer_input: ObserverInput::Measured,
-            thrust_tau_s: 0.05,
-            attitude_lag_s: 0.20,
-            lead_s: 0.20,
-            telemetry_period_s: 0.01,
-            mass: 2.0,
-            gravity: 9.8,
-        })
-        .unwrap()
+        FlightLaw::new(&FlightLawConfig::daemon_defaults()).unwrap()
     }
 
     fn limits() -> AllocationLimits {
