@@ -177,6 +177,27 @@ fn known(msgid: u32) -> bool {
     MavMessage::default_message_from_id(msgid).is_some()
 }
 
+/// The CRC check both versions share, on a whole frame of `total` bytes: `with_extra(CRC_EXTRA)`
+/// for a message of [`extra`], else `common_crc()`. `Some(step)`: stop there (a message neither
+/// knows: the whole frame rejected, its CRC can't be checked without CRC_EXTRA; a bad CRC:
+/// resync); `None`: the CRC holds.
+fn check_crc(
+    msgid: u32,
+    total: usize,
+    with_extra: impl FnOnce(u8) -> bool,
+    common_crc: impl FnOnce() -> bool,
+) -> Option<Step> {
+    let extra_crc = extra::crc_extra(msgid);
+    if !known(msgid) && extra_crc.is_none() {
+        return Some(Step::Frame(total, Err(Rejection::UnknownId(msgid))));
+    }
+    let crc_ok = match extra_crc {
+        Some(x) => with_extra(x),
+        None => common_crc(),
+    };
+    if crc_ok { None } else { Some(Step::Resync) }
+}
+
 fn parse_v2(b: &[u8], signing: Option<&SigningData>, require: bool) -> Step {
     if b.len() < V2_OVERHEAD {
         return Step::Incomplete;
@@ -194,17 +215,13 @@ fn parse_v2(b: &[u8], signing: Option<&SigningData>, require: bool) -> Step {
     let mut raw = MAVLinkV2MessageRaw::new();
     raw.as_mut_slice()[..total].copy_from_slice(&b[..total]);
     let msgid = raw.message_id();
-    let extra_crc = extra::crc_extra(msgid);
-    if !known(msgid) && extra_crc.is_none() {
-        // Can't check the CRC without CRC_EXTRA: a whole frame of an unknown message.
-        return Step::Frame(total, Err(Rejection::UnknownId(msgid)));
-    }
-    let crc_ok = match extra_crc {
-        Some(x) => raw.has_valid_crc_with_extra_crc(x),
-        None => raw.has_valid_crc::<MavMessage>(),
-    };
-    if !crc_ok {
-        return Step::Resync;
+    if let Some(stop) = check_crc(
+        msgid,
+        total,
+        |x| raw.has_valid_crc_with_extra_crc(x),
+        || raw.has_valid_crc::<MavMessage>(),
+    ) {
+        return stop;
     }
     if signed {
         // A signed frame is only accepted if it verifies: without a key there is nothing to
@@ -251,16 +268,13 @@ fn parse_v1(b: &[u8], require: bool) -> Step {
     let mut raw = MAVLinkV1MessageRaw::new();
     raw.as_mut_slice()[..total].copy_from_slice(&b[..total]);
     let msgid = u32::from(raw.message_id());
-    let extra_crc = extra::crc_extra(msgid);
-    if !known(msgid) && extra_crc.is_none() {
-        return Step::Frame(total, Err(Rejection::UnknownId(msgid)));
-    }
-    let crc_ok = match extra_crc {
-        Some(x) => raw.has_valid_crc_with_extra_crc(x),
-        None => raw.has_valid_crc::<MavMessage>(),
-    };
-    if !crc_ok {
-        return Step::Resync;
+    if let Some(stop) = check_crc(
+        msgid,
+        total,
+        |x| raw.has_valid_crc_with_extra_crc(x),
+        || raw.has_valid_crc::<MavMessage>(),
+    ) {
+        return stop;
     }
     if require {
         return Step::Frame(total, Err(Rejection::Unsigned));
