@@ -25,22 +25,8 @@ UPDATE=0
 [[ "${1:-}" == "--update-readme" ]] && UPDATE=1
 mkdir -p "$OUT"
 
-if [[ -z "${ADP_SIM:-}" ]]; then
-    cargo build -q -p adp-sim --bin adp-sim
-    ADP_SIM=target/debug/adp-sim
-fi
-
-SIM_PID=""
-stop_sim() {
-    if [[ -n "$SIM_PID" ]]; then
-        kill -TERM "$SIM_PID" 2>/dev/null || true
-        for _ in $(seq 50); do kill -0 "$SIM_PID" 2>/dev/null || break; sleep 0.1; done
-        kill -KILL "$SIM_PID" 2>/dev/null || true
-        wait "$SIM_PID" 2>/dev/null || true
-        SIM_PID=""
-    fi
-}
-trap stop_sim EXIT INT TERM
+# $ADP_SIM (built if not given), SIM_PID, stop_sim and its trap.
+source scripts/adp_sim_lib.sh
 
 echo "=== conformance: adp-sim (--speed $SIM_SPEED)"
 "$ADP_SIM" --bind "127.0.0.1:$SIM_PORT" --peer "127.0.0.1:$CLIENT_PORT" --speed "$SIM_SPEED" \
