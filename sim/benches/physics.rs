@@ -3,31 +3,16 @@
 
 use adp_sim::disturbance::Disturbance;
 use adp_sim::frames::level_with_yaw;
-use adp_sim::quadrotor::{AttitudeCommand, AttitudeModelKind, InitialState, QuadConfig, Quadrotor};
+use adp_sim::quadrotor::{AttitudeModelKind, Quadrotor};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::UnitQuaternion;
 use std::hint::black_box;
 
+mod common;
+
 fn quad(kind: AttitudeModelKind, d: &Disturbance) -> Quadrotor {
-    let cfg = QuadConfig {
-        attitude: kind,
-        ..QuadConfig::default()
-    };
-    let mut q = Quadrotor::new(
-        cfg,
-        d,
-        &InitialState {
-            position: [-5.0, 3.0, 1000.0],
-            ..InitialState::default()
-        },
-    )
-    .unwrap();
-    q.set_command(AttitudeCommand {
-        q: level_with_yaw(1.0) * UnitQuaternion::from_euler_angles(0.05, -0.05, 0.0),
-        thrust: 0.5,
-        body_rates: None,
-    });
-    q
+    let tilted = level_with_yaw(1.0) * UnitQuaternion::from_euler_angles(0.05, -0.05, 0.0);
+    common::quad_under_command(kind, d, 1000.0, tilted)
 }
 
 fn step(c: &mut Criterion) {

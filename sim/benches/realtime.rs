@@ -10,10 +10,12 @@
 use adp_sim::config::{InitialMode, SimConfig};
 use adp_sim::disturbance::Disturbance;
 use adp_sim::frames::level_with_yaw;
-use adp_sim::quadrotor::{AttitudeCommand, AttitudeModelKind, InitialState, QuadConfig, Quadrotor};
+use adp_sim::quadrotor::AttitudeModelKind;
 use adp_sim::vehicle::Vehicle;
 use std::hint::black_box;
 use std::time::Instant;
+
+mod common;
 
 const FLIGHT_S: f64 = 60.0;
 
@@ -22,24 +24,7 @@ fn best_of<F: FnMut() -> f64>(n: usize, mut f: F) -> f64 {
 }
 
 fn physics(kind: AttitudeModelKind, d: &Disturbance) -> f64 {
-    let cfg = QuadConfig {
-        attitude: kind,
-        ..QuadConfig::default()
-    };
-    let mut q = Quadrotor::new(
-        cfg,
-        d,
-        &InitialState {
-            position: [-5.0, 3.0, 2000.0],
-            ..InitialState::default()
-        },
-    )
-    .unwrap();
-    q.set_command(AttitudeCommand {
-        q: level_with_yaw(1.0),
-        thrust: 0.5,
-        body_rates: None,
-    });
+    let mut q = common::quad_under_command(kind, d, 2000.0, level_with_yaw(1.0));
     let t0 = Instant::now();
     q.run_until(FLIGHT_S);
     black_box(q.state());
