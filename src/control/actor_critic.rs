@@ -291,16 +291,10 @@ impl<B: Basis<L>, const L: usize> ActorCritic<B, L> {
 #[cfg(test)]
 mod tests {
     use super::super::basis::{Gaussian15, QuadraticPerAxis};
+    use super::super::testutil::lcg;
     use super::super::{BasisKind, lqr};
     use super::*;
     use nalgebra::SMatrix;
-
-    fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
 
     /// One step against the formulas written out with dense matrices.
     #[test]

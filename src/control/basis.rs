@@ -417,14 +417,8 @@ impl Basis<21> for QuadraticAll {
 
 #[cfg(test)]
 mod tests {
+    use super::super::testutil::lcg;
     use super::*;
-
-    fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
 
     fn rand6(seed: &mut u64, scale: f64) -> Vec6 {
         Vec6::from_fn(|_, _| scale * lcg(seed))

@@ -626,14 +626,8 @@ impl<B: Basis<L>, const L: usize> Critic<B, L> {
 mod tests {
     use super::super::basis::{Gaussian15, QuadraticAll, QuadraticPerAxis};
     use super::super::lqr;
+    use super::super::testutil::lcg;
     use super::*;
-
-    fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
 
     /// Plain reference of one critic step: dense ∇φ, dense N, textbook (25)–(31).
     struct Plain<const L: usize> {

@@ -27,6 +27,18 @@ pub mod inner_loop;
 pub mod lqr;
 pub mod reference;
 
+/// What the unit tests of several modules share.
+#[cfg(test)]
+pub(crate) mod testutil {
+    /// A deterministic pseudo-random number in [−1, 1) from `seed` (advanced; Knuth's MMIX LCG).
+    pub(crate) fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+}
+
 pub use actor_critic::{ActorCritic, ActorCriticConfig, ActorLaw};
 pub use allocation::{AllocationLimits, AttitudeThrust, acceleration_from, allocate};
 pub use basis::{Basis, BasisKind, Gaussian15, QuadraticAll, QuadraticPerAxis};
