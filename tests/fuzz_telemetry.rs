@@ -105,11 +105,7 @@ fn locked_filter() -> VehicleFilter {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig {
-        cases: junk::cases(20_000),
-        failure_persistence: None,
-        ..ProptestConfig::default()
-    })]
+    #![proptest_config(junk::proptest_config(20_000))]
 
     /// Any mix of frames from any system, before and after locking onto the autopilot.
     #[test]

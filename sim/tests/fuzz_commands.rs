@@ -32,16 +32,8 @@ fn finite(v: &Vehicle) -> bool {
     t.p.iter().chain(t.v.iter()).all(|c| c.is_finite()) && t.thrust_n.is_finite()
 }
 
-fn config() -> ProptestConfig {
-    ProptestConfig {
-        cases: junk::cases(3000),
-        failure_persistence: None,
-        ..ProptestConfig::default()
-    }
-}
-
 proptest! {
-    #![proptest_config(config())]
+    #![proptest_config(junk::proptest_config(3000))]
 
     /// Junk of every kind from any system: counted, no panic, state finite.
     #[test]

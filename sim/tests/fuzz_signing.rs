@@ -25,11 +25,7 @@ fn message(id_index: usize, payload: &[u8]) -> MavMessage {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig {
-        cases: junk::cases(20_000),
-        failure_persistence: None,
-        ..ProptestConfig::default()
-    })]
+    #![proptest_config(junk::proptest_config(20_000))]
 
     #[test]
     fn only_intact_fresh_signed_frames_pass(

@@ -3,7 +3,7 @@
 //! ±inf floats, out-of-range enums), in MAVLink 1 and 2, and their broken variants: bad CRC,
 //! truncated, oversized, unknown incompatibility flags, unknown message ids, random bytes.
 //! Used by `tests/fuzz_*.rs` and (via `#[path]`) `sim/tests/fuzz_*.rs`; depends on `mavlink`
-//! only.
+//! and `proptest` only.
 
 #![allow(dead_code)] // each test binary uses a different part
 
@@ -18,6 +18,15 @@ pub fn cases(default: u32) -> u32 {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(default)
+}
+
+/// The fuzz tests' proptest configuration: [`cases`]`(default)` cases, no failure files.
+pub fn proptest_config(default: u32) -> proptest::test_runner::Config {
+    proptest::test_runner::Config {
+        cases: cases(default),
+        failure_persistence: None,
+        ..proptest::test_runner::Config::default()
+    }
 }
 
 /// Every message id the common dialect knows (scanned once).
