@@ -110,6 +110,8 @@ fn px4_waits_for_its_prearm_health_bit() {
     assert!(armed_at >= 10.0, "armed at {armed_at:.1} s");
 }
 
+// Deliberately spelled out like `bridge_safety`'s one-fault flights (a table of tests): one
+// FakeOpts field, one quick flight, its outcome.
 #[test]
 fn a_vehicle_without_sys_status_is_not_waited_for_forever() {
     let opts = FakeOpts {
@@ -234,14 +236,14 @@ fn real<F: std::future::Future>(f: F) -> F::Output {
         .expect("test timed out")
 }
 
-#[test]
-fn a_killed_vehicle_is_named_within_a_second_while_waiting_for_it() {
-    // The SITL dies while the bridge waits for its EKF (≈ what a killed SITL looks like).
-    let (cfg, mut opts) = ardupilot();
-    opts.ready_after = 1e6;
-    opts.die_at = Some(10.0);
-    let (r, log, port) = real(fly_fake_tcp(cfg, opts));
-    let e = err_text(&r);
+/// The flight failed naming the TCP link on `port` closed by the autopilot, within 1 s of the
+/// fake closing it.
+fn assert_closed_link_named_within_a_second(
+    r: &anyhow::Result<adp_bridge::app::Summary>,
+    log: &FakeLog,
+    port: u16,
+) {
+    let e = err_text(r);
     assert!(
         e.contains(&format!(
             "tcpout:127.0.0.1:{port}: the autopilot closed the connection"
@@ -256,24 +258,23 @@ fn a_killed_vehicle_is_named_within_a_second_while_waiting_for_it() {
 }
 
 #[test]
+fn a_killed_vehicle_is_named_within_a_second_while_waiting_for_it() {
+    // The SITL dies while the bridge waits for its EKF (≈ what a killed SITL looks like).
+    let (cfg, mut opts) = ardupilot();
+    opts.ready_after = 1e6;
+    opts.die_at = Some(10.0);
+    let (r, log, port) = real(fly_fake_tcp(cfg, opts));
+    assert_closed_link_named_within_a_second(&r, &log, port);
+}
+
+#[test]
 fn a_killed_vehicle_in_flight_is_named_within_a_second() {
     let (cfg, mut opts) = ardupilot();
     opts.die_after_arm = Some(2.0);
     opts.speed = 1.0; // the real clock: a 200 ms stale limit even on a loaded machine
     let (r, log, port) = real(fly_fake_tcp(cfg, opts));
-    let e = err_text(&r);
-    assert!(
-        e.contains(&format!(
-            "tcpout:127.0.0.1:{port}: the autopilot closed the connection"
-        )),
-        "{e}"
-    );
+    assert_closed_link_named_within_a_second(&r, &log, port);
     assert!(log.armed_at.is_some());
-    let noticed = log.closed_to_stopped().expect("the fake closed the link");
-    assert!(
-        noticed < Duration::from_secs(1),
-        "named {noticed:?} after the link closed"
-    );
 }
 
 #[test]

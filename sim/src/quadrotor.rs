@@ -772,6 +772,10 @@ mod tests {
             attitude: kind,
             ..QuadConfig::default()
         };
+        quad_with(cfg, p, d)
+    }
+
+    fn quad_with(cfg: QuadConfig, p: [f64; 3], d: Disturbance) -> Quadrotor {
         Quadrotor::new(
             cfg,
             &d,
@@ -781,6 +785,20 @@ mod tests {
             },
         )
         .unwrap()
+    }
+
+    /// Level with the thrust off at `altitude` (m), no disturbance, the drag `drag` (N·s/m).
+    fn falling(drag: [f64; 3], altitude: f64) -> Quadrotor {
+        let cfg = QuadConfig {
+            params: Params {
+                drag,
+                ..Params::default()
+            },
+            ..QuadConfig::default()
+        };
+        let mut q = quad_with(cfg, [0.0, 0.0, altitude], Disturbance::None);
+        q.set_command(level_cmd(0.0));
+        q
     }
 
     fn level_cmd(thrust: f64) -> AttitudeCommand {
@@ -814,23 +832,7 @@ mod tests {
 
     #[test]
     fn free_fall_without_drag_matches_g() {
-        let cfg = QuadConfig {
-            params: Params {
-                drag: [0.0; 3],
-                ..Params::default()
-            },
-            ..QuadConfig::default()
-        };
-        let mut q = Quadrotor::new(
-            cfg,
-            &Disturbance::None,
-            &InitialState {
-                position: [0.0, 0.0, 100.0],
-                ..InitialState::default()
-            },
-        )
-        .unwrap();
-        q.set_command(level_cmd(0.0));
+        let mut q = falling([0.0; 3], 100.0);
         q.run_until(2.0);
         let s = q.state();
         assert_relative_eq!(s.p.z, 100.0 - 0.5 * 9.8 * 4.0, epsilon = 1e-9);
@@ -841,23 +843,7 @@ mod tests {
     #[test]
     fn drag_gives_the_terminal_velocity() {
         // Thrust off, level: m v̇ = −Π v − m g ⇒ v_∞ = −m g / Π. With Π = 2 N·s/m: 9.8 m/s.
-        let cfg = QuadConfig {
-            params: Params {
-                drag: [2.0; 3],
-                ..Params::default()
-            },
-            ..QuadConfig::default()
-        };
-        let mut q = Quadrotor::new(
-            cfg,
-            &Disturbance::None,
-            &InitialState {
-                position: [0.0, 0.0, 1e4],
-                ..InitialState::default()
-            },
-        )
-        .unwrap();
-        q.set_command(level_cmd(0.0));
+        let mut q = falling([2.0; 3], 1e4);
         q.run_until(20.0); // 20 time constants (m/Π = 1 s)
         assert_relative_eq!(q.state().v.z, -9.8, epsilon = 1e-6);
     }

@@ -394,6 +394,12 @@ impl Plans {
     }
 }
 
+/// Whether `h` comes from the transfer's `partner` (same system and component; the sequence
+/// number does not matter).
+fn same_component(partner: &MavHeader, h: &MavHeader) -> bool {
+    (partner.system_id, partner.component_id) == (h.system_id, h.component_id)
+}
+
 /// A MISSION_ACK to `to`.
 fn mission_ack(to: &MavHeader, kind: MavMissionType, result: MavMissionResult) -> MavMessage {
     MavMessage::MISSION_ACK(MISSION_ACK_DATA {
@@ -481,9 +487,7 @@ impl Vehicle {
             // PX4 ignores items outside an upload.
             return;
         };
-        if (partner.system_id, partner.component_id) != (h.system_id, h.component_id)
-            || kind != *up_kind
-        {
+        if !same_component(partner, h) || kind != *up_kind {
             return;
         }
         let expected = items.len() as u16;
@@ -636,9 +640,7 @@ impl Vehicle {
         else {
             return;
         };
-        if (partner.system_id, partner.component_id) != (h.system_id, h.component_id)
-            || kind != *down_kind
-        {
+        if !same_component(partner, h) || kind != *down_kind {
             return;
         }
         *last_at = now;
@@ -666,7 +668,7 @@ impl Vehicle {
     /// MISSION_ACK from the client: the end of a download.
     pub(super) fn mission_ack_from_client(&mut self, h: &MavHeader) {
         if let Transfer::Download { partner, .. } = &self.plans.transfer
-            && (partner.system_id, partner.component_id) == (h.system_id, h.component_id)
+            && same_component(partner, h)
         {
             self.plans.transfer = Transfer::Idle;
         }
