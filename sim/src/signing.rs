@@ -24,6 +24,10 @@ use mavlink::{
 /// Environment variable holding the key (64 hex characters) when no key file is given.
 pub const KEY_ENV: &str = "ADP_MAVLINK_SIGNING_KEY";
 
+// Deliberately not shared with the bridge's `adp_bridge::link::signing` (the same key format,
+// errors and checks, written twice): adp-sim never depends on adp-bridge, so that a bug in one
+// key parser is caught end to end by the other instead of cancelling out.
+
 /// A 32-byte MAVLink 2 signing key. `Debug` never shows it; there is no `Display`.
 #[derive(Clone, PartialEq, Eq)]
 pub struct SigningKey([u8; 32]);

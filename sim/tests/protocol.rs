@@ -71,6 +71,8 @@ impl Gcs {
         self.command_to(1, cmd, p)
     }
 
+    // Deliberately not `adp_bridge::link::messages`' COMMAND_LONG builder: adp-sim and its
+    // tests never depend on adp-bridge (a shared bug would cancel out end to end).
     fn command_to(&mut self, target: u8, cmd: MavCmd, p: [f32; 7]) -> Option<COMMAND_ACK_DATA> {
         let o = self.send(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
             param1: p[0],

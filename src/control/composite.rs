@@ -334,6 +334,8 @@ fn dispatch<T: Learn>(
     }
 }
 
+// `step_plain` and `step_best` deliberately repeat one signature: two compiled entry points
+// (baseline; AVX2 + FMA via `multiversion`) to the one body, `step_with`.
 /// [`step_with`] for the baseline target (kept out of line so [`Controller::step`] stays a
 /// small dispatcher that inlines into the caller's loop).
 #[inline(never)]

@@ -7,8 +7,9 @@
 //! error, and so is `require_signing` without any key. With `require_signing` the bridge also
 //! drops unsigned input (the vehicle must sign its telemetry).
 //!
-//! The simulator reads the same file format with its own code (`adp_sim::signing`): the bridge
-//! does not link the simulator, and the end-to-end tests check the two against each other.
+//! The simulator reads the same file format with its own code (`adp_sim::signing`): deliberately
+//! not shared, the bridge does not link the simulator, and the end-to-end tests check the two
+//! against each other.
 
 use std::path::{Path, PathBuf};
 
