@@ -177,25 +177,18 @@ fn known(msgid: u32) -> bool {
     MavMessage::default_message_from_id(msgid).is_some()
 }
 
-/// The CRC check both versions share, on a whole frame of `total` bytes: `with_extra(CRC_EXTRA)`
-/// for a message of [`extra`], else `common_crc()`. `Some(step)`: stop there (a message neither
-/// knows: the whole frame rejected, its CRC can't be checked without CRC_EXTRA; a bad CRC:
-/// resync); `None`: the CRC holds.
-fn check_crc(
-    msgid: u32,
-    total: usize,
-    with_extra: impl FnOnce(u8) -> bool,
-    common_crc: impl FnOnce() -> bool,
-) -> Option<Step> {
+/// The CRC check both versions share, on a whole frame of `total` bytes: `crc_ok(CRC_EXTRA)`,
+/// from [`extra`] for the messages it adds, else from `common`. `Some(step)`: stop there (a
+/// message neither knows: the whole frame rejected, its CRC can't be checked without
+/// CRC_EXTRA; a bad CRC: resync); `None`: the CRC holds.
+fn check_crc(msgid: u32, total: usize, crc_ok: impl FnOnce(u8) -> bool) -> Option<Step> {
     let extra_crc = extra::crc_extra(msgid);
     if !known(msgid) && extra_crc.is_none() {
         return Some(Step::Frame(total, Err(Rejection::UnknownId(msgid))));
     }
-    let crc_ok = match extra_crc {
-        Some(x) => with_extra(x),
-        None => common_crc(),
-    };
-    if crc_ok { None } else { Some(Step::Resync) }
+    // rust-mavlink's `has_valid_crc::<MavMessage>()` is this with `MavMessage::extra_crc`.
+    let x = extra_crc.unwrap_or_else(|| MavMessage::extra_crc(msgid));
+    if crc_ok(x) { None } else { Some(Step::Resync) }
 }
 
 fn parse_v2(b: &[u8], signing: Option<&SigningData>, require: bool) -> Step {
@@ -215,12 +208,7 @@ fn parse_v2(b: &[u8], signing: Option<&SigningData>, require: bool) -> Step {
     let mut raw = MAVLinkV2MessageRaw::new();
     raw.as_mut_slice()[..total].copy_from_slice(&b[..total]);
     let msgid = raw.message_id();
-    if let Some(stop) = check_crc(
-        msgid,
-        total,
-        |x| raw.has_valid_crc_with_extra_crc(x),
-        || raw.has_valid_crc::<MavMessage>(),
-    ) {
+    if let Some(stop) = check_crc(msgid, total, |x| raw.has_valid_crc_with_extra_crc(x)) {
         return stop;
     }
     if signed {
@@ -268,12 +256,7 @@ fn parse_v1(b: &[u8], require: bool) -> Step {
     let mut raw = MAVLinkV1MessageRaw::new();
     raw.as_mut_slice()[..total].copy_from_slice(&b[..total]);
     let msgid = u32::from(raw.message_id());
-    if let Some(stop) = check_crc(
-        msgid,
-        total,
-        |x| raw.has_valid_crc_with_extra_crc(x),
-        || raw.has_valid_crc::<MavMessage>(),
-    ) {
+    if let Some(stop) = check_crc(msgid, total, |x| raw.has_valid_crc_with_extra_crc(x)) {
         return stop;
     }
     if require {
