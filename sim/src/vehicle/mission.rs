@@ -107,6 +107,8 @@ impl Item {
         })
     }
 
+    // Deliberately the same fields as `to_int`'s: MISSION_ITEM and MISSION_ITEM_INT are two
+    // message structs (only x, y and their scaling differ), so one literal cannot build both.
     fn to_float(self, seq: u16, current: bool, h: &MavHeader, t: MavMissionType) -> MavMessage {
         let scale = if is_global(self.frame) { 1e-7 } else { 1.0 };
         MavMessage::MISSION_ITEM(MISSION_ITEM_DATA {
