@@ -107,6 +107,8 @@ impl Item {
         })
     }
 
+    // Deliberately the same fields as `to_int`'s: MISSION_ITEM and MISSION_ITEM_INT are two
+    // message structs (only x, y and their scaling differ), so one literal cannot build both.
     fn to_float(self, seq: u16, current: bool, h: &MavHeader, t: MavMissionType) -> MavMessage {
         let scale = if is_global(self.frame) { 1e-7 } else { 1.0 };
         MavMessage::MISSION_ITEM(MISSION_ITEM_DATA {
@@ -389,6 +391,12 @@ impl Plans {
     }
 }
 
+/// Whether `h` comes from the transfer's `partner` (same system and component; the sequence
+/// number does not matter).
+fn same_component(partner: &MavHeader, h: &MavHeader) -> bool {
+    (partner.system_id, partner.component_id) == (h.system_id, h.component_id)
+}
+
 /// A MISSION_ACK to `to`.
 fn mission_ack(to: &MavHeader, kind: MavMissionType, result: MavMissionResult) -> MavMessage {
     MavMessage::MISSION_ACK(MISSION_ACK_DATA {
@@ -476,9 +484,7 @@ impl Vehicle {
             // PX4 ignores items outside an upload.
             return;
         };
-        if (partner.system_id, partner.component_id) != (h.system_id, h.component_id)
-            || kind != *up_kind
-        {
+        if !same_component(partner, h) || kind != *up_kind {
             return;
         }
         let expected = items.len() as u16;
@@ -631,9 +637,7 @@ impl Vehicle {
         else {
             return;
         };
-        if (partner.system_id, partner.component_id) != (h.system_id, h.component_id)
-            || kind != *down_kind
-        {
+        if !same_component(partner, h) || kind != *down_kind {
             return;
         }
         *last_at = now;
@@ -661,7 +665,7 @@ impl Vehicle {
     /// MISSION_ACK from the client: the end of a download.
     pub(super) fn mission_ack_from_client(&mut self, h: &MavHeader) {
         if let Transfer::Download { partner, .. } = &self.plans.transfer
-            && (partner.system_id, partner.component_id) == (h.system_id, h.component_id)
+            && same_component(partner, h)
         {
             self.plans.transfer = Transfer::Idle;
         }
