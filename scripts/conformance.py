@@ -89,6 +89,7 @@ class Probe:
         self.acks = []
         self.inbox = []  # other replies, for the protocol steps
         self.counts = {}
+        self.arrivals = {}  # message type → vehicle times of arrival, while a rate is measured
         self.setpoint = None  # (n, e, d)
         self.last_sp = 0.0
         self.sticks = None  # (x, y, z, r)
@@ -109,6 +110,8 @@ class Probe:
         tb = getattr(msg, "time_boot_ms", None)
         if tb is not None and t in ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
             self.t_boot = max(self.t_boot, tb / 1000.0)
+        if t in self.arrivals:
+            self.arrivals[t].append(self.t_boot)
         if t == "HEARTBEAT":
             self.custom_mode, self.base_mode, self.status = msg.custom_mode, msg.base_mode, msg.system_status
         elif t == "LOCAL_POSITION_NED":
@@ -274,11 +277,17 @@ class Probe:
                    "EXTENDED_SYS_STATE", "ALTITUDE", "HOME_POSITION")
         for name in streams:
             self.counts[name] = 0
+            self.arrivals[name] = []
         t0 = self.t_boot
         self.sleep(4.0)
         dt = max(self.t_boot - t0, 1e-3)
         for name in streams:
-            self.record(f"rate.{name}", rate_band(self.counts[name] / dt))
+            # From the intervals between arrivals where there are several: a 0.5 Hz stream
+            # counted in a 4 s window reads 0.5 or 0.75 Hz depending on its phase.
+            ts = self.arrivals.pop(name)
+            span = ts[-1] - ts[0] if len(ts) >= 2 else 0.0
+            hz = (len(ts) - 1) / span if span > 0 else self.counts[name] / dt
+            self.record(f"rate.{name}", rate_band(hz))
         g = self.gpos
         if g is None:
             raise ProbeError("no GLOBAL_POSITION_INT")
@@ -441,13 +450,15 @@ class Probe:
 
         print("== OFFBOARD entry and loss", flush=True)
         self.record("arm.for offboard", self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1))
-        self.setpoint = (0.0, 0.0, -3.0)
+        # 6 m: PX4's Position mode without RC descends (below); from 3 m it sometimes reached
+        # the ground before the next section's Hold, and the rest of the run was on the ground.
+        self.setpoint = (0.0, 0.0, -6.0)
         self.sleep(1.5)
         self.record("mode.OFFBOARD armed after a 1.5 s stream", self.set_mode(6, 0))
         took = self.wait(lambda: self.mode() == "OFFBOARD", 3)
         self.record("heartbeat.OFFBOARD armed", f"base_mode={self.base_mode} system_status={self.status}" if took is not None else f"mode {self.mode()}")
-        climbed = self.wait(lambda: self.pos and self.pos[2] < -2.7, 15)
-        self.record("offboard.climb to 3 m", band(climbed, [5, 10, 15], " s"))
+        climbed = self.wait(lambda: self.pos and self.pos[2] < -5.7, 15)
+        self.record("offboard.climb to 6 m", band(climbed, [10, 15], " s"))
         self.setpoint = None
         lost = self.wait(lambda: self.mode() != "OFFBOARD", 5)
         self.record("offboard.loss → mode", self.mode())
@@ -455,7 +466,7 @@ class Probe:
         self.sleep(1.5)
         self.record("heartbeat.after loss", f"base_mode={self.base_mode} system_status={self.status}")
         self.sleep(1.5)
-        self.record("offboard.3 s after loss", f"{self.mode()}, height {band(-self.pos[2], [1.5, 2.5], ' m')}")
+        self.record("offboard.3 s after loss", f"{self.mode()}, height {band(-self.pos[2], [5.5], ' m')}")
 
         print("== reposition and land", flush=True)
         self.record("mode.Hold in the air", self.set_mode(4, 3))
@@ -536,7 +547,11 @@ class Probe:
             return not self.armed()
 
         done = self.wait(track, 150)
-        self.record("mission.items reached (MISSION_ITEM_REACHED)", " ".join(map(str, self.reached)))
+        # The last waypoint (at home, RTL next) is left out: PX4 reports it reached in some runs
+        # and not in others, and the table must be the same from run to run.
+        last_wp = len(mission) - 2
+        self.record("mission.items reached (MISSION_ITEM_REACHED, but the last waypoint)",
+                    " ".join(str(i) for i in self.reached if i != last_wp))
         self.record("mission.modes", " → ".join(modes))
         self.record("mission.landed and disarmed", "yes" if done is not None else f"no ({self.mode()})")
         self.record("mission.landed from where it armed", band(math.hypot(self.pos[0] - armed_at[0], self.pos[1] - armed_at[1]), [1.5, 3, 6], " m"))

@@ -8,9 +8,7 @@
 
 use std::collections::VecDeque;
 
-use adp_bridge::control::{
-    AllocationLimits, FlightLaw, FlightLawConfig, MeasuredState, PaperTrajectory, Reference,
-};
+use adp_bridge::control::{FlightLaw, FlightLawConfig, MeasuredState, PaperTrajectory, Reference};
 use adp_sim::disturbance::Disturbance;
 use adp_sim::quadrotor::{AttitudeCommand, AttitudeModelKind, InitialState, QuadConfig, Quadrotor};
 use nalgebra::UnitQuaternion;
@@ -58,13 +56,7 @@ fn fly_model(
         },
     )
     .unwrap();
-    let limits = AllocationLimits {
-        mass: m,
-        gravity: g,
-        max_tilt_rad: 35f64.to_radians(),
-        min_thrust_n: 0.0,
-        max_thrust_n: cfg.max_thrust_n(),
-    };
+    let limits = crate::util::sim_limits(&cfg);
     let mut law = FlightLaw::new(&law_cfg).unwrap();
     let dt = 0.01;
     let down = round_trip_steps / 2;

@@ -13,8 +13,7 @@
 //! The diagnosis is `adp-bridge report`'s ([`adp_bridge::diagnose`]).
 
 use adp_bridge::control::{
-    AllocationLimits, FlightLaw, FlightLawConfig, Hover, MeasuredState, ObserverInput, Reference,
-    Vec3,
+    FlightLaw, FlightLawConfig, Hover, MeasuredState, ObserverInput, Reference, Vec3,
 };
 use adp_bridge::diagnose::{self, Oscillation};
 use adp_sim::disturbance::Disturbance;
@@ -30,7 +29,6 @@ fn hover(law_cfg: &FlightLawConfig, attitude: AttitudeModelKind, seconds: f64) -
         attitude,
         ..QuadConfig::default()
     };
-    let (m, g) = (cfg.params.mass, cfg.params.gravity);
     let yaw = std::f64::consts::FRAC_PI_2;
     let mut quad = Quadrotor::new(
         cfg.clone(),
@@ -47,13 +45,7 @@ fn hover(law_cfg: &FlightLawConfig, attitude: AttitudeModelKind, seconds: f64) -
         p: Vec3::new(0.0, 0.0, 9.0),
         yaw,
     };
-    let limits = AllocationLimits {
-        mass: m,
-        gravity: g,
-        max_tilt_rad: 35f64.to_radians(),
-        min_thrust_n: 0.0,
-        max_thrust_n: cfg.max_thrust_n(),
-    };
+    let limits = crate::util::sim_limits(&cfg);
     let mut law = FlightLaw::new(law_cfg).unwrap();
     let state = |q: &Quadrotor| MeasuredState {
         p: q.state().p,
