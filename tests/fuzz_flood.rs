@@ -24,8 +24,11 @@ const PAPER_S: f64 = 10.0;
 const RATE: u64 = 50_000;
 /// Frames per datagram.
 const PER_DATAGRAM: usize = 10;
-/// Flood length (wall), bounded.
-const FLOOD: Duration = Duration::from_secs(5);
+/// Flood length (wall), bounded. It must end before the flight's last control step, so that the
+/// flight log's last row has seen every injected frame: from `z > 1 m` in the climb the flight
+/// has ≈ 18 vehicle s (climb 8 s, track `PAPER_S`, end hover 3 s) ≈ 4.5 s wall left at `SPEED`
+/// (more on a loaded machine, where the sim runs slower than the wall clock); 3 s leaves ≥ 1 s.
+const FLOOD: Duration = Duration::from_secs(3);
 
 /// A pool of junk datagrams: never a valid frame from the autopilot (1, 1).
 fn pool(seed: u64, n: usize) -> Vec<Vec<u8>> {
@@ -91,29 +94,43 @@ struct Flight {
     /// Setpoints per vehicle second while the flood ran (or over the same window).
     sp_rate: f64,
     injected: u64,
-    rx_errors: Option<u64>,
-    rx_msgs: Option<u64>,
+    /// The flight log's last row.
+    last: LastRow,
+    /// Vehicle time (ms) when the flood (or the clean flight's same window) ended.
+    flood_end_ms: u32,
     /// The bridge's link counters at the end.
     link: adp_bridge::app::LinkCounts,
 }
 
-fn last_log_counters(path: &std::path::Path) -> (Option<u64>, Option<u64>) {
+/// The flight log's last row: its vehicle time (ms) and its `rx_msgs`, `rx_errors` counters.
+fn last_log_counters(path: &std::path::Path) -> LastRow {
     let Ok(f) = std::fs::File::open(path) else {
-        return (None, None);
+        return LastRow::default();
     };
     let mut lines = std::io::BufReader::new(f).lines().map_while(Result::ok);
     let Some(header) = lines.next() else {
-        return (None, None);
+        return LastRow::default();
     };
     let cols: Vec<&str> = header.split(',').collect();
-    let i_err = cols.iter().position(|c| *c == "rx_errors");
-    let i_msg = cols.iter().position(|c| *c == "rx_msgs");
+    let col = |name: &str| cols.iter().position(|c| *c == name);
+    let (i_ms, i_msg, i_err) = (col("vehicle_time_ms"), col("rx_msgs"), col("rx_errors"));
     let Some(last) = lines.last() else {
-        return (None, None);
+        return LastRow::default();
     };
     let v: Vec<&str> = last.split(',').collect();
     let get = |i: Option<usize>| i.and_then(|i| v.get(i)).and_then(|s| s.parse().ok());
-    (get(i_msg), get(i_err))
+    LastRow {
+        vehicle_ms: get(i_ms),
+        rx_msgs: get(i_msg),
+        rx_errors: get(i_err),
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct LastRow {
+    vehicle_ms: Option<u64>,
+    rx_msgs: Option<u64>,
+    rx_errors: Option<u64>,
 }
 
 async fn fly(with_flood: bool) -> Flight {
@@ -151,12 +168,12 @@ async fn fly(with_flood: bool) -> Flight {
             tokio::time::sleep(FLOOD).await;
         }
         let v1 = rig.truth().expect("truth").time_boot_ms;
-        *window.lock().unwrap() = Some((t0, Instant::now(), f64::from(v1 - v0) / 1000.0));
+        *window.lock().unwrap() = Some((t0, Instant::now(), v1, f64::from(v1 - v0) / 1000.0));
     })
     .await;
     stop.store(true, Ordering::Relaxed);
     let sim = rig.stop_sim();
-    let (t0, t1, vehicle_s) = window.lock().unwrap().expect("window");
+    let (t0, t1, flood_end_ms, vehicle_s) = window.lock().unwrap().expect("window");
     let sp = rig
         .proxy
         .events()
@@ -169,7 +186,7 @@ async fn fly(with_flood: bool) -> Flight {
         })
         .count();
     let s = r.unwrap_or_else(|e| panic!("flight failed: {e:#}; {}", rig.proxy.report()));
-    let (rx_msgs, rx_errors) = last_log_counters(&log);
+    let last = last_log_counters(&log);
     std::fs::remove_file(&log).ok();
     Flight {
         rms: s.metrics.rms(),
@@ -177,8 +194,8 @@ async fn fly(with_flood: bool) -> Flight {
         failsafes: sim.failsafes,
         sp_rate: sp as f64 / vehicle_s,
         injected: sent.load(Ordering::Relaxed),
-        rx_errors,
-        rx_msgs,
+        last,
+        flood_end_ms,
         link: s.link,
     }
 }
@@ -203,7 +220,7 @@ async fn flood_50k_msgs_per_s_while_flying() {
          ({rate:.0}/s wall, {} datagrams of {PER_DATAGRAM}), RMS {:.3} m ({:.2}× clean), max \
          {:.3} m, setpoints {:.1}/s, failsafes {}; bridge counted (flood − clean flight): \
          {} malformed, {} unknown id, {} foreign system/component = {accounted} for {} \
-         injected frames; log rx_msgs {:?}, rx_errors {:?}; peak RSS (VmHWM) {:?} → {:?} \
+         injected frames; log's last row: rx_msgs {:?}, rx_errors {:?}; peak RSS (VmHWM) {:?} → {:?} \
          (after the clean flight) → {:?} kB (a panicking test in the same process inflates \
          this: backtrace symbolisation)",
         clean.rms,
@@ -219,8 +236,8 @@ async fn flood_50k_msgs_per_s_while_flying() {
         d.rx_unknown,
         d.rx_ignored,
         f.injected,
-        f.rx_msgs,
-        f.rx_errors,
+        f.last.rx_msgs,
+        f.last.rx_errors,
         rss0,
         rss_clean,
         rss1
@@ -252,7 +269,23 @@ async fn flood_50k_msgs_per_s_while_flying() {
         "{accounted} counted for {} injected",
         f.injected
     );
-    assert!(f.rx_errors.is_some_and(|e| e >= d.rx_errors + d.rx_unknown));
+    // The flight log carries the counters: its last row, written after the flood ended,
+    // has counted every malformed and unknown frame of the flood (malformed + unknown are the
+    // log's `rx_errors`), and no more than the bridge counted by the end of the run.
+    let last_ms = f.last.vehicle_ms.expect("the flight log has rows");
+    assert!(
+        last_ms > u64::from(f.flood_end_ms),
+        "the flight's last step (vehicle {last_ms} ms) came before the flood ended \
+         (vehicle {} ms): FLOOD is too long for the flight",
+        f.flood_end_ms
+    );
+    let logged = f.last.rx_errors.expect("rx_errors column");
+    assert!(
+        logged >= d.rx_errors + d.rx_unknown && logged <= f.link.errors(),
+        "log's last rx_errors {logged}: flood's malformed + unknown {}, final {}",
+        d.rx_errors + d.rx_unknown,
+        f.link.errors()
+    );
 }
 
 /// Another host sends one datagram of junk every millisecond (wall) to the bridge's own port.
