@@ -391,9 +391,11 @@ impl Vehicle {
         }
     }
 
+    /// RTL from where the vehicle is now: back to home (where it armed, not the local origin).
     fn rtl_plan(&self) -> Rtl {
         let p = self.quad.state().p;
-        let dist = p.xy().norm();
+        let home = self.nav.home;
+        let dist = (p.xy() - home.xy()).norm();
         let ret = self.params.get(Param::RtlReturnAlt);
         let alt = if dist > self.params.get(Param::RtlMinDist) {
             p.z.max(ret)
@@ -409,7 +411,7 @@ impl Vehicle {
         } else {
             Rtl::Return(Leg::new(
                 p,
-                Vector3::new(0.0, 0.0, p.z),
+                Vector3::new(home.x, home.y, p.z),
                 self.cruise(),
                 None,
             ))

@@ -665,3 +665,145 @@ fn a_config_that_leaves_the_attitude_out_gets_the_realistic_model() {
     assert!(e.to_string().contains("tua"), "{e}");
     assert_eq!(SimConfig::from_toml("").unwrap(), SimConfig::default());
 }
+
+/// RTL from wherever the vehicle is, with home where it armed (the start position, not the
+/// local origin): flies until disarmed (≤ 150 s), then asserts it landed at home.
+fn assert_rtl_lands_at_home(g: &mut Gcs, home: Vector3<f64>, what: &str) {
+    let mut modes = vec![g.v.mode()];
+    let mut t = 0.0;
+    while t < 150.0 && g.v.armed() {
+        g.advance(0.05);
+        t += 0.05;
+        if modes.last() != Some(&g.v.mode()) {
+            modes.push(g.v.mode());
+        }
+    }
+    let p = g.enu();
+    assert!(
+        !g.v.armed(),
+        "{what}: not landed after 150 s, {:.1} m from home, modes {modes:?}",
+        (p.xy() - home.xy()).norm()
+    );
+    assert!(modes.contains(&Mode::AutoRtl), "{what}: modes {modes:?}");
+    assert!(
+        (p.xy() - home.xy()).norm() < 1.5 && p.z < 0.01,
+        "{what}: landed at {p:?}, home {home:?}"
+    );
+}
+
+/// A vehicle that starts (and so arms, and has its home) at `start` (ENU, m).
+fn ground_at(start: [f64; 3]) -> Gcs {
+    let mut cfg = SimConfig::ideal();
+    cfg.initial.position = start;
+    let mut g = Gcs::new(cfg);
+    g.advance(1.0);
+    g
+}
+
+/// Plan items around home (`north`, `east` from the local origin, m) at 5 m.
+fn around(home_ne: (f64, f64), offsets: &[(f64, f64)], rtl: bool) -> Vec<Spec> {
+    use MavCmd::*;
+    let nan = f32::NAN;
+    let (hn, he) = home_ne;
+    let at =
+        |cmd, (n, e): (f64, f64)| (cmd, REL, [0.0, 0.0, 0.0, nan], Some((hn + n, he + e)), 5.0);
+    let mut plan = vec![at(MAV_CMD_NAV_TAKEOFF, (0.0, 0.0))];
+    plan.extend(offsets.iter().map(|&o| at(MAV_CMD_NAV_WAYPOINT, o)));
+    if rtl {
+        plan.push((
+            MAV_CMD_NAV_RETURN_TO_LAUNCH,
+            MavFrame::MAV_FRAME_MISSION,
+            [0.0; 4],
+            None,
+            0.0,
+        ));
+    }
+    plan
+}
+
+/// Issue 21: a mission whose last waypoint is 3 m east of home, then its RTL item, left adp-sim
+/// in AUTO_RTL over the local origin when home was elsewhere (RTL within RTL_MIN_DIST flew to
+/// (0, 0), then waited to be within 1 m of home). PX4 lands within 1.5 m of home.
+#[test]
+fn rtl_after_a_mission_that_ends_away_from_home_lands_at_home() {
+    // Home at the origin; 4 m east of it (the conformance probe's case: the vehicle landed
+    // away from where it booted, so RTL within RTL_MIN_DIST of the origin flew to the origin);
+    // far from it (RTL climbs first, then returns).
+    for start in [
+        [0.0, 0.0, 0.0],
+        [4.0, 0.0, 0.0],
+        [-3.0, 5.0, 0.0],
+        [12.0, -7.0, 0.0],
+    ] {
+        let mut g = ground_at(start);
+        let home = Vector3::from(start);
+        let plan = around((start[1], start[0]), &[(6.0, 0.0), (0.0, 3.0)], true);
+        assert_eq!(
+            g.upload(&plan, MISSION).mavtype,
+            MavMissionResult::MAV_MISSION_ACCEPTED
+        );
+        assert_eq!(g.arm(true), MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(g.set_mode(4, 4), MavResult::MAV_RESULT_ACCEPTED);
+        assert_rtl_lands_at_home(&mut g, home, &format!("mission from {start:?}"));
+    }
+}
+
+/// RTL commanded in the middle of a mission, between two waypoints, home off the origin
+/// (all within RTL_MIN_DIST of it: no climb first).
+#[test]
+fn rtl_commanded_mid_mission_lands_at_home() {
+    let start = [-3.0, -2.0, 0.0];
+    let mut g = ground_at(start);
+    let plan = around(
+        (start[1], start[0]),
+        &[(6.0, 0.0), (6.0, 6.0), (0.0, 6.0)],
+        false,
+    );
+    g.upload(&plan, MISSION);
+    assert_eq!(g.arm(true), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(g.set_mode(4, 4), MavResult::MAV_RESULT_ACCEPTED);
+    // Until the vehicle is on its way from the first waypoint to the second.
+    let mut t = 0.0;
+    while t < 60.0 && g.mission_current().seq < 2 {
+        g.advance(0.1);
+        t += 0.1;
+    }
+    g.advance(2.0);
+    assert_eq!(g.mission_current().seq, 2, "flying to the second waypoint");
+    let away = (g.enu().xy() - Vector3::from(start).xy()).norm();
+    assert!(away > 4.0, "{away:.1} m from home");
+    let a = g
+        .command(MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, [0.0; 7])
+        .unwrap();
+    assert_eq!(a.result, MavResult::MAV_RESULT_ACCEPTED);
+    assert_rtl_lands_at_home(&mut g, Vector3::from(start), "RTL mid-mission");
+}
+
+/// RTL commanded while flying OFFBOARD position setpoints 3 m east and 2 m north of home.
+#[test]
+fn rtl_commanded_from_offboard_lands_at_home() {
+    let start = [3.0, 2.0, 0.0];
+    let mut g = ground_at(start);
+    let (n, e, d) = ((start[1] + 2.0) as f32, (start[0] + 3.0) as f32, -5.0);
+    for _ in 0..15 {
+        g.position_setpoint(n, e, d);
+        g.advance(0.1);
+    }
+    assert_eq!(g.set_mode(6, 0), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(g.arm(true), MavResult::MAV_RESULT_ACCEPTED);
+    for _ in 0..150 {
+        g.position_setpoint(n, e, d);
+        g.advance(0.1);
+    }
+    assert_eq!(g.v.mode(), Mode::Offboard);
+    let p = g.enu();
+    assert!(
+        (p.x - f64::from(e)).abs() < 0.5 && (p.y - f64::from(n)).abs() < 0.5 && p.z > 4.0,
+        "at the offboard setpoint: {p:?}"
+    );
+    let a = g
+        .command(MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, [0.0; 7])
+        .unwrap();
+    assert_eq!(a.result, MavResult::MAV_RESULT_ACCEPTED);
+    assert_rtl_lands_at_home(&mut g, Vector3::from(start), "RTL from OFFBOARD");
+}
