@@ -50,16 +50,18 @@ fn main() -> ExitCode {
         LogFormat::Human => fmt.init(),
         LogFormat::Json => fmt.json().init(),
     }
+    let done = |r: anyhow::Result<()>| r.map(|()| ExitCode::SUCCESS);
     let result = match cli.command {
         #[cfg(feature = "reproduce")]
-        Command::Reproduce(args) => adp_bridge::reproduce::run(&args),
+        Command::Reproduce(args) => done(adp_bridge::reproduce::run(&args)),
+        // 0 completed, 1 failed, 3 handed over to the autopilot (`app::EXIT_HANDED_OVER`).
         Command::Fly(args) => adp_bridge::app::cli::fly(&args),
         #[cfg(feature = "demo")]
-        Command::Demo(args) => adp_bridge::app::demo::run(&args),
-        Command::Report(args) => adp_bridge::report::run_cli(&args),
+        Command::Demo(args) => done(adp_bridge::app::demo::run(&args)),
+        Command::Report(args) => done(adp_bridge::report::run_cli(&args)),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(err) => {
             eprintln!("error: {err:#}");
             ExitCode::FAILURE

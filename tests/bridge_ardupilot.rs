@@ -110,6 +110,26 @@ fn px4_waits_for_its_prearm_health_bit() {
     assert!(armed_at >= 10.0, "armed at {armed_at:.1} s");
 }
 
+/// Issue 18.5: an autopilot whose SYS_STATUS never carries the pre-arm bit is armed once the
+/// pre-arm grace (15 s) is over, not refused after `link.ready_timeout_s`.
+#[test]
+fn an_autopilot_that_never_reports_the_prearm_bit_is_armed_after_the_grace() {
+    let opts = FakeOpts {
+        no_prearm_bit: true,
+        ..Default::default()
+    };
+    let speed = opts.speed;
+    let mut cfg = quick_config(5.0);
+    cfg.link.ready_timeout_s = 60.0;
+    let (r, log) = rt().block_on(fly_fake(cfg, opts, None));
+    assert_eq!(r.expect("flight").outcome, Outcome::Completed);
+    let armed_at = log.armed_at.expect("armed") * speed;
+    assert!(
+        (15.0..30.0).contains(&armed_at),
+        "armed at {armed_at:.1} s (pre-arm grace 15 s)"
+    );
+}
+
 // Deliberately spelled out like `bridge_safety`'s one-fault flights (a table of tests): one
 // FakeOpts field, one quick flight, its outcome.
 #[test]

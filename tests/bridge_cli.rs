@@ -95,11 +95,16 @@ fn report_on_a_missing_log_fails() {
 /// `adp-bridge fly ARGS --connect udpin:127.0.0.1:PORT` against the scripted fake vehicle, which
 /// is already sending heartbeats to PORT when the bridge starts. `until_sent`: stop the bridge
 /// with SIGINT once the vehicle has received a COMMAND_LONG (else wait for it to exit).
-/// Returns (exited successfully, stderr, what the vehicle received, stdout).
+/// Returns (the exit status, stderr, what the vehicle received, stdout).
 fn fly_bin_against_fake(
     args: &[&str],
     until_sent: bool,
-) -> (bool, String, bridge_common::FakeLog, String) {
+) -> (
+    std::process::ExitStatus,
+    String,
+    bridge_common::FakeLog,
+    String,
+) {
     fly_bin_against_fake_with(args, until_sent, bridge_common::FakeOpts::default())
 }
 
@@ -108,7 +113,12 @@ fn fly_bin_against_fake_with(
     args: &[&str],
     until_sent: bool,
     opts: bridge_common::FakeOpts,
-) -> (bool, String, bridge_common::FakeLog, String) {
+) -> (
+    std::process::ExitStatus,
+    String,
+    bridge_common::FakeLog,
+    String,
+) {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
@@ -151,7 +161,7 @@ fn fly_bin_against_fake_with(
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    (status.success(), stderr, flog, stdout)
+    (status, stderr, flog, stdout)
 }
 
 #[test]
@@ -184,8 +194,8 @@ fn input_errors_exit_before_anything_reaches_the_vehicle() {
     ];
     for (args, needles) in &cases {
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        let (ok, stderr, log, _) = fly_bin_against_fake(&args, false);
-        assert!(!ok, "{args:?} must fail\n{stderr}");
+        let (status, stderr, log, _) = fly_bin_against_fake(&args, false);
+        assert_eq!(status.code(), Some(1), "{args:?} must fail\n{stderr}");
         for n in needles {
             assert!(
                 stderr.contains(n),
@@ -226,16 +236,16 @@ fn input_errors_exit_before_anything_reaches_the_vehicle() {
 
 #[test]
 fn a_failed_flight_prints_its_summary_and_its_error_once() {
-    // A pilot takes over 1.5 s after arming: the flight fails (exit 1), the summary is printed
-    // (stdout), the error once (stderr).
+    // The vehicle's position turns NaN 1.5 s after arming: the flight fails (exit 1), the
+    // summary is printed (stdout), the error once (stderr).
     let _slot = crate::util::rig::flight_slot_blocking(); // a wall-clock flight
     let opts = bridge_common::FakeOpts {
-        pilot_takeover_after: Some(1.5),
+        nan_after: Some(1.5),
         ..Default::default()
     };
-    let (ok, stderr, log, stdout) =
+    let (status, stderr, log, stdout) =
         fly_bin_against_fake_with(&["--trajectory", "hover"], false, opts);
-    assert!(!ok, "must fail\n{stderr}");
+    assert_eq!(status.code(), Some(1), "must fail\n{stderr}");
     assert!(log.armed_at.is_some(), "it flew\n{stderr}");
     assert!(
         stdout.contains("== adp-bridge flight summary =="),
@@ -247,12 +257,43 @@ fn a_failed_flight_prints_its_summary_and_its_error_once() {
         .filter(|l| l.starts_with("error:") || l.contains(" ERROR "))
         .collect();
     assert_eq!(errors.len(), 1, "the error is printed once:\n{stderr}");
-    assert!(errors[0].contains("left OFFBOARD"), "{stderr}");
+    assert!(errors[0].contains("non-finite"), "{stderr}");
     assert_eq!(
-        stderr.matches("left OFFBOARD").count(),
+        stderr.matches("non-finite").count(),
         1,
         "the cause is printed once:\n{stderr}"
     );
+}
+
+/// Issue 18.4: a hand-over to the autopilot (here a failsafe that says why, then the vehicle
+/// lands and disarms) is not a failure: exit 3, no error, the mode and reason named, the
+/// summary's last state the real one.
+#[test]
+fn a_hand_over_exits_3_naming_the_mode_and_the_reason() {
+    let _slot = crate::util::rig::flight_slot_blocking(); // a wall-clock flight
+    let opts = bridge_common::FakeOpts {
+        pilot_takeover_after: Some(1.5),
+        takeover_text: Some("Failsafe activated: Battery low"),
+        pilot_disarms_after: Some(4.0),
+        ..Default::default()
+    };
+    let (status, stderr, log, stdout) =
+        fly_bin_against_fake_with(&["--trajectory", "hover"], false, opts);
+    assert_eq!(status.code(), Some(3), "handed over\n{stderr}\n{stdout}");
+    assert!(log.armed_at.is_some(), "it flew\n{stderr}");
+    assert!(
+        stdout.contains(
+            "outcome: HandedOver (to the autopilot, exit 3): the vehicle left OFFBOARD for POSCTL"
+        ),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("the autopilot said \"Failsafe activated: Battery low\""),
+        "{stdout}"
+    );
+    assert!(stdout.contains("at the end: armed false"), "{stdout}");
+    assert!(!stderr.contains("error:"), "{stderr}");
+    assert!(stderr.contains("handed over to the autopilot"), "{stderr}");
 }
 
 #[test]

@@ -567,15 +567,50 @@ fn pilot_mode_switch_stops_the_stream() {
         pilot_takeover_after: Some(1.5),
         ..Default::default()
     };
-    let (r, log) = rt().block_on(fly_fake(quick_config(5.0), opts, None));
-    let e = err_text(&r);
-    assert!(e.contains("left OFFBOARD"), "{e}");
+    let mut cfg = quick_config(5.0);
+    cfg.mission.handover_watch_s = 3.0; // the fake holds in POSCTL, armed
+    let (r, log) = rt().block_on(fly_fake(cfg, opts, None));
+    let s = r.expect("a hand-over is not a failure of the bridge");
+    let Outcome::HandedOver(h) = &s.outcome else {
+        panic!("outcome {:?}", s.outcome);
+    };
+    assert_eq!((h.mode.as_str(), h.from.as_str()), ("POSCTL", "OFFBOARD"));
+    assert!(h.armed && h.disarmed_at.is_none(), "{h}");
+    assert_eq!(h.reason, None, "the fake said nothing: {h}");
+    assert_eq!(s.outcome.exit_code(), adp_bridge::app::EXIT_HANDED_OVER);
     // Streaming stops within ~a heartbeat period of the switch; no OFFBOARD re-request.
     assert_eq!(log.set_modes(6.0, 0.0), 1);
     let armed = log.armed_at.unwrap();
     let switch = armed + 1.5 / 5.0;
     let late = log.setpoints.iter().filter(|s| s.0 > switch + 0.3).count();
     assert_eq!(late, 0, "setpoints after the pilot took over");
+}
+
+/// Issue 18.4: a failsafe's hand-over names the mode and the autopilot's reason, and the bridge
+/// watches until the vehicle disarms: the summary's last state is the real one.
+#[test]
+fn a_failsafe_hand_over_names_the_reason_and_is_watched_until_disarmed() {
+    let opts = FakeOpts {
+        pilot_takeover_after: Some(1.5),
+        takeover_text: Some("Battery Failsafe"),
+        pilot_disarms_after: Some(4.0),
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(quick_config(5.0), opts, None));
+    let s = r.expect("flight");
+    let Outcome::HandedOver(h) = &s.outcome else {
+        panic!("outcome {:?}", s.outcome);
+    };
+    assert_eq!(h.reason.as_deref(), Some("Battery Failsafe"), "{h}");
+    assert!(h.armed, "armed at the hand-over: {h}");
+    let disarmed = h.disarmed_at.expect("watched until disarmed");
+    assert!(disarmed > h.at, "{h}");
+    assert!(!s.armed_at_end, "the summary's final state is disarmed");
+    assert_eq!(
+        (log.commands_of(176).len(), log.set_modes(6.0, 0.0)),
+        (1, 1),
+        "OFFBOARD once, no mode commanded after the hand-over"
+    );
 }
 
 #[test]

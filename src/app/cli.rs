@@ -128,13 +128,15 @@ impl FlyArgs {
 }
 
 /// `adp-bridge fly`.
-pub fn fly(args: &FlyArgs) -> Result<()> {
+/// `Ok` carries the exit status of a flight the bridge did not fail ([`super::Outcome::exit_code`]:
+/// 0, or 3 when it was handed over to the autopilot).
+pub fn fly(args: &FlyArgs) -> Result<std::process::ExitCode> {
     let cfg = args.config()?;
     let r: Result<Summary> = runtime()?.block_on(super::run(cfg, shutdown_signal()));
     match r {
         Ok(summary) => {
             summary.print();
-            Ok(())
+            Ok(std::process::ExitCode::from(summary.outcome.exit_code()))
         }
         Err(e) => {
             // A failed flight still has its summary; the error is printed once, by `main`.

@@ -213,6 +213,11 @@ pub struct MissionConfig {
     /// where the vehicle holds. Else the end action (`end`), as soon as the link allows. 0 =
     /// never resume.
     pub resume_within_s: f64,
+    /// After a hand-over (the vehicle left the bridge's mode in flight: the autopilot's
+    /// failsafe, a pilot, a ground station), keep watching it — nothing commanded — until it
+    /// disarms, or this long (vehicle s): the summary's last line is then its real final
+    /// state. 0 = do not watch.
+    pub handover_watch_s: f64,
     /// Length of the transfer back onto the plan after a gap (s).
     pub rejoin_s: f64,
     /// Resumes allowed per flight; the next gap ends it with the end action.
@@ -251,6 +256,7 @@ impl Default for MissionConfig {
             on_shutdown: EndAction::Land,
             land_timeout_s: 60.0,
             resume_within_s: 10.0,
+            handover_watch_s: 300.0,
             rejoin_s: 3.0,
             max_resumes: 3,
             yaw_enu: None,
@@ -537,6 +543,12 @@ impl TryFrom<RawConfig> for Config {
             bail!(
                 "config `mission.resume_within_s` must be finite and ≥ 0, got {}",
                 m.resume_within_s
+            );
+        }
+        if !(m.handover_watch_s.is_finite() && m.handover_watch_s >= 0.0) {
+            bail!(
+                "config `mission.handover_watch_s` must be finite and ≥ 0, got {}",
+                m.handover_watch_s
             );
         }
         pos("mission.rejoin_s", m.rejoin_s)?;

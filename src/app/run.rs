@@ -124,7 +124,7 @@ where
     tokio::pin!(shutdown);
     let mut ended: Option<Metrics> = None;
     let result = tokio::select! {
-        r = sup.mission() => r.map(|()| Outcome::Completed),
+        r = sup.mission() => r,
         () = &mut shutdown => {
             let action = shared.cfg.mission.on_shutdown;
             tracing::warn!(?action, "shutdown requested");

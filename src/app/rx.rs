@@ -198,8 +198,11 @@ pub async fn run(shared: Arc<Shared>) {
             }
             Telemetry::SysStatus(bits) => {
                 shared.vehicle.send_if_modified(|v| {
-                    let changed = v.health.sys_status != Some(bits);
+                    let reported = v.health.prearm_reported || bits.reports_prearm();
+                    let changed =
+                        v.health.sys_status != Some(bits) || v.health.prearm_reported != reported;
                     v.health.sys_status = Some(bits);
+                    v.health.prearm_reported = reported;
                     changed
                 });
             }

@@ -596,8 +596,78 @@ pub enum Outcome {
     Completed,
     /// Ctrl-C / SIGTERM; the configured action was commanded.
     Interrupted(EndAction),
+    /// The vehicle left the bridge's mode in flight (the autopilot's failsafe, a pilot, a
+    /// ground station): the bridge stopped streaming at once, commanded nothing, and watched.
+    /// Not a failure of the bridge: its own exit code ([`Outcome::exit_code`]).
+    HandedOver(HandOver),
     /// The flight failed (the error says why; printed once, after the summary).
     Failed,
+}
+
+/// Exit status of `adp-bridge fly` when the flight was handed over to the autopilot
+/// ([`Outcome::HandedOver`]); 0 is a completed (or interrupted) flight, 1 a failure, 2 a usage
+/// error (clap).
+pub const EXIT_HANDED_OVER: u8 = 3;
+
+impl Outcome {
+    /// The process exit status for this outcome.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Outcome::Completed | Outcome::Interrupted(_) => 0,
+            Outcome::HandedOver(_) => EXIT_HANDED_OVER,
+            Outcome::Failed => 1,
+        }
+    }
+}
+
+/// A hand-over in flight: to which mode, why, and what the vehicle did after.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HandOver {
+    /// The mode the vehicle went to, as the autopilot names it ("AUTO_LOITER", "LAND").
+    pub mode: String,
+    /// The bridge's own mode it left ("OFFBOARD", "GUIDED_NOGPS").
+    pub from: String,
+    /// Armed at the hand-over.
+    pub armed: bool,
+    /// The autopilot's last relevant STATUSTEXT around the hand-over ("Battery Failsafe"),
+    /// if it sent one.
+    pub reason: Option<String>,
+    /// Plan time of the hand-over (s).
+    pub plan_t: f64,
+    /// Wall seconds since the start.
+    pub at: f64,
+    /// The modes it went through while watched, after `mode`.
+    pub then: Vec<String>,
+    /// Disarmed while watched (wall s since the start), or `None`: still armed when the
+    /// watch (`mission.handover_watch_s`) ended.
+    pub disarmed_at: Option<f64>,
+}
+
+impl std::fmt::Display for HandOver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "the vehicle left {} for {} at plan time {:.1} s ({}armed)",
+            self.from,
+            self.mode,
+            self.plan_t,
+            if self.armed { "" } else { "dis" }
+        )?;
+        match &self.reason {
+            Some(r) => write!(f, "; the autopilot said \"{r}\"")?,
+            None => write!(
+                f,
+                "; the autopilot said nothing (a pilot's or GCS's mode change?)"
+            )?,
+        }
+        for m in &self.then {
+            write!(f, " → {m}")?;
+        }
+        match self.disarmed_at {
+            Some(t) => write!(f, "; disarmed at {t:.1} s"),
+            None => write!(f, "; still armed when the watch ended"),
+        }
+    }
 }
 
 /// Peak resident set size of this process (kB), from /proc/self/status VmHWM.
@@ -622,7 +692,12 @@ impl Summary {
         let m = &s.metrics;
         let tl = &s.timeline;
         println!("== adp-bridge flight summary ==");
-        println!("outcome: {:?}", s.outcome);
+        match &s.outcome {
+            Outcome::HandedOver(h) => {
+                println!("outcome: HandedOver (to the autopilot, exit {EXIT_HANDED_OVER}): {h}")
+            }
+            o => println!("outcome: {o:?}"),
+        }
         if m.track_steps == 0 {
             println!("tracking (after the climb): no tracking step flown");
         } else {

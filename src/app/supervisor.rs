@@ -597,8 +597,9 @@ impl Supervisor {
         Ok(plan)
     }
 
-    /// The whole mission. `Err` = failed (message says why).
-    pub async fn mission(&mut self) -> Result<()> {
+    /// The whole mission: how it ended ([`super::Outcome::Completed`] or
+    /// [`super::Outcome::HandedOver`]); `Err` = failed (message says why).
+    pub async fn mission(&mut self) -> Result<super::Outcome> {
         // Pre-flight, restarted if the heartbeat drops before we armed.
         let mut restarts = 0;
         loop {

@@ -52,6 +52,12 @@ impl SensorBits {
     pub fn prearm_ok(&self) -> bool {
         self.health & PREARM_CHECK != 0
     }
+
+    /// The report carries the pre-arm bit at all (present, enabled or healthy). Older PX4 and
+    /// other stacks never set it: their pre-arm state is only known from the ARM answer.
+    pub fn reports_prearm(&self) -> bool {
+        (self.present | self.enabled | self.health) & PREARM_CHECK != 0
+    }
 }
 
 /// Where the landed state comes from.
@@ -82,6 +88,16 @@ pub struct Health {
     pub attitude_quaternions: u64,
     /// ATTITUDE (Euler) messages received (the attitude when no quaternion comes).
     pub attitude_eulers: u64,
+    /// Some SYS_STATUS so far carried the pre-arm bit ([`SensorBits::reports_prearm`]).
+    pub prearm_reported: bool,
+}
+
+impl Health {
+    /// SYS_STATUS comes, but none so far carried the pre-arm bit: an autopilot that does not
+    /// report its pre-arm checks there (or has not yet: PX4 sets it once its checks pass).
+    pub fn prearm_unreported(&self) -> bool {
+        self.sys_status.is_some() && !self.prearm_reported
+    }
 }
 
 /// The position stream, as the caller sees it.

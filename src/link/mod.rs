@@ -96,7 +96,80 @@ pub mod ardupilot {
     pub const GUID_OPTIONS_THRUST_AS_THRUST: i64 = 8;
 }
 
+/// The name of HEARTBEAT.custom_mode `custom_mode` under `profile`, as the autopilot's own
+/// ground stations show it: PX4's main/sub mode names (`commander_state` / `px4_custom_mode.h`:
+/// "AUTO_LOITER", "POSCTL", "OFFBOARD", …), ArduPilot Copter's mode names (`mode.h`:
+/// "GUIDED_NOGPS", "LAND", "RTL", …); an unknown number is given as such.
+pub fn mode_name(profile: Profile, custom_mode: u32) -> String {
+    let known = match profile {
+        Profile::Px4 => {
+            let main = (custom_mode >> 16) & 0xff;
+            let sub = custom_mode >> 24;
+            match (main, sub) {
+                (1, _) => Some("MANUAL"),
+                (2, _) => Some("ALTCTL"),
+                (3, 0) => Some("POSCTL"),
+                (3, 1) => Some("POSCTL_ORBIT"),
+                (3, 2) => Some("POSCTL_SLOW"),
+                (4, 1) => Some("AUTO_READY"),
+                (4, 2) => Some("AUTO_TAKEOFF"),
+                (4, 3) => Some("AUTO_LOITER"),
+                (4, 4) => Some("AUTO_MISSION"),
+                (4, 5) => Some("AUTO_RTL"),
+                (4, 6) => Some("AUTO_LAND"),
+                (4, 8) => Some("AUTO_FOLLOW_TARGET"),
+                (4, 9) => Some("AUTO_PRECLAND"),
+                (4, 10) => Some("AUTO_VTOL_TAKEOFF"),
+                (5, _) => Some("ACRO"),
+                (6, _) => Some("OFFBOARD"),
+                (7, _) => Some("STABILIZED"),
+                (8, _) => Some("RATTITUDE"),
+                (9, _) => Some("TERMINATION"),
+                _ => None,
+            }
+        }
+        Profile::Ardupilot => match custom_mode {
+            0 => Some("STABILIZE"),
+            1 => Some("ACRO"),
+            2 => Some("ALT_HOLD"),
+            3 => Some("AUTO"),
+            4 => Some("GUIDED"),
+            5 => Some("LOITER"),
+            6 => Some("RTL"),
+            7 => Some("CIRCLE"),
+            9 => Some("LAND"),
+            11 => Some("DRIFT"),
+            13 => Some("SPORT"),
+            14 => Some("FLIP"),
+            15 => Some("AUTOTUNE"),
+            16 => Some("POSHOLD"),
+            17 => Some("BRAKE"),
+            18 => Some("THROW"),
+            19 => Some("AVOID_ADSB"),
+            20 => Some("GUIDED_NOGPS"),
+            21 => Some("SMART_RTL"),
+            22 => Some("FLOWHOLD"),
+            23 => Some("FOLLOW"),
+            24 => Some("ZIGZAG"),
+            25 => Some("SYSTEMID"),
+            26 => Some("AUTOROTATE"),
+            27 => Some("AUTO_RTL"),
+            28 => Some("TURTLE"),
+            _ => None,
+        },
+    };
+    match known {
+        Some(n) => n.to_string(),
+        None => format!("custom_mode {custom_mode}"),
+    }
+}
+
 impl Profile {
+    /// The external-control mode's name ("OFFBOARD", "GUIDED_NOGPS").
+    pub fn offboard_name(self) -> String {
+        mode_name(self, self.offboard().custom_mode(self))
+    }
+
     /// The external-control mode.
     pub fn offboard(self) -> Mode {
         match self {
@@ -131,6 +204,24 @@ impl Profile {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn modes_are_named_as_the_autopilots_name_them() {
+        let px = |m: Mode| mode_name(Profile::Px4, m.custom_mode(Profile::Px4));
+        assert_eq!(px(px4::OFFBOARD), "OFFBOARD");
+        assert_eq!(px(px4::HOLD), "AUTO_LOITER");
+        assert_eq!(px(px4::LAND), "AUTO_LAND");
+        assert_eq!(px(px4::POSCTL), "POSCTL");
+        assert_eq!(mode_name(Profile::Px4, 50_593_792), "AUTO_LOITER");
+        assert_eq!(mode_name(Profile::Px4, (4 << 16) | (5 << 24)), "AUTO_RTL");
+        assert_eq!(mode_name(Profile::Ardupilot, 20), "GUIDED_NOGPS");
+        assert_eq!(mode_name(Profile::Ardupilot, 9), "LAND");
+        assert_eq!(mode_name(Profile::Ardupilot, 6), "RTL");
+        assert_eq!(mode_name(Profile::Ardupilot, 99), "custom_mode 99");
+        assert_eq!(mode_name(Profile::Px4, 12 << 16), "custom_mode 786432");
+        assert_eq!(Profile::Ardupilot.offboard_name(), "GUIDED_NOGPS");
+        assert_eq!(Profile::Px4.offboard_name(), "OFFBOARD");
+    }
 
     #[test]
     fn custom_mode_encoding() {

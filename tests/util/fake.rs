@@ -36,6 +36,10 @@ pub struct FakeOpts {
     pub mavlink1: bool,
     /// Switch to POSCTL (a pilot taking over) at this time after arming.
     pub pilot_takeover_after: Option<f64>,
+    /// Disarm (the pilot landed it) at this time after arming, once in POSCTL.
+    pub pilot_disarms_after: Option<f64>,
+    /// A STATUSTEXT (WARNING) sent when the pilot takes over (a failsafe's reason).
+    pub takeover_text: Option<&'static str>,
     /// No HEARTBEAT at all (not even in replies) over (start, length), vehicle s since boot.
     pub heartbeat_gap_since_boot: Option<(f64, f64)>,
     /// Behave like ArduPilot Copter (mode numbers, autopilot 3) with this GUID_OPTIONS.
@@ -62,6 +66,8 @@ pub struct FakeOpts {
     pub die_after_arm: Option<f64>,
     /// Send no SYS_STATUS.
     pub no_sys_status: bool,
+    /// SYS_STATUS never carries the pre-arm bit (older PX4, other stacks).
+    pub no_prearm_bit: bool,
     /// Link blackout both ways over (start, length) after arming: nothing sent, everything
     /// received dropped (the vehicle flies on: offboard loss → POSCTL after 1 s).
     pub blackout: Option<(f64, f64)>,
@@ -81,6 +87,8 @@ impl Default for FakeOpts {
             second_autopilot: false,
             mavlink1: false,
             pilot_takeover_after: None,
+            pilot_disarms_after: None,
+            takeover_text: None,
             heartbeat_gap_since_boot: None,
             ardupilot_guid_options: None,
             signing_key: None,
@@ -92,6 +100,7 @@ impl Default for FakeOpts {
             die_at: None,
             die_after_arm: None,
             no_sys_status: false,
+            no_prearm_bit: false,
             blackout: None,
             position_every: 1,
         }
@@ -571,6 +580,13 @@ async fn run_fake(
                 let after = |x: Option<f64>| matches!((x, since_arm), (Some(x), Some(s)) if s >= x);
                 if after(o.pilot_takeover_after) && veh.mode == OFFBOARD {
                     veh.mode = POSCTL;
+                    if let Some(text) = o.takeover_text {
+                        let m = statustext(mav::MavSeverity::MAV_SEVERITY_WARNING, text);
+                        conn.send(&h1, &m).await.ok();
+                    }
+                }
+                if after(o.pilot_disarms_after) && veh.armed && veh.mode == POSCTL {
+                    veh.armed = false;
                 }
                 if let Some((at, d)) = o.position_jump_after
                     && after(Some(at))
@@ -607,7 +623,11 @@ async fn run_fake(
                 let ready = t >= o.ready_after;
                 if due(k, rates.sys_status) && !o.no_sys_status {
                     let base = mav::MavSysStatusSensor::from_bits_retain(0x2f);
-                    let prearm = mav::MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+                    let prearm = if o.no_prearm_bit {
+                        mav::MavSysStatusSensor::empty()
+                    } else {
+                        mav::MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK
+                    };
                     let health = if ready { base | prearm } else { base };
                     conn.send(&h1, &MavMessage::SYS_STATUS(mav::SYS_STATUS_DATA {
                         onboard_control_sensors_present: base | prearm,

@@ -15,8 +15,12 @@
 //!   the link allows (never OFFBOARD again: the link itself is in doubt).
 //! - **Any other safety trip** (geofence, non-finite, reboot) or a flight that stalls: HOLD at
 //!   once, then the end action.
-//! - The vehicle leaving OFFBOARD or disarming by itself (a pilot, the autopilot's failsafe):
-//!   stop streaming, command nothing.
+//! - The vehicle leaving OFFBOARD (GUIDED_NOGPS on ArduPilot) or disarming by itself (a
+//!   pilot, a ground station, the autopilot's failsafe): a **hand-over**. Stop streaming at
+//!   once, command nothing, name the mode it went to and the autopilot's reason (its last
+//!   failsafe or warning STATUSTEXT), and keep watching until it disarms (at most
+//!   `mission.handover_watch_s`), so that the summary's last line is its real final state. The
+//!   outcome is [`Outcome::HandedOver`], with its own exit code: not a failure of the bridge.
 //!
 //! "As soon as the link allows": while no HEARTBEAT comes the bridge waits (a progress line
 //! every 5 s) and commands the end action once the vehicle is heard again; it never exits with
@@ -32,7 +36,7 @@ use tokio::time::Instant;
 use super::{CommandFailed, Interrupt, Supervisor, Wait, interrupt};
 use crate::app::config::EndAction;
 use crate::app::mission::{FlyPlan, Leg};
-use crate::app::{ControlMode, Gap, GapOutcome, SafetyTrip};
+use crate::app::{ControlMode, Gap, GapOutcome, HandOver, Outcome, SafetyTrip};
 use crate::flightlog::Phase;
 use crate::link::messages::Command;
 use crate::link::{Mode, Profile, px4};
@@ -41,6 +45,10 @@ use crate::link::{Mode, Profile, px4};
 const RESUME_SAMPLES: u64 = 10;
 /// Rounds of the end action's command (each `command_retries` attempts) while the link is up.
 const END_ROUNDS: u32 = 3;
+/// How far back a STATUSTEXT can explain a hand-over (vehicle s), and how long one is awaited
+/// after it when none came before (ArduPilot may send its reason after the mode change).
+const HANDOVER_REASON_BEFORE_S: f64 = 10.0;
+const HANDOVER_REASON_AFTER_S: f64 = 1.0;
 
 /// How a stretch of flight ended.
 enum Flown {
@@ -48,6 +56,8 @@ enum Flown {
     Done,
     /// The watchdog stopped the controller: no fresh position for this long (vehicle ms).
     Stale(f64),
+    /// The vehicle left the bridge's mode, or disarmed: not ours any more.
+    HandedOver(HandOver),
 }
 
 /// How a gap ended.
@@ -70,18 +80,110 @@ enum Resumed {
 
 impl Supervisor {
     /// Fly `plan` (pre-flight done: armed in OFFBOARD) to its end and the end action.
-    pub(super) async fn fly_plan(&mut self, plan: Arc<FlyPlan>) -> Result<()> {
+    pub(super) async fn fly_plan(&mut self, plan: Arc<FlyPlan>) -> Result<Outcome> {
         self.shared.set_mode(ControlMode::Fly(plan.clone()));
         let mut flown = self.watch_flight(&plan).await?;
         loop {
             match flown {
                 Flown::Done => break,
                 Flown::Stale(ms) => flown = self.gap(&plan, ms).await?,
+                Flown::HandedOver(h) => {
+                    return Ok(Outcome::HandedOver(self.watch_handed_over(h).await));
+                }
             }
         }
         let end = self.shared.cfg.mission.end;
         tracing::info!(?end, "trajectory done");
-        self.finish(end).await
+        self.finish(end).await.map(|()| Outcome::Completed)
+    }
+
+    /// The vehicle left the bridge's mode (the stream is stopped): what it went to and why.
+    async fn handed_over(&mut self) -> HandOver {
+        let now = Instant::now();
+        let before = now
+            .checked_sub(self.wall(HANDOVER_REASON_BEFORE_S))
+            .unwrap_or(now);
+        if self.texts.handover_reason(before).is_none() {
+            let after = self.wall(HANDOVER_REASON_AFTER_S);
+            let _ = self
+                .wait(after, |s| s.texts.handover_reason(before).is_some())
+                .await;
+        }
+        let v = self.view();
+        HandOver {
+            mode: crate::link::mode_name(self.profile(), v.custom_mode),
+            from: self.profile().offboard_name(),
+            armed: v.armed,
+            reason: self.texts.handover_reason(before),
+            plan_t: self.shared.plan_t(),
+            at: self.shared.elapsed(),
+            then: Vec::new(),
+            disarmed_at: None,
+        }
+    }
+
+    /// Watch a handed-over vehicle, commanding nothing, until it disarms or
+    /// `mission.handover_watch_s`: the modes it goes through and when it disarmed.
+    async fn watch_handed_over(&mut self, mut h: HandOver) -> HandOver {
+        let limit = self.shared.cfg.mission.handover_watch_s;
+        tracing::warn!(
+            "handed over to the autopilot: {h}; the bridge commands nothing and watches until it \
+             disarms (mission.handover_watch_s = {limit:.0} s)"
+        );
+        let start = Instant::now();
+        let deadline = start + self.wall(limit);
+        let every = self.wall(5.0);
+        let mut mode = self.view().custom_mode;
+        let mut report = start + every;
+        loop {
+            let v = self.view();
+            if v.custom_mode != mode {
+                mode = v.custom_mode;
+                let name = crate::link::mode_name(self.profile(), mode);
+                tracing::info!("handed over: the vehicle is now in {name}");
+                h.then.push(name);
+            }
+            if !v.armed && self.heartbeat_fresh() {
+                h.disarmed_at = Some(self.shared.elapsed());
+                self.timeline.disarmed = h.disarmed_at;
+                tracing::info!("handed over: the vehicle disarmed (landed {:?})", v.landed);
+                return h;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                tracing::warn!(
+                    "handed over: still armed after {limit:.0} s (mission.handover_watch_s); no \
+                     longer watching"
+                );
+                return h;
+            }
+            if now >= report {
+                report = now + every;
+                let secs = start.elapsed().as_secs_f64() * self.shared.cfg.time_scale;
+                tracing::info!(
+                    "handed over ({secs:.0} s): {}, armed {}, landed {:?}",
+                    crate::link::mode_name(self.profile(), v.custom_mode),
+                    v.armed,
+                    v.landed
+                );
+            }
+            let step = deadline.min(report).saturating_duration_since(now);
+            match self
+                .wait(step.max(Duration::from_millis(1)), |s| {
+                    let v = s.view();
+                    v.custom_mode != mode || !v.armed
+                })
+                .await
+            {
+                Ok(_) => {}
+                // Nothing is commanded: a lost heartbeat or a safety trip changes nothing here.
+                Err(Interrupt::HeartbeatLost | Interrupt::Safety(_)) => {}
+                Err(i) => {
+                    tracing::warn!("handed over: no longer watching: {i}");
+                    return h;
+                }
+            }
+        }
     }
 
     fn offboard_mode(&self) -> Mode {
@@ -111,12 +213,7 @@ impl Supervisor {
             Ok(Wait::Met) => {
                 // Someone else took over (pilot mode switch, failsafe, disarm): stop at once.
                 self.shared.set_mode(ControlMode::Off);
-                let v = self.view();
-                bail!(
-                    "the vehicle left OFFBOARD in flight (custom_mode {}, armed {}): controller stopped",
-                    v.custom_mode,
-                    v.armed
-                );
+                Ok(Flown::HandedOver(self.handed_over().await))
             }
             Ok(Wait::Timeout) => {
                 let why = "mission did not finish in time (no telemetry progress?)";
@@ -286,9 +383,11 @@ impl Supervisor {
                 let ours = self.in_mode(offboard) || failsafe.is_some_and(|m| self.in_mode(m));
                 if !ours {
                     return Ok(Ride::Lost(format!(
-                        "the vehicle is in custom_mode {} (not HOLD, OFFBOARD or the offboard-loss \
-                         failsafe): someone else has control",
-                        self.view().custom_mode
+                        "the vehicle is in {} (not {}, {} or the offboard-loss failsafe): someone \
+                         else has control",
+                        crate::link::mode_name(self.profile(), self.view().custom_mode),
+                        crate::link::mode_name(self.profile(), hold.custom_mode(self.profile())),
+                        self.profile().offboard_name(),
                     )));
                 }
             }

@@ -17,6 +17,11 @@ use crate::link::health::{self, Missing, PositionState};
 /// How long reports the vehicle may never send (SYS_STATUS, EKF_STATUS_REPORT) are waited for
 /// before readiness goes on without them (vehicle s).
 const REPORT_GRACE_S: f64 = 3.0;
+/// How long the pre-arm bit is waited for when no SYS_STATUS has carried it yet (vehicle s):
+/// long enough for PX4 to pass its checks after boot (it sets the bit then), short enough that
+/// an autopilot that never reports it (older PX4, other stacks) is not waited for until
+/// `link.ready_timeout_s`. After it, the ARM command's answer speaks.
+const PREARM_GRACE_S: f64 = 15.0;
 /// Progress line period while waiting (vehicle s).
 const PROGRESS_EVERY_S: f64 = 5.0;
 
@@ -50,6 +55,19 @@ impl StatusTexts {
             }
         }
         out
+    }
+
+    /// The text since `t0` that says why the autopilot took the vehicle over: the newest
+    /// naming a failsafe ("Battery Failsafe", PX4's "Failsafe activated: …"), else the newest
+    /// at WARNING or worse.
+    pub(crate) fn handover_reason(&self, t0: Instant) -> Option<String> {
+        let recent = || self.v.iter().rev().filter(|(t, _, _)| *t >= t0);
+        recent()
+            .find(|(_, _, text)| text.to_ascii_lowercase().contains("failsafe"))
+            .or_else(|| {
+                recent().find(|(_, sev, _)| (*sev as u8) <= MavSeverity::MAV_SEVERITY_WARNING as u8)
+            })
+            .map(|(_, _, text)| text.clone())
     }
 
     /// The newest "PreArm: …" text, if any.
@@ -95,10 +113,11 @@ impl Supervisor {
 
     /// What the vehicle still lacks before arming (an armed vehicle, taken over, is not asked
     /// for its pre-arm checks).
-    fn still_missing(&self, grace_over: bool) -> Vec<Missing> {
+    /// `prearm_grace_over`: a pre-arm bit no SYS_STATUS ever carried is no longer waited for.
+    fn still_missing(&self, grace_over: bool, prearm_grace_over: bool) -> Vec<Missing> {
         let v = self.view();
         let mut m = health::missing(self.profile(), &v.health, self.position_state(), grace_over);
-        if v.armed {
+        if v.armed || (prearm_grace_over && v.health.prearm_unreported()) {
             m.retain(|x| *x != Missing::PreArm);
         }
         m
@@ -112,6 +131,8 @@ impl Supervisor {
         let start = Instant::now();
         let deadline = start + self.wall(cfg.link.ready_timeout_s);
         let grace_end = start + self.wall(REPORT_GRACE_S);
+        let prearm_grace_end = start + self.wall(PREARM_GRACE_S);
+        let mut warned_prearm = false;
         let every = self.wall(PROGRESS_EVERY_S);
         let poll = self.wall(0.25);
         let mut said = String::new();
@@ -120,7 +141,16 @@ impl Supervisor {
         loop {
             let now = Instant::now();
             let grace_over = now >= grace_end;
-            let missing = self.still_missing(grace_over);
+            let prearm_grace_over = now >= prearm_grace_end;
+            if prearm_grace_over && !warned_prearm && self.view().health.prearm_unreported() {
+                warned_prearm = true;
+                tracing::warn!(
+                    "the vehicle's SYS_STATUS has not carried the pre-arm bit \
+                     (MAV_SYS_STATUS_PREARM_CHECK) in {PREARM_GRACE_S:.0} s: not waited for; \
+                     the ARM command's answer will say whether its checks pass"
+                );
+            }
+            let missing = self.still_missing(grace_over, prearm_grace_over);
             let secs = start.elapsed().as_secs_f64() * cfg.time_scale;
             if missing.is_empty() {
                 if grace_over && !warned_unreported {
@@ -156,14 +186,15 @@ impl Supervisor {
                 said_at = now;
             }
             let left = deadline.saturating_duration_since(now);
-            let step = if grace_over {
-                left.min(poll)
-            } else {
-                left.min(poll).min(grace_end - now)
-            };
+            let mut step = left.min(poll);
+            for end in [grace_end, prearm_grace_end] {
+                if now < end {
+                    step = step.min(end - now);
+                }
+            }
             match self
                 .wait(step.max(Duration::from_millis(1)), |s| {
-                    s.still_missing(grace_over).is_empty()
+                    s.still_missing(grace_over, prearm_grace_over).is_empty()
                 })
                 .await
             {
@@ -264,6 +295,21 @@ mod tests {
             vec!["Arm: Gyros inconsistent", "PreArm: Need 3D Fix"]
         );
         assert_eq!(t.last_prearm(), Some("PreArm: Need 3D Fix"));
+        // A hand-over's reason: a failsafe text first, else the newest warning.
+        assert_eq!(
+            t.handover_reason(t0).as_deref(),
+            Some("Arm: Gyros inconsistent")
+        );
+        t.push(MavSeverity::MAV_SEVERITY_INFO, "Battery Failsafe".into());
+        t.push(
+            MavSeverity::MAV_SEVERITY_WARNING,
+            "Mode change failed".into(),
+        );
+        assert_eq!(t.handover_reason(t0).as_deref(), Some("Battery Failsafe"));
+        assert_eq!(
+            t.handover_reason(Instant::now() + Duration::from_secs(1)),
+            None
+        );
         for i in 0..40 {
             t.push(MavSeverity::MAV_SEVERITY_INFO, format!("chatter {i}"));
         }
