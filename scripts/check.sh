@@ -32,6 +32,11 @@ px4out=$(mktemp -d)
 scripts/px4_sitl_flight.sh "$px4out/px4"   # on failure its logs stay in $px4out
 rm -rf "$px4out"
 
+step "real PX4 SITL: a 20 s hover, issue 10's hover bound as decided (RMS ≤ 0.15 m, fluctuation ≤ 0.5 m/s², no tilt limit)"
+px4out=$(mktemp -d)
+scripts/px4_sitl_hover.sh "$px4out/px4-hover"   # on failure its logs stay in $px4out
+rm -rf "$px4out"
+
 step "real ArduPilot SITL: the paper trajectory on ../shared/ardupilot-sitl right after boot (default parameters, float traps on, --set-guid-options), bounds of issue 14"
 apout=$(mktemp -d)
 scripts/ardupilot_sitl_flight.sh "$apout/ap"   # on failure its logs stay in $apout

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Fly the paper trajectory (40 s) on a real SITL and check the flight (run by scripts/check.sh
-# through px4_sitl_flight.sh and ardupilot_sitl_flight.sh; usable by hand):
+# through px4_sitl_flight.sh, px4_sitl_hover.sh and ardupilot_sitl_flight.sh; usable by hand):
 #   scripts/sitl_flight.sh px4|ardupilot [OUTDIR] [-p NAME=VALUE ...]
+# $TRAJECTORY (paper) and $DURATION (40 s) choose another flight, e.g. px4_sitl_hover.sh's.
 # Needs root (the kits' fly.sh make a network namespace) and a built adp-bridge ($ADP_BRIDGE,
 # default target/debug/adp-bridge). The bridge is started right after the SITL's ports open:
 # it waits for the vehicle itself. Bounds (env overrides), checked by scripts/flight_checks.py
@@ -37,7 +38,11 @@ case $ap in
         report=(--drag-per-s "$(python3 -c "print($kdv / $mass)")")
         bounds=(--max-rms "${MAX_RMS:-0.30}" --max-err "${MAX_ERR:-0.6}"
                 --max-fluct "${MAX_FLUCT:-0.5}" --max-tilt-share "${MAX_TILT_SHARE:-0.02}"
-                --max-drag-mismatch "${MAX_DRAG_MISMATCH:-0.25}" --no-limit-cycle --no-refusals) ;;
+                --no-limit-cycle --no-refusals)
+        # MAX_DRAG_MISMATCH=none: no drag check (a hover has no speed to measure drag at).
+        if [ "${MAX_DRAG_MISMATCH:-}" != none ]; then
+            bounds+=(--max-drag-mismatch "${MAX_DRAG_MISMATCH:-0.25}")
+        fi ;;
     ardupilot)
         kit=../shared/ardupilot-sitl
         fly=(--config configs/scenarios/sitl-ardupilot.toml --set-guid-options)
@@ -49,7 +54,7 @@ esac
 mkdir -p "$out"
 set +e
 "$kit/fly.sh" -o "$out" -t 300 "${params[@]}" -- "$bin" fly "${fly[@]}" \
-    --trajectory paper --duration 40 --log "$out/flight.csv" >"$out/summary.txt" 2>"$out/bridge.log"
+    --trajectory "${TRAJECTORY:-paper}" --duration "${DURATION:-40}" --log "$out/flight.csv" >"$out/summary.txt" 2>"$out/bridge.log"
 rc=$?
 set -e
 cat "$out/summary.txt"
