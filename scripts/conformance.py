@@ -392,7 +392,10 @@ class Probe:
         self.record("mode.Hold (AUTO_LOITER)", self.set_mode(4, 3))
         self.sleep(0.5)
         self.record("arm.in Hold", self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1))
-        self.sleep(0.5)
+        # HEARTBEAT is 1 Hz: 0.5 s after the ACK PX4's may not show the arming yet (it did not
+        # in one run); wait for it, at most 2 s.
+        self.wait(lambda: self.armed(), 2)
+        self.sleep(0.2)
         self.record("heartbeat.armed Hold", f"base_mode={self.base_mode} system_status={self.status}")
         self.record("mode.OFFBOARD armed, no setpoints", self.set_mode(6, 0))
         self.record("arm.disarm on the ground", self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0))
@@ -558,6 +561,38 @@ class Probe:
         self.sleep(1.2)
         mc = self.mission_current
         self.record("mission_current.after", f"seq {mc.seq} total {mc.total} state {mc.mission_state} mode {mc.mission_mode}" if mc else "none")
+
+        print("== RTL from OFFBOARD away from home", flush=True)
+        # Issue 21: home is where the vehicle armed (here: where the mission landed, not the
+        # local origin); RTL from a point 3 m east and 2 m north of it, within RTL_MIN_DIST,
+        # must return there and land (adp-sim once flew to the local origin and hovered).
+        self.record("mode.Hold before RTL", self.set_mode(4, 3))
+        home = self.pos
+        self.record("arm.for RTL", self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+        self.setpoint = (home[0] + 2.0, home[1] + 3.0, -4.0)
+        self.sleep(1.5)
+        self.record("mode.OFFBOARD for RTL", self.set_mode(6, 0))
+        there = self.wait(lambda: self.pos and math.hypot(self.pos[0] - home[0] - 2.0, self.pos[1] - home[1] - 3.0) < 0.7
+                          and abs(self.pos[2] + 4.0) < 0.7, 25)
+        self.record("rtl.offboard point reached", "yes" if there is not None else f"no ({self.mode()})")
+        self.record("cmd.NAV_RETURN_TO_LAUNCH from OFFBOARD", self.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH))
+        self.setpoint = None
+        rtl_modes = []
+
+        def rtl_track():
+            # The modes while armed, after OFFBOARD (HEARTBEAT is 1 Hz: it may still show
+            # OFFBOARD at first). What PX4 shows after the disarm varies (once: OFFBOARD again).
+            if not self.armed():
+                return True
+            if self.mode() != "OFFBOARD" and (not rtl_modes or self.mode() != rtl_modes[-1]):
+                rtl_modes.append(self.mode())
+            return False
+
+        done = self.wait(rtl_track, 90)
+        self.record("rtl.modes while armed", " → ".join(rtl_modes))
+        self.record("rtl.landed and disarmed", "yes" if done is not None else f"no ({self.mode()})")
+        self.record("rtl.landed from where it armed",
+                    band(math.hypot(self.pos[0] - home[0], self.pos[1] - home[1]), [1.5, 3, 6], " m"))
 
         print("== geofence feasibility", flush=True)
         small = [(G, M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 15, 0, 0, 0, 0.0, 0.0, 0.0)]
