@@ -641,6 +641,8 @@ pub struct HandOver {
     /// Disarmed while watched (wall s since the start), or `None`: still armed when the
     /// watch (`mission.handover_watch_s`) ended.
     pub disarmed_at: Option<f64>,
+    /// The watch is over (`then` and `disarmed_at` are final).
+    pub watched: bool,
 }
 
 impl std::fmt::Display for HandOver {
@@ -663,9 +665,10 @@ impl std::fmt::Display for HandOver {
         for m in &self.then {
             write!(f, " → {m}")?;
         }
-        match self.disarmed_at {
-            Some(t) => write!(f, "; disarmed at {t:.1} s"),
-            None => write!(f, "; still armed when the watch ended"),
+        match (self.watched, self.disarmed_at) {
+            (false, _) => Ok(()),
+            (true, Some(t)) => write!(f, "; disarmed at {t:.1} s"),
+            (true, None) => write!(f, "; still armed when the watch ended"),
         }
     }
 }

@@ -45,8 +45,8 @@ use crate::link::{Mode, Profile, px4};
 const RESUME_SAMPLES: u64 = 10;
 /// Rounds of the end action's command (each `command_retries` attempts) while the link is up.
 const END_ROUNDS: u32 = 3;
-/// How far back a STATUSTEXT can explain a hand-over (vehicle s), and how long one is awaited
-/// after it when none came before (ArduPilot may send its reason after the mode change).
+/// How far back a STATUSTEXT can explain a hand-over (vehicle s), and how long a failsafe text
+/// is awaited after it when none came before (ArduPilot may send it after the mode change).
 const HANDOVER_REASON_BEFORE_S: f64 = 10.0;
 const HANDOVER_REASON_AFTER_S: f64 = 1.0;
 
@@ -103,10 +103,12 @@ impl Supervisor {
         let before = now
             .checked_sub(self.wall(HANDOVER_REASON_BEFORE_S))
             .unwrap_or(now);
-        if self.texts.handover_reason(before).is_none() {
+        // ArduPilot says "Battery 1 is low …" first and "Battery Failsafe" with the mode
+        // change: give a failsafe text a moment to arrive.
+        if self.texts.failsafe_since(before).is_none() {
             let after = self.wall(HANDOVER_REASON_AFTER_S);
             let _ = self
-                .wait(after, |s| s.texts.handover_reason(before).is_some())
+                .wait(after, |s| s.texts.failsafe_since(before).is_some())
                 .await;
         }
         let v = self.view();
@@ -119,12 +121,20 @@ impl Supervisor {
             at: self.shared.elapsed(),
             then: Vec::new(),
             disarmed_at: None,
+            watched: false,
         }
     }
 
     /// Watch a handed-over vehicle, commanding nothing, until it disarms or
     /// `mission.handover_watch_s`: the modes it goes through and when it disarmed.
-    async fn watch_handed_over(&mut self, mut h: HandOver) -> HandOver {
+    async fn watch_handed_over(&mut self, h: HandOver) -> HandOver {
+        let mut h = self.watch_until_disarmed(h).await;
+        h.watched = true;
+        h
+    }
+
+    /// [`Self::watch_handed_over`]'s loop: `h` with the modes seen and the disarm time.
+    async fn watch_until_disarmed(&mut self, mut h: HandOver) -> HandOver {
         let limit = self.shared.cfg.mission.handover_watch_s;
         tracing::warn!(
             "handed over to the autopilot: {h}; the bridge commands nothing and watches until it \

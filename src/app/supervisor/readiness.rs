@@ -61,12 +61,23 @@ impl StatusTexts {
     /// naming a failsafe ("Battery Failsafe", PX4's "Failsafe activated: …"), else the newest
     /// at WARNING or worse.
     pub(crate) fn handover_reason(&self, t0: Instant) -> Option<String> {
-        let recent = || self.v.iter().rev().filter(|(t, _, _)| *t >= t0);
-        recent()
-            .find(|(_, _, text)| text.to_ascii_lowercase().contains("failsafe"))
-            .or_else(|| {
-                recent().find(|(_, sev, _)| (*sev as u8) <= MavSeverity::MAV_SEVERITY_WARNING as u8)
-            })
+        self.failsafe_since(t0).or_else(|| {
+            self.v
+                .iter()
+                .rev()
+                .find(|(t, sev, _)| {
+                    *t >= t0 && (*sev as u8) <= MavSeverity::MAV_SEVERITY_WARNING as u8
+                })
+                .map(|(_, _, text)| text.clone())
+        })
+    }
+
+    /// The newest text since `t0` naming a failsafe.
+    pub(crate) fn failsafe_since(&self, t0: Instant) -> Option<String> {
+        self.v
+            .iter()
+            .rev()
+            .find(|(t, _, text)| *t >= t0 && text.to_ascii_lowercase().contains("failsafe"))
             .map(|(_, _, text)| text.clone())
     }
 
