@@ -10,6 +10,7 @@ mod bridge_cli;
 mod bridge_e2e;
 mod bridge_safety;
 mod closed_loop;
+mod config_keys;
 mod configs;
 mod delay_loop;
 mod faults_delay;
