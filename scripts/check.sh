@@ -18,6 +18,10 @@ scripts/check_layers.sh
 step "cargo test --workspace"
 cargo test --workspace
 
+step "docs: every relative link resolves, the docs' cheap commands still run (scripts/check_docs.sh)"
+# The debug binaries cargo test built.
+scripts/check_docs.sh
+
 step "reproduce finishes and writes its JSON (test profile: deps optimised)"
 # The binary `cargo test` built for the integration tests (CARGO_BIN_EXE_adp-bridge): the same
 # features, so no second debug build.

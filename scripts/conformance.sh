@@ -3,8 +3,9 @@
 # sequence against adp-sim (loopback, free-ish ports, --speed $SIM_SPEED) and against the PX4
 # v1.17 SITL in ../shared/px4-sih (its fly.sh: private network namespace, needs root), prints
 # the side-by-side table and fails on any difference not listed in
-# scripts/conformance_known.toml. The README's table (between the conformance markers) must be
-# this table: --update-readme rewrites it, otherwise a stale README fails the run.
+# scripts/conformance_known.toml. The simulator's manual, sim/README.md, shows this table
+# (between the conformance markers): --update-readme rewrites it there, otherwise a stale copy
+# fails the run.
 #
 #   PYTHON=.venv/bin/python scripts/conformance.sh [--update-readme]
 #
@@ -56,23 +57,23 @@ fi
 echo "=== conformance: comparison"
 "$PYTHON" scripts/conformance.py compare --sim "$OUT/sim.json" --px4 "$PX4_JSON" --markdown "$OUT/table.md"
 
-# The README shows this table, between the markers.
-"$PYTHON" - "$OUT/table.md" "$UPDATE" <<'EOF'
+# sim/README.md shows this table, between the markers.
+"$PYTHON" - "$OUT/table.md" "$UPDATE" sim/README.md <<'EOF'
 import sys
-table, update = open(sys.argv[1]).read(), sys.argv[2] == "1"
+table, update, doc = open(sys.argv[1]).read(), sys.argv[2] == "1", sys.argv[3]
 begin, end = "<!-- conformance:begin -->\n", "<!-- conformance:end -->"
-readme = open("README.md").read()
+readme = open(doc).read()
 i, j = readme.find(begin), readme.find(end)
 if i < 0 or j < 0:
-    sys.exit("conformance: README.md has no conformance markers")
+    sys.exit(f"conformance: {doc} has no conformance markers")
 current = readme[i + len(begin):j]
 if current == table:
-    print("conformance: README table is up to date")
+    print(f"conformance: the table in {doc} is up to date")
 elif update:
-    open("README.md", "w").write(readme[:i + len(begin)] + table + readme[j:])
-    print("conformance: README table updated")
+    open(doc, "w").write(readme[:i + len(begin)] + table + readme[j:])
+    print(f"conformance: the table in {doc} updated")
 else:
-    sys.exit("conformance: the README's table differs from this run's: "
+    sys.exit(f"conformance: the table in {doc} differs from this run's: "
              "scripts/conformance.sh --update-readme (and check the diff)")
 EOF
 if [[ "$PX4_JSON" == "$OUT/px4.json" && $UPDATE -eq 1 ]]; then
