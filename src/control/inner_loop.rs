@@ -7,7 +7,7 @@
 //! `ω_n² e^{−Ls} / (s² + 2ζω_n s + ω_n²)` with ω_n ≈ 10.5 rad/s, ζ ≈ 1.1, L ≈ 22 ms
 //! (`scripts/px4_identify.py`, `configs/px4-sih-identified.json`): an effective lag
 //! `L + 2ζ/ω_n ≈ 0.23 s`. In one axis, with the plant `s v = δ + G(s) u` (G the inner loop),
-//! the ESO's estimate is (derivation in the README)
+//! the ESO's estimate is (derivation in docs/flying-px4.md)
 //!
 //! ```text
 //!   δ̂ = Q(s) [s v − u_told],   Q(s) = w0² / (s + w0)²,
