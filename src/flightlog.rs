@@ -125,6 +125,11 @@ pub struct Row {
     /// The link delay the step compensated (s): the law acted on the state predicted this far
     /// ahead, against the reference then (`control::delay`); 0 = none.
     pub delay_s: f64,
+    /// Estimator resets found so far (`control::reset`).
+    pub resets: u32,
+    /// The re-anchoring offset (m, ENU): reported position − the position flown on; `p` and
+    /// `ref_p` are in the reported frame (the plan shifted by the resets).
+    pub reset_offset: [f64; 3],
 }
 
 impl Default for Row {
@@ -164,6 +169,8 @@ impl Default for Row {
             u_applied: [f64::NAN; 3],
             u_cmd: [f64::NAN; 3],
             delay_s: f64::NAN,
+            resets: 0,
+            reset_offset: [0.0; 3],
         }
     }
 }
@@ -267,6 +274,12 @@ fn columns(r: &Row, n_weights: usize) -> Vec<(std::borrow::Cow<'static, str>, Ce
     f3(&mut c, ["ua_x", "ua_y", "ua_z"], &r.u_applied);
     f3(&mut c, ["uc_x", "uc_y", "uc_z"], &r.u_cmd);
     c.push((Borrowed("delay_s"), Cell::F(r.delay_s)));
+    c.push((Borrowed("resets"), Cell::U(u64::from(r.resets))));
+    f3(
+        &mut c,
+        ["reset_dx", "reset_dy", "reset_dz"],
+        &r.reset_offset,
+    );
     c
 }
 

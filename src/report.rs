@@ -420,6 +420,67 @@ pub fn tracking(d: &LogData) -> Result<(f64, f64)> {
     Ok(((ss / n as f64).sqrt(), mx))
 }
 
+/// An estimator reset read back from a log: where the `resets` count steps.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoggedReset {
+    /// Mission time of the first row after it (s).
+    pub time_s: f64,
+    /// The re-anchoring offset's jump (m, ENU).
+    pub delta: [f64; 3],
+}
+
+/// The estimator resets in `d` (none for logs without the `resets` column).
+pub fn resets(d: &LogData) -> Vec<LoggedReset> {
+    let (Ok(n), Ok(t)) = (d.col("resets"), d.col("time_s")) else {
+        return Vec::new();
+    };
+    let o = [
+        col_or_nan(d, "reset_dx"),
+        col_or_nan(d, "reset_dy"),
+        col_or_nan(d, "reset_dz"),
+    ];
+    (1..d.len())
+        .filter(|&i| n[i] > n[i - 1])
+        .map(|i| LoggedReset {
+            time_s: t[i],
+            delta: [0, 1, 2].map(|k| o[k][i] - o[k][i - 1]),
+        })
+        .collect()
+}
+
+/// The figure of the estimator resets: the offset and the horizontal command around them.
+fn resets_figure(d: &LogData, out: &Path) -> Result<Option<PathBuf>> {
+    if resets(d).is_empty() {
+        return Ok(None);
+    }
+    let p = out.join("estimator_resets.png");
+    let (ux, uy, which) = command_xy(d)?;
+    let t = d.col("time_s")?.to_vec();
+    plot::panels(
+        &p,
+        "Estimator resets: the estimate's jumps (re-anchored) and the command",
+        "time (s)",
+        &[
+            Panel::new(
+                "reset offset (m, ENU)",
+                vec![
+                    s(d, "x", "reset_dx")?,
+                    s(d, "y", "reset_dy")?,
+                    s(d, "z", "reset_dz")?,
+                ],
+            ),
+            Panel::new(
+                format!("horizontal {which} (m/s²)"),
+                vec![
+                    Series::new(format!("{which}_x"), t.clone(), ux),
+                    Series::new(format!("{which}_y"), t, uy),
+                ],
+            ),
+        ],
+    )?;
+    Ok(Some(p))
+}
+
 /// Run `report` from the CLI: the figures, the oscillation diagnosis (a warning when a limit
 /// cycle is present) and, with `--drag-per-s`, δ̂ against the drag.
 pub fn run_cli(args: &ReportArgs) -> Result<()> {
@@ -448,6 +509,19 @@ pub fn run_cli(args: &ReportArgs) -> Result<()> {
     }
     let (rms, max) = tracking(&d)?;
     println!("tracking (track phase): RMS {rms:.3} m, max {max:.3} m");
+    let jumps = resets(&d);
+    println!(
+        "estimator resets: {} (re-anchored: p and ref in the reported frame)",
+        jumps.len()
+    );
+    for r in &jumps {
+        let [x, y, z] = r.delta;
+        println!(
+            "  at {:.2} s: the estimate jumped by [{x:.2}, {y:.2}, {z:.2}] m ENU",
+            r.time_s
+        );
+    }
+    files.extend(resets_figure(&d, &args.out)?);
     if let Some(path) = &args.json {
         let o = &diag.osc;
         let drag = match args.drag_per_s {
@@ -476,6 +550,10 @@ pub fn run_cli(args: &ReportArgs) -> Result<()> {
             "limit_cycle": o.limit_cycle,
             "saturated": o.saturated,
             "drag": drag,
+            "estimator_resets": jumps
+                .iter()
+                .map(|r| serde_json::json!({"time_s": r.time_s, "delta_m": r.delta.map(num)}))
+                .collect::<Vec<_>>(),
         });
         std::fs::write(path, serde_json::to_string_pretty(&v)? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;

@@ -42,6 +42,8 @@ struct Loop {
     last_seq: u64,
     /// The vehicle boot the last sample belonged to.
     boot: Option<u32>,
+    /// Estimator resets already put in the metrics (`PosSample::reset.count`).
+    resets_seen: u32,
 }
 
 /// The flight law's configuration from the daemon's: the controller, what the observer is
@@ -96,6 +98,7 @@ pub async fn run(shared: Arc<Shared>, law: FlightLaw, log: Option<LogSender>) ->
         observe_t0: None,
         last_seq: 0,
         boot: None,
+        resets_seen: 0,
     };
     let mut pos_rx = shared.pos.subscribe();
     match cfg.control.trigger {
@@ -199,14 +202,19 @@ impl Loop {
         }
     }
 
+    /// A row of `s`: the position as the vehicle reported it (the reference, in
+    /// [`Self::fly_step`], is shifted by the same re-anchoring offset).
     fn base_row(&self, s: &PosSample, x: &MeasuredState, phase: Phase, t: f64, dt: f64) -> Row {
         let st = self.shared.stats.snapshot();
+        let o = s.reset.offset;
         Row {
             time_s: t,
             vehicle_time_ms: s.time_boot_ms,
             phase,
             dt,
-            p: [x.p.x, x.p.y, x.p.z],
+            p: [x.p.x + o.x, x.p.y + o.y, x.p.z + o.z],
+            resets: s.reset.count,
+            reset_offset: [o.x, o.y, o.z],
             v: [x.v.x, x.v.y, x.v.z],
             rx_msgs: st.rx_msgs,
             rx_errors: st.errors(),
@@ -244,6 +252,22 @@ impl Loop {
             self.m.skipped_positions += s.seq - self.last_seq - 1;
         }
         self.last_seq = s.seq;
+        if let Some(reset) = s.reset.last {
+            if s.reset.count != self.resets_seen {
+                self.resets_seen = s.reset.count;
+                let flying = matches!(mode, ControlMode::Fly(_) | ControlMode::Rejoin(_));
+                self.m.resets.push(super::ResetEntry {
+                    at: self.shared.elapsed(),
+                    plan_t: flying.then(|| self.shared.plan_t()),
+                    reset,
+                });
+            } else if let Some(e) = self.m.resets.last_mut()
+                && e.reset.t_s == reset.t_s
+            {
+                // The counter came after the step: the same reset, now corroborated.
+                e.reset.source = reset.source;
+            }
+        }
         let dt = fixed_dt.unwrap_or(dt_raw).clamp(self.dt_min, self.dt_max);
         let x = s.state;
         match mode {
@@ -335,10 +359,17 @@ impl Loop {
             self.trip(SafetyTrip::NonFinite("vehicle state"));
             return;
         }
-        let p = [x.p.x, x.p.y, x.p.z];
-        if !self.shared.cfg.geofence.contains(&p) {
-            self.trip(SafetyTrip::Geofence(p));
-            return;
+        // The fence holds for the position flown on and for the one the vehicle reports (they
+        // differ by the estimator resets' offset): after a reset either may be the true one.
+        let o = s.reset.offset;
+        for p in [
+            [x.p.x, x.p.y, x.p.z],
+            [x.p.x + o.x, x.p.y + o.y, x.p.z + o.z],
+        ] {
+            if !self.shared.cfg.geofence.contains(&p) {
+                self.trip(SafetyTrip::Geofence(p));
+                return;
+            }
         }
         // The reference at the measurement's time (what the tracking error is measured
         // against) and when the command will act, a round trip later (what the law aims at).
@@ -418,7 +449,9 @@ impl Loop {
         m.weight_clamps += out.weight_clamped as u64;
         if let Some(l) = &self.log {
             let mut row = self.base_row(s, x, phase, t, dt);
-            row.ref_p = [r_now.p.x, r_now.p.y, r_now.p.z];
+            // The plan shifted by the resets: in the frame the vehicle reports.
+            let o = s.reset.offset;
+            row.ref_p = [r_now.p.x + o.x, r_now.p.y + o.y, r_now.p.z + o.z];
             row.ref_v = [r_now.v.x, r_now.v.y, r_now.v.z];
             row.delay_s = st.delay_s;
             row.e.copy_from_slice(out.e.as_slice());

@@ -7,7 +7,8 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use tokio::time::Instant;
 
-use super::{Event, PosSample, Shared};
+use super::{Event, PosSample, ResetState, Shared};
+use crate::control::reset::{ResetDetector, ResetSource};
 use crate::link::clock::{PositionPeriod, Tick, VehicleClock, stale_limit_ms};
 use crate::link::extra::Extra;
 use crate::link::health::{self, LandedSource};
@@ -32,6 +33,9 @@ pub async fn run(shared: Arc<Shared>) {
     let mut logged_rtt: Option<f64> = None;
     let mut seq = 0u64;
     let mut last_quaternion: Option<Instant> = None;
+    let mut resets = ResetDetector::default();
+    // Vehicle time of the latest position (s): when a hint (lane switch) came.
+    let mut pos_t_s = 0.0;
     loop {
         let r = tokio::select! {
             () = shared.token.cancelled() => break,
@@ -44,7 +48,7 @@ pub async fn run(shared: Arc<Shared>) {
                 continue;
             }
             Ok(Received::Extra { header, msg, .. }) => {
-                observe_extra(&shared, &header, msg);
+                observe_extra(&shared, &header, msg, &mut resets, pos_t_s);
                 continue;
             }
             Err(e) if shared.cfg.link.reconnect && shared.conn.can_reopen() => {
@@ -121,6 +125,7 @@ pub async fn run(shared: Arc<Shared>) {
                         // Passed on: the control loop stops on the clock going backwards.
                         tracing::warn!(was_ms, now_ms, "vehicle clock restarted");
                         period.reset();
+                        resets = ResetDetector::default();
                         shared
                             .delay
                             .lock()
@@ -134,6 +139,29 @@ pub async fn run(shared: Arc<Shared>) {
                     Tick::First | Tick::Duplicate => {}
                 }
                 seq += 1;
+                pos_t_s = f64::from(time_boot_ms) / 1000.0;
+                if let Some(r) = resets.observe(pos_t_s, &state) {
+                    if r.delta == crate::control::Vec3::zeros() {
+                        tracing::info!(
+                            "ODOMETRY reset_counter changed with no position step (a velocity, \
+                             heading or sub-5 cm reset): nothing to re-anchor"
+                        );
+                    } else {
+                        tracing::warn!(
+                            "estimator reset ({}): the position estimate jumped by [{:.2}, {:.2}, {:.2}] m \
+                         ENU ({:.2} m) that its velocity does not explain; plan and state re-anchored \
+                         (offset now [{:.2}, {:.2}, {:.2}] m)",
+                            r.source.as_str(),
+                            r.delta.x,
+                            r.delta.y,
+                            r.delta.z,
+                            r.delta.norm(),
+                            r.offset.x,
+                            r.offset.y,
+                            r.offset.z
+                        );
+                    }
+                }
                 shared
                     .delay
                     .lock()
@@ -142,7 +170,12 @@ pub async fn run(shared: Arc<Shared>) {
                 shared.pos.send_replace(Some(PosSample {
                     time_boot_ms,
                     boot: clock.boot(),
-                    state,
+                    state: resets.anchored(&state),
+                    reset: ResetState {
+                        count: resets.count(),
+                        offset: resets.offset(),
+                        last: resets.last(),
+                    },
                     received: now,
                     seq,
                 }));
@@ -217,6 +250,23 @@ pub async fn run(shared: Arc<Shared>) {
                     param_type,
                 });
             }
+            Telemetry::Odometry {
+                time_boot_ms,
+                reset_counter,
+            } => {
+                let before = resets.last().map(|r| r.source);
+                resets.counter(f64::from(time_boot_ms) / 1000.0, reset_counter);
+                if let Some(r) = resets.last()
+                    && r.source == ResetSource::Counter
+                    && before != Some(ResetSource::Counter)
+                {
+                    tracing::info!(
+                        "ODOMETRY reset_counter {reset_counter}: the autopilot confirms the \
+                         estimator reset at {:.2} s",
+                        r.t_s
+                    );
+                }
+            }
             Telemetry::TimeSync { tc1, ts1 } => {
                 let rtt = {
                     let mut d = shared.delay.lock().unwrap_or_else(|e| e.into_inner());
@@ -227,6 +277,10 @@ pub async fn run(shared: Arc<Shared>) {
                 }
             }
             Telemetry::StatusText { severity, text } => {
+                // ArduPilot's EKF3 "EKF3 lane switch N": its position may step with it.
+                if text.to_ascii_lowercase().contains("lane switch") {
+                    resets.hint(pos_t_s);
+                }
                 // EMERGENCY … WARNING: the autopilot wants attention.
                 if severity as u8 <= MavSeverity::MAV_SEVERITY_WARNING as u8 {
                     tracing::warn!(target: "vehicle", "{text}");
@@ -289,7 +343,13 @@ fn landed_from_heartbeat(v: &mut super::VehicleView, profile: Profile, status: M
 
 /// A message outside the `common` dialect (ArduPilot's EKF_STATUS_REPORT), from the target
 /// autopilot only.
-fn observe_extra(shared: &Shared, header: &mavlink::MavHeader, msg: Extra) {
+fn observe_extra(
+    shared: &Shared,
+    header: &mavlink::MavHeader,
+    msg: Extra,
+    resets: &mut ResetDetector,
+    pos_t_s: f64,
+) {
     let from_target = shared
         .target()
         .is_some_and(|t| u32::from(t) == header.system_id)
@@ -301,6 +361,14 @@ fn observe_extra(shared: &Shared, header: &mavlink::MavHeader, msg: Extra) {
     shared.stats.rx_msgs.fetch_add(1, Ordering::Relaxed);
     match msg {
         Extra::EkfStatusReport(r) => {
+            // The GPS-glitch flag rising: the EKF rejects GPS and may reset onto it (a lane
+            // switch or a reset when the glitch outlasts its timeout).
+            let glitch = crate::link::extra::ekf::GPS_GLITCHING;
+            let was = shared.vehicle.borrow().health.ekf.map(|e| e.flags & glitch);
+            if r.flags & glitch != 0 && was == Some(0) {
+                tracing::warn!("EKF_STATUS_REPORT: GPS glitching (an estimator reset may follow)");
+                resets.hint(pos_t_s);
+            }
             shared.vehicle.send_if_modified(|v| {
                 let changed = v.health.ekf.map(|e| e.flags) != Some(r.flags);
                 v.health.ekf = Some(r);

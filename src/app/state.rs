@@ -27,12 +27,68 @@ pub struct PosSample {
     /// Which boot of the vehicle it belongs to (`link::clock::VehicleClock::boot`): a change
     /// is a reboot.
     pub boot: u32,
-    /// Position and velocity, ENU.
+    /// Position and velocity, ENU, re-anchored across the estimator's resets (what the
+    /// bridge flies on: `control::reset`); as reported: `state.p + reset.offset`.
     pub state: MeasuredState,
+    /// The estimator resets found so far and the re-anchoring offset.
+    pub reset: ResetState,
     /// When it arrived (wall).
     pub received: Instant,
     /// Running count, to detect fresh samples.
     pub seq: u64,
+}
+
+/// The estimator resets found by the receive task (`control::reset`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ResetState {
+    /// How many so far.
+    pub count: u32,
+    /// The sum of their deltas (m, ENU): reported position − flown position.
+    pub offset: crate::control::Vec3,
+    /// The latest.
+    pub last: Option<crate::control::Reset>,
+}
+
+/// One estimator reset in flight (the summary's timeline).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ResetEntry {
+    /// Wall seconds since the start.
+    pub at: f64,
+    /// Plan time (s), if flying.
+    pub plan_t: Option<f64>,
+    /// The reset.
+    pub reset: crate::control::Reset,
+}
+
+impl std::fmt::Display for ResetEntry {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let r = &self.reset;
+        if r.delta == crate::control::Vec3::zeros() {
+            return write!(
+                f,
+                "at {:.2} s (plan {}, vehicle {:.2} s): the autopilot's reset_counter changed, no \
+                 position step with it (a velocity, heading or sub-5 cm reset): nothing re-anchored",
+                self.at,
+                self.plan_t.map_or("-".into(), |t| format!("{t:.2} s")),
+                r.t_s
+            );
+        }
+        write!(
+            f,
+            "at {:.2} s (plan {}, vehicle {:.2} s): estimate jumped by [{:.2}, {:.2}, {:.2}] m ENU ({:.2} m, {}); plan and state re-anchored, offset now [{:.2}, {:.2}, {:.2}] m",
+            self.at,
+            self.plan_t.map_or("-".into(), |t| format!("{t:.2} s")),
+            r.t_s,
+            r.delta.x,
+            r.delta.y,
+            r.delta.z,
+            r.delta.norm(),
+            r.source.as_str(),
+            r.offset.x,
+            r.offset.y,
+            r.offset.z
+        )
+    }
 }
 
 /// What the bridge knows about the vehicle (from HEARTBEAT, ATTITUDE_QUATERNION,
@@ -416,6 +472,8 @@ pub struct Metrics {
     pub observer_fallback_steps: u64,
     /// Steps that compensated a link delay (the law acted on the predicted state).
     pub compensated_steps: u64,
+    /// Estimator resets seen by the control loop (re-anchored), in order.
+    pub resets: Vec<ResetEntry>,
 }
 
 impl Metrics {
@@ -672,6 +730,10 @@ impl Summary {
                 s.compensation
             ),
         }
+        for (i, r) in m.resets.iter().enumerate() {
+            println!("estimator reset {} (wall s since start): {r}", i + 1);
+        }
+        println!("estimator resets: {}", m.resets.len());
         for (i, g) in tl.gaps.iter().enumerate() {
             println!("telemetry gap {} (wall s since start): {g}", i + 1);
         }

@@ -26,6 +26,7 @@ pub mod flight;
 pub mod inner_loop;
 pub mod lqr;
 pub mod reference;
+pub mod reset;
 
 /// What the unit tests of several modules share.
 #[cfg(test)]
@@ -51,6 +52,7 @@ pub use inner_loop::{AppliedAcceleration, LeadCompensation, max_observer_bandwid
 pub use reference::{
     Circle, Climb, Figure8, Hover, MinJerk, PaperTrajectory, Reference, Sequence, Waypoints,
 };
+pub use reset::{Reset, ResetConfig, ResetDetector, ResetSource};
 
 /// A 3-vector (ENU components, unit given by context).
 pub type Vec3 = nalgebra::Vector3<f64>;

@@ -22,6 +22,8 @@ pub const MSG_ATTITUDE_QUATERNION: u32 = mav::ATTITUDE_QUATERNION_DATA::ID;
 pub const MSG_EXTENDED_SYS_STATE: u32 = mav::EXTENDED_SYS_STATE_DATA::ID;
 /// SYS_STATUS (sensor health, the pre-arm bit).
 pub const MSG_SYS_STATUS: u32 = mav::SYS_STATUS_DATA::ID;
+/// ODOMETRY (331): PX4's estimate with its `reset_counter` (asked for on PX4 only).
+pub const MSG_ODOMETRY: u32 = mav::ODOMETRY_DATA::ID;
 /// ArduPilot's EKF_STATUS_REPORT (not in `common`: [`super::extra`]).
 pub const MSG_EKF_STATUS_REPORT: u32 = super::extra::EKF_STATUS_REPORT_ID;
 
@@ -98,6 +100,14 @@ pub enum Telemetry {
         time_boot_ms: u32,
         /// Position and velocity, ENU (m, m/s).
         state: MeasuredState,
+    },
+    /// ODOMETRY: only what the bridge uses of it, the estimator's reset counter (its position
+    /// flies from LOCAL_POSITION_NED; the two come from the same estimator update on PX4).
+    Odometry {
+        /// Vehicle boot time, ms (from `time_usec`).
+        time_boot_ms: u32,
+        /// Incremented by the estimator on every reset (position, velocity or heading).
+        reset_counter: u8,
     },
     /// ATTITUDE_QUATERNION (dropped if not a finite unit quaternion) or ATTITUDE (Euler;
     /// dropped if not finite).
@@ -182,6 +192,10 @@ pub fn decode(msg: &MavMessage) -> Option<Telemetry> {
                 p: enu(p.x, p.y, p.z),
                 v: enu(p.vx, p.vy, p.vz),
             },
+        },
+        MavMessage::ODOMETRY(o) => Telemetry::Odometry {
+            time_boot_ms: (o.time_usec / 1000) as u32,
+            reset_counter: o.reset_counter,
         },
         MavMessage::ATTITUDE_QUATERNION(a) => Telemetry::Attitude {
             time_boot_ms: a.time_boot_ms,
@@ -639,6 +653,18 @@ mod tests {
                 name: "MPC_THR_HOVER".into(),
                 value: 0.5,
                 param_type: mav::MavParamType::MAV_PARAM_TYPE_REAL32
+            })
+        );
+        let od = MavMessage::ODOMETRY(mav::ODOMETRY_DATA {
+            time_usec: 12_345_678,
+            reset_counter: 3,
+            ..Default::default()
+        });
+        assert_eq!(
+            decode(&od),
+            Some(Telemetry::Odometry {
+                time_boot_ms: 12_345,
+                reset_counter: 3
             })
         );
     }

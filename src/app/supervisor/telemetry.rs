@@ -124,7 +124,8 @@ impl Supervisor {
     }
 
     /// Ask for the streams the flight needs: LOCAL_POSITION_NED and ATTITUDE_QUATERNION at
-    /// `link.telemetry_rate_hz`, EXTENDED_SYS_STATE (landed state) at 5 Hz and, on ArduPilot,
+    /// `link.telemetry_rate_hz`, EXTENDED_SYS_STATE (landed state) at 5 Hz, on PX4 ODOMETRY
+    /// (its estimator's `reset_counter`) at `link.telemetry_rate_hz` and, on ArduPilot,
     /// its readiness reports (SYS_STATUS, EKF_STATUS_REPORT) at 2 Hz. A refused or unanswered
     /// request falls back, on ArduPilot, to the stream group that carries the message
     /// (REQUEST_DATA_STREAM; ATTITUDE stands in for the quaternion, HEARTBEAT.system_status
@@ -156,6 +157,10 @@ impl Supervisor {
                 false,
             ),
         ];
+        if !ap {
+            // PX4: its estimator's reset counter (`control::reset`); not needed to fly.
+            wanted.push(("ODOMETRY", messages::MSG_ODOMETRY, hz, None, false));
+        }
         if ap {
             wanted.push((
                 "SYS_STATUS",
