@@ -14,6 +14,7 @@ mod configs;
 mod delay_loop;
 mod faults_delay;
 mod faults_link;
+mod faults_reset;
 mod faults_restart;
 mod faults_signing;
 mod fuzz_flood;

@@ -139,6 +139,29 @@ pub struct SimConfig {
     pub position_control_rate_hz: f64,
     /// Telemetry rate overrides, message name → Hz (0 = off), e.g. `ATTITUDE = 50`.
     pub telemetry: BTreeMap<String, f64>,
+    /// Emulated estimator resets (scheduled faults), in time order.
+    pub estimator_resets: Vec<EstimatorReset>,
+}
+
+/// An emulated estimator reset (`[[sim.estimator_resets]]`): the position the vehicle
+/// *reports* (LOCAL_POSITION_NED, ODOMETRY, GLOBAL_POSITION_INT) jumps by `shift` and stays
+/// shifted; the true state (physics, truth log) does not move, as after an EKF reset to a
+/// glitching GPS.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorReset {
+    /// When: seconds after arming (the first arming).
+    pub after_arm_s: f64,
+    /// The jump of the reported position, m, ENU.
+    pub shift: [f64; 3],
+    /// ODOMETRY's `reset_counter` is incremented with it (as PX4's EKF2 does); `false`: the
+    /// jump alone, as an autopilot that streams only LOCAL_POSITION_NED shows it.
+    #[serde(default = "yes")]
+    pub counter: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for SimConfig {
@@ -168,6 +191,7 @@ impl SimConfig {
             position_control: PosControlParams::default(),
             position_control_rate_hz: 250.0,
             telemetry: BTreeMap::new(),
+            estimator_resets: Vec::new(),
         }
     }
 
@@ -240,6 +264,23 @@ impl SimConfig {
                 "position_control_rate_hz",
                 "must be in 10..1000",
             ));
+        }
+        let mut last = 0.0;
+        for (k, r) in self.estimator_resets.iter().enumerate() {
+            let key = format!("estimator_resets[{k}]");
+            if !(r.after_arm_s.is_finite() && r.after_arm_s >= last) {
+                return Err(SimError::invalid(
+                    format!("{key}.after_arm_s"),
+                    format!(
+                        "must be finite, >= 0 and in time order, got {}",
+                        r.after_arm_s
+                    ),
+                ));
+            }
+            last = r.after_arm_s;
+            if !r.shift.iter().all(|x| x.is_finite()) {
+                return Err(SimError::invalid(format!("{key}.shift"), "must be finite"));
+            }
         }
         for (name, hz) in &self.telemetry {
             if crate::streams::stream_id(name).is_none() {

@@ -3,7 +3,8 @@
 //! vehicle (which schedules them); depends on nothing else in the crate.
 
 /// Streamed messages: (MAVLink message id, name, PX4 onboard-link default rate in Hz).
-pub const STREAMS: [(u32, &str, f64); 11] = [
+/// ODOMETRY is off unless asked for (SET_MESSAGE_INTERVAL or `[sim.telemetry]`).
+pub const STREAMS: [(u32, &str, f64); 12] = [
     (0, "HEARTBEAT", 1.0),
     (1, "SYS_STATUS", 5.0),
     (24, "GPS_RAW_INT", 10.0),
@@ -15,6 +16,7 @@ pub const STREAMS: [(u32, &str, f64); 11] = [
     (141, "ALTITUDE", 10.0),
     (242, "HOME_POSITION", 0.5),
     (245, "EXTENDED_SYS_STATE", 5.0),
+    (331, "ODOMETRY", 0.0),
 ];
 
 /// The message id of a streamed message, by name.

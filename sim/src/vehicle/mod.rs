@@ -156,6 +156,14 @@ pub struct Vehicle {
     nav: Nav,
     /// MANUAL_CONTROL sticks.
     manual: Manual,
+    /// What the reported position adds to the true one: the emulated resets so far (m, ENU).
+    est_offset: nalgebra::Vector3<f64>,
+    /// ODOMETRY's reset counter.
+    reset_counter: u8,
+    /// Emulated resets applied (`cfg.estimator_resets`).
+    resets_done: usize,
+    /// When the vehicle first armed (s), for the scheduled resets.
+    first_armed_at: Option<f64>,
 }
 
 impl Vehicle {
@@ -197,6 +205,10 @@ impl Vehicle {
             plans: Plans::default(),
             nav: Nav::at_home(nalgebra::Vector3::new(p.x, p.y, 0.0)),
             manual: Manual::default(),
+            est_offset: nalgebra::Vector3::zeros(),
+            reset_counter: 0,
+            resets_done: 0,
+            first_armed_at: cfg.armed.then_some(0.0),
             params,
             quad,
             cfg,
@@ -279,12 +291,40 @@ impl Vehicle {
                 self.next_pc += self.pc_period;
             }
             self.quad.step();
+            if self.resets_done < self.cfg.estimator_resets.len() {
+                self.estimator_reset();
+            }
             if self.time() + 1e-9 >= self.next_stream {
                 self.emit_streams(&mut out);
             }
         }
         self.stats.tx_messages += out.len() as u64;
         out
+    }
+
+    /// The next scheduled estimator reset, when it is due: the reported position jumps.
+    fn estimator_reset(&mut self) {
+        if self.armed {
+            self.first_armed_at.get_or_insert(self.time());
+        }
+        let (Some(t0), Some(r)) = (
+            self.first_armed_at,
+            self.cfg.estimator_resets.get(self.resets_done),
+        ) else {
+            return;
+        };
+        if self.time() - t0 + 1e-9 >= r.after_arm_s {
+            self.est_offset += nalgebra::Vector3::from(r.shift);
+            if r.counter {
+                self.reset_counter = self.reset_counter.wrapping_add(1);
+            }
+            self.resets_done += 1;
+        }
+    }
+
+    /// What the reported position adds to the true one (m, ENU): the emulated resets so far.
+    pub fn estimate_offset(&self) -> nalgebra::Vector3<f64> {
+        self.est_offset
     }
 
     // ------------------------------------------------------------------ input

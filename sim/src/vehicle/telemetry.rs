@@ -103,7 +103,7 @@ impl Vehicle {
                 s.interval = if us < 0.0 {
                     None
                 } else if us == 0.0 {
-                    Some(1.0 / default)
+                    (default > 0.0).then(|| 1.0 / default)
                 } else {
                     Some(f64::from(us) * 1e-6)
                 };
@@ -162,7 +162,9 @@ impl Vehicle {
     pub fn message(&self, id: u32) -> Option<MavMessage> {
         let s = self.quad.state();
         let t_ms = self.time_boot_ms();
-        let p_ned = enu_to_ned(&s.p);
+        // The estimate: the true position plus the emulated resets' shift.
+        let p_est = s.p + self.est_offset;
+        let p_ned = enu_to_ned(&p_est);
         let v_ned = enu_to_ned(&s.v);
         let q_ned = q_ned_frd_from_q_enu_flu(&s.q);
         let w_frd = flu_to_frd(&s.omega);
@@ -220,7 +222,7 @@ impl Vehicle {
                 })
             }
             GLOBAL_POSITION_INT_DATA::ID => {
-                let (lat, lon) = self.lat_lon();
+                let (lat, lon) = self.lat_lon_of(&p_est);
                 let hdg = yaw_ned_from_enu(yaw_enu_of(&s.q))
                     .to_degrees()
                     .rem_euclid(360.0);
@@ -228,12 +230,38 @@ impl Vehicle {
                     time_boot_ms: t_ms,
                     lat,
                     lon,
-                    alt: ((home.alt_m + s.p.z) * 1000.0).round() as i32,
-                    relative_alt: ((s.p.z - self.nav.home.z) * 1000.0).round() as i32,
+                    alt: ((home.alt_m + p_est.z) * 1000.0).round() as i32,
+                    relative_alt: ((p_est.z - self.nav.home.z) * 1000.0).round() as i32,
                     vx: (v_ned.x * 100.0).round() as i16,
                     vy: (v_ned.y * 100.0).round() as i16,
                     vz: (v_ned.z * 100.0).round() as i16,
                     hdg: ((hdg * 100.0).round() as u16) % 36_000,
+                })
+            }
+            ODOMETRY_DATA::ID => {
+                // As PX4 sends it: position in local NED, velocity in body FRD, the EKF's
+                // reset counter.
+                let [qw, qx, qy, qz] = quat_to_wxyz(&q_ned);
+                let v_frd = q_ned.inverse_transform_vector(&v_ned);
+                MavMessage::ODOMETRY(ODOMETRY_DATA {
+                    time_usec: u64::from(t_ms) * 1000,
+                    x: p_ned.x as f32,
+                    y: p_ned.y as f32,
+                    z: p_ned.z as f32,
+                    q: [qw, qx, qy, qz],
+                    vx: v_frd.x as f32,
+                    vy: v_frd.y as f32,
+                    vz: v_frd.z as f32,
+                    rollspeed: w_frd.x as f32,
+                    pitchspeed: w_frd.y as f32,
+                    yawspeed: w_frd.z as f32,
+                    pose_covariance: [f32::NAN; 21],
+                    velocity_covariance: [f32::NAN; 21],
+                    frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+                    child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+                    reset_counter: self.reset_counter,
+                    estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_NAIVE,
+                    quality: 100,
                 })
             }
             MISSION_CURRENT_DATA::ID => self.mission_current(),
@@ -327,7 +355,12 @@ impl Vehicle {
 
     /// The vehicle's latitude and longitude, 1e-7 deg (flat earth around home).
     pub(super) fn lat_lon(&self) -> (i32, i32) {
-        let (lat, lon) = crate::geo::lat_lon_of(&self.cfg.home, &self.quad.state().p);
+        self.lat_lon_of(&self.quad.state().p)
+    }
+
+    /// The latitude and longitude of `p` (ENU), 1e-7 deg.
+    fn lat_lon_of(&self, p: &nalgebra::Vector3<f64>) -> (i32, i32) {
+        let (lat, lon) = crate::geo::lat_lon_of(&self.cfg.home, p);
         ((lat * 1e7).round() as i32, (lon * 1e7).round() as i32)
     }
 }

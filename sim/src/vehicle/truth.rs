@@ -31,6 +31,8 @@ pub struct TruthRow {
     pub armed: bool,
     /// Landed.
     pub landed: bool,
+    /// What the reported position adds to the true one (emulated estimator resets), m, ENU.
+    pub est_offset: Vector3<f64>,
 }
 
 impl TruthRow {
@@ -47,6 +49,7 @@ impl TruthRow {
             mode: v.mode,
             armed: v.armed,
             landed: s.landed,
+            est_offset: v.est_offset,
         }
     }
 }
@@ -71,6 +74,9 @@ struct Record {
     mode: &'static str,
     armed: u8,
     landed: u8,
+    est_dx: f64,
+    est_dy: f64,
+    est_dz: f64,
 }
 
 /// Rounds to `decimals` places (µm, µm/s, µrad are below anything the sim resolves; the
@@ -102,6 +108,9 @@ impl From<&TruthRow> for Record {
             mode: r.mode.name(),
             armed: u8::from(r.armed),
             landed: u8::from(r.landed),
+            est_dx: r6(r.est_offset.x),
+            est_dy: r6(r.est_offset.y),
+            est_dz: r6(r.est_offset.z),
         }
     }
 }

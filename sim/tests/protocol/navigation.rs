@@ -645,3 +645,81 @@ fn mavsdks_geofence_example_plan_is_accepted_and_fence_points_are_taken_literall
         );
     }
 }
+
+#[test]
+fn an_emulated_estimator_reset_moves_the_reported_position_not_the_vehicle() {
+    // Armed and holding at 10 m from the start (armed at t = 0): a 10 m north jump with the
+    // counter at 1 s, a 2 m east jump without it at 2 s.
+    let mut cfg = SimConfig::ideal();
+    cfg.initial.position = [0.0, 0.0, 10.0];
+    cfg.armed = true;
+    cfg.mode = adp_sim::config::InitialMode::Posctl;
+    cfg.estimator_resets = vec![
+        adp_sim::config::EstimatorReset {
+            after_arm_s: 1.0,
+            shift: [0.0, 10.0, 0.0],
+            counter: true,
+        },
+        adp_sim::config::EstimatorReset {
+            after_arm_s: 2.0,
+            shift: [2.0, 0.0, 0.0],
+            counter: false,
+        },
+    ];
+    let mut g = Gcs::new(cfg);
+    g.command(
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [331.0, 20_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let odometry = |g: &Gcs| {
+        g.out
+            .iter()
+            .rev()
+            .find_map(|o| match &o.msg {
+                MavMessage::ODOMETRY(m) => Some(m.clone()),
+                _ => None,
+            })
+            .expect("ODOMETRY once asked for")
+    };
+    let snapshot = |g: &mut Gcs, t: f64| {
+        g.advance(t - g.t);
+        let p = g.last_local_position();
+        let o = odometry(g);
+        let truth = g.v.truth();
+        (p, o, truth)
+    };
+    let (p0, o0, t0) = snapshot(&mut g, 0.9);
+    assert_eq!(o0.reset_counter, 0);
+    assert!((p0.x - t0.p.y as f32).abs() < 0.05 && (p0.y - t0.p.x as f32).abs() < 0.05);
+    let (p1, o1, t1) = snapshot(&mut g, 1.5);
+    assert_eq!(o1.reset_counter, 1, "counted");
+    // NED north = ENU y + 10; the truth did not move.
+    assert!(
+        (p1.x - (t1.p.y as f32 + 10.0)).abs() < 0.05,
+        "{p1:?} {:?}",
+        t1.p
+    );
+    assert!((o1.x - p1.x).abs() < 0.05);
+    assert!((t1.p - t0.p).norm() < 0.2, "the vehicle holds");
+    assert_eq!(t1.est_offset, nalgebra::Vector3::new(0.0, 10.0, 0.0));
+    let (p2, o2, t2) = snapshot(&mut g, 2.5);
+    assert_eq!(o2.reset_counter, 1, "the second one is not counted");
+    assert!((p2.y - (t2.p.x as f32 + 2.0)).abs() < 0.05, "{p2:?}");
+    assert_eq!(t2.est_offset, nalgebra::Vector3::new(2.0, 10.0, 0.0));
+    // Out of order or not finite: refused, naming the key.
+    let mut bad = SimConfig::ideal();
+    bad.estimator_resets = vec![
+        adp_sim::config::EstimatorReset {
+            after_arm_s: 2.0,
+            shift: [0.0; 3],
+            counter: true,
+        },
+        adp_sim::config::EstimatorReset {
+            after_arm_s: 1.0,
+            shift: [f64::NAN, 0.0, 0.0],
+            counter: true,
+        },
+    ];
+    let e = bad.validate().unwrap_err().to_string();
+    assert!(e.contains("estimator_resets[1].after_arm_s"), "{e}");
+}
