@@ -37,6 +37,14 @@ apout=$(mktemp -d)
 scripts/ardupilot_sitl_flight.sh "$apout/ap"   # on failure its logs stay in $apout
 rm -rf "$apout"
 
+step "real ArduPilot SITL through a 33 m GPS glitch (SIM_GPS1_GLTCH_X from a second client on SERIAL1): estimator resets re-anchored, bounds of issue 18"
+# pymavlink for the second client (the same project-local venv as the missions step below).
+[ -x .venv/bin/python ] || python3 -m venv .venv
+.venv/bin/python -m pip install --quiet --disable-pip-version-check -r scripts/requirements.txt
+glout=$(mktemp -d)
+PYTHON="$PWD/.venv/bin/python" scripts/ardupilot_sitl_glitch.sh "$glout/ap"   # on failure its logs stay in $glout
+rm -rf "$glout"
+
 step "real ArduPilot SITL killed while the bridge waits for it: the dead link named within 1 s (issue 14)"
 killout=$(mktemp -d)
 scripts/ardupilot_sitl_killed.sh "$killout/ap"   # on failure its logs stay in $killout
