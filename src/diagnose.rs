@@ -15,9 +15,12 @@
 //! half of its power sits within ±25 % of the dominant frequency (one tone, not broadband
 //! noise). Steps at the tilt limit are reported on their own ([`Oscillation::saturated`]): a
 //! trajectory that needs more tilt than allowed saturates without cycling.
+//!
+//! The pure pieces (moving average, tone amplitude, spectral scan, tilt) live in
+//! [`crate::control::oscillation`]: the in-flight guard ([`crate::control::guard`]) runs the same
+//! measurement over a sliding window.
 
-/// Fluctuation (m/s² RMS) above which a dominant tone is called a limit cycle.
-pub const LIMIT_CYCLE_FLUCT: f64 = 1.0;
+pub use crate::control::oscillation::LIMIT_CYCLE_FLUCT;
 
 /// The diagnosis of one flight segment.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -47,60 +50,8 @@ pub struct Oscillation {
     pub saturated: bool,
 }
 
-/// Centred moving average over `window` s (the samples within ±window/2 of each); `t`
-/// increasing.
-pub fn moving_average(t: &[f64], x: &[f64], window: f64) -> Vec<f64> {
-    let n = t.len();
-    let mut out = vec![0.0; n];
-    let (mut lo, mut hi, mut sum) = (0usize, 0usize, 0.0);
-    for i in 0..n {
-        while hi < n && t[hi] <= t[i] + window / 2.0 {
-            sum += x[hi];
-            hi += 1;
-        }
-        while t[lo] < t[i] - window / 2.0 {
-            sum -= x[lo];
-            lo += 1;
-        }
-        out[i] = sum / (hi - lo) as f64;
-    }
-    out
-}
-
-fn rms(x: impl Iterator<Item = f64>) -> f64 {
-    let (mut s, mut n) = (0.0, 0usize);
-    for v in x {
-        if v.is_finite() {
-            s += v * v;
-            n += 1;
-        }
-    }
-    if n == 0 {
-        f64::NAN
-    } else {
-        (s / n as f64).sqrt()
-    }
-}
-
-/// One-sided power of `x(t)` at `f` Hz (direct sum with the samples' own spacing).
-fn power_at(t: &[f64], x: &[f64], f: f64) -> (f64, f64) {
-    let w = 2.0 * std::f64::consts::PI * f;
-    let (mut re, mut im, mut span) = (0.0, 0.0, 0.0);
-    for k in 0..t.len() {
-        let dt = if k + 1 < t.len() {
-            t[k + 1] - t[k]
-        } else {
-            t[k] - t[k - 1]
-        };
-        let (s, c) = (w * t[k]).sin_cos();
-        re += x[k] * c * dt;
-        im -= x[k] * s * dt;
-        span += dt;
-    }
-    // amplitude of a sinusoid A cos(wt): |X| = A T / 2
-    let amp = 2.0 * (re * re + im * im).sqrt() / span;
-    (amp, span)
-}
+use crate::control::oscillation::{detrend_kept, dominant_tone, rms};
+pub use crate::control::oscillation::{moving_average, tilt_of_q};
 
 /// Diagnose a segment. `u_xy`: horizontal commanded acceleration per step; `tilt_cmd`,
 /// `tilt_meas`: rad per step (NaN where unknown). Slices must have the same length.
@@ -143,25 +94,14 @@ pub fn oscillation(
     let fyk: Vec<f64> = keep.iter().map(|&i| fy[i]).collect();
     d.fluctuation = rms(fxk.iter().zip(&fyk).map(|(a, b)| (a * a + b * b).sqrt()));
     // Spectrum 0.1–5 Hz in 0.01 Hz steps.
-    let mut best = (0.0, 0.0);
     let mut spectrum = Vec::new();
-    let mut f = 0.1;
-    while f <= 5.0 + 1e-9 {
-        let (ax, _) = power_at(&tk, &fxk, f);
-        let (ay, _) = power_at(&tk, &fyk, f);
-        let a = (ax * ax + ay * ay).sqrt();
-        spectrum.push((f, a));
-        if a > best.1 {
-            best = (f, a);
-        }
-        f += 0.01;
-    }
+    let best = dominant_tone(&tk, &fxk, &fyk, (0.1, 5.0, 0.01), |f, a| {
+        spectrum.push((f, a))
+    });
     d.dominant_hz = best.0;
     // The tone's amplitude in the command itself: the centred 1 s boxcar passes
     // sinc(f·1 s) of it, the fluctuation keeps 1 − sinc.
-    let x = std::f64::consts::PI * best.0;
-    let kept = (1.0 - x.sin() / x).abs().max(1e-3);
-    d.amplitude = best.1 / kept;
+    d.amplitude = best.1 / detrend_kept(best.0, 1.0);
     let total: f64 = spectrum.iter().map(|(_, a)| a * a).sum();
     let tone: f64 = spectrum
         .iter()
@@ -179,19 +119,6 @@ pub fn oscillation(
     d.limit_cycle = d.fluctuation > LIMIT_CYCLE_FLUCT && d.tone_share >= 0.5;
     d.saturated = d.tilt_limited > 0.10;
     d
-}
-
-/// Tilt (rad) of a body-FRD → NED quaternion `[w, x, y, z]`: the angle between body z and
-/// the vertical. NaN for a non-finite quaternion.
-pub fn tilt_of_q(q: &[f64; 4]) -> f64 {
-    let [w, x, y, z] = *q;
-    let n2 = w * w + x * x + y * y + z * z;
-    if !(n2.is_finite() && n2 > 0.0) {
-        return f64::NAN;
-    }
-    // R₃₃ = 1 − 2(x² + y²) of the normalised quaternion
-    let c = 1.0 - 2.0 * (x * x + y * y) / n2;
-    c.clamp(-1.0, 1.0).acos()
 }
 
 #[cfg(test)]

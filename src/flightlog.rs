@@ -125,6 +125,9 @@ pub struct Row {
     /// The link delay the step compensated (s): the law acted on the state predicted this far
     /// ahead, against the reference then (`control::delay`); 0 = none.
     pub delay_s: f64,
+    /// The stability guard's rung (`control::guard::GuardState::code`): 0 nominal, 1 the safer
+    /// law, 2 HOLD asked.
+    pub guard: u8,
 }
 
 impl Default for Row {
@@ -164,6 +167,7 @@ impl Default for Row {
             u_applied: [f64::NAN; 3],
             u_cmd: [f64::NAN; 3],
             delay_s: f64::NAN,
+            guard: 0,
         }
     }
 }
@@ -267,6 +271,7 @@ fn columns(r: &Row, n_weights: usize) -> Vec<(std::borrow::Cow<'static, str>, Ce
     f3(&mut c, ["ua_x", "ua_y", "ua_z"], &r.u_applied);
     f3(&mut c, ["uc_x", "uc_y", "uc_z"], &r.u_cmd);
     c.push((Borrowed("delay_s"), Cell::F(r.delay_s)));
+    c.push((Borrowed("guard"), Cell::U(r.guard as u64)));
     c
 }
 
@@ -525,6 +530,7 @@ mod tests {
             "cost_e",
             "q_w",
             "thrust",
+            "guard",
         ] {
             assert!(names.contains(&c), "missing {c}");
         }

@@ -18,6 +18,7 @@ mod faults_restart;
 mod faults_signing;
 mod fuzz_flood;
 mod fuzz_telemetry;
+mod guard;
 mod inner_loop;
 
 /// Every `tests/*.rs` is a module here: a file left out would silently never run.

@@ -295,6 +295,7 @@ impl Geofence {
 }
 
 pub use crate::control::ObserverInput;
+pub use crate::control::guard::GuardConfig;
 
 /// Control loop.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -360,6 +361,8 @@ pub struct RawConfig {
     pub control: ControlConfig,
     /// The composite controller (ESO + DR + ADP); default: the paper's ADP1.
     pub controller: ControllerConfig,
+    /// The in-flight stability guard's thresholds (`control::guard`).
+    pub guard: GuardConfig,
 }
 
 impl Default for RawConfig {
@@ -377,6 +380,7 @@ impl Default for RawConfig {
             geofence: Geofence::default(),
             control: ControlConfig::default(),
             controller: ControllerConfig::flight(),
+            guard: GuardConfig::default(),
         }
     }
 }
@@ -436,6 +440,8 @@ pub struct Config {
     pub control: ControlConfig,
     /// The composite controller.
     pub controller: ControllerConfig,
+    /// The in-flight stability guard.
+    pub guard: GuardConfig,
     /// `mission.trajectory`, parsed (a waypoint file read and checked).
     pub trajectory: TrajectorySpec,
     /// The MAVLink 2 signing key (`link.signing_key_file` or `$ADP_MAVLINK_SIGNING_KEY`), read.
@@ -584,6 +590,7 @@ impl TryFrom<RawConfig> for Config {
             );
         }
         raw.controller.validate().context("config `controller`")?;
+        raw.guard.validate().context("config `guard`")?;
         let trajectory = TrajectorySpec::parse(&m.trajectory, m.waypoint_speed)
             .context("config `mission.trajectory`")?;
         let limits =
@@ -610,6 +617,7 @@ impl TryFrom<RawConfig> for Config {
             geofence: raw.geofence,
             control: raw.control,
             controller: raw.controller,
+            guard: raw.guard,
             trajectory,
             signing_key,
         })

@@ -12,8 +12,9 @@ use nalgebra::UnitQuaternion;
 
 use super::config::{Config, StepTrigger};
 use super::mission::Leg;
-use super::{ControlMode, Event, Metrics, PosSample, SafetyTrip, Shared};
+use super::{ControlMode, Event, GuardEvent, Metrics, PosSample, SafetyTrip, Shared};
 use crate::control::flight::{FlightLaw, FlightLawConfig};
+use crate::control::guard::{self, Decision, Guard, GuardAction, GuardSample};
 use crate::control::{MeasuredState, StepStatus};
 use crate::flightlog::{LogSender, MAX_WEIGHTS, Phase, Row};
 use crate::link::frames;
@@ -42,6 +43,10 @@ struct Loop {
     last_seq: u64,
     /// The vehicle boot the last sample belonged to.
     boot: Option<u32>,
+    /// The in-flight stability guard (`control::guard`), fed every flying step.
+    guard: Guard,
+    /// The guard's first rung was taken: the safer law flies, delay compensation off.
+    degraded: bool,
 }
 
 /// The flight law's configuration from the daemon's: the controller, what the observer is
@@ -96,6 +101,8 @@ pub async fn run(shared: Arc<Shared>, law: FlightLaw, log: Option<LogSender>) ->
         observe_t0: None,
         last_seq: 0,
         boot: None,
+        guard: Guard::new(&cfg.guard),
+        degraded: false,
     };
     let mut pos_rx = shared.pos.subscribe();
     match cfg.control.trigger {
@@ -167,7 +174,7 @@ impl Loop {
     /// or before the vehicle answered a TIMESYNC.
     fn delay_for(&self, s: &PosSample) -> f64 {
         let cfg = &self.shared.cfg;
-        if !cfg.control.compensate_delay {
+        if !cfg.control.compensate_delay || self.degraded {
             return 0.0;
         }
         let base = match cfg.control.delay_ms {
@@ -295,6 +302,8 @@ impl Loop {
         if self.fly.as_ref().is_none_or(|f| f.key != key) {
             let leg = leg();
             self.law.reset(x);
+            // A new leg's steps do not continue the last ones; the guard's rung stays.
+            self.guard.restart_window();
             // Rows keep the flight's clock (from the first engagement) through every resume.
             self.observe_t0.get_or_insert(s.time_boot_ms);
             tracing::info!(
@@ -324,6 +333,56 @@ impl Loop {
             .map_or(0.0, |t0| s.time_boot_ms.saturating_sub(t0) as f64 / 1000.0);
         let leg = f.leg.clone();
         self.fly_step(s, x, dt, &leg, tau).await;
+    }
+
+    /// The guard took a rung (`d`) at the step on `x` (plan time `plan_t`, log time `t`): fly the
+    /// safer law from the next step on, or stop streaming and ask the supervisor for HOLD and
+    /// the end action. `false` = the stream stopped.
+    fn on_guard(&mut self, d: Decision, x: &MeasuredState, plan_t: f64, t: f64) -> bool {
+        let mut law = String::new();
+        let mut d = d;
+        if d.action == GuardAction::Degrade {
+            let cfg = &self.shared.cfg;
+            // The round trip the law will no longer compensate (TIMESYNC), if measured.
+            let rt = self
+                .shared
+                .delay
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .round_trip_s()
+                .unwrap_or(0.0);
+            let (safe, mut what) = guard::safer_law(&flight_law_config(cfg), rt);
+            if cfg.control.compensate_delay {
+                what.push("delay compensation off".into());
+            }
+            match FlightLaw::new(&safe) {
+                Ok(mut l) if !what.is_empty() => {
+                    l.reset(x);
+                    self.law = l;
+                    self.degraded = true;
+                    law = what.join(", ");
+                }
+                Ok(_) => d = self.guard.hold_instead(&d),
+                Err(e) => {
+                    tracing::warn!("stability guard: the safer law does not build ({e}): HOLD");
+                    d = self.guard.hold_instead(&d);
+                }
+            }
+        }
+        let why = d.to_string();
+        self.shared.event(Event::Guard(GuardEvent {
+            at: self.shared.elapsed(),
+            plan_t,
+            log_t: t,
+            action: d.action,
+            why: why.clone(),
+            law,
+        }));
+        if d.action == GuardAction::Hold {
+            self.trip(SafetyTrip::Unstable(why));
+            return false;
+        }
+        true
     }
 
     /// One controller step `tau` s into `leg`.
@@ -408,10 +467,20 @@ impl Loop {
         m.thrust_limited += att.thrust_limited as u64;
         if phase == Phase::Track {
             m.track_steps += 1;
+            m.track_tilt_limited += att.tilt_limited as u64;
             m.sum_sq += ep * ep;
             m.max_err = m.max_err.max(ep);
             m.value_integral += out.cost_e * dt;
         }
+        // The guard sees every flying step; its rung shows in this step's row.
+        let decision = self.guard.step(&GuardSample {
+            dt,
+            u_xy: [u_cmd.x, u_cmd.y],
+            tilt_limited: att.tilt_limited,
+            thrust_limited: att.thrust_limited,
+            error_m: ep,
+        });
+        let m = &mut self.m;
         let w = self.law.controller().weights();
         let wn = w.iter().map(|x| x * x).sum::<f64>().sqrt();
         m.max_weight_norm = m.max_weight_norm.max(wn);
@@ -445,7 +514,13 @@ impl Loop {
             }
             row.u_applied = [u_told.x, u_told.y, u_told.z];
             row.u_cmd = [u_cmd.x, u_cmd.y, u_cmd.z];
+            row.guard = self.guard.state().code();
             l.send(row);
+        }
+        if let Some(d) = decision
+            && !self.on_guard(d, x, plan_t, t)
+        {
+            return;
         }
         if let Some(f) = &mut self.fly
             && !f.done_sent

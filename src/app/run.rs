@@ -172,11 +172,11 @@ where
     };
     let view = *shared.vehicle.borrow();
     let summary = Summary {
+        outcome: Outcome::judged(result.as_ref().ok().cloned(), &sup.timeline, &metrics),
         metrics,
         timeline: sup.timeline.clone(),
         log_rows,
         link: shared.stats.snapshot(),
-        outcome: result.as_ref().map_or(Outcome::Failed, Clone::clone),
         link_delay: shared
             .delay
             .lock()

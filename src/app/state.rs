@@ -85,6 +85,8 @@ pub enum SafetyTrip {
     NonFinite(&'static str),
     /// No fresh position for this long (ms, wall × time_scale).
     StaleTelemetry(f64),
+    /// The stability guard's last rung (`control::guard`): why.
+    Unstable(String),
     /// The vehicle clock went backwards (reboot): never fly on old state.
     VehicleReboot {
         /// Previous timestamp (ms).
@@ -106,6 +108,7 @@ impl std::fmt::Display for SafetyTrip {
             SafetyTrip::StaleTelemetry(ms) => {
                 write!(f, "stale telemetry: no fresh position for {ms:.0} ms")
             }
+            SafetyTrip::Unstable(why) => write!(f, "stability guard: {why}"),
             SafetyTrip::VehicleReboot { was_ms, now_ms } => write!(
                 f,
                 "vehicle clock went backwards ({was_ms} ms → {now_ms} ms): vehicle rebooted"
@@ -137,6 +140,8 @@ pub enum Event {
     Safety(SafetyTrip),
     /// Trajectory and end hover flown.
     MissionDone,
+    /// The stability guard took a rung of its ladder (for the timeline).
+    Guard(GuardEvent),
     /// The autopilot HEARTBEAT stopped / came back.
     HeartbeatLost,
     /// HEARTBEAT is back after a loss.
@@ -416,6 +421,8 @@ pub struct Metrics {
     pub observer_fallback_steps: u64,
     /// Steps that compensated a link delay (the law acted on the predicted state).
     pub compensated_steps: u64,
+    /// Steps of `track` at the tilt limit.
+    pub track_tilt_limited: u64,
 }
 
 impl Metrics {
@@ -452,6 +459,44 @@ pub struct Timeline {
     pub gaps: Vec<Gap>,
     /// Flights resumed after a gap.
     pub resumes: u32,
+    /// The stability guard's actions, in order.
+    pub guard: Vec<GuardEvent>,
+}
+
+/// One rung of the stability guard's ladder (`control::guard`), as the timeline keeps it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GuardEvent {
+    /// Wall seconds since the start.
+    pub at: f64,
+    /// Plan time (s) of the step it acted on.
+    pub plan_t: f64,
+    /// The flight log's time (s, vehicle clock since the climb started).
+    pub log_t: f64,
+    /// What it did.
+    pub action: crate::control::guard::GuardAction,
+    /// Why (the window's figures).
+    pub why: String,
+    /// The law flown from then on (degrade), in words.
+    pub law: String,
+}
+
+impl std::fmt::Display for GuardEvent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        use crate::control::guard::GuardAction;
+        let what = match self.action {
+            GuardAction::Degrade => "degraded",
+            GuardAction::Hold => "HOLD",
+        };
+        write!(
+            f,
+            "{what} at plan {:.2} s (log {:.2} s, wall {:.2} s): {}",
+            self.plan_t, self.log_t, self.at, self.why
+        )?;
+        if !self.law.is_empty() {
+            write!(f, "; now flying: {}", self.law)?;
+        }
+        Ok(())
+    }
 }
 
 /// How a telemetry gap in flight ended.
@@ -594,10 +639,68 @@ pub struct Summary {
 pub enum Outcome {
     /// Mission flown to the end.
     Completed,
+    /// Flown to the end, but on the stability guard's safer law, or mostly at the tilt limit
+    /// (what, in words).
+    CompletedDegraded(String),
+    /// The stability guard stopped the flight: HOLD, then the end action (why).
+    Unstable(String),
     /// Ctrl-C / SIGTERM; the configured action was commanded.
     Interrupted(EndAction),
     /// The flight failed (the error says why; printed once, after the summary).
     Failed,
+}
+
+/// Share of `track` at the tilt limit above which a flight is not "Completed".
+pub const MOSTLY_TILT_LIMITED: f64 = 0.5;
+
+impl Outcome {
+    /// What the run's result (`flown`: `None` = failed) means given the guard's actions and the
+    /// metrics: a guard HOLD is [`Outcome::Unstable`]; a completed flight on the safer law, or
+    /// with more than [`MOSTLY_TILT_LIMITED`] of its track at the tilt limit, is
+    /// [`Outcome::CompletedDegraded`].
+    pub fn judged(flown: Option<Outcome>, tl: &Timeline, m: &Metrics) -> Outcome {
+        use crate::control::guard::GuardAction;
+        if let Some(h) = tl.guard.iter().find(|g| g.action == GuardAction::Hold) {
+            return Outcome::Unstable(format!("at plan {:.2} s: {}", h.plan_t, h.why));
+        }
+        match flown {
+            Some(Outcome::Completed) => {
+                let mut why: Vec<String> = tl
+                    .guard
+                    .iter()
+                    .map(|g| format!("{} from plan {:.2} s", g.law, g.plan_t))
+                    .collect();
+                let share = m.track_tilt_limited as f64 / m.track_steps.max(1) as f64;
+                if share > MOSTLY_TILT_LIMITED {
+                    why.push(format!(
+                        "{:.0} % of the track at the tilt limit",
+                        100.0 * share
+                    ));
+                }
+                if why.is_empty() {
+                    Outcome::Completed
+                } else {
+                    Outcome::CompletedDegraded(why.join("; "))
+                }
+            }
+            Some(o) => o,
+            None => Outcome::Failed,
+        }
+    }
+}
+
+impl std::fmt::Display for Outcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Outcome::Completed => write!(f, "Completed"),
+            Outcome::CompletedDegraded(w) => write!(f, "Completed (degraded: {w})"),
+            Outcome::Unstable(w) => {
+                write!(f, "Unstable (the stability guard held the vehicle {w})")
+            }
+            Outcome::Interrupted(a) => write!(f, "Interrupted({a:?})"),
+            Outcome::Failed => write!(f, "Failed"),
+        }
+    }
 }
 
 /// Peak resident set size of this process (kB), from /proc/self/status VmHWM.
@@ -622,7 +725,7 @@ impl Summary {
         let m = &s.metrics;
         let tl = &s.timeline;
         println!("== adp-bridge flight summary ==");
-        println!("outcome: {:?}", s.outcome);
+        println!("outcome: {}", s.outcome);
         if m.track_steps == 0 {
             println!("tracking (after the climb): no tracking step flown");
         } else {
@@ -677,6 +780,9 @@ impl Summary {
         }
         if !tl.gaps.is_empty() {
             println!("resumed flights: {}", tl.resumes);
+        }
+        for g in &tl.guard {
+            println!("stability guard: {g}");
         }
         println!(
             "positions skipped (a newer one was already there): {}; queues full: {} events, {} outgoing messages dropped",

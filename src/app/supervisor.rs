@@ -257,6 +257,11 @@ impl Supervisor {
                 self.mission_done = true;
                 Ok(())
             }
+            Event::Guard(g) => {
+                tracing::warn!("stability guard: {g}");
+                self.timeline.guard.push(g);
+                Ok(())
+            }
             Event::StatusText { severity, text } => {
                 self.texts.push(severity, text);
                 Ok(())

@@ -23,8 +23,10 @@ pub mod delay;
 pub mod dr;
 pub mod eso;
 pub mod flight;
+pub mod guard;
 pub mod inner_loop;
 pub mod lqr;
+pub mod oscillation;
 pub mod reference;
 
 /// What the unit tests of several modules share.
