@@ -37,6 +37,9 @@ async fn fly(seed: u64, faults: Faults, compensate: bool) -> Flown {
     rig.proxy.set_faults_both(faults);
     let mut cfg = bridge_config("paper", PAPER_S, EndAction::Hold, SPEED);
     cfg.control.compensate_delay = compensate;
+    // The law's own figures: the stability guard (tests/guard.rs) would stop the
+    // uncompensated flights it is compared with.
+    cfg.guard.enabled = false;
     let conn = rig.connect().await;
     let r = fly_with(cfg, conn, LIMIT, async {}).await;
     rig.stop_sim();

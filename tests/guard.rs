@@ -66,13 +66,16 @@ struct Flight {
     summary: Summary,
     error: Option<String>,
     seen: Seen,
+    /// `report`'s diagnosis of the track phase.
+    diagnosis: adp_bridge::report::Diagnosis,
 }
 
 async fn fly(name: &str, model: &str, faults: Faults, cfg: RawConfig) -> Flight {
     init_tracing();
     let _slot = flight_slot().await;
-    let dir = std::env::temp_dir().join(format!("adp-guard-{name}-{}", std::process::id()));
-    let log = dir.join("flight.csv");
+    // Kept after the test (`report` it): target/tmp/guard/NAME.csv.
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("guard");
+    let log = dir.join(format!("{name}.csv"));
     let mut cfg = cfg;
     cfg.log = Some(log.clone());
     let sim = adp_bridge::app::demo::demo_sim(model, "table1").expect("sim");
@@ -98,11 +101,14 @@ async fn fly(name: &str, model: &str, faults: Faults, cfg: RawConfig) -> Flight 
     }
     let seen = read_log(&log);
     println!("{name}: {seen:?}");
-    std::fs::remove_dir_all(&dir).ok();
+    let data = adp_bridge::flightlog::read(&log).expect("flight log");
+    let diagnosis = adp_bridge::report::diagnosis(&data).expect("diagnosis");
+    println!("{diagnosis}");
     Flight {
         summary,
         error,
         seen,
+        diagnosis,
     }
 }
 
@@ -193,6 +199,9 @@ async fn a_law_pushed_unstable_is_caught_within_2s_and_degraded_or_held() {
     // 3. A large uncompensated delay: 150 ms each way through the proxy, compensation off.
     let mut c = cfg(20.0);
     c.control.compensate_delay = false;
+    // The guard's case, not a telemetry gap's: the proxy's delay at speed 4 leaves a few
+    // positions later than the 200 ms stale limit.
+    c.link.stale_telemetry_ms = 1000.0;
     let d150 = Faults {
         delay: wall(0.150, SPEED),
         ..Faults::default()
@@ -220,11 +229,53 @@ async fn nominal_flights_on_unlike_models_never_trigger_the_guard() {
         );
         assert_eq!(s.outcome, Outcome::Completed, "{model}");
         assert_eq!(f.seen.guard_max, 0.0, "{model}");
+        // Not quiet by luck: the flight's own figures sit well inside the thresholds.
+        let d = &f.diagnosis.osc;
+        let g = adp_bridge::control::guard::GuardConfig::default();
         println!(
-            "{model}: RMS {:.3} m, tilt-limited {:.1} % of the steps, longest run {:.2} s",
+            "{model}: RMS {:.3} m, tilt-limited {:.1} % of the steps, longest run {:.2} s; \
+             command fluctuation {:.3} m/s² RMS (guard: {:.1})",
             s.metrics.rms(),
             100.0 * f.seen.tilt_share,
-            f.seen.longest_run_s
+            f.seen.longest_run_s,
+            d.fluctuation,
+            g.fluctuation
+        );
+        assert!(
+            d.fluctuation < 0.5 * g.fluctuation,
+            "{model}: {}",
+            f.diagnosis
+        );
+        assert!(
+            f.seen.longest_run_s < 0.5 * g.tilt_limited_s,
+            "{model}: {:?}",
+            f.seen
         );
     }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_rough_but_stable_flight_is_not_stopped() {
+    // Issue 18's radio link: 100 ± 50 ms one way, FIFO, compensated (tests/faults_delay.rs
+    // holds it within 3× its clean RMS): rough, not unstable.
+    let d100 = Faults {
+        delay: wall(0.100, SPEED),
+        jitter: wall(0.050, SPEED),
+        in_order: true,
+        ..Faults::default()
+    };
+    let f = fly("radio-link", "px4", d100, cfg(10.0)).await;
+    let s = &f.summary;
+    println!(
+        "radio link: RMS {:.3} m, tilt-limited {:.1} % of the steps, longest run {:.2} s; {}",
+        s.metrics.rms(),
+        100.0 * f.seen.tilt_share,
+        f.seen.longest_run_s,
+        s.outcome
+    );
+    assert!(
+        !matches!(s.outcome, Outcome::Unstable(_)),
+        "stopped: {}",
+        s.outcome
+    );
 }

@@ -45,7 +45,8 @@ struct Loop {
     boot: Option<u32>,
     /// The in-flight stability guard (`control::guard`), fed every flying step.
     guard: Guard,
-    /// The guard's first rung was taken: the safer law flies, delay compensation off.
+    /// The guard's first rung was taken: the safer law flies, a fixed `control.delay_ms` gives
+    /// way to the round trip measured.
     degraded: bool,
 }
 
@@ -174,10 +175,15 @@ impl Loop {
     /// or before the vehicle answered a TIMESYNC.
     fn delay_for(&self, s: &PosSample) -> f64 {
         let cfg = &self.shared.cfg;
-        if !cfg.control.compensate_delay || self.degraded {
+        if !cfg.control.compensate_delay {
             return 0.0;
         }
-        let base = match cfg.control.delay_ms {
+        let fixed = if self.degraded {
+            None
+        } else {
+            cfg.control.delay_ms
+        };
+        let base = match fixed {
             Some(ms) => ms / 1000.0,
             None => {
                 let arrival = s.received.duration_since(self.shared.start).as_secs_f64();
@@ -343,17 +349,27 @@ impl Loop {
         let mut d = d;
         if d.action == GuardAction::Degrade {
             let cfg = &self.shared.cfg;
-            // The round trip the law will no longer compensate (TIMESYNC), if measured.
+            // The round trip measured (TIMESYNC): what an uncompensated law misses.
             let rt = self
                 .shared
                 .delay
                 .lock()
                 .unwrap_or_else(|e| e.into_inner())
-                .round_trip_s()
-                .unwrap_or(0.0);
-            let (safe, mut what) = guard::safer_law(&flight_law_config(cfg), rt);
-            if cfg.control.compensate_delay {
-                what.push("delay compensation off".into());
+                .round_trip_s();
+            let missed = if cfg.control.compensate_delay {
+                0.0
+            } else {
+                rt.unwrap_or(0.0)
+            };
+            let (safe, mut what) = guard::safer_law(&flight_law_config(cfg), missed);
+            if cfg.control.compensate_delay
+                && let Some(ms) = cfg.control.delay_ms
+            {
+                what.push(format!(
+                    "delay compensation on the round trip measured ({}) instead of \
+                     control.delay_ms = {ms:.0} ms",
+                    rt.map_or("none yet".into(), |r| format!("{:.0} ms", r * 1e3))
+                ));
             }
             match FlightLaw::new(&safe) {
                 Ok(mut l) if !what.is_empty() => {

@@ -4,25 +4,29 @@
 //! data and `dt` (vehicle time).
 //!
 //! What it measures over the last [`GuardConfig::window_s`]: the time at the tilt limit (and the
-//! longest run of it in a row), the thrust-limited share, the horizontal command's fluctuation
-//! about its 1 s average with the dominant tone's frequency, amplitude and share, and the growth
-//! of the position error (the window's second half against its first).
+//! run of it in a row), the thrust-limited share, the horizontal command's fluctuation about its
+//! 1 s average with the dominant tone's frequency, amplitude and share, and the growth of the
+//! position error (the window's second half against its first).
 //!
 //! It acts ([`Trigger`]) when
-//! - the tilt limit took [`GuardConfig::tilt_limited_s`] of the window: a plan the bridge flies
-//!   is checked against the tilt limit before take-off, so a stable law needs none of it but
-//!   short transients (engagement, a gust), which end well within the outer loop's slowest time
-//!   constant `1/K_p` (1 s with the flight gains); a limit cycle banging between the limits
-//!   (issue 10's: 91 % of the steps) accumulates it at once;
+//! - the tilt limit took [`GuardConfig::tilt_limited_s`] of the window: a stable law tracking a
+//!   plan within the vehicle's limits touches it only in short transients (engagement, a gust),
+//!   which end well within the outer loop's slowest time constant `1/K_p` (1 s with the flight
+//!   gains); a limit cycle banging between the limits (issue 10's: 91 % of the steps)
+//!   accumulates it at once. (The thrust limit is not a trigger: a rough but stable flight — a
+//!   100 ± 50 ms link, compensated — touched it on 11 % of the steps of a 3 s window);
 //! - the tilt limit held [`GuardConfig::max_run_s`] in a row (HOLD, whatever the rung);
-//! - a limit cycle without saturation: fluctuation above [`GuardConfig::fluctuation`] with one
-//!   tone carrying [`GuardConfig::tone_share`] of it (what `report` calls a limit cycle);
+//! - a limit cycle: fluctuation above [`GuardConfig::fluctuation`] with one tone carrying
+//!   [`GuardConfig::tone_share`] of it (what `report` calls a limit cycle), or above
+//!   [`GuardConfig::max_fluctuation`] whatever its spectrum (a growing swing smears its tone
+//!   over the short window);
 //! - the position error grew [`GuardConfig::error_growth`]× across the window and is above
 //!   [`GuardConfig::error_floor_m`] (divergence, not noise).
 //!
 //! The ladder ([`GuardAction`]): the first trigger **degrades** to a safer law ([`safer_law`]:
-//! `u_e` off, the observer's bandwidth as the margin rule allows for the lag measured, and delay
-//! compensation off — the loop's part); triggers count again only [`GuardConfig::settle_s`]
+//! `u_e` off, the observer's bandwidth as the margin rule allows for the lag it misses — with
+//! the link's round trip as measured when the delay is not compensated —, and, the loop's part,
+//! a fixed `control.delay_ms` replaced by the round trip measured); triggers count again only [`GuardConfig::settle_s`]
 //! later and only on the steps flown since; the next one **holds** (the daemon stops streaming
 //! and commands HOLD, then the end action). Nothing is ever un-degraded in flight.
 
@@ -68,6 +72,9 @@ pub struct GuardConfig {
     pub fluctuation: f64,
     /// Share of the fluctuation's power in the dominant tone for it to be a cycle.
     pub tone_share: f64,
+    /// Fluctuation (m/s² RMS) that acts whatever its spectrum: twice [`Self::fluctuation`],
+    /// ≈ 12° of tilt swinging.
+    pub max_fluctuation: f64,
     /// Growth of the RMS position error from the window's first half to its second that acts.
     pub error_growth: f64,
     /// … when that error is above this (m): ten times the RMS of a nominal PX4 SITL flight.
@@ -84,6 +91,7 @@ impl Default for GuardConfig {
             settle_s: 1.0,
             fluctuation: LIMIT_CYCLE_FLUCT,
             tone_share: 0.5,
+            max_fluctuation: 2.0 * LIMIT_CYCLE_FLUCT,
             error_growth: 2.0,
             error_floor_m: 2.0,
         }
@@ -140,6 +148,12 @@ impl GuardConfig {
             c.tone_share,
             (0.0..=1.0).contains(&c.tone_share),
             "must be in [0, 1]",
+        )?;
+        check(
+            "guard.max_fluctuation",
+            c.max_fluctuation,
+            c.max_fluctuation >= c.fluctuation,
+            "must be ≥ guard.fluctuation",
         )?;
         check(
             "guard.error_growth",
@@ -223,7 +237,7 @@ pub struct Figures {
     pub span_s: f64,
     /// Time at the tilt limit in it (s).
     pub tilt_limited_s: f64,
-    /// The longest run of it in a row, up to now (s).
+    /// The run at the tilt limit in a row, up to now (s).
     pub run_s: f64,
     /// Share of the steps at a thrust limit.
     pub thrust_limited_share: f64,
@@ -284,7 +298,7 @@ impl std::fmt::Display for Decision {
         write!(
             f,
             "{why}: {:.2} s of the last {:.1} s at the tilt limit ({:.2} s in a row), \
-             thrust-limited {:.0} %",
+             thrust-limited {:.0} % of the steps",
             g.tilt_limited_s,
             g.span_s,
             g.run_s,
@@ -435,8 +449,10 @@ impl Guard {
         } else if counting && t >= self.next_eval {
             self.next_eval = t + EVAL_PERIOD_S;
             let g = self.figures();
-            if g.span_s >= self.cfg.window_s - EVAL_PERIOD_S {
-                if g.fluctuation > self.cfg.fluctuation && g.tone_share >= self.cfg.tone_share {
+            if g.span_s >= 2.0 * DETREND_S {
+                let cycle =
+                    g.fluctuation > self.cfg.fluctuation && g.tone_share >= self.cfg.tone_share;
+                if cycle || g.fluctuation > self.cfg.max_fluctuation {
                     trigger = Some(Trigger::LimitCycle);
                 } else if g.error_m > self.cfg.error_floor_m
                     && g.error_growth >= self.cfg.error_growth
@@ -495,6 +511,7 @@ impl Guard {
             if x.tilt {
                 tilt += x.dt;
             }
+
             self.ts.push(x.t);
             self.ux.push(x.u[0]);
             self.uy.push(x.u[1]);
@@ -547,7 +564,7 @@ impl Guard {
 /// The first rung's law: `cfg` with `u_e` off (the DR law on the configured gains, whose
 /// margin `control::inner_loop` analyses) and the observer's bandwidth capped by the margin
 /// rule ([`max_observer_bandwidth`], [`OBSERVER_MARGIN`]) for the lag its input misses plus
-/// `extra_lag_s` (s: the link's round trip as measured, which the law no longer compensates).
+/// `extra_lag_s` (s: the link's round trip as measured, when the law does not compensate it).
 /// Returns the law and what changed, in words (empty: nothing to take away).
 pub fn safer_law(cfg: &FlightLawConfig, extra_lag_s: f64) -> (FlightLawConfig, Vec<String>) {
     let mut safe = cfg.clone();
