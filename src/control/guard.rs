@@ -15,6 +15,9 @@
 //!   gains); a limit cycle banging between the limits (issue 10's: 91 % of the steps)
 //!   accumulates it at once. (The thrust limit is not a trigger: a rough but stable flight — a
 //!   100 ± 50 ms link, compensated — touched it on 11 % of the steps of a 3 s window);
+//! - the tilt limit was entered [`GuardConfig::tilt_entries`] separate times in the window (an
+//!   exit shorter than [`DEBOUNCE_S`] does not count): a damped loop recovering from a transient
+//!   overshoots into it once at most; a loop that keeps swinging into it oscillates;
 //! - the tilt limit held [`GuardConfig::max_run_s`] in a row (HOLD, whatever the rung);
 //! - a limit cycle: fluctuation above [`GuardConfig::fluctuation`] with one tone carrying
 //!   [`GuardConfig::tone_share`] of it (what `report` calls a limit cycle), or above
@@ -45,6 +48,9 @@ use super::{ControlError, ControllerKind};
 pub const EVAL_PERIOD_S: f64 = 0.25;
 /// The moving average the fluctuation is taken about (s), as in `report`.
 pub const DETREND_S: f64 = 1.0;
+/// An exit from the tilt limit shorter than this (s) is not a new entry ([`GuardConfig::tilt_entries`]):
+/// one step of a 10 Hz loop.
+pub const DEBOUNCE_S: f64 = 0.1;
 /// The tone scan (Hz): from, to, step.
 pub const SCAN_HZ: (f64, f64, f64) = (0.2, 5.0, 0.05);
 
@@ -61,6 +67,8 @@ pub struct GuardConfig {
     /// Time at the tilt limit within the window that acts (s): half the outer loop's slowest
     /// time constant `1/K_p`.
     pub tilt_limited_s: f64,
+    /// Separate entries into the tilt limit within the window that act.
+    pub tilt_entries: u32,
     /// Time at the tilt limit in a row that holds, whatever the rung (s): issue 18's bound is
     /// 3 s; this leaves 1 s for the stream to stop and HOLD to engage.
     pub max_run_s: f64,
@@ -87,6 +95,7 @@ impl Default for GuardConfig {
             enabled: true,
             window_s: 3.0,
             tilt_limited_s: 0.5,
+            tilt_entries: 3,
             max_run_s: 2.0,
             settle_s: 1.0,
             fluctuation: LIMIT_CYCLE_FLUCT,
@@ -124,6 +133,12 @@ impl GuardConfig {
             c.tilt_limited_s,
             c.tilt_limited_s > 0.0 && c.tilt_limited_s <= c.window_s,
             "must be > 0 and ≤ guard.window_s",
+        )?;
+        check(
+            "guard.tilt_entries",
+            c.tilt_entries as f64,
+            c.tilt_entries >= 2,
+            "must be ≥ 2 (a transient enters the limit once)",
         )?;
         check(
             "guard.max_run_s",
@@ -222,6 +237,8 @@ pub enum GuardAction {
 pub enum Trigger {
     /// [`GuardConfig::tilt_limited_s`] of the window at the tilt limit.
     TiltLimited,
+    /// [`GuardConfig::tilt_entries`] entries into the tilt limit in the window.
+    TiltEntries,
     /// [`GuardConfig::max_run_s`] at the tilt limit in a row.
     TiltLimitedRun,
     /// A limit cycle without (much) saturation.
@@ -237,6 +254,8 @@ pub struct Figures {
     pub span_s: f64,
     /// Time at the tilt limit in it (s).
     pub tilt_limited_s: f64,
+    /// Separate entries into the tilt limit in it.
+    pub tilt_entries: u32,
     /// The run at the tilt limit in a row, up to now (s).
     pub run_s: f64,
     /// Share of the steps at a thrust limit.
@@ -261,6 +280,7 @@ impl Default for Figures {
         Figures {
             span_s: 0.0,
             tilt_limited_s: 0.0,
+            tilt_entries: 0,
             run_s: 0.0,
             thrust_limited_share: nan,
             fluctuation: nan,
@@ -291,16 +311,18 @@ impl std::fmt::Display for Decision {
         let g = &self.figures;
         let why = match self.trigger {
             Trigger::TiltLimited => "tilt-limited too long",
+            Trigger::TiltEntries => "swinging into the tilt limit",
             Trigger::TiltLimitedRun => "tilt-limited too long in a row",
             Trigger::LimitCycle => "limit cycle",
             Trigger::ErrorGrowth => "position error growing",
         };
         write!(
             f,
-            "{why}: {:.2} s of the last {:.1} s at the tilt limit ({:.2} s in a row), \
+            "{why}: {:.2} s of the last {:.1} s at the tilt limit ({} entries, {:.2} s in a row), \
              thrust-limited {:.0} % of the steps",
             g.tilt_limited_s,
             g.span_s,
+            g.tilt_entries,
             g.run_s,
             100.0 * g.thrust_limited_share
         )?;
@@ -446,6 +468,8 @@ impl Guard {
             trigger = Some(Trigger::TiltLimitedRun);
         } else if counting && self.tilt_time() >= self.cfg.tilt_limited_s {
             trigger = Some(Trigger::TiltLimited);
+        } else if counting && s.tilt_limited && self.tilt_entries() >= self.cfg.tilt_entries {
+            trigger = Some(Trigger::TiltEntries);
         } else if counting && t >= self.next_eval {
             self.next_eval = t + EVAL_PERIOD_S;
             let g = self.figures();
@@ -489,6 +513,18 @@ impl Guard {
         self.window.iter().filter(move |x| x.t >= gate)
     }
 
+    /// Separate entries into the tilt limit among the steps that count (debounced).
+    fn tilt_entries(&self) -> u32 {
+        let (mut n, mut last_tilt) = (0u32, f64::NEG_INFINITY);
+        for x in self.counted().filter(|x| x.tilt) {
+            if x.t - x.dt - last_tilt > DEBOUNCE_S {
+                n += 1;
+            }
+            last_tilt = x.t;
+        }
+        n
+    }
+
     fn tilt_time(&self) -> f64 {
         self.counted().filter(|x| x.tilt).map(|x| x.dt).sum()
     }
@@ -518,6 +554,7 @@ impl Guard {
         }
         g.span_s = span;
         g.tilt_limited_s = tilt;
+        g.tilt_entries = self.tilt_entries();
         if n == 0 {
             return g;
         }
@@ -691,6 +728,27 @@ mod tests {
         let d = d.expect("divergence");
         assert_eq!(d.trigger, Trigger::ErrorGrowth, "{d}");
         assert!(d.figures.error_m > 2.0);
+    }
+
+    #[test]
+    fn three_swings_into_the_limit_act_and_a_flicker_is_one_entry() {
+        let mut g = Guard::new(&GuardConfig::default());
+        let dt = 0.01;
+        let mut d = None;
+        // 50 ms at the limit every 0.5 s (too little time for tilt_limited_s)
+        for k in 0..300 {
+            let t = k as f64 * dt;
+            d = d.or(g.step(&sample(dt, [0.0; 2], (t % 0.5) < 0.05, 0.1)));
+        }
+        let d = d.expect("swings");
+        assert_eq!(d.trigger, Trigger::TiltEntries, "{d}");
+        assert!((d.t - 1.01).abs() < 0.02, "{}", d.t);
+        // one step off the limit now and then is the same entry
+        let mut g = Guard::new(&GuardConfig::default());
+        for k in 0..40 {
+            assert!(g.step(&sample(dt, [0.0; 2], k % 4 != 0, 0.1)).is_none());
+        }
+        assert_eq!(g.figures().tilt_entries, 1);
     }
 
     #[test]
