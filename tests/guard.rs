@@ -7,7 +7,7 @@
 //! tilt-limited flight in a row. A nominal flight on unlike attitude models never triggers it.
 //! Every figure is read back from the flight log the bridge wrote (`tilt_limited`, `guard`).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use crate::util::fault_proxy::Faults;
@@ -31,7 +31,7 @@ struct Seen {
     guard_max: f64,
 }
 
-fn read_log(path: &PathBuf) -> Seen {
+fn read_log(path: &Path) -> Seen {
     let d = adp_bridge::flightlog::read(path).expect("flight log");
     let t = d.col("time_s").unwrap();
     let lim = d.col("tilt_limited").unwrap();
@@ -86,13 +86,10 @@ async fn fly(name: &str, model: &str, faults: Faults, cfg: RawConfig) -> Flight 
     rig.stop_sim();
     let (summary, error) = match r {
         Ok(s) => (s, None),
-        Err(e) => {
-            let s = match e.downcast::<FlightFailed>() {
-                Ok(f) => (*f.summary, Some(format!("{:#}", f.error))),
-                Err(e) => panic!("{name}: no summary: {e:#}"),
-            };
-            s
-        }
+        Err(e) => match e.downcast::<FlightFailed>() {
+            Ok(f) => (*f.summary, Some(format!("{:#}", f.error))),
+            Err(e) => panic!("{name}: no summary: {e:#}"),
+        },
     };
     println!("---- {name} ({model}) ----");
     summary.print();

@@ -29,9 +29,10 @@
 //! The ladder ([`GuardAction`]): the first trigger **degrades** to a safer law ([`safer_law`]:
 //! `u_e` off, the observer's bandwidth as the margin rule allows for the lag it misses — with
 //! the link's round trip as measured when the delay is not compensated —, and, the loop's part,
-//! a fixed `control.delay_ms` replaced by the round trip measured); triggers count again only [`GuardConfig::settle_s`]
-//! later and only on the steps flown since; the next one **holds** (the daemon stops streaming
-//! and commands HOLD, then the end action). Nothing is ever un-degraded in flight.
+//! a fixed `control.delay_ms` replaced by the round trip measured); triggers count again only
+//! [`GuardConfig::settle_s`] later and only on the steps flown since; the next one **holds**
+//! (the daemon stops streaming and commands HOLD, then the end action). Nothing is ever
+//! un-degraded in flight.
 
 use std::collections::VecDeque;
 
@@ -48,8 +49,8 @@ use super::{ControlError, ControllerKind};
 pub const EVAL_PERIOD_S: f64 = 0.25;
 /// The moving average the fluctuation is taken about (s), as in `report`.
 pub const DETREND_S: f64 = 1.0;
-/// An exit from the tilt limit shorter than this (s) is not a new entry ([`GuardConfig::tilt_entries`]):
-/// one step of a 10 Hz loop.
+/// An exit from the tilt limit shorter than this (s) is not a new entry
+/// ([`GuardConfig::tilt_entries`]): one step of a 10 Hz loop.
 pub const DEBOUNCE_S: f64 = 0.1;
 /// The tone scan (Hz): from, to, step.
 pub const SCAN_HZ: (f64, f64, f64) = (0.2, 5.0, 0.05);
