@@ -130,6 +130,9 @@ pub struct Row {
     /// The re-anchoring offset (m, ENU): reported position − the position flown on; `p` and
     /// `ref_p` are in the reported frame (the plan shifted by the resets).
     pub reset_offset: [f64; 3],
+    /// The stability guard's rung (`control::guard::GuardState::code`): 0 nominal, 1 the safer
+    /// law, 2 HOLD asked.
+    pub guard: u8,
 }
 
 impl Default for Row {
@@ -171,6 +174,7 @@ impl Default for Row {
             delay_s: f64::NAN,
             resets: 0,
             reset_offset: [0.0; 3],
+            guard: 0,
         }
     }
 }
@@ -280,6 +284,7 @@ fn columns(r: &Row, n_weights: usize) -> Vec<(std::borrow::Cow<'static, str>, Ce
         ["reset_dx", "reset_dy", "reset_dz"],
         &r.reset_offset,
     );
+    c.push((Borrowed("guard"), Cell::U(r.guard as u64)));
     c
 }
 
@@ -538,6 +543,7 @@ mod tests {
             "cost_e",
             "q_w",
             "thrust",
+            "guard",
         ] {
             assert!(names.contains(&c), "missing {c}");
         }

@@ -54,7 +54,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         #[cfg(feature = "reproduce")]
         Command::Reproduce(args) => done(adp_bridge::reproduce::run(&args)),
-        // 0 completed, 1 failed, 3 handed over to the autopilot (`app::EXIT_HANDED_OVER`).
+        // 0 completed, 1 failed, 3 handed over to the autopilot (`app::EXIT_HANDED_OVER`), 4
+        // held by the stability guard (`app::EXIT_UNSTABLE`).
         Command::Fly(args) => adp_bridge::app::cli::fly(&args),
         #[cfg(feature = "demo")]
         Command::Demo(args) => done(adp_bridge::app::demo::run(&args)),
@@ -64,7 +65,10 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(err) => {
             eprintln!("error: {err:#}");
-            ExitCode::FAILURE
+            // A failed flight's outcome may say more (the stability guard held it); never 0.
+            let code = adp_bridge::app::FlightFailed::summary_of(&err)
+                .map_or(1, |s| s.outcome.exit_code().max(1));
+            ExitCode::from(code)
         }
     }
 }

@@ -129,7 +129,8 @@ impl FlyArgs {
 
 /// `adp-bridge fly`.
 /// `Ok` carries the exit status of a flight the bridge did not fail ([`super::Outcome::exit_code`]:
-/// 0, or 3 when it was handed over to the autopilot).
+/// 0, or 3 when it was handed over to the autopilot); a failed flight is `Err`, its exit status
+/// 1, or 4 when the stability guard held the vehicle (`main`).
 pub fn fly(args: &FlyArgs) -> Result<std::process::ExitCode> {
     let cfg = args.config()?;
     let r: Result<Summary> = runtime()?.block_on(super::run(cfg, shutdown_signal()));

@@ -141,6 +141,8 @@ pub enum SafetyTrip {
     NonFinite(&'static str),
     /// No fresh position for this long (ms, wall × time_scale).
     StaleTelemetry(f64),
+    /// The stability guard's last rung (`control::guard`): why.
+    Unstable(String),
     /// The vehicle clock went backwards (reboot): never fly on old state.
     VehicleReboot {
         /// Previous timestamp (ms).
@@ -162,6 +164,7 @@ impl std::fmt::Display for SafetyTrip {
             SafetyTrip::StaleTelemetry(ms) => {
                 write!(f, "stale telemetry: no fresh position for {ms:.0} ms")
             }
+            SafetyTrip::Unstable(why) => write!(f, "stability guard: {why}"),
             SafetyTrip::VehicleReboot { was_ms, now_ms } => write!(
                 f,
                 "vehicle clock went backwards ({was_ms} ms → {now_ms} ms): vehicle rebooted"
@@ -193,6 +196,8 @@ pub enum Event {
     Safety(SafetyTrip),
     /// Trajectory and end hover flown.
     MissionDone,
+    /// The stability guard took a rung of its ladder (for the timeline).
+    Guard(GuardEvent),
     /// The autopilot HEARTBEAT stopped / came back.
     HeartbeatLost,
     /// HEARTBEAT is back after a loss.
@@ -474,6 +479,8 @@ pub struct Metrics {
     pub compensated_steps: u64,
     /// Estimator resets seen by the control loop (re-anchored), in order.
     pub resets: Vec<ResetEntry>,
+    /// Steps of `track` at the tilt limit.
+    pub track_tilt_limited: u64,
 }
 
 impl Metrics {
@@ -510,6 +517,44 @@ pub struct Timeline {
     pub gaps: Vec<Gap>,
     /// Flights resumed after a gap.
     pub resumes: u32,
+    /// The stability guard's actions, in order.
+    pub guard: Vec<GuardEvent>,
+}
+
+/// One rung of the stability guard's ladder (`control::guard`), as the timeline keeps it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GuardEvent {
+    /// Wall seconds since the start.
+    pub at: f64,
+    /// Plan time (s) of the step it acted on.
+    pub plan_t: f64,
+    /// The flight log's time (s, vehicle clock since the climb started).
+    pub log_t: f64,
+    /// What it did.
+    pub action: crate::control::guard::GuardAction,
+    /// Why (the window's figures).
+    pub why: String,
+    /// The law flown from then on (degrade), in words.
+    pub law: String,
+}
+
+impl std::fmt::Display for GuardEvent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        use crate::control::guard::GuardAction;
+        let what = match self.action {
+            GuardAction::Degrade => "degraded",
+            GuardAction::Hold => "HOLD",
+        };
+        write!(
+            f,
+            "{what} at plan {:.2} s (log {:.2} s, wall {:.2} s): {}",
+            self.plan_t, self.log_t, self.at, self.why
+        )?;
+        if !self.law.is_empty() {
+            write!(f, "; now flying: {}", self.law)?;
+        }
+        Ok(())
+    }
 }
 
 /// How a telemetry gap in flight ended.
@@ -652,6 +697,11 @@ pub struct Summary {
 pub enum Outcome {
     /// Mission flown to the end.
     Completed,
+    /// Flown to the end, but on the stability guard's safer law, or mostly at the tilt limit
+    /// (what, in words).
+    CompletedDegraded(String),
+    /// The stability guard stopped the flight: HOLD, then the end action (why).
+    Unstable(String),
     /// Ctrl-C / SIGTERM; the configured action was commanded.
     Interrupted(EndAction),
     /// The vehicle left the bridge's mode in flight (the autopilot's failsafe, a pilot, a
@@ -664,16 +714,59 @@ pub enum Outcome {
 
 /// Exit status of `adp-bridge fly` when the flight was handed over to the autopilot
 /// ([`Outcome::HandedOver`]); 0 is a completed (or interrupted) flight, 1 a failure, 2 a usage
-/// error (clap).
+/// error (clap), [`EXIT_UNSTABLE`] a flight the stability guard stopped.
 pub const EXIT_HANDED_OVER: u8 = 3;
+
+/// Exit status of `adp-bridge fly` when the stability guard held the vehicle and commanded
+/// the end action ([`Outcome::Unstable`]): the bridge did what it should, but the flight is
+/// not one to trust.
+pub const EXIT_UNSTABLE: u8 = 4;
+
+/// Share of `track` at the tilt limit above which a flight is not "Completed".
+pub const MOSTLY_TILT_LIMITED: f64 = 0.5;
 
 impl Outcome {
     /// The process exit status for this outcome.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Outcome::Completed | Outcome::Interrupted(_) => 0,
+            Outcome::Completed | Outcome::CompletedDegraded(_) | Outcome::Interrupted(_) => 0,
             Outcome::HandedOver(_) => EXIT_HANDED_OVER,
+            Outcome::Unstable(_) => EXIT_UNSTABLE,
             Outcome::Failed => 1,
+        }
+    }
+
+    /// What the run's result (`flown`: `None` = failed) means given the guard's actions and the
+    /// metrics: a guard HOLD is [`Outcome::Unstable`]; a completed flight on the safer law, or
+    /// with more than [`MOSTLY_TILT_LIMITED`] of its track at the tilt limit, is
+    /// [`Outcome::CompletedDegraded`].
+    pub fn judged(flown: Option<Outcome>, tl: &Timeline, m: &Metrics) -> Outcome {
+        use crate::control::guard::GuardAction;
+        if let Some(h) = tl.guard.iter().find(|g| g.action == GuardAction::Hold) {
+            return Outcome::Unstable(format!("at plan {:.2} s: {}", h.plan_t, h.why));
+        }
+        match flown {
+            Some(Outcome::Completed) => {
+                let mut why: Vec<String> = tl
+                    .guard
+                    .iter()
+                    .map(|g| format!("{} from plan {:.2} s", g.law, g.plan_t))
+                    .collect();
+                let share = m.track_tilt_limited as f64 / m.track_steps.max(1) as f64;
+                if share > MOSTLY_TILT_LIMITED {
+                    why.push(format!(
+                        "{:.0} % of the track at the tilt limit",
+                        100.0 * share
+                    ));
+                }
+                if why.is_empty() {
+                    Outcome::Completed
+                } else {
+                    Outcome::CompletedDegraded(why.join("; "))
+                }
+            }
+            Some(o) => o,
+            None => Outcome::Failed,
         }
     }
 }
@@ -731,6 +824,29 @@ impl std::fmt::Display for HandOver {
     }
 }
 
+impl std::fmt::Display for Outcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Outcome::Completed => write!(f, "Completed"),
+            Outcome::CompletedDegraded(w) => write!(f, "Completed (degraded: {w})"),
+            Outcome::Unstable(w) => {
+                write!(
+                    f,
+                    "Unstable (the stability guard held the vehicle {w}; exit {EXIT_UNSTABLE})"
+                )
+            }
+            Outcome::Interrupted(a) => write!(f, "Interrupted({a:?})"),
+            Outcome::HandedOver(h) => {
+                write!(
+                    f,
+                    "HandedOver (to the autopilot, exit {EXIT_HANDED_OVER}): {h}"
+                )
+            }
+            Outcome::Failed => write!(f, "Failed"),
+        }
+    }
+}
+
 /// Peak resident set size of this process (kB), from /proc/self/status VmHWM.
 pub fn peak_rss_kb() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -753,12 +869,7 @@ impl Summary {
         let m = &s.metrics;
         let tl = &s.timeline;
         println!("== adp-bridge flight summary ==");
-        match &s.outcome {
-            Outcome::HandedOver(h) => {
-                println!("outcome: HandedOver (to the autopilot, exit {EXIT_HANDED_OVER}): {h}")
-            }
-            o => println!("outcome: {o:?}"),
-        }
+        println!("outcome: {}", s.outcome);
         if m.track_steps == 0 {
             println!("tracking (after the climb): no tracking step flown");
         } else {
@@ -817,6 +928,9 @@ impl Summary {
         }
         if !tl.gaps.is_empty() {
             println!("resumed flights: {}", tl.resumes);
+        }
+        for g in &tl.guard {
+            println!("stability guard: {g}");
         }
         println!(
             "positions skipped (a newer one was already there): {}; queues full: {} events, {} outgoing messages dropped",
