@@ -13,6 +13,7 @@ mod closed_loop;
 mod configs;
 mod delay_loop;
 mod faults_delay;
+mod faults_delay_models;
 mod faults_link;
 mod faults_restart;
 mod faults_signing;

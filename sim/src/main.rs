@@ -42,7 +42,7 @@ struct Args {
     /// --disturbance say otherwise).
     #[arg(long)]
     ideal: bool,
-    /// Attitude model: ideal, first-order, rigid-body or px4 [default: px4; --ideal: ideal].
+    /// Attitude model: ideal, first-order, rigid-body, px4 or fast-pd [default: px4; --ideal: ideal].
     #[arg(long)]
     attitude: Option<String>,
     /// Disturbance: none, table1, section4b, constant:FX,FY,FZ, gusts:SEED[,RMS[,HZ]]

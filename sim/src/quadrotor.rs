@@ -15,7 +15,11 @@
 //!    as an offboard client sees it, identified on real PX4 SITL by `scripts/px4_identify.py`:
 //!    the attitude follows the command, `delay_s` late, as the second-order response
 //!    `ω_n² / (s² + 2ζω_n s + ω_n²)` on the rotation vector to the target, and the collective
-//!    thrust follows as a first-order lag `thrust_tau_s`; see [`Px4InnerLoop`]);
+//!    thrust follows as a first-order lag `thrust_tau_s`; see [`Px4InnerLoop`]), or `fast-pd`
+//!    (a Gazebo/rotorpy-like vehicle unlike PX4 SIH: the rigid body under a fast attitude PD
+//!    torque law, ≈ 40 ms, whose four motors each follow their command with a first-order lag,
+//!    ≈ 25 ms, and per-motor limits; collective and torque both go through the motor lag; see
+//!    [`FastPdParams`]);
 //! 4. ground contact at z = 0: the vehicle can't sink; it is *landed* (at rest, level) while the
 //!    net vertical force does not lift it.
 
@@ -38,18 +42,22 @@ pub enum AttitudeModelKind {
     RigidBody,
     /// PX4 v1.17 SIH's inner loop as identified from outside ([`Px4InnerLoop`]).
     Px4,
+    /// Rigid body under a fast attitude PD with per-motor lag ([`FastPdParams`]).
+    FastPd,
 }
 
 impl AttitudeModelKind {
-    /// Parses `ideal`, `first-order` or `rigid-body`.
+    /// Parses `ideal`, `first-order`, `rigid-body`, `px4` or `fast-pd`.
     pub fn parse(s: &str) -> Result<Self, String> {
         match s {
             "ideal" => Ok(Self::Ideal),
             "first-order" | "first_order" => Ok(Self::FirstOrder),
             "rigid-body" | "rigid_body" => Ok(Self::RigidBody),
             "px4" => Ok(Self::Px4),
+            "fast-pd" | "fast_pd" => Ok(Self::FastPd),
             _ => Err(format!(
-                "unknown attitude model {s:?}: expected ideal, first-order, rigid-body or px4"
+                "unknown attitude model {s:?}: expected ideal, first-order, rigid-body, px4 or \
+                 fast-pd"
             )),
         }
     }
@@ -61,6 +69,7 @@ impl AttitudeModelKind {
             Self::FirstOrder => "first-order",
             Self::RigidBody => "rigid-body",
             Self::Px4 => "px4",
+            Self::FastPd => "fast-pd",
         }
     }
 }
@@ -148,6 +157,34 @@ impl Default for Px4InnerLoop {
     }
 }
 
+/// A vehicle unlike PX4 SIH's, as Gazebo's or rotorpy's multicopters are: the rigid body
+/// ([`RigidBodyParams`]' inertia, arm and mixer) under an attitude PD on the quaternion error,
+/// `α = K_p e − K_d ω` (no rate loop, no integrator), and four motors that each follow their
+/// thrust command with the first-order lag `motor_tau_s`, clipped at the per-motor limit. With
+/// the defaults (K_p 1200 s⁻², K_d 60 s⁻¹, 25 ms) a roll step is 63 % there in ≈ 58 ms with
+/// ≈ 14 % overshoot (mean delay ≈ 50 ms), about four times faster than PX4 SIH's ≈ 0.2 s and
+/// third-order rather than second.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FastPdParams {
+    /// Attitude P gains (roll, pitch, yaw): angular acceleration per radian, 1/s².
+    pub att_kp: [f64; 3],
+    /// Attitude D gains (roll, pitch, yaw): angular acceleration per rad/s, 1/s.
+    pub att_kd: [f64; 3],
+    /// Each motor's first-order time constant, s.
+    pub motor_tau_s: f64,
+}
+
+impl Default for FastPdParams {
+    fn default() -> Self {
+        FastPdParams {
+            att_kp: [1200.0, 1200.0, 200.0],
+            att_kd: [60.0, 60.0, 25.0],
+            motor_tau_s: 0.025,
+        }
+    }
+}
+
 /// Everything that defines a quadrotor model (not its state).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -166,6 +203,8 @@ pub struct QuadConfig {
     pub rigid_body: RigidBodyParams,
     /// PX4 inner-loop parameters (used by `px4` only).
     pub px4: Px4InnerLoop,
+    /// Fast PD with motor lag (used by `fast-pd` only; inertia and mixer from `rigid_body`).
+    pub fast_pd: FastPdParams,
     /// Integration step, s (1 kHz by default).
     pub dt: f64,
 }
@@ -180,6 +219,7 @@ impl Default for QuadConfig {
             thrust_curve: ThrustCurve::Linear,
             rigid_body: RigidBodyParams::default(),
             px4: Px4InnerLoop::default(),
+            fast_pd: FastPdParams::default(),
             dt: 1e-3,
         }
     }
@@ -222,6 +262,16 @@ impl QuadConfig {
         }
         let rb = &self.rigid_body;
         let pos = |a: &[f64; 3]| a.iter().all(|x| x.is_finite() && *x > 0.0);
+        let fp = &self.fast_pd;
+        if !(pos(&fp.att_kp) && pos(&fp.att_kd)) {
+            return Err("fast_pd.att_kp and att_kd must be > 0 on every axis".into());
+        }
+        if !(fp.motor_tau_s.is_finite() && (0.0..=1.0).contains(&fp.motor_tau_s)) {
+            return Err(format!(
+                "fast_pd.motor_tau_s must be in [0, 1] s, got {}",
+                fp.motor_tau_s
+            ));
+        }
         if !(pos(&rb.inertia) && pos(&rb.att_p) && pos(&rb.rate_max) && pos(&rb.rate_p)) {
             return Err(
                 "rigid_body.inertia, att_p, rate_max and rate_p must be > 0 on every axis".into(),
@@ -355,6 +405,8 @@ pub struct Quadrotor {
     px4_target: (UnitQuaternion<f64>, f64),
     /// `px4`: the collective the motors deliver now (N).
     px4_thrust_n: f64,
+    /// `fast-pd`: each motor's thrust now (N; the motors start off).
+    motors: Vector4<f64>,
 }
 
 #[derive(Clone, Debug)]
@@ -486,6 +538,7 @@ impl Quadrotor {
             delayed: std::collections::VecDeque::new(),
             px4_target: (q, 0.0),
             px4_thrust_n: 0.0,
+            motors: Vector4::zeros(),
             cfg,
         })
     }
@@ -567,6 +620,7 @@ impl Quadrotor {
         let (thrust_n, torque) = match self.cfg.attitude {
             AttitudeModelKind::RigidBody => self.rigid_body_wrench(thrust_cmd_n, dt),
             AttitudeModelKind::Px4 => (self.px4_thrust(dt), Vector3::zeros()),
+            AttitudeModelKind::FastPd => self.fast_pd_wrench(thrust_cmd_n, dt),
             _ => (thrust_cmd_n, Vector3::zeros()),
         };
         self.state.thrust_n = thrust_n;
@@ -678,7 +732,7 @@ impl Quadrotor {
                 self.state.omega = w + wd * dt;
                 self.state.q *= UnitQuaternion::from_scaled_axis(self.state.omega * dt);
             }
-            AttitudeModelKind::RigidBody => {
+            AttitudeModelKind::RigidBody | AttitudeModelKind::FastPd => {
                 let j = Vector3::from(self.cfg.rigid_body.inertia);
                 let deriv = |q: &UnitQuaternion<f64>, w: &Vector3<f64>| {
                     let qd = q.quaternion() * nalgebra::Quaternion::from_imag(*w) * 0.5;
@@ -754,6 +808,37 @@ impl Quadrotor {
             self.rate_int = self.rate_int.map(|x| x.clamp(-lim, lim));
         }
         (t_out, tau_out)
+    }
+}
+
+impl Quadrotor {
+    /// `fast-pd`: the attitude PD's torque, allocated to the four motors (clipped to their
+    /// limits), each motor advanced by its first-order lag over `dt`. Returns the wrench the
+    /// motors deliver over this step (collective N, torque N·m).
+    fn fast_pd_wrench(&mut self, thrust_n: f64, dt: f64) -> (f64, Vector3<f64>) {
+        let fp = &self.cfg.fast_pd;
+        let j = Vector3::from(self.cfg.rigid_body.inertia);
+        let target = self.attitude_target();
+        let q_err = self.state.q.inverse() * target;
+        let mut e = q_err.imag() * 2.0;
+        if q_err.w < 0.0 {
+            e = -e;
+        }
+        let w = self.state.omega;
+        let alpha = Vector3::from(fp.att_kp).component_mul(&e)
+            - Vector3::from(fp.att_kd).component_mul(&w);
+        let torque = j.component_mul(&alpha) + w.cross(&j.component_mul(&w));
+        let m = &self.mixer;
+        let f_cmd = (m.b_inv * Vector4::new(thrust_n, torque.x, torque.y, torque.z))
+            .map(|f| if f.is_finite() { f.clamp(0.0, m.f_max) } else { 0.0 });
+        let k = if fp.motor_tau_s > 0.0 {
+            1.0 - (-dt / fp.motor_tau_s).exp()
+        } else {
+            1.0
+        };
+        self.motors += (f_cmd - self.motors) * k;
+        let wrench = m.b * self.motors;
+        (wrench[0], Vector3::new(wrench[1], wrench[2], wrench[3]))
     }
 }
 
@@ -891,6 +976,50 @@ mod tests {
             "{}",
             q.state().q.angle_to(&target)
         );
+    }
+
+    #[test]
+    fn fast_pd_is_fast_third_order_and_lags_its_motors() {
+        // A 0.2 rad roll step: 63 % within 40–80 ms (PX4 SIH's `px4`: ≈ 0.2 s), overshoot
+        // (the motor lag in the PD loop), settled by 0.4 s; the collective follows a step
+        // through the motor lag.
+        let mut q = quad(AttitudeModelKind::FastPd, [0.0, 0.0, 50.0], Disturbance::None);
+        q.set_command(level_cmd(0.5));
+        q.run_until(1.0);
+        assert_relative_eq!(q.state().thrust_n, 19.6, epsilon = 1e-6);
+        let target = level_with_yaw(std::f64::consts::FRAC_PI_2)
+            * UnitQuaternion::from_euler_angles(0.2, 0.0, 0.0);
+        let start = q.state().q;
+        let total = start.angle_to(&target);
+        q.set_command(AttitudeCommand {
+            q: target,
+            thrust: 0.5,
+            body_rates: None,
+        });
+        let (mut t63, mut peak) = (None, 0.0f64);
+        while q.state().t < 1.4 {
+            q.step();
+            let frac = 1.0 - q.state().q.angle_to(&target) / total;
+            let moved = start.angle_to(&q.state().q) / total;
+            peak = peak.max(moved);
+            if t63.is_none() && frac >= 0.632 {
+                t63 = Some(q.state().t - 1.0);
+            }
+        }
+        let t63 = t63.expect("reached 63 %");
+        assert!((0.04..0.08).contains(&t63), "t63 {t63}");
+        assert!((1.05..1.3).contains(&peak), "overshoot {peak}");
+        assert!(q.state().q.angle_to(&target) < 0.005 * total);
+        // Collective step 0.5 → 0.6: after one motor τ, 63 % of the way.
+        q.set_command(AttitudeCommand {
+            q: target,
+            thrust: 0.6,
+            body_rates: None,
+        });
+        let t0 = q.state().t;
+        q.run_until(t0 + 0.025);
+        let frac = (q.state().thrust_n - 19.6) / (0.6 * 39.2 - 19.6);
+        assert!((frac - 0.632).abs() < 0.03, "{frac}");
     }
 
     #[test]

@@ -315,6 +315,11 @@ pub struct ControlConfig {
     pub compensate_delay: bool,
     /// A fixed round trip (ms) to compensate instead of the measured one.
     pub delay_ms: Option<f64>,
+    /// Identify the inner loop in flight (`control::delay::LagEstimator`): the attitude loop's
+    /// lag (commanded vs measured attitude) for the delay prediction, the motors' lag
+    /// (commanded collective vs measured vertical acceleration) for the observer and the
+    /// prediction; false: `vehicle.attitude_lag_s` and `vehicle.thrust_tau_s` as given.
+    pub identify_lag: bool,
 }
 
 impl Default for ControlConfig {
@@ -326,6 +331,7 @@ impl Default for ControlConfig {
             lead_s: None,
             compensate_delay: true,
             delay_ms: None,
+            identify_lag: true,
         }
     }
 }

@@ -53,6 +53,7 @@ pub fn flight_law_config(cfg: &Config) -> FlightLawConfig {
         observer_input: cfg.control.observer_input,
         thrust_tau_s: cfg.vehicle.thrust_tau_s,
         attitude_lag_s: cfg.vehicle.attitude_lag_s,
+        identify_lag: cfg.control.identify_lag,
         lead_s: cfg.lead_s(),
         telemetry_period_s: 1.0 / cfg.link.telemetry_rate_hz,
         mass: cfg.vehicle.mass_kg,

@@ -26,7 +26,7 @@ pub struct DemoArgs {
     #[command(flatten)]
     pub mission: super::cli::MissionArgs,
     /// Sim attitude model: `px4` (default: PX4 SITL's inner loop as identified), `first-order`,
-    /// `ideal`, `rigid-body`.
+    /// `ideal`, `rigid-body`, `fast-pd` (a fast PD attitude loop with motor lag).
     #[arg(long, default_value = "px4")]
     pub attitude: String,
     /// Sim disturbance (`table1`, `none`, `section4b`, `constant:FX,FY,FZ`, `gusts:SEED`).

@@ -142,10 +142,21 @@ pub fn predict(
     lag_s: f64,
     delay_s: f64,
 ) -> (Vec3, Vec3) {
+    predict_axes(from, history, dt_now, &Vec3::repeat(lag_s), delay_s)
+}
+
+/// [`predict`] with a lag per axis (s, ENU): the attitude loop's on x and y, the motors' on z.
+pub fn predict_axes(
+    from: &PredictFrom,
+    history: &CommandHistory,
+    dt_now: f64,
+    lag_s: &Vec3,
+    delay_s: f64,
+) -> (Vec3, Vec3) {
     let d = delay_s.clamp(0.0, MAX_DELAY_S);
     let cmds = &history.cmds;
     let mut lag = LagIntegral {
-        lag_s,
+        lag_s: *lag_s,
         w: Vec3::zeros(),
         q: Vec3::zeros(),
         a: from.a,
@@ -188,35 +199,285 @@ pub fn predict(
     (p, v)
 }
 
-/// The lag's part of the prediction: `w = ∫ a`, `q = ∫∫ a` from τ = 0, `a` the lag's state.
+/// The lag's part of the prediction: `w = ∫ a`, `q = ∫∫ a` from τ = 0, `a` the lag's state
+/// (per axis, each with its own lag).
 struct LagIntegral {
-    lag_s: f64,
+    lag_s: Vec3,
     w: Vec3,
     q: Vec3,
     a: Vec3,
 }
 
 impl LagIntegral {
-    /// `h` s (exactly) under the command `c`: `T ȧ = c − a`.
+    /// `h` s (exactly) under the command `c`: `T ȧ = c − a` on each axis.
     fn piece(&mut self, h: f64, c: Vec3) {
         if h <= 0.0 {
             return;
         }
-        let (dw, dq, a_end) = if self.lag_s > 0.0 {
-            let t = self.lag_s;
-            let ee = (-h / t).exp();
-            let k = t * (1.0 - ee);
-            (
-                c * h + (self.a - c) * k,
-                self.w * h + c * (0.5 * h * h) + (self.a - c) * (t * (h - k)),
-                c + (self.a - c) * ee,
-            )
+        for i in 0..3 {
+            let (a, c, w) = (self.a[i], c[i], self.w[i]);
+            let (dw, dq, a_end) = if self.lag_s[i] > 0.0 {
+                let t = self.lag_s[i];
+                let ee = (-h / t).exp();
+                let k = t * (1.0 - ee);
+                (
+                    c * h + (a - c) * k,
+                    w * h + c * (0.5 * h * h) + (a - c) * (t * (h - k)),
+                    c + (a - c) * ee,
+                )
+            } else {
+                (c * h, w * h + c * (0.5 * h * h), c)
+            };
+            self.q[i] += dq;
+            self.w[i] += dw;
+            self.a[i] = a_end;
+        }
+    }
+}
+
+/// Candidate lags a [`LagEstimator`] scores: a log grid over its range.
+pub const LAG_CANDIDATES: usize = 25;
+/// The attitude loop's range (s): [`LagEstimator::attitude`].
+pub const LAG_MIN_S: f64 = 0.01;
+/// Longest attitude-loop lag identified (s).
+pub const LAG_MAX_S: f64 = 0.6;
+/// The motors' range (s): [`LagEstimator::motors`].
+pub const MOTOR_LAG_MIN_S: f64 = 0.002;
+/// Longest motor lag identified (s).
+pub const MOTOR_LAG_MAX_S: f64 = 0.3;
+/// Memory of the fit (vehicle s): errors older than this fade as `e^{−age/window}`.
+pub const LAG_WINDOW_S: f64 = 4.0;
+/// Share of the measured signal's variation the best lag must explain (R² ≥ this).
+pub const LAG_MIN_FIT: f64 = 0.5;
+/// Data needed before any estimate (vehicle s of steps).
+pub const LAG_MIN_DATA_S: f64 = 2.0;
+/// Time constant the lag flown moves towards a new estimate with (vehicle s).
+pub const LAG_SMOOTH_S: f64 = 0.5;
+
+/// A first-order lag identified online from what was commanded and what was measured (sans-IO,
+/// fixed size, no allocation): the inner loop's lag as the bridge sees it in flight.
+///
+/// Per step, the command that was acting at the vehicle (in the bridge's clock, the one sent a
+/// round trip before the measurement arrived: `CommandHistory::sent_ago`) is run through each
+/// candidate lag `T_i` (exactly, as its mean over the step, since the measurements are step
+/// means), and each candidate's residual against the measurement is accumulated with
+/// exponential forgetting ([`LAG_WINDOW_S`]), its mean removed (a slowly varying bias, the
+/// disturbance, is not the lag's business). The lag flown is the best candidate (refined by a
+/// parabola in log T) once the data are good enough: [`LAG_MIN_DATA_S`] of steps, commands
+/// that vary by at least the excitation given (RMS over the window), and a best fit that
+/// explains at least [`LAG_MIN_FIT`] of the measured variation. Until then, and whenever the
+/// data turn poor (hover, a gap, garbage), the last good estimate is kept (at first the
+/// configured lag). Always within its range; moves smoothly ([`LAG_SMOOTH_S`]).
+///
+/// Whatever the inner loop's structure (dead time, second or third order, motor lag), `T` is
+/// the first-order lag that best explains it at the frequencies the flight excites, dead time
+/// and telemetry age included: what [`predict`] and the observer's reconstruction need. Two
+/// uses ([`super::FlightLaw`]): the attitude loop (horizontal acceleration from the measured
+/// attitude vs the commanded one, [`Self::attitude`]) and the motors (vertical acceleration
+/// from the measured velocity vs the commanded collective, [`Self::motors`]).
+#[derive(Clone, Debug)]
+pub struct LagEstimator {
+    cand: [f64; LAG_CANDIDATES],
+    range: (f64, f64),
+    min_excitation: f64,
+    /// Each candidate's filtered command, end of step (two channels).
+    y: [[f64; 2]; LAG_CANDIDATES],
+    /// Each candidate's forgetting sums of the residual and its square.
+    r1: [[f64; 2]; LAG_CANDIDATES],
+    r2: [f64; LAG_CANDIDATES],
+    /// Forgetting sums: weight, command mean and square, measurement mean and square.
+    w: f64,
+    c1: [f64; 2],
+    c2: f64,
+    m1: [f64; 2],
+    m2: f64,
+    started: bool,
+    data_s: f64,
+    configured: f64,
+    /// The last good estimate (the configured lag until the first).
+    target: f64,
+    /// The lag flown (smoothed towards `target`).
+    flown: f64,
+    /// Estimates accepted so far (steps).
+    accepted: u64,
+}
+
+impl LagEstimator {
+    /// The attitude loop's lag (range [`LAG_MIN_S`]–[`LAG_MAX_S`]; horizontal commands must
+    /// vary by 0.15 m/s² RMS), starting from (and falling back to) `configured_s`.
+    pub fn attitude(configured_s: f64) -> Self {
+        Self::new(configured_s, (LAG_MIN_S, LAG_MAX_S), 0.15)
+    }
+
+    /// The motors' lag (range [`MOTOR_LAG_MIN_S`]–[`MOTOR_LAG_MAX_S`]; vertical commands must
+    /// vary by 0.15 m/s² RMS), starting from (and falling back to) `configured_s`.
+    pub fn motors(configured_s: f64) -> Self {
+        Self::new(configured_s, (MOTOR_LAG_MIN_S, MOTOR_LAG_MAX_S), 0.15)
+    }
+
+    /// Lags in `range` (s, clamped to sane values), commands varying by `min_excitation` (RMS,
+    /// the measurement's unit) at least; starting from `configured_s` (clamped into range;
+    /// non-finite: the range's start).
+    pub fn new(configured_s: f64, range: (f64, f64), min_excitation: f64) -> Self {
+        let lo = if range.0.is_finite() {
+            range.0.clamp(1e-4, 10.0)
         } else {
-            (c * h, self.w * h + c * (0.5 * h * h), c)
+            1e-3
         };
-        self.q += dq;
-        self.w += dw;
-        self.a = a_end;
+        let hi = if range.1.is_finite() {
+            range.1.clamp(2.0 * lo, 20.0)
+        } else {
+            1.0
+        };
+        let configured = if configured_s.is_finite() {
+            configured_s.clamp(lo, hi)
+        } else {
+            lo
+        };
+        let mut cand = [0.0; LAG_CANDIDATES];
+        let r = (hi / lo).ln();
+        for (i, c) in cand.iter_mut().enumerate() {
+            *c = lo * (r * i as f64 / (LAG_CANDIDATES - 1) as f64).exp();
+        }
+        Self {
+            cand,
+            range: (lo, hi),
+            min_excitation: if min_excitation.is_finite() {
+                min_excitation.max(0.0)
+            } else {
+                0.0
+            },
+            y: [[0.0; 2]; LAG_CANDIDATES],
+            r1: [[0.0; 2]; LAG_CANDIDATES],
+            r2: [0.0; LAG_CANDIDATES],
+            w: 0.0,
+            c1: [0.0; 2],
+            c2: 0.0,
+            m1: [0.0; 2],
+            m2: 0.0,
+            started: false,
+            data_s: 0.0,
+            configured,
+            target: configured,
+            flown: configured,
+            accepted: 0,
+        }
+    }
+
+    /// Forget the data (a new flight, a gap); the last good estimate is kept.
+    pub fn clear(&mut self) {
+        let (target, flown, accepted) = (self.target, self.flown, self.accepted);
+        *self = Self::new(self.configured, self.range, self.min_excitation);
+        (self.target, self.flown, self.accepted) = (target, flown, accepted);
+    }
+
+    /// One step of `dt` s: `measured` the mean over it of what the vehicle did (two channels),
+    /// `commanded` the command that was acting at the vehicle then. Non-finite input or `dt`
+    /// is skipped; a step longer than the window restarts the fit.
+    pub fn update(&mut self, measured: [f64; 2], commanded: [f64; 2], dt: f64) {
+        let fin = |v: &[f64; 2]| v.iter().all(|x| x.is_finite());
+        if !(fin(&measured) && fin(&commanded) && dt.is_finite() && dt > 0.0) {
+            return;
+        }
+        if dt > LAG_WINDOW_S {
+            self.clear();
+            return;
+        }
+        let keep = (-dt / LAG_WINDOW_S).exp();
+        let (m, c) = (measured, commanded);
+        for i in 0..LAG_CANDIDATES {
+            if !self.started {
+                self.y[i] = m;
+            }
+            let t = self.cand[i];
+            let e = (-dt / t).exp();
+            let mean_w = (t / dt) * (1.0 - e);
+            let mut sq = 0.0;
+            for a in 0..2 {
+                let y0 = self.y[i][a];
+                let mean = c[a] + (y0 - c[a]) * mean_w;
+                self.y[i][a] = c[a] + (y0 - c[a]) * e;
+                let r = m[a] - mean;
+                self.r1[i][a] = self.r1[i][a] * keep + r;
+                sq += r * r;
+            }
+            self.r2[i] = self.r2[i] * keep + sq;
+        }
+        self.started = true;
+        self.w = self.w * keep + 1.0;
+        for a in 0..2 {
+            self.c1[a] = self.c1[a] * keep + c[a];
+            self.m1[a] = self.m1[a] * keep + m[a];
+        }
+        self.c2 = self.c2 * keep + c[0] * c[0] + c[1] * c[1];
+        self.m2 = self.m2 * keep + m[0] * m[0] + m[1] * m[1];
+        self.data_s += dt;
+        if let Some(t) = self.estimate() {
+            self.target = t;
+            self.accepted += 1;
+        }
+        let k = 1.0 - (-dt / LAG_SMOOTH_S).exp();
+        self.flown = (self.flown.ln() + (self.target.ln() - self.flown.ln()) * k).exp();
+    }
+
+    /// The variance (over the window) of a signal from its forgetting sums.
+    fn var(&self, s1: &[f64; 2], s2: f64) -> f64 {
+        (s2 / self.w - (s1[0] / self.w).powi(2) - (s1[1] / self.w).powi(2)).max(0.0)
+    }
+
+    /// The best lag now, if the data are good enough (see the type's docs).
+    fn estimate(&self) -> Option<f64> {
+        if self.data_s < LAG_MIN_DATA_S || self.w <= 0.0 {
+            return None;
+        }
+        let c_var = self.var(&self.c1, self.c2);
+        let m_var = self.var(&self.m1, self.m2);
+        if c_var < self.min_excitation * self.min_excitation || m_var <= 0.0 {
+            return None;
+        }
+        let score: [f64; LAG_CANDIDATES] =
+            std::array::from_fn(|i| self.var(&self.r1[i], self.r2[i]));
+        let (mut best, mut best_var) = (0, f64::INFINITY);
+        for (i, &e) in score.iter().enumerate() {
+            if e < best_var {
+                (best, best_var) = (i, e);
+            }
+        }
+        if !(best_var.is_finite() && 1.0 - best_var / m_var >= LAG_MIN_FIT) {
+            return None;
+        }
+        // Parabola through the best and its neighbours, in log T (the grid is uniform there).
+        let mut x = self.cand[best].ln();
+        if best > 0 && best + 1 < LAG_CANDIDATES {
+            let (a, b, c) = (score[best - 1], best_var, score[best + 1]);
+            let den = a - 2.0 * b + c;
+            if den > 0.0 {
+                let h = (self.cand[best + 1].ln() - self.cand[best - 1].ln()) / 2.0;
+                x += (0.5 * (a - c) / den).clamp(-0.5, 0.5) * h;
+            }
+        }
+        let t = x.exp();
+        t.is_finite().then(|| t.clamp(self.range.0, self.range.1))
+    }
+
+    /// The lag to fly with now (s).
+    pub fn lag_s(&self) -> f64 {
+        self.flown
+    }
+
+    /// The configured lag it started from (s).
+    pub fn configured_s(&self) -> f64 {
+        self.configured
+    }
+
+    /// Its range (s).
+    pub fn range(&self) -> (f64, f64) {
+        self.range
+    }
+
+    /// Whether an estimate from the flight's data has been accepted yet.
+    pub fn identified(&self) -> bool {
+        self.accepted > 0
     }
 }
 
@@ -329,5 +590,86 @@ mod tests {
         assert_eq!(h.sent_ago(0.104).unwrap().1, 89.0);
         assert_eq!(h.sent_ago(0.106).unwrap().1, 88.0);
         assert_eq!(h.sent_ago(5.0).unwrap().1, 0.0, "the oldest");
+    }
+
+    /// A horizontal command that moves (a few sines, m/s²) and what an inner loop with lag
+    /// `t` (first order, exact per step) applies under it, measured; `steps` of `dt`.
+    fn fly_lag(est: &mut LagEstimator, t: f64, dt: f64, steps: usize, amp: f64) {
+        let mut a = [0.0f64; 2];
+        for k in 0..steps {
+            let time = k as f64 * dt;
+            let c = [
+                amp * ((1.3 * time).sin() + 0.5 * (4.1 * time).sin()),
+                amp * ((0.7 * time).cos() + 0.4 * (6.3 * time).sin()),
+            ];
+            // The lag's exact mean over the step (what a step-mean measurement sees), plus a
+            // bias (a steady disturbance is not the lag).
+            let e = (-dt / t).exp();
+            let mut mean = [0.0; 2];
+            for i in 0..2 {
+                mean[i] = c[i] + (a[i] - c[i]) * (t / dt) * (1.0 - e);
+                a[i] = c[i] + (a[i] - c[i]) * e;
+            }
+            est.update([mean[0] + 0.3, mean[1]], c, dt);
+        }
+    }
+
+    #[test]
+    fn the_lag_is_identified_whatever_it_was_configured_to() {
+        for (configured, truth) in [(0.2, 0.05), (0.2, 0.2), (0.05, 0.3), (0.2, 0.02)] {
+            for dt in [0.01, 0.02] {
+                let mut e = LagEstimator::attitude(configured);
+                assert_eq!(e.lag_s(), configured);
+                fly_lag(&mut e, truth, dt, (10.0 / dt) as usize, 1.0);
+                assert!(e.identified(), "{configured} → {truth} at {dt}");
+                let r = e.lag_s() / truth;
+                assert!((0.85..1.15).contains(&r), "{truth} at {dt}: {}", e.lag_s());
+            }
+        }
+    }
+
+    #[test]
+    fn poor_data_keep_the_last_good_lag_and_garbage_is_skipped() {
+        // Hover: commands that hardly move — the configured lag stays.
+        let mut e = LagEstimator::attitude(0.2);
+        fly_lag(&mut e, 0.05, 0.01, 1000, 0.02);
+        assert!(!e.identified());
+        assert_eq!(e.lag_s(), 0.2);
+        // A measurement unrelated to the command (an inner loop we cannot explain): no fit.
+        let mut n = LagEstimator::attitude(0.2);
+        let mut seed = 7u64;
+        for k in 0..1000 {
+            let c = [(k as f64 * 0.01).sin(), 0.0];
+            let m = [
+                crate::control::testutil::lcg(&mut seed),
+                crate::control::testutil::lcg(&mut seed),
+            ];
+            n.update(m, c, 0.01);
+        }
+        assert!(!n.identified());
+        assert_eq!(n.lag_s(), 0.2);
+        // Identified, then hover: the estimate is held, not dropped back.
+        fly_lag(&mut e, 0.05, 0.01, 1000, 1.0);
+        assert!(e.identified());
+        let held = e.lag_s();
+        for _ in 0..2000 {
+            e.update([0.0; 2], [0.0; 2], 0.01);
+        }
+        assert!((e.lag_s() / held - 1.0).abs() < 0.1, "{} vs {held}", e.lag_s());
+        // Garbage and bad steps change nothing; the result is always within range.
+        let before = e.lag_s();
+        e.update([f64::NAN, 0.0], [0.0; 2], 0.01);
+        e.update([0.0; 2], [0.0, f64::INFINITY], 0.01);
+        e.update([0.0; 2], [0.0; 2], -1.0);
+        e.update([0.0; 2], [0.0; 2], f64::NAN);
+        assert_eq!(e.lag_s(), before);
+        for configured in [f64::NAN, -1.0, 0.0, 9.0] {
+            let l = LagEstimator::attitude(configured).lag_s();
+            assert!((LAG_MIN_S..=LAG_MAX_S).contains(&l), "{configured}: {l}");
+        }
+        // A huge lag (beyond the grid) is clamped to its end.
+        let mut slow = LagEstimator::attitude(0.2);
+        fly_lag(&mut slow, 3.0, 0.01, 3000, 3.0);
+        assert!(slow.lag_s() <= LAG_MAX_S);
     }
 }

@@ -21,7 +21,7 @@
 use nalgebra::UnitQuaternion;
 use serde::{Deserialize, Serialize};
 
-use super::delay::{CommandHistory, PredictFrom, predict};
+use super::delay::{CommandHistory, LagEstimator, PredictFrom, predict_axes};
 use super::inner_loop::{AppliedAcceleration, LeadCompensation, max_observer_bandwidth};
 use super::{
     AllocationLimits, AttitudeThrust, ControlError, Controller, ControllerConfig, MeasuredState,
@@ -55,8 +55,15 @@ pub struct FlightLawConfig {
     pub observer_input: ObserverInput,
     /// The motors' first-order time constant (s).
     pub thrust_tau_s: f64,
-    /// The attitude loop's effective lag (s): dead time + 2ζ/ω_n.
+    /// The attitude loop's effective lag (s): dead time + 2ζ/ω_n. With `identify_lag`, where
+    /// the delay prediction starts from (and falls back to).
     pub attitude_lag_s: f64,
+    /// Identify the inner loop in flight ([`super::delay::LagEstimator`]): the attitude loop's
+    /// lag (measured vs commanded attitude) for the delay prediction's horizontal axes, and the
+    /// motors' lag (measured vertical acceleration vs commanded collective) for the observer's
+    /// reconstruction and the prediction's vertical axis, instead of trusting `attitude_lag_s`
+    /// and `thrust_tau_s` (where they start from).
+    pub identify_lag: bool,
     /// Lead of the feed-forward through the inner loop (s); 0 = none.
     pub lead_s: f64,
     /// Period of the attitude telemetry the reconstruction uses (s).
@@ -109,6 +116,7 @@ impl FlightLawConfig {
             observer_input: ObserverInput::Measured,
             thrust_tau_s: DEFAULT_THRUST_TAU_S,
             attitude_lag_s: DEFAULT_ATTITUDE_LAG_S,
+            identify_lag: true,
             lead_s: DEFAULT_ATTITUDE_LAG_S,
             telemetry_period_s: 1.0 / DEFAULT_TELEMETRY_RATE_HZ,
             mass: DEFAULT_MASS_KG,
@@ -173,8 +181,16 @@ pub struct FlightLaw {
     bandwidth: Bandwidth,
     /// The commands sent (for the delay prediction).
     history: CommandHistory,
-    /// The inner loop's lag the prediction runs the commands through (s).
-    lag_s: f64,
+    /// The inner loop's lag the prediction runs the commands through (s): configured, or
+    /// identified in flight.
+    lag: LagEstimator,
+    /// The motors' lag (s): configured, or identified in flight.
+    motor_lag: LagEstimator,
+    /// The previous measured vertical velocity (m/s), for the motors' identification.
+    prev_vz: Option<f64>,
+    identify_lag: bool,
+    mass: f64,
+    gravity: f64,
 }
 
 impl FlightLaw {
@@ -190,11 +206,12 @@ impl FlightLaw {
             input: cfg.observer_input,
             bandwidth,
             history: CommandHistory::new(),
-            lag_s: if cfg.attitude_lag_s.is_finite() {
-                cfg.attitude_lag_s.max(0.0)
-            } else {
-                0.0
-            },
+            lag: LagEstimator::attitude(cfg.attitude_lag_s),
+            motor_lag: LagEstimator::motors(cfg.thrust_tau_s),
+            prev_vz: None,
+            identify_lag: cfg.identify_lag,
+            mass: cfg.mass,
+            gravity: cfg.gravity,
         })
     }
 
@@ -204,6 +221,9 @@ impl FlightLaw {
         self.applied.reset();
         self.lead.reset();
         self.history.clear();
+        self.lag.clear();
+        self.motor_lag.clear();
+        self.prev_vz = None;
     }
 
     /// One step at the measurement `x` with the attitude measured now (`q_meas`, body FLU →
@@ -242,21 +262,26 @@ impl FlightLaw {
         dt: f64,
         delay_s: f64,
     ) -> FlightStep {
+        let delay_s = if delay_s.is_finite() {
+            delay_s.clamp(0.0, super::delay::MAX_DELAY_S)
+        } else {
+            0.0
+        };
         let mut observer_fallback = false;
+        // The acceleration the measured attitude says was applied (also the lag's evidence).
+        let measured = q_meas.and_then(|q| self.applied.applied(q));
         if self.input == ObserverInput::Measured {
-            match q_meas.and_then(|q| self.applied.applied(q)) {
+            match measured {
                 Some(a) => {
                     self.ctrl.record_applied(&a);
                 }
                 None => observer_fallback = true,
             }
         }
+        if self.identify_lag {
+            self.identify(x, q_meas, measured, dt, delay_s);
+        }
         let u_told = self.ctrl.applied();
-        let delay_s = if delay_s.is_finite() {
-            delay_s.clamp(0.0, super::delay::MAX_DELAY_S)
-        } else {
-            0.0
-        };
         let x_ctl = if delay_s > 0.0 {
             let last = self.ctrl.last_output();
             let from = PredictFrom {
@@ -264,9 +289,10 @@ impl FlightLaw {
                 v: x.v,
                 a: u_told,
                 delta: Vec3::new(last.delta_hat[3], last.delta_hat[4], last.delta_hat[5]),
-                delta_rate: self.lead.disturbance_rate(),
+                delta_rate: if std::env::var("TMP_NO_DR").is_err() { self.lead.disturbance_rate() } else { Vec3::zeros() },
             };
-            let (p, v) = predict(&from, &self.history, dt, self.lag_s, delay_s);
+            let lag = Vec3::new(self.lag_s(), self.lag_s(), self.motor_lag_s());
+            let (p, v) = predict_axes(&from, &self.history, dt, &lag, delay_s);
             MeasuredState { p, v }
         } else {
             *x
@@ -276,7 +302,9 @@ impl FlightLaw {
         let mut u_cmd = self.lead.command(&out.u, &dh_v, j_d, dt);
         if delay_s > 0.0 {
             // The disturbance is cancelled when the command acts: δ̂ a round trip later.
-            u_cmd -= self.lead.disturbance_rate() * delay_s;
+            if std::env::var("TMP_NO_DR").is_err() {
+                u_cmd -= self.lead.disturbance_rate() * delay_s;
+            }
         }
         let att = allocate(&u_cmd, yaw, limits);
         let a_cmd = acceleration_from(&att, limits.mass, limits.gravity);
@@ -308,6 +336,54 @@ impl FlightLaw {
         }
     }
 
+    /// One step of the inner loop's identification ([`super::delay::LagEstimator`]): the
+    /// attitude loop from the horizontal acceleration of the measured attitude (`measured`)
+    /// against the command acting then (sent `delay_s` ago); the motors from the vertical
+    /// acceleration of the measured velocity (its step's difference) against the collective
+    /// acting then, along the measured attitude's thrust axis. The observer's motor model
+    /// follows the motors' lag identified.
+    fn identify(
+        &mut self,
+        x: &MeasuredState,
+        q_meas: Option<&UnitQuaternion<f64>>,
+        measured: Option<Vec3>,
+        dt: f64,
+        delay_s: f64,
+    ) {
+        let acting = self.history.sent_ago(delay_s);
+        if let (Some(a), Some((c, _))) = (measured, acting) {
+            self.lag.update([a.x, a.y], [c.x, c.y], dt);
+        }
+        let vz = x.v.z;
+        if let (Some(prev), Some(q), Some((_, thrust))) = (self.prev_vz, q_meas, acting)
+            && dt > 0.0
+            && self.mass > 0.0
+        {
+            let up = (q * Vec3::z()).z;
+            let az_cmd = thrust * up / self.mass - self.gravity;
+            self.motor_lag.update([(vz - prev) / dt, 0.0], [az_cmd, 0.0], dt);
+            if self.motor_lag.identified() {
+                self.applied.set_tau(self.motor_lag.lag_s());
+            }
+        }
+        self.prev_vz = vz.is_finite().then_some(vz);
+    }
+
+    /// The motors' lag the observer's reconstruction and the prediction's vertical axis use
+    /// now (s): identified in flight (`identify_lag`) or configured.
+    pub fn motor_lag_s(&self) -> f64 {
+        if self.identify_lag && self.motor_lag.identified() {
+            self.motor_lag.lag_s()
+        } else {
+            self.applied.tau_s()
+        }
+    }
+
+    /// The motors' identification ([`LagEstimator`]).
+    pub fn motor_lag_estimator(&self) -> &LagEstimator {
+        &self.motor_lag
+    }
+
     /// The composite controller (weights, σ, value).
     pub fn controller(&self) -> &Controller {
         &self.ctrl
@@ -321,6 +397,21 @@ impl FlightLaw {
     /// The bandwidth rule's outcome.
     pub fn bandwidth(&self) -> Bandwidth {
         self.bandwidth
+    }
+
+    /// The inner loop's lag the delay prediction uses now (s): identified in flight
+    /// (`identify_lag`) or configured.
+    pub fn lag_s(&self) -> f64 {
+        if self.identify_lag {
+            self.lag.lag_s()
+        } else {
+            self.lag.configured_s()
+        }
+    }
+
+    /// The lag identification ([`LagEstimator`]).
+    pub fn lag_estimator(&self) -> &LagEstimator {
+        &self.lag
     }
 }
 

@@ -132,6 +132,19 @@ impl AppliedAcceleration {
         self.thrust_n = Some(thrust_n + (f0 - thrust_n) * decay);
     }
 
+    /// The motors' time constant (s).
+    pub fn tau_s(&self) -> f64 {
+        self.tau_s
+    }
+
+    /// Use the motors' time constant `tau_s` (s, ≥ 0; non-finite is ignored) from the next
+    /// step on (the lag identified in flight).
+    pub fn set_tau(&mut self, tau_s: f64) {
+        if tau_s.is_finite() {
+            self.tau_s = tau_s.max(0.0);
+        }
+    }
+
     /// The motors' collective as last reconstructed: at the end of the step and its mean over
     /// it (N).
     pub fn thrust_n(&self) -> Option<(f64, f64)> {

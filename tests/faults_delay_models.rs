@@ -1,0 +1,106 @@
+//! Delay compensation on inner loops it was not configured for (issue 18): every adp-sim
+//! attitude model (`ideal`, `first-order`, `rigid-body`, `px4`, `fast-pd`) at 50 and 100 Hz
+//! position streams, clean and through the fault proxy with 100 ± 50 ms one way (FIFO, a radio
+//! link), the bridge on its defaults (PX4 SIH's lags in `vehicle.*`). The delayed flight must
+//! stay within 3× its clean RMS. Sim at `SPEED`× real time; delays in vehicle time.
+//!
+//! Every row is printed (`cargo test --test integration delay_models -- --nocapture`): the
+//! README's delay table comes from this output.
+
+use std::time::Duration;
+
+use crate::util::fault_proxy::Faults;
+use crate::util::rig::{Rig, bridge_config, flight_slot, fly_with, init_tracing, wall};
+use adp_bridge::app::EndAction;
+
+const SPEED: f64 = 4.0;
+/// A shorter paper trajectory than the paper's 30 s: its clean RMS is still set by the law
+/// (centimetres on every model), and the matrix (20 flights) stays within ≈ 2 min of wall.
+const PAPER_S: f64 = 6.0;
+const LIMIT: Duration = Duration::from_secs(60);
+const MODELS: [&str; 5] = ["ideal", "first-order", "rigid-body", "px4", "fast-pd"];
+
+#[derive(Clone, Copy, Debug)]
+struct Flown {
+    rms: f64,
+    max_err: f64,
+    tilt_limited: u64,
+    steps: u64,
+}
+
+async fn fly(model: &str, rate_hz: f64, seed: u64, delayed: bool) -> Flown {
+    init_tracing();
+    let _slot = flight_slot().await;
+    let sim = adp_bridge::app::demo::demo_sim(model, "table1").expect("sim");
+    let mut rig = Rig::start(SPEED, seed, sim);
+    if delayed {
+        rig.proxy.set_faults_both(Faults {
+            delay: wall(0.100, SPEED),
+            jitter: wall(0.050, SPEED),
+            in_order: true,
+            ..Faults::default()
+        });
+    }
+    let mut cfg = bridge_config("paper", PAPER_S, EndAction::Hold, SPEED);
+    cfg.link.telemetry_rate_hz = rate_hz;
+    if std::env::var("TMP_NO_ID").is_ok() {
+        cfg.control.identify_lag = false;
+    }
+    let conn = rig.connect().await;
+    let r = fly_with(cfg, conn, LIMIT, async {}).await;
+    rig.stop_sim();
+    let s = r.unwrap_or_else(|e| {
+        panic!(
+            "{model} {rate_hz} Hz delayed {delayed}: flight failed: {e:#}\n{}",
+            rig.proxy.report()
+        )
+    });
+    Flown {
+        rms: s.metrics.rms(),
+        max_err: s.metrics.max_err,
+        tilt_limited: s.metrics.tilt_limited,
+        steps: s.metrics.steps,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn delay_models_100ms_jitter_50ms_within_3x_clean_on_every_model_and_rate() {
+    let mut rows = Vec::new();
+    let only = std::env::var("TMP_MODELS").unwrap_or_default();
+    for model in MODELS {
+        if !only.is_empty() && !only.split(',').any(|m| m == model) {
+            continue;
+        }
+        for rate in [50.0, 100.0] {
+            let clean = fly(model, rate, 1, false).await;
+            let delayed = fly(model, rate, 100, true).await;
+            println!(
+                "| {model} | {rate:.0} Hz | {:.3} m | {:.3} m | {:.2}× | max {:.3} m, \
+                 tilt-limited {}/{} steps |",
+                clean.rms,
+                delayed.rms,
+                delayed.rms / clean.rms,
+                delayed.max_err,
+                delayed.tilt_limited,
+                delayed.steps
+            );
+            rows.push((model, rate, clean, delayed));
+        }
+    }
+    let bad: Vec<String> = rows
+        .iter()
+        .filter(|(_, _, c, d)| !(c.rms < 0.3 && d.rms <= 3.0 * c.rms))
+        .map(|(m, r, c, d)| {
+            format!(
+                "{m} {r:.0} Hz: clean {:.3} m, delayed {:.3} m ({:.1}×)",
+                c.rms,
+                d.rms,
+                d.rms / c.rms
+            )
+        })
+        .collect();
+    assert!(
+        bad.is_empty(),
+        "beyond 3× clean (or clean ≥ 0.3 m): {bad:?}"
+    );
+}
