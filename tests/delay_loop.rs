@@ -218,7 +218,12 @@ fn fly_dt(
         quad.set_command(up_q.pop_front().unwrap());
         quad.run_until(t + dt);
     }
-    ((sum_sq / n as f64).sqrt(), law.lag_s(), tilt, law.motor_lag_s())
+    (
+        (sum_sq / n as f64).sqrt(),
+        law.lag_s(),
+        tilt,
+        law.motor_lag_s(),
+    )
 }
 
 /// Issue 18: the same in-process loop on every adp-sim attitude model, 100 and 50 Hz, a 260 ms

@@ -43,9 +43,6 @@ async fn fly(model: &str, rate_hz: f64, seed: u64, delayed: bool) -> Flown {
     }
     let mut cfg = bridge_config("paper", PAPER_S, EndAction::Hold, SPEED);
     cfg.link.telemetry_rate_hz = rate_hz;
-    if std::env::var("TMP_NO_ID").is_ok() {
-        cfg.control.identify_lag = false;
-    }
     let conn = rig.connect().await;
     let r = fly_with(cfg, conn, LIMIT, async {}).await;
     rig.stop_sim();
@@ -66,11 +63,7 @@ async fn fly(model: &str, rate_hz: f64, seed: u64, delayed: bool) -> Flown {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn delay_models_100ms_jitter_50ms_within_3x_clean_on_every_model_and_rate() {
     let mut rows = Vec::new();
-    let only = std::env::var("TMP_MODELS").unwrap_or_default();
     for model in MODELS {
-        if !only.is_empty() && !only.split(',').any(|m| m == model) {
-            continue;
-        }
         for rate in [50.0, 100.0] {
             let clean = fly(model, rate, 1, false).await;
             let delayed = fly(model, rate, 100, true).await;

@@ -15,9 +15,11 @@
 //!
 //! with `c(τ)` the command acting at `τ`: with one command per measurement, the one sent `k`
 //! steps ago acts over `[D − S_k, D − S_{k−1}]` (`S_k` the sum of the last `k` step lengths),
-//! whatever the split of `D` between the two directions. The inner loop is the first-order lag
-//! `T = vehicle.attitude_lag_s` (the effective lag the lead uses). Integrated exactly, piece by
-//! piece. The observer keeps stepping on the measurement (its input, the measured attitude, is
+//! whatever the split of `D` between the two directions. The inner loop is a first-order lag per
+//! axis: horizontally the attitude loop's, vertically the motors', both identified in flight
+//! from what the bridge commanded and what it measured ([`LagEstimator`]; until identified, or
+//! with `control.identify_lag = false`, `vehicle.attitude_lag_s` on every axis). Integrated
+//! exactly, piece by piece. The observer keeps stepping on the measurement (its input, the measured attitude, is
 //! delayed alike, so the two stay consistent); only the law's error uses the prediction, with the
 //! reference at `t_m + D` ([`super::FlightLaw::step_delayed`]).
 //!
@@ -593,17 +595,22 @@ mod tests {
     }
 
     /// A horizontal command that moves (a few sines, m/s²) and what an inner loop with lag
-    /// `t` (first order, exact per step) applies under it, measured; `steps` of `dt`.
-    fn fly_lag(est: &mut LagEstimator, t: f64, dt: f64, steps: usize, amp: f64) {
-        let mut a = [0.0f64; 2];
+    /// `t` (first order, exact per step) applies under it, measured as its mean over each step
+    /// plus a bias; `steps` of `dt` from the loop's state `a` (carried from call to call).
+    fn fly_lag_from(
+        est: &mut LagEstimator,
+        a: &mut [f64; 2],
+        t: f64,
+        dt: f64,
+        steps: usize,
+        amp: f64,
+    ) {
         for k in 0..steps {
             let time = k as f64 * dt;
             let c = [
                 amp * ((1.3 * time).sin() + 0.5 * (4.1 * time).sin()),
                 amp * ((0.7 * time).cos() + 0.4 * (6.3 * time).sin()),
             ];
-            // The lag's exact mean over the step (what a step-mean measurement sees), plus a
-            // bias (a steady disturbance is not the lag).
             let e = (-dt / t).exp();
             let mut mean = [0.0; 2];
             for i in 0..2 {
@@ -612,6 +619,10 @@ mod tests {
             }
             est.update([mean[0] + 0.3, mean[1]], c, dt);
         }
+    }
+
+    fn fly_lag(est: &mut LagEstimator, t: f64, dt: f64, steps: usize, amp: f64) {
+        fly_lag_from(est, &mut [0.0; 2], t, dt, steps, amp);
     }
 
     #[test]
@@ -649,13 +660,16 @@ mod tests {
         assert!(!n.identified());
         assert_eq!(n.lag_s(), 0.2);
         // Identified, then hover: the estimate is held, not dropped back.
-        fly_lag(&mut e, 0.05, 0.01, 1000, 1.0);
+        let mut a = [0.0; 2];
+        fly_lag_from(&mut e, &mut a, 0.05, 0.01, 1000, 1.0);
         assert!(e.identified());
         let held = e.lag_s();
-        for _ in 0..2000 {
-            e.update([0.0; 2], [0.0; 2], 0.01);
-        }
-        assert!((e.lag_s() / held - 1.0).abs() < 0.1, "{} vs {held}", e.lag_s());
+        fly_lag_from(&mut e, &mut a, 0.05, 0.01, 2000, 0.02);
+        assert!(
+            (e.lag_s() / held - 1.0).abs() < 0.1,
+            "{} vs {held}",
+            e.lag_s()
+        );
         // Garbage and bad steps change nothing; the result is always within range.
         let before = e.lag_s();
         e.update([f64::NAN, 0.0], [0.0; 2], 0.01);

@@ -289,9 +289,14 @@ impl FlightLaw {
                 v: x.v,
                 a: u_told,
                 delta: Vec3::new(last.delta_hat[3], last.delta_hat[4], last.delta_hat[5]),
-                delta_rate: if std::env::var("TMP_NO_DR").is_err() { self.lead.disturbance_rate() } else { Vec3::zeros() },
+                delta_rate: self.lead.disturbance_rate(),
             };
-            let lag = Vec3::new(self.lag_s(), self.lag_s(), self.motor_lag_s());
+            // Not identifying: one lag on every axis, as configured (the law before issue 18).
+            let lag = if self.identify_lag {
+                Vec3::new(self.lag_s(), self.lag_s(), self.motor_lag_s())
+            } else {
+                Vec3::repeat(self.lag.configured_s())
+            };
             let (p, v) = predict_axes(&from, &self.history, dt, &lag, delay_s);
             MeasuredState { p, v }
         } else {
@@ -302,9 +307,7 @@ impl FlightLaw {
         let mut u_cmd = self.lead.command(&out.u, &dh_v, j_d, dt);
         if delay_s > 0.0 {
             // The disturbance is cancelled when the command acts: δ̂ a round trip later.
-            if std::env::var("TMP_NO_DR").is_err() {
-                u_cmd -= self.lead.disturbance_rate() * delay_s;
-            }
+            u_cmd -= self.lead.disturbance_rate() * delay_s;
         }
         let att = allocate(&u_cmd, yaw, limits);
         let a_cmd = acceleration_from(&att, limits.mass, limits.gravity);
@@ -361,7 +364,8 @@ impl FlightLaw {
         {
             let up = (q * Vec3::z()).z;
             let az_cmd = thrust * up / self.mass - self.gravity;
-            self.motor_lag.update([(vz - prev) / dt, 0.0], [az_cmd, 0.0], dt);
+            self.motor_lag
+                .update([(vz - prev) / dt, 0.0], [az_cmd, 0.0], dt);
             if self.motor_lag.identified() {
                 self.applied.set_tau(self.motor_lag.lag_s());
             }
