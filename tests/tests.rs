@@ -14,6 +14,7 @@ mod config_keys;
 mod configs;
 mod delay_loop;
 mod faults_delay;
+mod faults_delay_models;
 mod faults_link;
 mod faults_reset;
 mod faults_restart;
