@@ -963,6 +963,27 @@ impl Summary {
 mod tests {
     use super::*;
 
+    #[test]
+    fn every_outcome_has_its_exit_status_and_says_what_happened() {
+        let guard_hold = Outcome::Unstable("at plan 2.00 s: 2.1 s at the tilt limit".into());
+        assert_eq!(Outcome::Completed.exit_code(), 0);
+        assert_eq!(Outcome::CompletedDegraded("u_e off".into()).exit_code(), 0);
+        assert_eq!(Outcome::Interrupted(EndAction::Land).exit_code(), 0);
+        assert_eq!(Outcome::Failed.exit_code(), 1);
+        assert_eq!(guard_hold.exit_code(), EXIT_UNSTABLE);
+        assert_ne!(EXIT_UNSTABLE, EXIT_HANDED_OVER);
+        let shown = guard_hold.to_string();
+        assert!(
+            shown.starts_with("Unstable (the stability guard held"),
+            "{shown}"
+        );
+        assert!(shown.ends_with("exit 4)"), "{shown}");
+        assert_eq!(
+            Outcome::CompletedDegraded("u_e off".into()).to_string(),
+            "Completed (degraded: u_e off)"
+        );
+    }
+
     #[tokio::test]
     async fn a_flood_of_acks_cannot_crowd_out_the_daemons_own_events() {
         let cfg = Config::try_from(super::super::RawConfig::default()).unwrap();
