@@ -38,6 +38,19 @@ if [ -n "$hits" ]; then echo "only main.rs may use app::demo:"; echo "$hits" | s
 hits=$(grep -rnE --include='*.rs' 'adp_sim' src/app src/transport src/link | grep -vE '^src/app/demo.rs:|^[^:]+:[0-9]+:\s*//' || true)
 [ -z "$hits" ] || { echo "adp_sim outside app/demo.rs:"; echo "$hits" | sed 's/^/  /'; fail=1; }
 
+# No import cycle between two files of one folder (issue 20): one file owns what both need.
+# The check first proves it can fail: a deliberate two-file cycle must be refused.
+cyc=$(mktemp -d)
+mkdir -p "$cyc/src/app"
+printf 'pub mod a;\npub mod b;\n' > "$cyc/src/app/mod.rs"
+printf 'use super::b::B;\npub struct A;\n' > "$cyc/src/app/a.rs"
+printf 'use crate::app::a::A;\npub struct B;\n' > "$cyc/src/app/b.rs"
+if python3 scripts/import_cycles.py --crate-root "$cyc/src" > /dev/null; then
+    echo "import_cycles.py passed a deliberate cycle (src/app/a.rs ↔ b.rs)"; fail=1
+fi
+rm -rf "$cyc"
+python3 scripts/import_cycles.py --crate-root src --crate-root sim/src || fail=1
+
 # Build rules.
 cargo check -q -p adp-bridge --lib --no-default-features
 cargo check -q -p adp-bridge --lib --no-default-features --features reproduce

@@ -202,11 +202,11 @@ async fn fly(with_flood: bool) -> Flight {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn flood_50k_msgs_per_s_while_flying() {
-    let rss0 = adp_bridge::app::state::peak_rss_kb();
+    let rss0 = adp_bridge::app::summary::peak_rss_kb();
     let clean = fly(false).await;
-    let rss_clean = adp_bridge::app::state::peak_rss_kb();
+    let rss_clean = adp_bridge::app::summary::peak_rss_kb();
     let f = fly(true).await;
-    let rss1 = adp_bridge::app::state::peak_rss_kb();
+    let rss1 = adp_bridge::app::summary::peak_rss_kb();
     let rate = f.injected as f64 / FLOOD.as_secs_f64();
     let d = adp_bridge::app::LinkCounts {
         rx_errors: f.link.rx_errors - clean.link.rx_errors,
@@ -339,7 +339,7 @@ async fn rogue_sender_on_the_bridge_port_does_not_steal_the_stream() {
         r.as_ref()
             .map(|s| s.metrics.rms())
             .map_err(|e| format!("{e:#}")),
-        adp_bridge::app::state::peak_rss_kb()
+        adp_bridge::app::summary::peak_rss_kb()
     );
     assert_eq!(
         stolen.load(Ordering::Relaxed),

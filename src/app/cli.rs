@@ -85,9 +85,12 @@ pub struct FlyArgs {
 }
 
 impl FlyArgs {
-    /// Config file, then flags, then the one validation step.
+    /// Config file, then flags, then the validation: the config's own, then its plan against
+    /// the geofence.
     pub fn config(&self) -> Result<Config> {
-        Config::try_from(self.raw_config()?)
+        let cfg = Config::try_from(self.raw_config()?)?;
+        super::mission::check_config_plan(&cfg)?;
+        Ok(cfg)
     }
 
     /// Config file, then flags; not yet checked.

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
-use super::mission::{self, TrajectorySpec};
+use super::trajectory::TrajectorySpec;
 use crate::control::{AllocationLimits, ControllerConfig, flight};
 use crate::flightlog::FlightLog;
 use crate::link::Profile;
@@ -611,9 +611,9 @@ impl TryFrom<RawConfig> for Config {
         raw.guard.validate().context("config `guard`")?;
         let trajectory = TrajectorySpec::parse(&m.trajectory, m.waypoint_speed)
             .context("config `mission.trajectory`")?;
-        let limits =
-            limits(v, max_thrust_from_hover(v, v.hover_thrust)).context("config `vehicle`")?;
-        mission::check_plan_geofence(&trajectory, m, g, limits)?;
+        // The vehicle's limits are valid; the plan against the geofence is the mission's
+        // check, on this checked config (`mission::check_config_plan`).
+        limits(v, max_thrust_from_hover(v, v.hover_thrust)).context("config `vehicle`")?;
         if let Some(p) = &raw.log {
             FlightLog::check_writable(p).context("config `log`")?;
         }
@@ -718,16 +718,6 @@ mod tests {
     }
 
     #[test]
-    fn the_defaults_fly_the_control_layers_daemon_defaults() {
-        // `FlightLawConfig::daemon_defaults` (the closed-loop tests' law) is what these fly.
-        let cfg = check(RawConfig::default()).unwrap();
-        assert_eq!(
-            crate::app::control_loop::flight_law_config(&cfg),
-            flight::FlightLawConfig::daemon_defaults()
-        );
-    }
-
-    #[test]
     fn every_scenario_parses_and_validates() {
         let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/scenarios");
         let mut n = 0;
@@ -742,7 +732,7 @@ mod tests {
         assert!(n >= 5);
         // the waypoint scenario's file builds a trajectory
         let wp = Path::new(dir).join("square.csv");
-        let w = super::super::mission::waypoints_file(&wp, 1.0, 0.0).unwrap();
+        let w = super::super::trajectory::waypoints_file(&wp, 1.0, 0.0).unwrap();
         assert!(crate::control::Reference::duration(&w).unwrap() > 15.0);
     }
 
@@ -795,21 +785,11 @@ mod tests {
     }
 
     #[test]
-    fn limits_geofence_log_and_key_are_checked() {
+    fn limits_log_and_key_are_checked() {
         let mut c = RawConfig::default();
         c.vehicle.max_thrust_n = Some(15.0); // below m·g = 19.6 N
         assert!(err(c).contains("max_thrust_n"));
-        let mut c = RawConfig::default();
-        c.geofence.max[2] = 5.0; // the paper's trajectory flies at 9 m
-        assert!(err(c).contains("geofence"));
-        let mut c = RawConfig::default();
-        c.mission.trajectory = "hover".into();
-        c.mission.altitude = 50.0;
-        assert!(err(c).contains("geofence"));
-        let mut c = RawConfig::default();
-        c.mission.trajectory = "circle".into();
-        c.mission.circle_radius = 50.0;
-        assert!(err(c).contains("does not fit"));
+        // (the plan against the geofence: `mission::tests`)
         let c = RawConfig {
             log: Some("/proc/adp-bridge-nope/flight.csv".into()),
             ..Default::default()

@@ -582,3 +582,18 @@ impl Loop {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_fly_the_control_layers_daemon_defaults() {
+        // `FlightLawConfig::daemon_defaults` (the closed-loop tests' law) is what these fly.
+        let cfg = Config::try_from(super::super::RawConfig::default()).unwrap();
+        assert_eq!(
+            flight_law_config(&cfg),
+            crate::control::flight::FlightLawConfig::daemon_defaults()
+        );
+    }
+}

@@ -30,10 +30,13 @@ pub mod run;
 pub mod runtime;
 pub mod rx;
 pub mod state;
+pub mod summary;
 pub mod supervisor;
+pub mod trajectory;
 pub mod tx;
 pub mod watchdog;
 
 pub use config::{Config, EndAction, RawConfig};
 pub use run::{FlightFailed, run, run_on};
 pub use state::*;
+pub use summary::*;

@@ -10,7 +10,8 @@ use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 
-use super::state::{ControlMode, Metrics, Outcome, Shared, Stats, Summary, VehicleView};
+use super::state::{ControlMode, Shared, Stats, VehicleView};
+use super::summary::{Metrics, Outcome, Summary};
 use super::{Config, control_loop, rx, supervisor, tx, watchdog};
 use crate::flightlog::{FlightLog, LogSender};
 use crate::transport::Conn;
@@ -70,6 +71,9 @@ where
     C: FnOnce(Arc<Shared>, crate::control::FlightLaw, Option<LogSender>) -> F,
     F: Future<Output = Metrics> + Send + 'static,
 {
+    // The plan against the geofence, before anything is sent (the CLI checked it already; a
+    // library caller may not have).
+    super::mission::check_config_plan(&cfg)?;
     if let Some(key) = &cfg.signing_key {
         conn.setup_signing(Some(key), cfg.link.require_signing);
         tracing::info!(require = cfg.link.require_signing, "MAVLink 2 signing on");
