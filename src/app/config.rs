@@ -463,150 +463,19 @@ pub struct Config {
 impl TryFrom<RawConfig> for Config {
     type Error = anyhow::Error;
 
-    /// Check ranges and consistency (errors name the key), parse the trajectory, check the plan
-    /// against the geofence, the log path and the signing key.
+    /// Check ranges and consistency section by section (errors name the key), parse the
+    /// trajectory, check the log path and read the signing key. (The plan against the geofence
+    /// is the mission's check: `mission::check_config_plan`.)
     fn try_from(raw: RawConfig) -> Result<Self> {
         crate::link::address::normalize(&raw.connect)?;
         pos("time_scale", raw.time_scale)?;
-        let l = &raw.link;
-        pos("link.telemetry_rate_hz", l.telemetry_rate_hz)?;
-        pos("link.stale_telemetry_ms", l.stale_telemetry_ms)?;
-        pos("link.heartbeat_timeout_ms", l.heartbeat_timeout_ms)?;
-        pos("link.connect_timeout_s", l.connect_timeout_s)?;
-        pos("link.ready_timeout_s", l.ready_timeout_s)?;
-        if l.rate_request == RateRequest::StreamGroups && raw.profile != Profile::Ardupilot {
-            bail!(
-                "config `link.rate_request = \"stream_groups\"` is ArduPilot's (PX4 ignores REQUEST_DATA_STREAM): set profile = \"ardupilot\""
-            );
-        }
-        pos("link.discovery_s", l.discovery_s)?;
-        if l.discovery_s >= l.connect_timeout_s {
-            bail!("config `link.discovery_s` must be < `link.connect_timeout_s`");
-        }
-        pos("link.command_timeout_ms", l.command_timeout_ms)?;
-        pos("link.dt_min_ms", l.dt_min_ms)?;
-        pos("link.dt_max_ms", l.dt_max_ms)?;
-        if l.command_retries == 0 {
-            bail!("config `link.command_retries` must be ≥ 1");
-        }
-        if l.dt_min_ms >= l.dt_max_ms {
-            bail!("config `link.dt_min_ms` must be < `link.dt_max_ms`");
-        }
-        if l.setpoint_warmup_s < 1.0 {
-            bail!("config `link.setpoint_warmup_s` must be ≥ 1 s (PX4 needs > 1 s of setpoints)");
-        }
-        if l.telemetry_rate_hz < 50.0 {
-            bail!("config `link.telemetry_rate_hz` must be ≥ 50 Hz");
-        }
-        // The observer's rule w0 · dt ≤ 1 is the controller's own (checked with it, below, for
-        // every step up to `controller.dt_max`); here only: the nominal step is accepted.
-        let dt_max = (l.dt_max_ms / 1000.0).min(raw.controller.dt_max);
-        if 1.0 / l.telemetry_rate_hz > dt_max {
-            bail!(
-                "config `link.telemetry_rate_hz` = {} Hz: its period is longer than the largest \
-                 step the loop takes ({:.0} ms, link.dt_max_ms / controller.dt_max)",
-                l.telemetry_rate_hz,
-                dt_max * 1e3
-            );
-        }
+        check_link(&raw.link, raw.profile, raw.controller.dt_max)?;
         let v = &raw.vehicle;
-        pos("vehicle.mass_kg", v.mass_kg)?;
-        pos("vehicle.gravity", v.gravity)?;
-        pos("vehicle.hover_thrust_fallback", v.hover_thrust_fallback)?;
-        if v.hover_thrust_fallback >= 1.0 {
-            bail!(
-                "config `vehicle.hover_thrust_fallback` must be in (0, 1), got {}",
-                v.hover_thrust_fallback
-            );
-        }
-        if let Some(h) = v.hover_thrust
-            && !(h > 0.0 && h < 1.0)
-        {
-            bail!("config `vehicle.hover_thrust` must be in (0, 1), got {h}");
-        }
-        if !(v.max_tilt_deg > 0.0 && v.max_tilt_deg < 90.0) {
-            bail!("config `vehicle.max_tilt_deg` must be in (0, 90)");
-        }
-        let weight = v.mass_kg * v.gravity;
-        if !(v.min_thrust_n.is_finite() && v.min_thrust_n >= 0.0 && v.min_thrust_n < weight) {
-            bail!(
-                "config `vehicle.min_thrust_n` must be in [0, m·g = {weight:.1} N), got {}",
-                v.min_thrust_n
-            );
-        }
-        if let Some(m) = v.max_thrust_n {
-            pos("vehicle.max_thrust_n", m)?;
-            if m <= weight {
-                bail!(
-                    "config `vehicle.max_thrust_n` = {m} N cannot lift the vehicle: it must exceed m·g = {weight:.1} N"
-                );
-            }
-        }
-        if !(v.thrust_tau_s.is_finite() && (0.0..=1.0).contains(&v.thrust_tau_s)) {
-            bail!("config `vehicle.thrust_tau_s` must be in [0, 1] s");
-        }
-        if !(v.attitude_lag_s.is_finite() && (0.0..=2.0).contains(&v.attitude_lag_s)) {
-            bail!("config `vehicle.attitude_lag_s` must be in [0, 2] s");
-        }
+        check_vehicle(v)?;
         let m = &raw.mission;
-        pos("mission.climb_s", m.climb_s)?;
-        pos("mission.land_timeout_s", m.land_timeout_s)?;
-        if !(m.resume_within_s.is_finite() && m.resume_within_s >= 0.0) {
-            bail!(
-                "config `mission.resume_within_s` must be finite and ≥ 0, got {}",
-                m.resume_within_s
-            );
-        }
-        if !(m.handover_watch_s.is_finite() && m.handover_watch_s >= 0.0) {
-            bail!(
-                "config `mission.handover_watch_s` must be finite and ≥ 0, got {}",
-                m.handover_watch_s
-            );
-        }
-        pos("mission.rejoin_s", m.rejoin_s)?;
-        if let Some(d) = m.duration_s {
-            pos("mission.duration_s", d)?;
-        }
-        if !(m.hold_s.is_finite() && m.hold_s >= 0.0) {
-            bail!(
-                "config `mission.hold_s` must be finite and ≥ 0, got {}",
-                m.hold_s
-            );
-        }
-        pos("mission.altitude", m.altitude)?;
-        pos("mission.waypoint_speed", m.waypoint_speed)?;
-        pos("mission.circle_radius", m.circle_radius)?;
-        pos("mission.figure8_ax", m.figure8_ax)?;
-        pos("mission.figure8_ay", m.figure8_ay)?;
-        pos("mission.figure8_period", m.figure8_period)?;
-        if !(m.circle_period.is_finite() && m.circle_period != 0.0) {
-            bail!(
-                "config `mission.circle_period` must be finite and ≠ 0 (negative runs clockwise)"
-            );
-        }
-        if let Some(y) = m.yaw_enu
-            && !y.is_finite()
-        {
-            bail!("config `mission.yaw_enu` must be finite");
-        }
-        let g = &raw.geofence;
-        if (0..3).any(|i| !(g.min[i].is_finite() && g.max[i].is_finite() && g.min[i] < g.max[i])) {
-            bail!("config `geofence.min` must be below `geofence.max` on every axis");
-        }
-        pos("control.rate_hz", raw.control.rate_hz)?;
-        if let Some(h) = raw.control.lead_s
-            && !(h.is_finite() && (0.0..=1.0).contains(&h))
-        {
-            bail!("config `control.lead_s` must be in [0, 1] s, got {h}");
-        }
-        if let Some(d) = raw.control.delay_ms
-            && !(d.is_finite() && (0.0..=1000.0 * crate::control::delay::MAX_DELAY_S).contains(&d))
-        {
-            bail!(
-                "config `control.delay_ms` must be in [0, {:.0}] ms, got {d}",
-                1000.0 * crate::control::delay::MAX_DELAY_S
-            );
-        }
+        check_mission(m)?;
+        check_geofence(&raw.geofence)?;
+        check_control(&raw.control)?;
         raw.controller.validate().context("config `controller`")?;
         raw.guard.validate().context("config `guard`")?;
         let trajectory = TrajectorySpec::parse(&m.trajectory, m.waypoint_speed)
@@ -640,6 +509,164 @@ impl TryFrom<RawConfig> for Config {
             signing_key,
         })
     }
+}
+
+/// `[link]`: rates, timeouts and steps in range and consistent with the profile and the controller's largest step.
+fn check_link(l: &LinkConfig, profile: Profile, controller_dt_max: f64) -> Result<()> {
+    pos("link.telemetry_rate_hz", l.telemetry_rate_hz)?;
+    pos("link.stale_telemetry_ms", l.stale_telemetry_ms)?;
+    pos("link.heartbeat_timeout_ms", l.heartbeat_timeout_ms)?;
+    pos("link.connect_timeout_s", l.connect_timeout_s)?;
+    pos("link.ready_timeout_s", l.ready_timeout_s)?;
+    if l.rate_request == RateRequest::StreamGroups && profile != Profile::Ardupilot {
+        bail!(
+            "config `link.rate_request = \"stream_groups\"` is ArduPilot's (PX4 ignores REQUEST_DATA_STREAM): set profile = \"ardupilot\""
+        );
+    }
+    pos("link.discovery_s", l.discovery_s)?;
+    if l.discovery_s >= l.connect_timeout_s {
+        bail!("config `link.discovery_s` must be < `link.connect_timeout_s`");
+    }
+    pos("link.command_timeout_ms", l.command_timeout_ms)?;
+    pos("link.dt_min_ms", l.dt_min_ms)?;
+    pos("link.dt_max_ms", l.dt_max_ms)?;
+    if l.command_retries == 0 {
+        bail!("config `link.command_retries` must be ≥ 1");
+    }
+    if l.dt_min_ms >= l.dt_max_ms {
+        bail!("config `link.dt_min_ms` must be < `link.dt_max_ms`");
+    }
+    if l.setpoint_warmup_s < 1.0 {
+        bail!("config `link.setpoint_warmup_s` must be ≥ 1 s (PX4 needs > 1 s of setpoints)");
+    }
+    if l.telemetry_rate_hz < 50.0 {
+        bail!("config `link.telemetry_rate_hz` must be ≥ 50 Hz");
+    }
+    // The observer's rule w0 · dt ≤ 1 is the controller's own (checked with it, below, for
+    // every step up to `controller.dt_max`); here only: the nominal step is accepted.
+    let dt_max = (l.dt_max_ms / 1000.0).min(controller_dt_max);
+    if 1.0 / l.telemetry_rate_hz > dt_max {
+        bail!(
+            "config `link.telemetry_rate_hz` = {} Hz: its period is longer than the largest \
+             step the loop takes ({:.0} ms, link.dt_max_ms / controller.dt_max)",
+            l.telemetry_rate_hz,
+            dt_max * 1e3
+        );
+    }
+    Ok(())
+}
+
+/// `[vehicle]`: mass, thrust range and lags physical.
+fn check_vehicle(v: &VehicleConfig) -> Result<()> {
+    pos("vehicle.mass_kg", v.mass_kg)?;
+    pos("vehicle.gravity", v.gravity)?;
+    pos("vehicle.hover_thrust_fallback", v.hover_thrust_fallback)?;
+    if v.hover_thrust_fallback >= 1.0 {
+        bail!(
+            "config `vehicle.hover_thrust_fallback` must be in (0, 1), got {}",
+            v.hover_thrust_fallback
+        );
+    }
+    if let Some(h) = v.hover_thrust
+        && !(h > 0.0 && h < 1.0)
+    {
+        bail!("config `vehicle.hover_thrust` must be in (0, 1), got {h}");
+    }
+    if !(v.max_tilt_deg > 0.0 && v.max_tilt_deg < 90.0) {
+        bail!("config `vehicle.max_tilt_deg` must be in (0, 90)");
+    }
+    let weight = v.mass_kg * v.gravity;
+    if !(v.min_thrust_n.is_finite() && v.min_thrust_n >= 0.0 && v.min_thrust_n < weight) {
+        bail!(
+            "config `vehicle.min_thrust_n` must be in [0, m·g = {weight:.1} N), got {}",
+            v.min_thrust_n
+        );
+    }
+    if let Some(m) = v.max_thrust_n {
+        pos("vehicle.max_thrust_n", m)?;
+        if m <= weight {
+            bail!(
+                "config `vehicle.max_thrust_n` = {m} N cannot lift the vehicle: it must exceed m·g = {weight:.1} N"
+            );
+        }
+    }
+    if !(v.thrust_tau_s.is_finite() && (0.0..=1.0).contains(&v.thrust_tau_s)) {
+        bail!("config `vehicle.thrust_tau_s` must be in [0, 1] s");
+    }
+    if !(v.attitude_lag_s.is_finite() && (0.0..=2.0).contains(&v.attitude_lag_s)) {
+        bail!("config `vehicle.attitude_lag_s` must be in [0, 2] s");
+    }
+    Ok(())
+}
+
+/// `[mission]`: durations, altitudes and trajectory parameters in range.
+fn check_mission(m: &MissionConfig) -> Result<()> {
+    pos("mission.climb_s", m.climb_s)?;
+    pos("mission.land_timeout_s", m.land_timeout_s)?;
+    if !(m.resume_within_s.is_finite() && m.resume_within_s >= 0.0) {
+        bail!(
+            "config `mission.resume_within_s` must be finite and ≥ 0, got {}",
+            m.resume_within_s
+        );
+    }
+    if !(m.handover_watch_s.is_finite() && m.handover_watch_s >= 0.0) {
+        bail!(
+            "config `mission.handover_watch_s` must be finite and ≥ 0, got {}",
+            m.handover_watch_s
+        );
+    }
+    pos("mission.rejoin_s", m.rejoin_s)?;
+    if let Some(d) = m.duration_s {
+        pos("mission.duration_s", d)?;
+    }
+    if !(m.hold_s.is_finite() && m.hold_s >= 0.0) {
+        bail!(
+            "config `mission.hold_s` must be finite and ≥ 0, got {}",
+            m.hold_s
+        );
+    }
+    pos("mission.altitude", m.altitude)?;
+    pos("mission.waypoint_speed", m.waypoint_speed)?;
+    pos("mission.circle_radius", m.circle_radius)?;
+    pos("mission.figure8_ax", m.figure8_ax)?;
+    pos("mission.figure8_ay", m.figure8_ay)?;
+    pos("mission.figure8_period", m.figure8_period)?;
+    if !(m.circle_period.is_finite() && m.circle_period != 0.0) {
+        bail!("config `mission.circle_period` must be finite and ≠ 0 (negative runs clockwise)");
+    }
+    if let Some(y) = m.yaw_enu
+        && !y.is_finite()
+    {
+        bail!("config `mission.yaw_enu` must be finite");
+    }
+    Ok(())
+}
+
+/// `[geofence]`: a box with its minimum below its maximum on every axis.
+fn check_geofence(g: &Geofence) -> Result<()> {
+    if (0..3).any(|i| !(g.min[i].is_finite() && g.max[i].is_finite() && g.min[i] < g.max[i])) {
+        bail!("config `geofence.min` must be below `geofence.max` on every axis");
+    }
+    Ok(())
+}
+
+/// `[control]`: the loop's rate, lead and fixed delay in range.
+fn check_control(c: &ControlConfig) -> Result<()> {
+    pos("control.rate_hz", c.rate_hz)?;
+    if let Some(h) = c.lead_s
+        && !(h.is_finite() && (0.0..=1.0).contains(&h))
+    {
+        bail!("config `control.lead_s` must be in [0, 1] s, got {h}");
+    }
+    if let Some(d) = c.delay_ms
+        && !(d.is_finite() && (0.0..=1000.0 * crate::control::delay::MAX_DELAY_S).contains(&d))
+    {
+        bail!(
+            "config `control.delay_ms` must be in [0, {:.0}] ms, got {d}",
+            1000.0 * crate::control::delay::MAX_DELAY_S
+        );
+    }
+    Ok(())
 }
 
 /// Full-scale thrust (N) for a hover thrust `hover` (else the configured fallback).

@@ -15,7 +15,7 @@ use super::mission::Leg;
 use super::{ControlMode, Event, GuardEvent, Metrics, PosSample, SafetyTrip, Shared};
 use crate::control::flight::{FlightLaw, FlightLawConfig};
 use crate::control::guard::{self, Decision, Guard, GuardAction, GuardSample};
-use crate::control::{MeasuredState, StepStatus};
+use crate::control::{FlightStep, MeasuredState, RefSample, StepStatus};
 use crate::flightlog::{LogSender, MAX_WEIGHTS, Phase, Row};
 use crate::link::frames;
 use crate::link::messages::{self, Attitude};
@@ -426,149 +426,66 @@ impl Loop {
         true
     }
 
-    /// One controller step `tau` s into `leg`.
+    /// One controller step `tau` s into `leg`: the state checked, the references, the law,
+    /// the setpoint sent; then, off the critical path, the metrics, the guard, the log row.
     async fn fly_step(&mut self, s: &PosSample, x: &MeasuredState, dt: f64, leg: &Leg, tau: f64) {
         let plan = &*leg.plan;
         let t0 = self.observe_t0.unwrap_or(s.time_boot_ms);
         let t = s.time_boot_ms.saturating_sub(t0) as f64 / 1000.0;
-        if !x.is_finite() {
-            self.trip(SafetyTrip::NonFinite("vehicle state"));
+        if !self.state_is_safe(s, x) {
             return;
         }
-        // The fence holds for the position flown on and for the one the vehicle reports (they
-        // differ by the estimator resets' offset): after a reset either may be the true one.
-        let o = s.reset.offset;
-        for p in [
-            [x.p.x, x.p.y, x.p.z],
-            [x.p.x + o.x, x.p.y + o.y, x.p.z + o.z],
-        ] {
-            if !self.shared.cfg.geofence.contains(&p) {
-                self.trip(SafetyTrip::Geofence(p));
-                return;
-            }
-        }
-        // The reference at the measurement's time (what the tracking error is measured
-        // against) and when the command will act, a round trip later (what the law aims at).
-        let (phase, r_now, plan_t) = leg.sample(tau);
-        self.shared
-            .plan_t_bits
-            .store(plan_t.to_bits(), Ordering::Relaxed);
-        let delay_s = self.delay_for(s);
-        let ahead = tau + delay_s;
-        let r = if delay_s > 0.0 {
-            leg.sample(ahead).1
-        } else {
-            r_now
-        };
-        // The reference's jerk by central difference (the feed-forward lead).
-        let eps = 1e-3;
-        let lo = (ahead - eps).max(0.0);
-        let j_d = (leg.sample(ahead + eps).1.a - leg.sample(lo).1.a) / (ahead + eps - lo);
+        let refs = self.references(s, leg, tau);
         let q_meas = self.measured_attitude();
         let q_meas_enu = q_meas.as_ref().map(|a| a.q_enu_flu);
         let st = self.law.step_delayed(
             x,
             q_meas_enu.as_ref(),
-            &r,
-            &j_d,
+            &refs.aim,
+            &refs.jerk,
             plan.yaw,
             &plan.limits,
             dt,
-            delay_s,
+            refs.delay_s,
         );
-        let out = st.out;
-        if st.observer_fallback {
-            self.m.observer_fallback_steps += 1;
+        if !self.step_status_ok(&st) {
+            return;
         }
-        match out.status {
-            StepStatus::Ok => {}
-            StepStatus::HeldBadDt => self.m.held_steps += 1,
-            StepStatus::HeldNonFiniteInput => {
-                self.trip(SafetyTrip::NonFinite("controller input"));
-                return;
-            }
-            StepStatus::HeldNonFiniteOutput => {
-                self.trip(SafetyTrip::NonFinite("controller output"));
-                return;
-            }
-        }
-        let att = st.att;
-        let q = messages::mavlink_attitude(&att.q_enu_flu);
-        let thrust = frames::normalized_thrust(att.thrust_n, plan.full_scale_n);
-        if !(q.iter().all(|c| c.is_finite()) && att.thrust_n.is_finite()) {
+        let q = messages::mavlink_attitude(&st.att.q_enu_flu);
+        let thrust = frames::normalized_thrust(st.att.thrust_n, plan.full_scale_n);
+        if !(q.iter().all(|c| c.is_finite()) && st.att.thrust_n.is_finite()) {
             self.trip(SafetyTrip::NonFinite("setpoint"));
             return;
         }
         self.send_setpoint(q, thrust).await;
-        let u_told = st.u_told;
-        let u_cmd = st.u_cmd;
 
-        // Off the critical path: metrics and the log row.
-        // Measured: the position against the reference at the measurement's time.
-        let ep = (x.p - r_now.p).norm();
-        if st.delay_s > 0.0 {
-            self.m.compensated_steps += 1;
-        }
-        let m = &mut self.m;
-        m.steps += 1;
-        m.tilt_limited += att.tilt_limited as u64;
-        m.thrust_limited += att.thrust_limited as u64;
-        if phase == Phase::Track {
-            m.track_steps += 1;
-            m.track_tilt_limited += att.tilt_limited as u64;
-            m.sum_sq += ep * ep;
-            m.max_err = m.max_err.max(ep);
-            m.value_integral += out.cost_e * dt;
-        }
+        // Off the critical path. Measured: the position against the reference at the
+        // measurement's time.
+        let ep = (x.p - refs.now.p).norm();
+        self.account(&st, refs.phase, ep, dt);
         // The guard sees every flying step; its rung shows in this step's row.
         let decision = self.guard.step(&GuardSample {
             dt,
-            u_xy: [u_cmd.x, u_cmd.y],
-            tilt_limited: att.tilt_limited,
-            thrust_limited: att.thrust_limited,
+            u_xy: [st.u_cmd.x, st.u_cmd.y],
+            tilt_limited: st.att.tilt_limited,
+            thrust_limited: st.att.thrust_limited,
             error_m: ep,
         });
-        let m = &mut self.m;
-        let w = self.law.controller().weights();
-        let wn = w.iter().map(|x| x * x).sum::<f64>().sqrt();
-        m.max_weight_norm = m.max_weight_norm.max(wn);
-        m.weight_clamps += out.weight_clamped as u64;
-        if let Some(l) = &self.log {
-            let mut row = self.base_row(s, x, phase, t, dt);
-            // The plan shifted by the resets: in the frame the vehicle reports.
-            let o = s.reset.offset;
-            row.ref_p = [r_now.p.x + o.x, r_now.p.y + o.y, r_now.p.z + o.z];
-            row.ref_v = [r_now.v.x, r_now.v.y, r_now.v.z];
-            row.delay_s = st.delay_s;
-            row.e.copy_from_slice(out.e.as_slice());
-            row.delta_hat = [out.delta_hat[3], out.delta_hat[4], out.delta_hat[5]];
-            row.u_d = [out.u_d.x, out.u_d.y, out.u_d.z];
-            row.u_e = [out.u_e.x, out.u_e.y, out.u_e.z];
-            row.u = [out.u.x, out.u.y, out.u.z];
-            let n = w.len().min(MAX_WEIGHTS);
-            row.weights[..n].copy_from_slice(&w[..n]);
-            row.n_weights = n;
-            row.sigma = self.law.controller().last_sigma();
-            row.cost_e = out.cost_e;
-            row.cost_u = out.cost_u;
-            row.value = self.law.controller().value(&out.e);
-            row.q = [q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64];
-            row.thrust = thrust as f64;
-            row.thrust_n = att.thrust_n;
-            row.tilt_limited = att.tilt_limited;
-            row.thrust_limited = att.thrust_limited;
-            row.sent = true;
-            row.tx_setpoints = self.shared.stats.tx_setpoints.load(Ordering::Relaxed);
-            if let Some(a) = q_meas {
-                row.q_meas = a.q_ned_frd.map(f64::from);
+        if self.log.is_some() {
+            let sent = Sent {
+                t,
+                dt,
+                q,
+                thrust,
+                q_meas,
+            };
+            let row = self.step_row(s, x, &refs, &st, &sent);
+            if let Some(l) = &self.log {
+                l.send(row);
             }
-            row.u_applied = [u_told.x, u_told.y, u_told.z];
-            row.u_cmd = [u_cmd.x, u_cmd.y, u_cmd.z];
-            row.guard = self.guard.state().code();
-            l.send(row);
         }
         if let Some(d) = decision
-            && !self.on_guard(d, x, plan_t, t)
+            && !self.on_guard(d, x, refs.plan_t, t)
         {
             return;
         }
@@ -581,6 +498,173 @@ impl Loop {
             self.shared.event(Event::MissionDone);
         }
     }
+
+    /// The state is finite and inside the geofence, else the trip is taken (`false`). The
+    /// fence holds for the position flown on and for the one the vehicle reports (they differ
+    /// by the estimator resets' offset): after a reset either may be the true one.
+    fn state_is_safe(&mut self, s: &PosSample, x: &MeasuredState) -> bool {
+        if !x.is_finite() {
+            self.trip(SafetyTrip::NonFinite("vehicle state"));
+            return false;
+        }
+        let o = s.reset.offset;
+        for p in [
+            [x.p.x, x.p.y, x.p.z],
+            [x.p.x + o.x, x.p.y + o.y, x.p.z + o.z],
+        ] {
+            if !self.shared.cfg.geofence.contains(&p) {
+                self.trip(SafetyTrip::Geofence(p));
+                return false;
+            }
+        }
+        true
+    }
+
+    /// The reference at the measurement's time (what the tracking error is measured against)
+    /// and when the command will act, a round trip later (what the law aims at), with the
+    /// latter's jerk; the plan time is published for the supervisor.
+    fn references(&mut self, s: &PosSample, leg: &Leg, tau: f64) -> Refs {
+        let (phase, now, plan_t) = leg.sample(tau);
+        self.shared
+            .plan_t_bits
+            .store(plan_t.to_bits(), Ordering::Relaxed);
+        let delay_s = self.delay_for(s);
+        let ahead = tau + delay_s;
+        let aim = if delay_s > 0.0 {
+            leg.sample(ahead).1
+        } else {
+            now
+        };
+        // The reference's jerk by central difference (the feed-forward lead).
+        let eps = 1e-3;
+        let lo = (ahead - eps).max(0.0);
+        let jerk = (leg.sample(ahead + eps).1.a - leg.sample(lo).1.a) / (ahead + eps - lo);
+        Refs {
+            phase,
+            now,
+            aim,
+            jerk,
+            plan_t,
+            delay_s,
+        }
+    }
+
+    /// The law's step status: a held step is counted, a non-finite one trips (`false`).
+    fn step_status_ok(&mut self, st: &FlightStep) -> bool {
+        if st.observer_fallback {
+            self.m.observer_fallback_steps += 1;
+        }
+        match st.out.status {
+            StepStatus::Ok => true,
+            StepStatus::HeldBadDt => {
+                self.m.held_steps += 1;
+                true
+            }
+            StepStatus::HeldNonFiniteInput => {
+                self.trip(SafetyTrip::NonFinite("controller input"));
+                false
+            }
+            StepStatus::HeldNonFiniteOutput => {
+                self.trip(SafetyTrip::NonFinite("controller output"));
+                false
+            }
+        }
+    }
+
+    /// The step in the flight's metrics (the track's error, the limits hit, the weights).
+    fn account(&mut self, st: &FlightStep, phase: Phase, ep: f64, dt: f64) {
+        let m = &mut self.m;
+        if st.delay_s > 0.0 {
+            m.compensated_steps += 1;
+        }
+        m.steps += 1;
+        m.tilt_limited += st.att.tilt_limited as u64;
+        m.thrust_limited += st.att.thrust_limited as u64;
+        if phase == Phase::Track {
+            m.track_steps += 1;
+            m.track_tilt_limited += st.att.tilt_limited as u64;
+            m.sum_sq += ep * ep;
+            m.max_err = m.max_err.max(ep);
+            m.value_integral += st.out.cost_e * dt;
+        }
+        let w = self.law.controller().weights();
+        let wn = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+        m.max_weight_norm = m.max_weight_norm.max(wn);
+        m.weight_clamps += st.out.weight_clamped as u64;
+    }
+
+    /// The flight log's row of a flown step.
+    fn step_row(
+        &self,
+        s: &PosSample,
+        x: &MeasuredState,
+        refs: &Refs,
+        st: &FlightStep,
+        sent: &Sent,
+    ) -> Row {
+        let out = &st.out;
+        let w = self.law.controller().weights();
+        let mut row = self.base_row(s, x, refs.phase, sent.t, sent.dt);
+        // The plan shifted by the resets: in the frame the vehicle reports.
+        let o = s.reset.offset;
+        let r = &refs.now;
+        row.ref_p = [r.p.x + o.x, r.p.y + o.y, r.p.z + o.z];
+        row.ref_v = [r.v.x, r.v.y, r.v.z];
+        row.delay_s = st.delay_s;
+        row.e.copy_from_slice(out.e.as_slice());
+        row.delta_hat = [out.delta_hat[3], out.delta_hat[4], out.delta_hat[5]];
+        row.u_d = [out.u_d.x, out.u_d.y, out.u_d.z];
+        row.u_e = [out.u_e.x, out.u_e.y, out.u_e.z];
+        row.u = [out.u.x, out.u.y, out.u.z];
+        let n = w.len().min(MAX_WEIGHTS);
+        row.weights[..n].copy_from_slice(&w[..n]);
+        row.n_weights = n;
+        row.sigma = self.law.controller().last_sigma();
+        row.cost_e = out.cost_e;
+        row.cost_u = out.cost_u;
+        row.value = self.law.controller().value(&out.e);
+        let q = sent.q;
+        row.q = [q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64];
+        row.thrust = sent.thrust as f64;
+        row.thrust_n = st.att.thrust_n;
+        row.tilt_limited = st.att.tilt_limited;
+        row.thrust_limited = st.att.thrust_limited;
+        row.sent = true;
+        row.tx_setpoints = self.shared.stats.tx_setpoints.load(Ordering::Relaxed);
+        if let Some(a) = &sent.q_meas {
+            row.q_meas = a.q_ned_frd.map(f64::from);
+        }
+        row.u_applied = [st.u_told.x, st.u_told.y, st.u_told.z];
+        row.u_cmd = [st.u_cmd.x, st.u_cmd.y, st.u_cmd.z];
+        row.guard = self.guard.state().code();
+        row
+    }
+}
+
+/// A step's references ([`Loop::references`]).
+struct Refs {
+    phase: Phase,
+    /// At the measurement's time.
+    now: RefSample,
+    /// Where the command will act (a round trip later).
+    aim: RefSample,
+    /// `aim`'s jerk.
+    jerk: crate::control::Vec3,
+    plan_t: f64,
+    /// The delay compensated (s).
+    delay_s: f64,
+}
+
+/// When a step was flown, what it sent, and the attitude it was measured against, for its
+/// log row.
+struct Sent {
+    /// The flight log's time (s).
+    t: f64,
+    /// The step (s).
+    dt: f64,
+    q: [f32; 4],
+    thrust: f32,
+    q_meas: Option<Attitude>,
 }
 
 #[cfg(test)]

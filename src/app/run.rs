@@ -81,45 +81,12 @@ where
     // The controller, built once (its configuration was checked with the rest).
     let law = crate::control::FlightLaw::new(&control_loop::flight_law_config(&cfg))
         .context("building the controller")?;
-    // Opening the file is a blocking call: not on the runtime's threads.
-    let log = match cfg.log.clone() {
-        Some(p) => {
-            let n = crate::flightlog::MAX_WEIGHTS.min(law.controller().weights().len());
-            Some(
-                tokio::task::spawn_blocking(move || FlightLog::create(&p, n))
-                    .await
-                    .context("opening the flight log")?
-                    .context("opening the flight log")?,
-            )
-        }
-        None => None,
-    };
+    let log = open_log(&cfg, &law).await?;
     let log_tx: Option<LogSender> = log.as_ref().map(|l| l.sender());
     let (events_tx, events_rx) = mpsc::channel(super::state::EVENTS_CAP);
     let (out_tx, out_rx) = mpsc::channel(super::state::OUTGOING_CAP);
-    let stale_us = cfg.wall(cfg.link.stale_telemetry_ms / 1000.0).as_micros() as u64;
-    let shared = Arc::new(Shared {
-        stale_limit_us: AtomicU64::new(stale_us),
-        plan_t_bits: AtomicU64::new(0),
-        delay: std::sync::Mutex::new(crate::link::latency::LinkDelay::new(cfg.time_scale)),
-        cfg,
-        conn: Arc::new(conn),
-        token: CancellationToken::new(),
-        target: AtomicU8::new(0),
-        vehicle: watch::Sender::new(VehicleView::default()),
-        pos: watch::Sender::new(None),
-        mode: watch::Sender::new(ControlMode::Off),
-        events: events_tx,
-        outgoing: out_tx,
-        stats: Stats::default(),
-        start: Instant::now(),
-    });
-    let tracker = TaskTracker::new();
-    tracker.spawn(rx::run(shared.clone()));
-    tracker.spawn(tx::run(shared.clone(), out_rx));
-    tracker.spawn(tx::heartbeat(shared.clone()));
-    tracker.spawn(tx::timesync(shared.clone()));
-    tracker.spawn(watchdog::run(shared.clone()));
+    let shared = shared_state(cfg, conn, events_tx, out_tx);
+    let tracker = spawn_link_tasks(&shared, out_rx);
     // Supervised: if it ends before the mission does (a panic, an error), the failsafe path.
     let mut control = tokio::spawn(control(shared.clone(), law, log_tx));
     tracker.close();
@@ -152,22 +119,7 @@ where
             Err(sup.control_lost(&why).await)
         }
     };
-    // Stop streaming, stop the tasks, finish the log.
-    shared.set_mode(ControlMode::Off);
-    shared.token.cancel();
-    let metrics = match ended {
-        Some(m) => m,
-        None => match tokio::time::timeout(std::time::Duration::from_secs(3), control).await {
-            Ok(Ok(m)) => m,
-            _ => Metrics::default(),
-        },
-    };
-    if tokio::time::timeout(std::time::Duration::from_secs(3), tracker.wait())
-        .await
-        .is_err()
-    {
-        tracing::warn!("some tasks did not stop within 3 s");
-    }
+    let metrics = stop_tasks(&shared, control, ended, &tracker).await;
     let log_rows = match log {
         Some(l) => tokio::task::spawn_blocking(move || l.finish())
             .await
@@ -201,6 +153,87 @@ where
         }
         .into()),
     }
+}
+
+/// The flight log, if one is configured, opened with room for the law's weights. Opening the
+/// file is a blocking call: not on the runtime's threads.
+async fn open_log(cfg: &Config, law: &crate::control::FlightLaw) -> Result<Option<FlightLog>> {
+    let Some(p) = cfg.log.clone() else {
+        return Ok(None);
+    };
+    let n = crate::flightlog::MAX_WEIGHTS.min(law.controller().weights().len());
+    let log = tokio::task::spawn_blocking(move || FlightLog::create(&p, n))
+        .await
+        .context("opening the flight log")?
+        .context("opening the flight log")?;
+    Ok(Some(log))
+}
+
+/// What the tasks share, fresh: the vehicle unheard, the stream off.
+fn shared_state(
+    cfg: Config,
+    conn: Conn,
+    events: mpsc::Sender<super::state::Event>,
+    outgoing: mpsc::Sender<mavlink::dialects::common::MavMessage>,
+) -> Arc<Shared> {
+    let stale_us = cfg.wall(cfg.link.stale_telemetry_ms / 1000.0).as_micros() as u64;
+    Arc::new(Shared {
+        stale_limit_us: AtomicU64::new(stale_us),
+        plan_t_bits: AtomicU64::new(0),
+        delay: std::sync::Mutex::new(crate::link::latency::LinkDelay::new(cfg.time_scale)),
+        cfg,
+        conn: Arc::new(conn),
+        token: CancellationToken::new(),
+        target: AtomicU8::new(0),
+        vehicle: watch::Sender::new(VehicleView::default()),
+        pos: watch::Sender::new(None),
+        mode: watch::Sender::new(ControlMode::Off),
+        events,
+        outgoing,
+        stats: Stats::default(),
+        start: Instant::now(),
+    })
+}
+
+/// The link's tasks (receive, send, heartbeat, TIMESYNC, watchdog), tracked so the end of the
+/// run can wait for them.
+fn spawn_link_tasks(
+    shared: &Arc<Shared>,
+    out_rx: mpsc::Receiver<mavlink::dialects::common::MavMessage>,
+) -> TaskTracker {
+    let tracker = TaskTracker::new();
+    tracker.spawn(rx::run(shared.clone()));
+    tracker.spawn(tx::run(shared.clone(), out_rx));
+    tracker.spawn(tx::heartbeat(shared.clone()));
+    tracker.spawn(tx::timesync(shared.clone()));
+    tracker.spawn(watchdog::run(shared.clone()));
+    tracker
+}
+
+/// Stop streaming and the tasks (3 s each at most); the control task's metrics (`ended` if it
+/// already stopped, the default if it never says).
+async fn stop_tasks(
+    shared: &Shared,
+    control: tokio::task::JoinHandle<Metrics>,
+    ended: Option<Metrics>,
+    tracker: &TaskTracker,
+) -> Metrics {
+    shared.set_mode(ControlMode::Off);
+    shared.token.cancel();
+    let metrics = match ended {
+        Some(m) => m,
+        None => match tokio::time::timeout(std::time::Duration::from_secs(3), control).await {
+            Ok(Ok(m)) => m,
+            _ => Metrics::default(),
+        },
+    };
+    if tokio::time::timeout(std::time::Duration::from_secs(3), tracker.wait())
+        .await
+        .is_err()
+    {
+        tracing::warn!("some tasks did not stop within 3 s");
+    }
+    metrics
 }
 
 /// A failed flight: its error (printed once, by the caller) and its summary (printed too).

@@ -18,24 +18,7 @@ use mavlink::dialects::common::{MavModeFlag, MavSeverity, MavState};
 
 /// Run until cancelled or the transport fails.
 pub async fn run(shared: Arc<Shared>) {
-    let cfg = &shared.cfg;
-    let rule = Discovery {
-        window_s: cfg.wall(cfg.link.discovery_s).as_secs_f64(),
-        alive_s: cfg
-            .wall(cfg.link.heartbeat_timeout_ms / 1000.0)
-            .as_secs_f64(),
-    };
-    let mut filter = VehicleFilter::new(cfg.target_sysid, rule);
-    let mut refused = false;
-    let mut clock = VehicleClock::default();
-    let mut period = PositionPeriod::default();
-    let mut stale_ms = cfg.link.stale_telemetry_ms;
-    let mut logged_rtt: Option<f64> = None;
-    let mut seq = 0u64;
-    let mut last_quaternion: Option<Instant> = None;
-    let mut resets = ResetDetector::default();
-    // Vehicle time of the latest position (s): when a hint (lane switch) came.
-    let mut pos_t_s = 0.0;
+    let mut rx = Rx::new(&shared);
     loop {
         let r = tokio::select! {
             () = shared.token.cancelled() => break,
@@ -48,7 +31,7 @@ pub async fn run(shared: Arc<Shared>) {
                 continue;
             }
             Ok(Received::Extra { header, msg, .. }) => {
-                observe_extra(&shared, &header, msg, &mut resets, pos_t_s);
+                observe_extra(&shared, &header, msg, &mut rx.resets, rx.pos_t_s);
                 continue;
             }
             Err(e) if shared.cfg.link.reconnect && shared.conn.can_reopen() => {
@@ -65,40 +48,90 @@ pub async fn run(shared: Arc<Shared>) {
                 break;
             }
         };
-        let Ok(sysid) = u8::try_from(header.system_id) else {
-            // MAVLink 2's 32-bit system-id extension: never the vehicle.
+        if !rx.accept(&shared, &header, &msg, from) {
             shared.stats.rx_ignored.fetch_add(1, Ordering::Relaxed);
-            continue;
-        };
-        let now_s = shared.start.elapsed().as_secs_f64();
-        if !filter.accept(sysid, header.component_id, &msg, now_s) {
-            shared.stats.rx_ignored.fetch_add(1, Ordering::Relaxed);
-            if !refused && let Verdict::Ambiguous(all) = filter.verdict() {
-                // Reported once, by the supervisor, as the flight's error.
-                refused = true;
-                shared.event(Event::Ambiguous(all.clone()));
-            }
             continue;
         }
+        shared.stats.rx_msgs.fetch_add(1, Ordering::Relaxed);
+        if let Some(t) = decode(&msg) {
+            rx.on_telemetry(&shared, t);
+        }
+    }
+}
+
+/// The receive task's state between messages: whom it listens to, the vehicle's clock and
+/// position rate, the estimator-reset detector, and what it last logged.
+struct Rx {
+    filter: VehicleFilter,
+    /// An ambiguous choice of autopilot was reported (once).
+    refused: bool,
+    clock: VehicleClock,
+    period: PositionPeriod,
+    /// The stale-telemetry limit in force (vehicle ms).
+    stale_ms: f64,
+    /// The round trip last logged (s).
+    logged_rtt: Option<f64>,
+    /// Positions passed on so far.
+    seq: u64,
+    /// When the last ATTITUDE_QUATERNION came (ATTITUDE is used only without it).
+    last_quaternion: Option<Instant>,
+    resets: ResetDetector,
+    /// Vehicle time of the latest position (s): when a hint (lane switch) came.
+    pos_t_s: f64,
+}
+
+impl Rx {
+    fn new(shared: &Shared) -> Self {
+        let cfg = &shared.cfg;
+        let rule = Discovery {
+            window_s: cfg.wall(cfg.link.discovery_s).as_secs_f64(),
+            alive_s: cfg
+                .wall(cfg.link.heartbeat_timeout_ms / 1000.0)
+                .as_secs_f64(),
+        };
+        Rx {
+            filter: VehicleFilter::new(cfg.target_sysid, rule),
+            refused: false,
+            clock: VehicleClock::default(),
+            period: PositionPeriod::default(),
+            stale_ms: cfg.link.stale_telemetry_ms,
+            logged_rtt: None,
+            seq: 0,
+            last_quaternion: None,
+            resets: ResetDetector::default(),
+            pos_t_s: 0.0,
+        }
+    }
+
+    /// Whether the message is the target autopilot's (locking onto it when it is first
+    /// chosen, and pinning a UDP link to its address on its heartbeats).
+    fn accept(
+        &mut self,
+        shared: &Shared,
+        header: &mavlink::MavHeader,
+        msg: &mavlink::dialects::common::MavMessage,
+        from: Option<std::net::SocketAddr>,
+    ) -> bool {
+        let Ok(sysid) = u8::try_from(header.system_id) else {
+            // MAVLink 2's 32-bit system-id extension: never the vehicle.
+            return false;
+        };
+        let now_s = shared.start.elapsed().as_secs_f64();
+        if !self.filter.accept(sysid, header.component_id, msg, now_s) {
+            if !self.refused
+                && let Verdict::Ambiguous(all) = self.filter.verdict()
+            {
+                // Reported once, by the supervisor, as the flight's error.
+                self.refused = true;
+                shared.event(Event::Ambiguous(all.clone()));
+            }
+            return false;
+        }
         if shared.target().is_none()
-            && let Some(t) = filter.target()
+            && let Some(t) = self.filter.target()
         {
             shared.target.store(t, Ordering::Relaxed);
-            let heard = filter.heard();
-            if heard.len() > 1 {
-                tracing::warn!(
-                    sysid = t,
-                    "locked onto autopilot; also heard, no longer alive: {}",
-                    heard
-                        .iter()
-                        .filter(|h| h.sysid != t)
-                        .map(|h| h.to_string())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                );
-            } else {
-                tracing::info!(sysid = t, "locked onto autopilot");
-            }
+            self.log_lock_on(t);
         }
         if let Some(addr) = from
             && matches!(msg, mavlink::dialects::common::MavMessage::HEARTBEAT(_))
@@ -107,79 +140,36 @@ pub async fn run(shared: Arc<Shared>) {
             shared.conn.pin(addr);
             tracing::info!(%addr, "link pinned to the autopilot's address");
         }
-        shared.stats.rx_msgs.fetch_add(1, Ordering::Relaxed);
-        let Some(t) = decode(&msg) else { continue };
+        true
+    }
+
+    /// Say which autopilot it locked onto, and which others it heard that are gone.
+    fn log_lock_on(&self, t: u8) {
+        let heard = self.filter.heard();
+        if heard.len() > 1 {
+            tracing::warn!(
+                sysid = t,
+                "locked onto autopilot; also heard, no longer alive: {}",
+                heard
+                    .iter()
+                    .filter(|h| h.sysid != t)
+                    .map(|h| h.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        } else {
+            tracing::info!(sysid = t, "locked onto autopilot");
+        }
+    }
+
+    /// One decoded message of the target autopilot, into what the tasks share.
+    fn on_telemetry(&mut self, shared: &Shared, t: Telemetry) {
         let now = Instant::now();
         match t {
             Telemetry::Position {
                 time_boot_ms,
                 state,
-            } => {
-                match clock.observe(time_boot_ms) {
-                    Tick::Late => {
-                        // Reordered by the link: older than what the loop already has.
-                        shared.stats.rx_late.fetch_add(1, Ordering::Relaxed);
-                        continue;
-                    }
-                    Tick::Reboot { was_ms, now_ms } => {
-                        // Passed on: the control loop stops on the clock going backwards.
-                        tracing::warn!(was_ms, now_ms, "vehicle clock restarted");
-                        period.reset();
-                        resets = ResetDetector::default();
-                        shared
-                            .delay
-                            .lock()
-                            .unwrap_or_else(|e| e.into_inner())
-                            .reset_ages();
-                    }
-                    Tick::Fresh(d) => {
-                        period.observe(d);
-                        update_stale_limit(&shared, &period, &mut stale_ms);
-                    }
-                    Tick::First | Tick::Duplicate => {}
-                }
-                seq += 1;
-                pos_t_s = f64::from(time_boot_ms) / 1000.0;
-                if let Some(r) = resets.observe(pos_t_s, &state) {
-                    if r.delta == crate::control::Vec3::zeros() {
-                        tracing::info!(
-                            "ODOMETRY reset_counter changed with no position step (a velocity, \
-                             heading or sub-5 cm reset): nothing to re-anchor"
-                        );
-                    } else {
-                        tracing::warn!(
-                            "estimator reset ({}): the position estimate jumped by [{:.2}, {:.2}, {:.2}] m \
-                         ENU ({:.2} m) that its velocity does not explain; plan and state re-anchored \
-                         (offset now [{:.2}, {:.2}, {:.2}] m)",
-                            r.source.as_str(),
-                            r.delta.x,
-                            r.delta.y,
-                            r.delta.z,
-                            r.delta.norm(),
-                            r.offset.x,
-                            r.offset.y,
-                            r.offset.z
-                        );
-                    }
-                }
-                shared
-                    .delay
-                    .lock()
-                    .unwrap_or_else(|e| e.into_inner())
-                    .on_position(time_boot_ms, now.duration_since(shared.start).as_secs_f64());
-                shared.pos.send_replace(Some(PosSample {
-                    time_boot_ms,
-                    boot: clock.boot(),
-                    state: resets.anchored(&state),
-                    reset: ResetState {
-                        count: resets.count(),
-                        offset: resets.offset(),
-                        last: resets.last(),
-                    },
-                    received: now,
-                    seq,
-                }));
-            }
+            } => self.on_position(shared, time_boot_ms, state, now),
             Telemetry::Heartbeat {
                 autopilot,
                 base_mode,
@@ -199,46 +189,9 @@ pub async fn run(shared: Arc<Shared>) {
             }
             Telemetry::Attitude {
                 attitude, source, ..
-            } => {
-                // The quaternion when it streams; ATTITUDE (Euler) only without it.
-                let use_it = match source {
-                    AttitudeSource::Quaternion => {
-                        last_quaternion = Some(now);
-                        true
-                    }
-                    AttitudeSource::Euler => last_quaternion.is_none_or(|t| now - t > EULER_AFTER),
-                };
-                shared.vehicle.send_if_modified(|v| {
-                    match source {
-                        AttitudeSource::Quaternion => v.health.attitude_quaternions += 1,
-                        AttitudeSource::Euler => v.health.attitude_eulers += 1,
-                    }
-                    if use_it {
-                        v.attitude = Some(attitude);
-                        v.q_received = Some(now);
-                    }
-                    false // attitude alone does not wake the supervisor
-                });
-            }
-            Telemetry::ExtendedSysState { landed } => {
-                shared.vehicle.send_if_modified(|v| {
-                    let changed = v.landed != landed
-                        || v.health.landed_source != LandedSource::ExtendedSysState;
-                    v.landed = landed;
-                    v.health.landed_source = LandedSource::ExtendedSysState;
-                    changed
-                });
-            }
-            Telemetry::SysStatus(bits) => {
-                shared.vehicle.send_if_modified(|v| {
-                    let reported = v.health.prearm_reported || bits.reports_prearm();
-                    let changed =
-                        v.health.sys_status != Some(bits) || v.health.prearm_reported != reported;
-                    v.health.sys_status = Some(bits);
-                    v.health.prearm_reported = reported;
-                    changed
-                });
-            }
+            } => self.on_attitude(shared, attitude, source, now),
+            Telemetry::ExtendedSysState { landed } => on_landed(shared, landed),
+            Telemetry::SysStatus(bits) => on_sys_status(shared, bits),
             Telemetry::CommandAck { command, result } => {
                 shared.event(Event::Ack { command, result });
             }
@@ -256,45 +209,185 @@ pub async fn run(shared: Arc<Shared>) {
             Telemetry::Odometry {
                 time_boot_ms,
                 reset_counter,
-            } => {
-                let before = resets.last().map(|r| r.source);
-                resets.counter(f64::from(time_boot_ms) / 1000.0, reset_counter);
-                if let Some(r) = resets.last()
-                    && r.source == ResetSource::Counter
-                    && before != Some(ResetSource::Counter)
-                {
-                    tracing::info!(
-                        "ODOMETRY reset_counter {reset_counter}: the autopilot confirms the \
-                         estimator reset at {:.2} s",
-                        r.t_s
-                    );
-                }
-            }
+            } => self.on_odometry(time_boot_ms, reset_counter),
             Telemetry::TimeSync { tc1, ts1 } => {
+                let now_s = now.duration_since(shared.start).as_secs_f64();
                 let rtt = {
                     let mut d = shared.delay.lock().unwrap_or_else(|e| e.into_inner());
                     d.on_timesync(tc1, ts1, now_s).and(d.round_trip_s())
                 };
                 if let Some(rtt) = rtt {
-                    log_delay(&mut logged_rtt, rtt);
+                    log_delay(&mut self.logged_rtt, rtt);
                 }
             }
             Telemetry::StatusText { severity, text } => {
                 // ArduPilot's EKF3 "EKF3 lane switch N": its position may step with it.
                 if text.to_ascii_lowercase().contains("lane switch") {
-                    resets.hint(pos_t_s);
+                    self.resets.hint(self.pos_t_s);
                 }
-                // EMERGENCY … WARNING: the autopilot wants attention.
-                if severity as u8 <= MavSeverity::MAV_SEVERITY_WARNING as u8 {
-                    tracing::warn!(target: "vehicle", "{text}");
-                } else {
-                    tracing::info!(target: "vehicle", "{text}");
-                }
-                // The supervisor quotes it (a refused arm's reason).
-                shared.event(Event::StatusText { severity, text });
+                on_status_text(shared, severity, text);
             }
         }
     }
+
+    /// A position: through the vehicle's clock (late ones dropped, a reboot reset), the reset
+    /// detector (re-anchored), and the delay estimator, to the control loop.
+    fn on_position(
+        &mut self,
+        shared: &Shared,
+        time_boot_ms: u32,
+        state: crate::control::MeasuredState,
+        now: Instant,
+    ) {
+        match self.clock.observe(time_boot_ms) {
+            Tick::Late => {
+                // Reordered by the link: older than what the loop already has.
+                shared.stats.rx_late.fetch_add(1, Ordering::Relaxed);
+                return;
+            }
+            Tick::Reboot { was_ms, now_ms } => {
+                // Passed on: the control loop stops on the clock going backwards.
+                tracing::warn!(was_ms, now_ms, "vehicle clock restarted");
+                self.period.reset();
+                self.resets = ResetDetector::default();
+                shared
+                    .delay
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .reset_ages();
+            }
+            Tick::Fresh(d) => {
+                self.period.observe(d);
+                update_stale_limit(shared, &self.period, &mut self.stale_ms);
+            }
+            Tick::First | Tick::Duplicate => {}
+        }
+        self.seq += 1;
+        self.pos_t_s = f64::from(time_boot_ms) / 1000.0;
+        if let Some(r) = self.resets.observe(self.pos_t_s, &state) {
+            log_reset(&r);
+        }
+        shared
+            .delay
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .on_position(time_boot_ms, now.duration_since(shared.start).as_secs_f64());
+        shared.pos.send_replace(Some(PosSample {
+            time_boot_ms,
+            boot: self.clock.boot(),
+            state: self.resets.anchored(&state),
+            reset: ResetState {
+                count: self.resets.count(),
+                offset: self.resets.offset(),
+                last: self.resets.last(),
+            },
+            received: now,
+            seq: self.seq,
+        }));
+    }
+
+    /// The quaternion when it streams; ATTITUDE (Euler) only without it.
+    fn on_attitude(
+        &mut self,
+        shared: &Shared,
+        attitude: crate::link::messages::Attitude,
+        source: AttitudeSource,
+        now: Instant,
+    ) {
+        let use_it = match source {
+            AttitudeSource::Quaternion => {
+                self.last_quaternion = Some(now);
+                true
+            }
+            AttitudeSource::Euler => self.last_quaternion.is_none_or(|t| now - t > EULER_AFTER),
+        };
+        shared.vehicle.send_if_modified(|v| {
+            match source {
+                AttitudeSource::Quaternion => v.health.attitude_quaternions += 1,
+                AttitudeSource::Euler => v.health.attitude_eulers += 1,
+            }
+            if use_it {
+                v.attitude = Some(attitude);
+                v.q_received = Some(now);
+            }
+            false // attitude alone does not wake the supervisor
+        });
+    }
+
+    /// PX4's ODOMETRY `reset_counter`: the autopilot's word on an estimator reset.
+    fn on_odometry(&mut self, time_boot_ms: u32, reset_counter: u8) {
+        let before = self.resets.last().map(|r| r.source);
+        self.resets
+            .counter(f64::from(time_boot_ms) / 1000.0, reset_counter);
+        if let Some(r) = self.resets.last()
+            && r.source == ResetSource::Counter
+            && before != Some(ResetSource::Counter)
+        {
+            tracing::info!(
+                "ODOMETRY reset_counter {reset_counter}: the autopilot confirms the \
+                 estimator reset at {:.2} s",
+                r.t_s
+            );
+        }
+    }
+}
+
+/// Say what an estimator reset the detector found did to the flight.
+fn log_reset(r: &crate::control::reset::Reset) {
+    if r.delta == crate::control::Vec3::zeros() {
+        tracing::info!(
+            "ODOMETRY reset_counter changed with no position step (a velocity, \
+             heading or sub-5 cm reset): nothing to re-anchor"
+        );
+    } else {
+        tracing::warn!(
+            "estimator reset ({}): the position estimate jumped by [{:.2}, {:.2}, {:.2}] m \
+             ENU ({:.2} m) that its velocity does not explain; plan and state re-anchored \
+             (offset now [{:.2}, {:.2}, {:.2}] m)",
+            r.source.as_str(),
+            r.delta.x,
+            r.delta.y,
+            r.delta.z,
+            r.delta.norm(),
+            r.offset.x,
+            r.offset.y,
+            r.offset.z
+        );
+    }
+}
+
+/// EXTENDED_SYS_STATE's landed state (it outranks the heartbeat's).
+fn on_landed(shared: &Shared, landed: Landed) {
+    shared.vehicle.send_if_modified(|v| {
+        let changed =
+            v.landed != landed || v.health.landed_source != LandedSource::ExtendedSysState;
+        v.landed = landed;
+        v.health.landed_source = LandedSource::ExtendedSysState;
+        changed
+    });
+}
+
+/// SYS_STATUS's sensor bits (the pre-arm check among them, once reported).
+fn on_sys_status(shared: &Shared, bits: crate::link::health::SensorBits) {
+    shared.vehicle.send_if_modified(|v| {
+        let reported = v.health.prearm_reported || bits.reports_prearm();
+        let changed = v.health.sys_status != Some(bits) || v.health.prearm_reported != reported;
+        v.health.sys_status = Some(bits);
+        v.health.prearm_reported = reported;
+        changed
+    });
+}
+
+/// The autopilot's STATUSTEXT: logged at its severity, and passed to the supervisor (which
+/// quotes it: a refused arm's reason, a failsafe's).
+fn on_status_text(shared: &Shared, severity: MavSeverity, text: String) {
+    // EMERGENCY … WARNING: the autopilot wants attention.
+    if severity as u8 <= MavSeverity::MAV_SEVERITY_WARNING as u8 {
+        tracing::warn!(target: "vehicle", "{text}");
+    } else {
+        tracing::info!(target: "vehicle", "{text}");
+    }
+    shared.event(Event::StatusText { severity, text });
 }
 
 /// Reopen the dead link with backoff for up to `link.connect_timeout_s`; `false` if it never
