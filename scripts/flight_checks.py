@@ -30,7 +30,7 @@ def main():
     r = json.load(open(os.path.join(a.out, "report.json")))
     summary = open(os.path.join(a.out, "summary.txt")).read()
     checks = [
-        ("outcome Completed", "outcome: Completed" in summary),
+        ("outcome Completed (not degraded, not held)", "outcome: Completed" in summary.splitlines()),
         ("landed and disarmed", "armed false, landed OnGround" in summary),
     ]
     if a.max_rms is not None:

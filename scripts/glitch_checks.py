@@ -49,7 +49,7 @@ def main() -> int:
     fails = []
 
     summary = open(f"{a.out}/summary.txt").read()
-    completed = "outcome: Completed" in summary
+    completed = "outcome: Completed" in summary.splitlines()  # not "Completed (degraded: …)"
     ended = "at the end: armed false, landed OnGround" in summary
     print(f"glitch_checks: outcome Completed {completed}; at the end disarmed and on the ground {ended}")
     if not (completed and ended):

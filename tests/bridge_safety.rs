@@ -374,6 +374,10 @@ fn tilt_and_thrust_limits_hold_in_every_setpoint() {
     cfg.vehicle.max_tilt_deg = 10.0;
     cfg.vehicle.max_thrust_n = Some(24.0); // hover is 19.6 N, full scale 39.2 N
     cfg.geofence.enabled = false;
+    // The plan is beyond the vehicle by design, the whole track at the tilt limit: the
+    // stability guard would hold it after `guard.max_run_s` (its own tests: tests/guard.rs).
+    // Here the allocation's limits are under test, in every setpoint.
+    cfg.guard.enabled = false;
     let (r, log) = rt().block_on(fly_fake(cfg, FakeOpts::default(), None));
     let s = r.expect("flight");
     assert!(s.metrics.tilt_limited > 0, "the limit was exercised");
@@ -624,7 +628,8 @@ fn critic_weights_stay_within_their_bound() {
     let s = r.expect("flight");
     assert!(s.metrics.weight_clamps > 0, "the bound was exercised");
     assert!(s.metrics.max_weight_norm <= 1e-4 * (1.0 + 1e-9));
-    assert_eq!(s.outcome, Outcome::Completed);
+    let guard: Vec<String> = s.timeline.guard.iter().map(|g| g.to_string()).collect();
+    assert_eq!(s.outcome, Outcome::Completed, "{guard:?}");
 }
 
 #[test]

@@ -18,7 +18,7 @@ use crate::control::guard::{self, Decision, Guard, GuardAction, GuardSample};
 use crate::control::{FlightStep, MeasuredState, RefSample, StepStatus};
 use crate::flightlog::{LogSender, MAX_WEIGHTS, Phase, Row};
 use crate::link::frames;
-use crate::link::messages::{self, Attitude};
+use crate::link::messages::{self, Attitude, Landed};
 
 struct FlyCtx {
     /// The plan or leg engaged (its `Arc`'s address): a new one re-engages the controller.
@@ -366,10 +366,10 @@ impl Loop {
         self.fly_step(s, x, dt, &leg, tau).await;
     }
 
-    /// The guard took a rung (`d`) at the step on `x` (plan time `plan_t`, log time `t`): fly the
+    /// The guard took a rung (`d`) at the step (plan time `plan_t`, log time `t`): fly the
     /// safer law from the next step on, or stop streaming and ask the supervisor for HOLD and
     /// the end action. `false` = the stream stopped.
-    fn on_guard(&mut self, d: Decision, x: &MeasuredState, plan_t: f64, t: f64) -> bool {
+    fn on_guard(&mut self, d: Decision, plan_t: f64, t: f64) -> bool {
         let mut law = String::new();
         let mut d = d;
         if d.action == GuardAction::Degrade {
@@ -396,14 +396,19 @@ impl Loop {
                     rt.map_or("none yet".into(), |r| format!("{:.0} ms", r * 1e3))
                 ));
             }
-            match FlightLaw::new(&safe) {
-                Ok(mut l) if !what.is_empty() => {
-                    l.reset(x);
-                    self.law = l;
+            // In place: the observer's estimates, the command history and the lags identified
+            // carry over, so the switch itself is no new transient.
+            let switched = if what.is_empty() {
+                Ok(false)
+            } else {
+                self.law.switch_to(&safe).map(|()| true)
+            };
+            match switched {
+                Ok(true) => {
                     self.degraded = true;
                     law = what.join(", ");
                 }
-                Ok(_) => d = self.guard.hold_instead(&d),
+                Ok(false) => d = self.guard.hold_instead(&d),
                 Err(e) => {
                     tracing::warn!("stability guard: the safer law does not build ({e}): HOLD");
                     d = self.guard.hold_instead(&d);
@@ -464,12 +469,18 @@ impl Loop {
         let ep = (x.p - refs.now.p).norm();
         self.account(&st, refs.phase, ep, dt);
         // The guard sees every flying step; its rung shows in this step's row.
+        // The guard judges the command less the plan's own feed-forward (its acceleration and
+        // the lead on its jerk): a planned manoeuvre (a take-off's transfer, a circle's
+        // centripetal swing) is not a limit cycle.
+        let fb = st.u_cmd - refs.aim.a - refs.jerk * self.law.lead_s();
         let decision = self.guard.step(&GuardSample {
             dt,
-            u_xy: [st.u_cmd.x, st.u_cmd.y],
+            u_xy: [fb.x, fb.y],
             tilt_limited: st.att.tilt_limited,
             thrust_limited: st.att.thrust_limited,
             error_m: ep,
+            airborne: self.shared.vehicle.borrow().landed != Landed::OnGround,
+            tracking: refs.phase == Phase::Track,
         });
         if self.log.is_some() {
             let sent = Sent {
@@ -485,7 +496,7 @@ impl Loop {
             }
         }
         if let Some(d) = decision
-            && !self.on_guard(d, x, refs.plan_t, t)
+            && !self.on_guard(d, refs.plan_t, t)
         {
             return;
         }

@@ -491,6 +491,25 @@ impl Controller {
         })
     }
 
+    /// Fly on with `cfg` from this step: a new learner (its weights start at 0), and the
+    /// observer with `cfg.w0` *keeping its estimates*, the input last applied and the held
+    /// output, so the command does not jump (the stability guard's safer law). Errors as
+    /// [`Controller::new`]; on an error nothing changes.
+    pub fn switch_to(&mut self, cfg: &ControllerConfig) -> Result<(), ControlError> {
+        let mut next = Controller::new(cfg)?;
+        let mut eso = self.eso.clone();
+        eso.set_bandwidth(cfg.w0)?;
+        eso.set_known_velocity(cfg.reading == DrReading::BacksteppingFull);
+        next.eso = eso;
+        next.u_applied = self.u_applied;
+        next.last = self.last.clone();
+        next.initialized = self.initialized;
+        next.steps = self.steps;
+        next.best = self.best;
+        *self = next;
+        Ok(())
+    }
+
     /// `x̂(0) = x(0)`, `δ̂(0) = 0`, weights and filters to 0, applied input and held output to 0.
     pub fn reset(&mut self, x0: &MeasuredState) {
         self.eso.reset(x0);

@@ -161,6 +161,16 @@ impl Eso {
         self.w0
     }
 
+    /// Fly on with bandwidth `w0` (rad/s), keeping the estimates `x̂`, `δ̂` and the last
+    /// measurement: a change of gains in flight, not a new start. Errors as [`Eso::new`]; on an
+    /// error nothing changes.
+    pub fn set_bandwidth(&mut self, w0: f64) -> Result<(), ControlError> {
+        check_sampling(w0, self.dt_max)?;
+        self.w0 = w0;
+        self.c = Coeffs::new(w0, self.c.dt);
+        Ok(())
+    }
+
     /// One step of length `dt` (s) ending at the new measurement `x`, with `u_applied` (m/s²,
     /// ENU) the virtual acceleration that was held over the step. Returns `false` and leaves the
     /// state untouched if `x`, `u_applied` or `dt` is non-finite, or `dt ∉ (0, dt_max]`.

@@ -215,6 +215,26 @@ impl FlightLaw {
         })
     }
 
+    /// Fly on with `cfg` from the next step (the stability guard's safer law): the controller
+    /// switched keeping the observer's estimates ([`Controller::switch_to`]), the lead's filter
+    /// retuned keeping its state, and the command history and the identified lags kept, so
+    /// nothing the law integrates starts again from zero in flight. The lead time, the
+    /// observer input, the vehicle and the identification stay as they were built. Errors as
+    /// [`FlightLaw::new`]; on an error nothing changes.
+    pub fn switch_to(&mut self, cfg: &FlightLawConfig) -> Result<(), ControlError> {
+        let flown = cfg.flown_controller();
+        self.ctrl.switch_to(&flown)?;
+        self.lead.set_filter_tau(1.0 / flown.w0);
+        self.bandwidth = cfg.bandwidth();
+        Ok(())
+    }
+
+    /// The lead through the inner loop (s): the command carries `lead_s ·` the reference's
+    /// jerk (less the disturbance estimate's rate) on top of the law's `u`.
+    pub fn lead_s(&self) -> f64 {
+        self.lead.tau()
+    }
+
     /// Start a flight at `x0` (observer, learner, motor model and lead forgotten).
     pub fn reset(&mut self, x0: &MeasuredState) {
         self.ctrl.reset(x0);

@@ -26,13 +26,23 @@
 //! - the position error grew [`GuardConfig::error_growth`]× across the window and is above
 //!   [`GuardConfig::error_floor_m`] (divergence, not noise).
 //!
+//! Where it judges: the command it sees is the command less the plan's feed-forward (a planned
+//! manoeuvre is not a swing); nothing counts while the vehicle is reported on the ground nor
+//! for [`GuardConfig::settle_s`] after it leaves it; the entries, the limit cycle and the
+//! error's growth count only while the trajectory is tracked ([`GuardSample::tracking`]). A
+//! take-off through a 100 ± 50 ms link swings the command by ≈ 1.3 m/s² and touches the tilt
+//! limit a few times in its first two seconds on a law that then tracks within 0.2 m; the time
+//! at the tilt limit and its run in a row count in every phase, so a law unstable from the
+//! start is still caught in the climb.
+//!
 //! The ladder ([`GuardAction`]): the first trigger **degrades** to a safer law ([`safer_law`]:
 //! `u_e` off, the observer's bandwidth as the margin rule allows for the lag it misses — with
 //! the link's round trip as measured when the delay is not compensated —, and, the loop's part,
 //! a fixed `control.delay_ms` replaced by the round trip measured); triggers count again only
 //! [`GuardConfig::settle_s`] later and only on the steps flown since; the next one **holds**
 //! (the daemon stops streaming and commands HOLD, then the end action). Nothing is ever
-//! un-degraded in flight.
+//! un-degraded in flight, and the switch keeps what the law has integrated (the observer's
+//! estimates, the commands in flight, the lags identified: `FlightLaw::switch_to`).
 
 use std::collections::VecDeque;
 
@@ -65,8 +75,11 @@ pub struct GuardConfig {
     /// Sliding window (s): 3 s leaves 2 s after the 1 s detrend, ≈ 1.7 periods of the slowest
     /// limit cycle the loop has shown (0.85 Hz, issue 10).
     pub window_s: f64,
-    /// Time at the tilt limit within the window that acts (s): half the outer loop's slowest
-    /// time constant `1/K_p`.
+    /// Time at the tilt limit within the window that acts (s). It counts in every phase, the
+    /// climb included, so it is what catches a law unstable from the take-off: the roughest
+    /// stable flights measured (a take-off through a 100 ± 50 ms link, on every adp-sim model)
+    /// spend ≤ 0.14 s of a 3 s window there; 0.3 s is twice that, and well under the outer
+    /// loop's slowest time constant `1/K_p` (1 s).
     pub tilt_limited_s: f64,
     /// Separate entries into the tilt limit within the window that act.
     pub tilt_entries: u32,
@@ -95,7 +108,7 @@ impl Default for GuardConfig {
         GuardConfig {
             enabled: true,
             window_s: 3.0,
-            tilt_limited_s: 0.5,
+            tilt_limited_s: 0.3,
             tilt_entries: 3,
             max_run_s: 2.0,
             settle_s: 1.0,
@@ -191,7 +204,9 @@ impl GuardConfig {
 pub struct GuardSample {
     /// The step (s, vehicle time).
     pub dt: f64,
-    /// The horizontal command (m/s², ENU x and y), after the lead, before the limits.
+    /// The horizontal command less the plan's feed-forward (the reference's acceleration and
+    /// the lead on its jerk; m/s², ENU x and y), before the limits: what the feedback and the
+    /// disturbance rejection ask for, not the plan's own manoeuvre.
     pub u_xy: [f64; 2],
     /// The allocation hit the tilt limit.
     pub tilt_limited: bool,
@@ -199,6 +214,17 @@ pub struct GuardSample {
     pub thrust_limited: bool,
     /// |position − reference| (m).
     pub error_m: f64,
+    /// The vehicle is not reported on the ground. On the ground, and for
+    /// [`GuardConfig::settle_s`] after it leaves it, the window's triggers do not count: a
+    /// vehicle that cannot move yet makes the observer and the command swing through
+    /// take-off, on every law (only the tilt limit's run in a row, `max_run_s`, counts there).
+    pub airborne: bool,
+    /// The step tracks the trajectory (not the climb to it, nor the end hover). The command's
+    /// swing, the error's growth and the entries into the tilt limit are judged only there: a
+    /// take-off through a long round trip swings and touches the limit for a second or two on
+    /// a law that then tracks well, while an unstable law piles up time at the limit, which
+    /// counts in every phase ([`GuardConfig::tilt_limited_s`], [`GuardConfig::max_run_s`]).
+    pub tracking: bool,
 }
 
 /// Where the guard is on its ladder.
@@ -437,6 +463,10 @@ impl Guard {
         }
         self.t += s.dt;
         let t = self.t;
+        if !s.airborne {
+            self.gate = self.gate.max(t + self.cfg.settle_s);
+            self.next_eval = self.next_eval.max(self.gate);
+        }
         let u = if s.u_xy.iter().all(|x| x.is_finite()) {
             s.u_xy
         } else {
@@ -469,9 +499,13 @@ impl Guard {
             trigger = Some(Trigger::TiltLimitedRun);
         } else if counting && self.tilt_time() >= self.cfg.tilt_limited_s {
             trigger = Some(Trigger::TiltLimited);
-        } else if counting && s.tilt_limited && self.tilt_entries() >= self.cfg.tilt_entries {
+        } else if counting
+            && s.tracking
+            && s.tilt_limited
+            && self.tilt_entries() >= self.cfg.tilt_entries
+        {
             trigger = Some(Trigger::TiltEntries);
-        } else if counting && t >= self.next_eval {
+        } else if counting && s.tracking && t >= self.next_eval {
             self.next_eval = t + EVAL_PERIOD_S;
             let g = self.figures();
             if g.span_s >= 2.0 * DETREND_S {
@@ -640,6 +674,8 @@ mod tests {
             tilt_limited: tilt,
             thrust_limited: false,
             error_m: e,
+            airborne: true,
+            tracking: true,
         }
     }
 
@@ -729,6 +765,41 @@ mod tests {
         let d = d.expect("divergence");
         assert_eq!(d.trigger, Trigger::ErrorGrowth, "{d}");
         assert!(d.figures.error_m > 2.0);
+    }
+
+    #[test]
+    fn the_swing_of_a_take_off_counts_only_once_airborne_and_settled() {
+        // The same 1.2 Hz swing as above, on the ground for its first 3 s: nothing counts
+        // there; once airborne, it is judged after settle_s and a full window's span.
+        let cfg = GuardConfig::default();
+        let mut g = Guard::new(&cfg);
+        let dt = 0.01;
+        let mut d = None;
+        for k in 0..900 {
+            let t = k as f64 * dt;
+            let w = 2.0 * std::f64::consts::PI * 1.2 * t;
+            let mut s = sample(dt, [3.0 * w.sin(), 3.0 * w.cos()], false, 0.3);
+            s.airborne = t >= 3.0;
+            if let Some(x) = g.step(&s) {
+                d = d.or(Some((t, x)));
+            }
+        }
+        let (t, d) = d.expect("judged once airborne");
+        assert_eq!(d.trigger, Trigger::LimitCycle, "{d}");
+        let earliest = 3.0 + cfg.settle_s + 2.0 * DETREND_S;
+        assert!(
+            t >= earliest - 1e-6 && t < earliest + 0.5,
+            "judged at {t:.2} s"
+        );
+        // A run at the tilt limit counts on the ground too.
+        let mut g = Guard::new(&cfg);
+        let mut held = None;
+        for k in 0..400 {
+            let mut s = sample(dt, [0.0; 2], true, 0.3);
+            s.airborne = false;
+            held = held.or(g.step(&s));
+        }
+        assert_eq!(held.expect("held").trigger, Trigger::TiltLimitedRun);
     }
 
     #[test]

@@ -192,6 +192,15 @@ impl LeadCompensation {
         self.tau
     }
 
+    /// Low-pass `δ̂̇` with time constant `filter_tau` s (≥ 0) from now on, keeping its state.
+    pub fn set_filter_tau(&mut self, filter_tau: f64) {
+        self.filter_tau = if filter_tau.is_finite() {
+            filter_tau.max(0.0)
+        } else {
+            0.0
+        };
+    }
+
     /// Forget the observer's history (a new flight).
     pub fn reset(&mut self) {
         self.prev_dh = None;

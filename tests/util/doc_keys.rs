@@ -48,14 +48,17 @@ pub fn documented_keys(text: &str) -> BTreeSet<String> {
     let mut table = String::new();
     for line in text.lines() {
         let s = line.trim_start();
-        if let Some(rest) = s.strip_prefix('[') {
-            if let Some(end) = rest.find(']') {
-                table = rest[..end].trim().to_string();
-                out.insert(table.clone());
-            }
+        let uncommented = s.strip_prefix('#').map(str::trim_start);
+        // A table header, or a commented-out example of one (`# [[sim.estimator_resets]]`).
+        if let Some(t) = table_header(s).or_else(|| uncommented.and_then(table_header)) {
+            table = t;
+            out.insert(table.clone());
             continue;
         }
-        let s = s.strip_prefix('#').map(str::trim_start).unwrap_or(s);
+        if s.starts_with('[') {
+            continue;
+        }
+        let s = uncommented.unwrap_or(s);
         if let Some(key) = bare_key(s) {
             out.insert(if table.is_empty() {
                 key.to_string()
@@ -65,6 +68,20 @@ pub fn documented_keys(text: &str) -> BTreeSet<String> {
         }
     }
     out
+}
+
+/// The table a header line names: `[a.b]` or `[[a.b]]` (an array of tables), alone on its line
+/// but for a trailing comment.
+fn table_header(s: &str) -> Option<String> {
+    let (open, close) = if s.starts_with("[[") {
+        ("[[", "]]")
+    } else {
+        ("[", "]")
+    };
+    let rest = s.strip_prefix(open)?;
+    let end = rest.find(close)?;
+    let after = rest[end + close.len()..].trim_start();
+    (after.is_empty() || after.starts_with('#')).then(|| rest[..end].trim().to_string())
 }
 
 /// The key paths of `value` that `text` does not name.
