@@ -376,3 +376,133 @@ impl FileConfig {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every message the vehicle, position-control and disturbance checks can give, byte for
+    /// byte, with the key path a config file sees (`sim.` + table + field).
+    const FILE_MESSAGES: &[(&str, &str)] = &[
+        (
+            "[sim.position_control]\nxy_p = -1.0",
+            "sim.position_control.xy_p must be > 0, got -1",
+        ),
+        (
+            "[sim.position_control]\nz_vel_i = -0.1",
+            "sim.position_control.z_vel_i must be >= 0, got -0.1",
+        ),
+        (
+            "[sim.position_control]\ntilt_max_deg = 120.0",
+            "sim.position_control.tilt_max_deg must be in (0, 90) deg, got 120",
+        ),
+        (
+            "[sim.position_control]\nthr_min = 0.9\nthr_max = 0.5",
+            "sim.position_control.thr_min and thr_max must satisfy 0 <= thr_min < thr_max <= 1, \
+             got 0.9 and 0.5",
+        ),
+        (
+            "[sim.disturbance]\nkind = \"constant\"\nforce = [nan, 0.0, 0.0]",
+            "sim.disturbance.force must be finite, got [NaN, 0.0, 0.0]",
+        ),
+        (
+            "[sim.disturbance]\nkind = \"gusts\"\nseed = 1\nrms = 1.0\nmax_freq_hz = 0.01",
+            "sim.disturbance.max_freq_hz must be > 0.05 Hz (the lowest gust component), got 0.01",
+        ),
+        (
+            "[sim.disturbance]\nkind = \"gusts\"\nseed = 1\nrms = -1.0\nmax_freq_hz = 1.0",
+            "sim.disturbance.rms must be >= 0 N, got -1",
+        ),
+        (
+            "[sim.disturbance]\nkind = \"gusts\"\nseed = 1\nrms = 1.0\nmax_freq_hz = 1.0\n\
+             mean = [0.0, inf, 0.0]",
+            "sim.disturbance.mean must be finite, got [0.0, inf, 0.0]",
+        ),
+        (
+            "[sim.vehicle]\ntau = 0.0",
+            "sim.vehicle.tau must be > 0 s, got 0",
+        ),
+        (
+            "[sim.vehicle]\nhover_thrust = 1.5",
+            "sim.vehicle.hover_thrust must be in (0, 1], got 1.5",
+        ),
+        (
+            "[sim.vehicle]\ndt = 0.1",
+            "sim.vehicle.dt must be in (0, 0.02] s, got 0.1",
+        ),
+        (
+            "[sim.vehicle.params]\nmass = -1.0",
+            "sim.vehicle.params.mass must be > 0 kg, got -1",
+        ),
+        (
+            "[sim.vehicle.params]\ngravity = 0.0",
+            "sim.vehicle.params.gravity must be > 0 m/s², got 0",
+        ),
+        (
+            "[sim.vehicle.params]\ndrag = [-1.0, 0.0, 0.0]",
+            "sim.vehicle.params.drag must be >= 0 on every axis, got [-1.0, 0.0, 0.0]",
+        ),
+        (
+            "[sim.vehicle.px4]\nwn = 0.0",
+            "sim.vehicle.px4.wn and px4.zeta must be > 0, got 0 and 1.01",
+        ),
+        (
+            "[sim.vehicle.px4]\ndelay_s = 2.0",
+            "sim.vehicle.px4.delay_s must be in [0, 1] s, got 2",
+        ),
+        (
+            "[sim.vehicle.px4]\nthrust_tau_s = -0.5",
+            "sim.vehicle.px4.thrust_tau_s must be in [0, 1] s, got -0.5",
+        ),
+        (
+            "[sim.vehicle.fast_pd]\natt_kd = [1.0, 0.0, 1.0]",
+            "sim.vehicle.fast_pd.att_kp and att_kd must be > 0 on every axis",
+        ),
+        (
+            "[sim.vehicle.fast_pd]\nmotor_tau_s = 1.5",
+            "sim.vehicle.fast_pd.motor_tau_s must be in [0, 1] s, got 1.5",
+        ),
+        (
+            "[sim.vehicle.rigid_body]\nrate_p = [1.0, 1.0, 0.0]",
+            "sim.vehicle.rigid_body.inertia, att_p, rate_max and rate_p must be > 0 on every axis",
+        ),
+        (
+            "[sim.vehicle.rigid_body]\nrate_i_limit = -1.0",
+            "sim.vehicle.rigid_body.arm_length and yaw_moment_coeff must be > 0, \
+             rate_i_limit >= 0",
+        ),
+        ("[sim]\nsysid = 0", "sim.sysid must be 1..=255"),
+        ("[server]\nspeed = 0.0", "server.speed must be > 0, got 0"),
+    ];
+
+    #[test]
+    fn file_config_messages_name_the_full_key_path() {
+        for (toml, want) in FILE_MESSAGES {
+            assert_eq!(FileConfig::from_toml(toml).unwrap_err(), *want, "{toml:?}");
+        }
+    }
+
+    #[test]
+    fn sim_config_messages_name_the_key_inside_the_table() {
+        for (toml, want) in FILE_MESSAGES {
+            let Some(toml) = toml.strip_prefix("[sim.") else {
+                continue;
+            };
+            let want = want.strip_prefix("sim.").unwrap();
+            let e = SimConfig::from_toml(&format!("[{toml}")).unwrap_err();
+            assert_eq!(e.to_string(), want, "{toml:?}");
+        }
+    }
+
+    #[test]
+    fn load_names_the_file_then_the_key() {
+        let path = std::env::temp_dir().join(format!("adp-sim-bad-{}.toml", std::process::id()));
+        std::fs::write(&path, "[sim.vehicle]\ntau = 0.0\n").unwrap();
+        let e = FileConfig::load(&path).unwrap_err().to_string();
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(
+            e,
+            format!("{}: sim.vehicle.tau must be > 0 s, got 0", path.display())
+        );
+    }
+}

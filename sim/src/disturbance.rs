@@ -325,4 +325,33 @@ mod tests {
             assert!(Disturbance::parse(bad).is_err(), "{bad} should be rejected");
         }
     }
+
+    #[test]
+    fn parse_messages_quote_the_spec_and_say_what_was_expected() {
+        for (bad, want) in [
+            (
+                "constant:1,x,3",
+                "bad number \"x\" in disturbance \"constant:1,x,3\": invalid float literal",
+            ),
+            (
+                "constant:1,2",
+                "constant disturbance needs 3 finite numbers, got \"1,2\"",
+            ),
+            (
+                "gusts:-1",
+                "gusts needs SEED[,RMS[,MAX_FREQ_HZ]], got \"-1\"",
+            ),
+            (
+                "gusts:1,0.5,0.01",
+                "gusts: rms must be >= 0 and max_freq_hz > 0.05, got \"1,0.5,0.01\"",
+            ),
+            (
+                "wind",
+                "unknown disturbance \"wind\": expected none, table1, section4b, \
+                 constant:FX,FY,FZ or gusts:SEED[,RMS[,HZ]]",
+            ),
+        ] {
+            assert_eq!(Disturbance::parse(bad).unwrap_err().to_string(), want);
+        }
+    }
 }

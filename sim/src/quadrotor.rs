@@ -1110,4 +1110,32 @@ mod tests {
         }
         assert_relative_eq!(QuadConfig::default().max_thrust_n(), 39.2, epsilon = 1e-12);
     }
+
+    #[test]
+    fn construction_messages_read_as_before() {
+        let start = InitialState::default();
+        let bad_tau = QuadConfig {
+            tau: 0.0,
+            ..QuadConfig::default()
+        };
+        let e = Quadrotor::new(bad_tau, &Disturbance::None, &start).unwrap_err();
+        assert_eq!(e.to_string(), "tau must be > 0 s, got 0");
+        let mut bad_mass = QuadConfig::default();
+        bad_mass.params.mass = -1.0;
+        assert_eq!(
+            bad_mass.validate().unwrap_err().to_string(),
+            "params.mass must be > 0 kg, got -1"
+        );
+        let nowhere = InitialState {
+            yaw: f64::NAN,
+            ..start
+        };
+        let e = Quadrotor::new(QuadConfig::default(), &Disturbance::None, &nowhere).unwrap_err();
+        assert_eq!(e.to_string(), "initial state must be finite");
+        assert_eq!(
+            AttitudeModelKind::parse("perfect").unwrap_err().to_string(),
+            "unknown attitude model \"perfect\": expected ideal, first-order, rigid-body, px4 \
+             or fast-pd"
+        );
+    }
 }
