@@ -3,7 +3,7 @@
 //! rejects unknown keys so a typo is an error that names the key.
 
 use crate::disturbance::Disturbance;
-use crate::error::{SimError, from_field_message};
+use crate::error::SimError;
 use crate::poscontrol::PosControlParams;
 use crate::quadrotor::{AttitudeModelKind, InitialState, QuadConfig};
 use serde::{Deserialize, Deserializer, Serialize};
@@ -219,15 +219,9 @@ impl SimConfig {
     /// Checks values that serde can't. Errors carry the key's path inside this table
     /// (`vehicle.tau …`, `position_control.xy_p …`).
     pub fn validate(&self) -> Result<(), SimError> {
-        self.vehicle
-            .validate()
-            .map_err(|e| from_field_message("vehicle", e))?;
-        self.position_control
-            .validate()
-            .map_err(|e| e.within("position_control"))?;
-        self.disturbance
-            .validate()
-            .map_err(|e| e.within("disturbance"))?;
+        self.vehicle.validate()?;
+        self.position_control.validate()?;
+        self.disturbance.validate()?;
         let i = &self.initial;
         if !(i.position.iter().chain(&i.velocity).all(|x| x.is_finite()) && i.yaw.is_finite()) {
             return Err(SimError::invalid(

@@ -3,7 +3,6 @@
 //! Every variant is a pure function of time (and, for gusts, of a seed), so a run is
 //! reproducible and the same `d(t)` can be evaluated by the integrator at RK4 sub-points.
 
-use crate::error::{SimError, field};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -46,6 +45,68 @@ pub enum Disturbance {
     },
 }
 
+/// A command-line disturbance (`--disturbance gusts:1,0.5`) that did not parse; the message
+/// quotes it and says what was expected.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SpecError {
+    /// One of the comma-separated numbers is not a number.
+    #[error("bad number {number:?} in disturbance {spec:?}: {source}")]
+    Number {
+        /// The text that is not a number.
+        number: String,
+        /// The whole disturbance given.
+        spec: String,
+        /// Why it did not parse.
+        source: std::num::ParseFloatError,
+    },
+    /// `constant:` without exactly three finite forces (the text after the colon).
+    #[error("constant disturbance needs 3 finite numbers, got {0:?}")]
+    Constant(String),
+    /// `gusts:` without a whole seed and at most two more numbers (the text after the colon).
+    #[error("gusts needs SEED[,RMS[,MAX_FREQ_HZ]], got {0:?}")]
+    GustsShape(String),
+    /// `gusts:` with a negative RMS or too low a frequency (the text after the colon).
+    #[error("gusts: rms must be >= 0 and max_freq_hz > 0.05, got {0:?}")]
+    GustsRange(String),
+    /// None of the known forms.
+    #[error(
+        "unknown disturbance {0:?}: expected none, table1, section4b, constant:FX,FY,FZ or \
+         gusts:SEED[,RMS[,HZ]]"
+    )]
+    Unknown(String),
+}
+
+/// A disturbance parameter out of range ([`Disturbance::validate`]); the message starts with
+/// the field's name, so a caller can put the table's path in front.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum DisturbanceError {
+    /// A constant force component is not finite.
+    #[error("force must be finite, got {0:?}")]
+    Force([f64; 3]),
+    /// The gusts' RMS is negative or not a number.
+    #[error("rms must be >= 0 N, got {0}")]
+    Rms(f64),
+    /// The gusts' highest frequency is at or below the lowest component's.
+    #[error("max_freq_hz must be > 0.05 Hz (the lowest gust component), got {0}")]
+    MaxFreq(f64),
+    /// A mean force component is not finite.
+    #[error("mean must be finite, got {0:?}")]
+    Mean([f64; 3]),
+}
+
+/// The comma-separated numbers `args` of the disturbance `spec`.
+fn spec_numbers(spec: &str, args: &str) -> Result<Vec<f64>, SpecError> {
+    args.split(',')
+        .map(|x| {
+            x.trim().parse::<f64>().map_err(|source| SpecError::Number {
+                number: x.to_owned(),
+                spec: spec.to_owned(),
+                source,
+            })
+        })
+        .collect()
+}
+
 impl Disturbance {
     /// A light wind for a realistic standalone simulator: a 1 N breeze from the north-west
     /// (0.8 N east, −0.5 N north: about 0.5 m/s² on the 2 kg airframe) with 0.5 N RMS gusts
@@ -61,77 +122,60 @@ impl Disturbance {
 
     /// Parses the short names used on command lines: `none`, `table1`, `section4b`,
     /// `constant:FX,FY,FZ`, `gusts:SEED[,RMS[,MAX_FREQ_HZ]]`.
-    pub fn parse(s: &str) -> Result<Self, SimError> {
-        Self::parse_text(s).map_err(SimError::Spec)
-    }
-
-    fn parse_text(s: &str) -> Result<Self, String> {
+    pub fn parse(s: &str) -> Result<Self, SpecError> {
         let (head, tail) = match s.split_once(':') {
             Some((h, t)) => (h, Some(t)),
             None => (s, None),
-        };
-        let nums = |t: &str| -> Result<Vec<f64>, String> {
-            t.split(',')
-                .map(|x| {
-                    x.trim()
-                        .parse::<f64>()
-                        .map_err(|e| format!("bad number {x:?} in disturbance {s:?}: {e}"))
-                })
-                .collect()
         };
         match (head, tail) {
             ("none", None) => Ok(Disturbance::None),
             ("table1", None) => Ok(Disturbance::Table1),
             ("section4b", None) => Ok(Disturbance::Section4b),
-            ("constant", Some(t)) => {
-                let v = nums(t)?;
-                if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
-                    return Err(format!(
-                        "constant disturbance needs 3 finite numbers, got {t:?}"
-                    ));
-                }
-                Ok(Disturbance::Constant {
-                    force: [v[0], v[1], v[2]],
-                })
-            }
-            ("gusts", Some(t)) => {
-                let v = nums(t)?;
-                if v.is_empty() || v.len() > 3 || v[0] < 0.0 || v[0].fract() != 0.0 {
-                    return Err(format!("gusts needs SEED[,RMS[,MAX_FREQ_HZ]], got {t:?}"));
-                }
-                let rms = v.get(1).copied().unwrap_or(1.0);
-                let max_freq_hz = v.get(2).copied().unwrap_or(1.0);
-                if !(rms.is_finite() && rms >= 0.0 && max_freq_hz.is_finite() && max_freq_hz > 0.05)
-                {
-                    return Err(format!(
-                        "gusts: rms must be >= 0 and max_freq_hz > 0.05, got {t:?}"
-                    ));
-                }
-                Ok(Disturbance::Gusts {
-                    seed: v[0] as u64,
-                    rms,
-                    max_freq_hz,
-                    mean: [0.0; 3],
-                })
-            }
-            _ => Err(format!(
-                "unknown disturbance {s:?}: expected none, table1, section4b, constant:FX,FY,FZ or gusts:SEED[,RMS[,HZ]]"
-            )),
+            ("constant", Some(t)) => Self::parse_constant(s, t),
+            ("gusts", Some(t)) => Self::parse_gusts(s, t),
+            _ => Err(SpecError::Unknown(s.to_owned())),
         }
+    }
+
+    /// `constant:FX,FY,FZ`, `args` being what follows the colon of `spec`.
+    fn parse_constant(spec: &str, args: &str) -> Result<Self, SpecError> {
+        let v = spec_numbers(spec, args)?;
+        if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
+            return Err(SpecError::Constant(args.to_owned()));
+        }
+        Ok(Disturbance::Constant {
+            force: [v[0], v[1], v[2]],
+        })
+    }
+
+    /// `gusts:SEED[,RMS[,MAX_FREQ_HZ]]` (RMS and the frequency default to 1), `args` being
+    /// what follows the colon of `spec`.
+    fn parse_gusts(spec: &str, args: &str) -> Result<Self, SpecError> {
+        let v = spec_numbers(spec, args)?;
+        if v.is_empty() || v.len() > 3 || v[0] < 0.0 || v[0].fract() != 0.0 {
+            return Err(SpecError::GustsShape(args.to_owned()));
+        }
+        let rms = v.get(1).copied().unwrap_or(1.0);
+        let max_freq_hz = v.get(2).copied().unwrap_or(1.0);
+        if !(rms.is_finite() && rms >= 0.0 && max_freq_hz.is_finite() && max_freq_hz > 0.05) {
+            return Err(SpecError::GustsRange(args.to_owned()));
+        }
+        Ok(Disturbance::Gusts {
+            seed: v[0] as u64,
+            rms,
+            max_freq_hz,
+            mean: [0.0; 3],
+        })
     }
 
     /// Checks the parameters (finite forces; gusts: RMS >= 0, highest frequency above the
     /// lowest component's 0.05 Hz). Messages name the field.
-    pub fn validate(&self) -> Result<(), SimError> {
-        self.check().map_err(field)
-    }
-
-    fn check(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), DisturbanceError> {
         let finite = |a: &[f64; 3]| a.iter().all(|x| x.is_finite());
         match self {
             Disturbance::None | Disturbance::Table1 | Disturbance::Section4b => Ok(()),
             Disturbance::Constant { force } if !finite(force) => {
-                Err(format!("force must be finite, got {force:?}"))
+                Err(DisturbanceError::Force(*force))
             }
             Disturbance::Constant { .. } => Ok(()),
             Disturbance::Gusts {
@@ -141,15 +185,13 @@ impl Disturbance {
                 ..
             } => {
                 if !(rms.is_finite() && *rms >= 0.0) {
-                    return Err(format!("rms must be >= 0 N, got {rms}"));
+                    return Err(DisturbanceError::Rms(*rms));
                 }
                 if !(max_freq_hz.is_finite() && *max_freq_hz > 0.05) {
-                    return Err(format!(
-                        "max_freq_hz must be > 0.05 Hz (the lowest gust component), got {max_freq_hz}"
-                    ));
+                    return Err(DisturbanceError::MaxFreq(*max_freq_hz));
                 }
                 if !finite(mean) {
-                    return Err(format!("mean must be finite, got {mean:?}"));
+                    return Err(DisturbanceError::Mean(*mean));
                 }
                 Ok(())
             }

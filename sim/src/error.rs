@@ -1,6 +1,9 @@
 //! The simulator's error type. Every message names what was wrong and where: the config key
 //! (`sim.vehicle.tau must be > 0 …`), the file, or the address.
 
+use crate::disturbance::{DisturbanceError, SpecError};
+use crate::poscontrol::PosControlError;
+use crate::quadrotor::{QuadConfigError, QuadrotorError};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
@@ -19,10 +22,32 @@ pub enum SimError {
     /// A TOML document did not parse into the config (the message names the key).
     #[error("{0}")]
     Toml(String),
+    /// A `[vehicle]` value is out of range (`vehicle.tau must be > 0 s, got 0`).
+    #[error("vehicle.{0}")]
+    Vehicle(#[from] QuadConfigError),
+    /// A `[position_control]` gain or limit is out of range.
+    #[error("position_control.{0}")]
+    PositionControl(#[from] PosControlError),
+    /// A `[disturbance]` parameter is out of range.
+    #[error("disturbance.{0}")]
+    Disturbance(#[from] DisturbanceError),
+    /// The quadrotor could not be built (`vehicle ` + the model's message). The vehicle
+    /// checks its config first, so this only backs up the model's own checks.
+    #[error("vehicle {0}")]
+    Quadrotor(#[from] QuadrotorError),
+    /// An error of a table nested in another (`[sim]` in a config file): `table` is the outer
+    /// tables' path, put in front of the inner error's key.
+    #[error("{table}.{source}")]
+    Within {
+        /// The path of the table the error's key is in (`sim`).
+        table: String,
+        /// The error, its key relative to `table`.
+        source: Box<SimError>,
+    },
     /// A command-line shorthand (`--disturbance gusts:1,0.5`) did not parse; the message
     /// quotes it and says what was expected.
-    #[error("{0}")]
-    Spec(String),
+    #[error(transparent)]
+    Spec(#[from] SpecError),
     /// A file could not be read or written.
     #[error("{}: {source}", path.display())]
     File {
@@ -63,32 +88,25 @@ impl SimError {
     }
 
     /// The same error with `prefix.` put in front of its key (for nested config tables).
+    /// Errors without a key (IO, parsing) are returned as they are.
     pub fn within(self, prefix: &str) -> Self {
         match self {
             SimError::Invalid { key, reason } => SimError::Invalid {
                 key: format!("{prefix}.{key}"),
                 reason,
             },
+            SimError::Within { table, source } => SimError::Within {
+                table: format!("{prefix}.{table}"),
+                source,
+            },
+            e @ (SimError::Vehicle(_)
+            | SimError::PositionControl(_)
+            | SimError::Disturbance(_)
+            | SimError::Quadrotor(_)) => SimError::Within {
+                table: prefix.to_owned(),
+                source: Box::new(e),
+            },
             e => e,
         }
-    }
-}
-
-/// An invalid value from a message of the form "`field` must be …" (key = the first word).
-pub(crate) fn field(msg: String) -> SimError {
-    match msg.split_once(' ') {
-        Some((field, reason)) => SimError::invalid(field, reason),
-        None => SimError::invalid(msg, ""),
-    }
-}
-
-/// The physics modules validate with `Result<(), String>` messages of the form
-/// "`field` must be …"; this makes one an [`SimError::Invalid`] whose key is `prefix.field`
-/// (so it reads exactly as `prefix.` + the message).
-#[cfg(feature = "mavlink-shell")]
-pub(crate) fn from_field_message(prefix: &str, msg: String) -> SimError {
-    match msg.split_once(' ') {
-        Some((field, reason)) => SimError::invalid(format!("{prefix}.{field}"), reason),
-        None => SimError::invalid(format!("{prefix}.{msg}"), ""),
     }
 }

@@ -96,8 +96,8 @@ fn build(args: Args) -> Result<(ServerConfig, SigningSetup, Option<String>), Sim
         sim.disturbance = Disturbance::Table1;
     }
     if let Some(a) = &args.attitude {
-        sim.vehicle.attitude =
-            AttitudeModelKind::parse(a).map_err(|e| SimError::invalid("--attitude", e))?;
+        sim.vehicle.attitude = AttitudeModelKind::parse(a)
+            .map_err(|e| SimError::invalid("--attitude", e.to_string()))?;
     }
     if let Some(d) = &args.disturbance {
         sim.disturbance = Disturbance::parse(d)?;

@@ -11,7 +11,6 @@
 //! No ground, no attitude: this is the plant of the paper's Section IV.
 
 use crate::disturbance::DisturbanceModel;
-use crate::error::{SimError, field};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
@@ -38,24 +37,32 @@ impl Default for Params {
     }
 }
 
+/// A physical parameter out of range ([`Params::validate`]); the message starts with the
+/// field's name, so a caller can put the table's path in front.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ParamsError {
+    /// The mass is not a positive number.
+    #[error("mass must be > 0 kg, got {0}")]
+    Mass(f64),
+    /// Gravity is not a positive number.
+    #[error("gravity must be > 0 m/s², got {0}")]
+    Gravity(f64),
+    /// A drag coefficient is negative or not a number.
+    #[error("drag must be >= 0 on every axis, got {0:?}")]
+    Drag([f64; 3]),
+}
+
 impl Params {
     /// Checks that every parameter is finite and physically meaningful.
-    pub fn validate(&self) -> Result<(), SimError> {
-        self.check().map_err(field)
-    }
-
-    fn check(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ParamsError> {
         if !(self.mass.is_finite() && self.mass > 0.0) {
-            return Err(format!("mass must be > 0 kg, got {}", self.mass));
+            return Err(ParamsError::Mass(self.mass));
         }
         if !(self.gravity.is_finite() && self.gravity > 0.0) {
-            return Err(format!("gravity must be > 0 m/s², got {}", self.gravity));
+            return Err(ParamsError::Gravity(self.gravity));
         }
         if self.drag.iter().any(|d| !(d.is_finite() && *d >= 0.0)) {
-            return Err(format!(
-                "drag must be >= 0 on every axis, got {:?}",
-                self.drag
-            ));
+            return Err(ParamsError::Drag(self.drag));
         }
         Ok(())
     }

@@ -4,7 +4,6 @@
 //! Frame: world ENU (x east, y north, z up), like the physics. Setpoints are per axis;
 //! `None` means "not set" (PX4's NaN). Defaults are PX4's parameter defaults.
 
-use crate::error::{SimError, field};
 use crate::frames::wrap_pi;
 use crate::quadrotor::{AttitudeCommand, QuadConfig, QuadState};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
@@ -68,13 +67,42 @@ impl Default for PosControlParams {
     }
 }
 
+/// A position-controller gain or limit out of range ([`PosControlParams::validate`]); the
+/// message starts with the field's name, so a caller can put the table's path in front.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum PosControlError {
+    /// A gain or limit that must be positive is not.
+    #[error("{field} must be > 0, got {value}")]
+    NotPositive {
+        /// The field (`xy_p`, `z_vel_max_up`, …).
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// A gain that must not be negative is.
+    #[error("{field} must be >= 0, got {value}")]
+    Negative {
+        /// The field (`xy_vel_i`, …).
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// The tilt limit is not inside (0, 90) degrees.
+    #[error("tilt_max_deg must be in (0, 90) deg, got {0}")]
+    TiltMax(f64),
+    /// The thrust limits are out of order or outside 0..1.
+    #[error("thr_min and thr_max must satisfy 0 <= thr_min < thr_max <= 1, got {min} and {max}")]
+    ThrustRange {
+        /// MPC_THR_MIN.
+        min: f64,
+        /// MPC_THR_MAX.
+        max: f64,
+    },
+}
+
 impl PosControlParams {
     /// Checks every gain and limit; messages name the field and the reason.
-    pub fn validate(&self) -> Result<(), SimError> {
-        self.check().map_err(field)
-    }
-
-    fn check(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), PosControlError> {
         let positive = [
             ("xy_p", self.xy_p),
             ("z_p", self.z_p),
@@ -85,9 +113,9 @@ impl PosControlParams {
             ("z_vel_max_dn", self.z_vel_max_dn),
             ("yaw_rate_max_deg", self.yaw_rate_max_deg),
         ];
-        for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{name} must be > 0, got {v}"));
+        for (field, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(PosControlError::NotPositive { field, value });
             }
         }
         let non_negative = [
@@ -96,16 +124,13 @@ impl PosControlParams {
             ("z_vel_i", self.z_vel_i),
             ("z_vel_d", self.z_vel_d),
         ];
-        for (name, v) in non_negative {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{name} must be >= 0, got {v}"));
+        for (field, value) in non_negative {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(PosControlError::Negative { field, value });
             }
         }
         if !(self.tilt_max_deg.is_finite() && self.tilt_max_deg > 0.0 && self.tilt_max_deg < 90.0) {
-            return Err(format!(
-                "tilt_max_deg must be in (0, 90) deg, got {}",
-                self.tilt_max_deg
-            ));
+            return Err(PosControlError::TiltMax(self.tilt_max_deg));
         }
         if !(self.thr_min.is_finite()
             && self.thr_max.is_finite()
@@ -113,10 +138,10 @@ impl PosControlParams {
             && self.thr_min < self.thr_max
             && self.thr_max <= 1.0)
         {
-            return Err(format!(
-                "thr_min and thr_max must satisfy 0 <= thr_min < thr_max <= 1, got {} and {}",
-                self.thr_min, self.thr_max
-            ));
+            return Err(PosControlError::ThrustRange {
+                min: self.thr_min,
+                max: self.thr_max,
+            });
         }
         Ok(())
     }

@@ -25,7 +25,7 @@
 
 use crate::disturbance::{Disturbance, DisturbanceModel};
 use crate::frames::{level_with_yaw, yaw_enu_of};
-use crate::plant::{Params, PointMass};
+use crate::plant::{Params, ParamsError, PointMass};
 use nalgebra::{Matrix4, UnitQuaternion, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 
@@ -46,19 +46,21 @@ pub enum AttitudeModelKind {
     FastPd,
 }
 
+/// An attitude model name [`AttitudeModelKind::parse`] does not know (the name given).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown attitude model {0:?}: expected ideal, first-order, rigid-body, px4 or fast-pd")]
+pub struct UnknownAttitudeModel(pub String);
+
 impl AttitudeModelKind {
     /// Parses `ideal`, `first-order`, `rigid-body`, `px4` or `fast-pd`.
-    pub fn parse(s: &str) -> Result<Self, String> {
+    pub fn parse(s: &str) -> Result<Self, UnknownAttitudeModel> {
         match s {
             "ideal" => Ok(Self::Ideal),
             "first-order" | "first_order" => Ok(Self::FirstOrder),
             "rigid-body" | "rigid_body" => Ok(Self::RigidBody),
             "px4" => Ok(Self::Px4),
             "fast-pd" | "fast_pd" => Ok(Self::FastPd),
-            _ => Err(format!(
-                "unknown attitude model {s:?}: expected ideal, first-order, rigid-body, px4 or \
-                 fast-pd"
-            )),
+            _ => Err(UnknownAttitudeModel(s.to_owned())),
         }
     }
 
@@ -225,62 +227,122 @@ impl Default for QuadConfig {
     }
 }
 
+/// A vehicle parameter out of range ([`QuadConfig::validate`]); the message starts with the
+/// field's path inside the vehicle table, so a caller can put the table's path in front.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum QuadConfigError {
+    /// A mass, gravity or drag parameter.
+    #[error("params.{0}")]
+    Params(#[from] ParamsError),
+    /// The first-order attitude time constant is not positive.
+    #[error("tau must be > 0 s, got {0}")]
+    Tau(f64),
+    /// The hover thrust is outside (0, 1].
+    #[error("hover_thrust must be in (0, 1], got {0}")]
+    HoverThrust(f64),
+    /// The integration step is outside (0, 0.02] s.
+    #[error("dt must be in (0, 0.02] s, got {0}")]
+    Dt(f64),
+    /// The PX4 inner loop's natural frequency or damping is not positive.
+    #[error("px4.wn and px4.zeta must be > 0, got {wn} and {zeta}")]
+    Px4Response {
+        /// ω_n, rad/s.
+        wn: f64,
+        /// ζ.
+        zeta: f64,
+    },
+    /// The PX4 inner loop's dead time is outside [0, 1] s.
+    #[error("px4.delay_s must be in [0, 1] s, got {0}")]
+    Px4Delay(f64),
+    /// The PX4 inner loop's thrust lag is outside [0, 1] s.
+    #[error("px4.thrust_tau_s must be in [0, 1] s, got {0}")]
+    Px4ThrustTau(f64),
+    /// A fast-PD gain is not positive.
+    #[error("fast_pd.att_kp and att_kd must be > 0 on every axis")]
+    FastPdGains,
+    /// The fast-PD motor lag is outside [0, 1] s.
+    #[error("fast_pd.motor_tau_s must be in [0, 1] s, got {0}")]
+    FastPdMotorTau(f64),
+    /// A rigid-body inertia, gain or rate limit is not positive.
+    #[error("rigid_body.inertia, att_p, rate_max and rate_p must be > 0 on every axis")]
+    RigidBodyGains,
+    /// The rigid body's arm, yaw moment or integrator limit is out of range.
+    #[error("rigid_body.arm_length and yaw_moment_coeff must be > 0, rate_i_limit >= 0")]
+    RigidBodyGeometry,
+}
+
+/// Why a [`Quadrotor`] could not be built.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum QuadrotorError {
+    /// The model's configuration is out of range.
+    #[error(transparent)]
+    Config(#[from] QuadConfigError),
+    /// The initial position, velocity or yaw is not finite.
+    #[error("initial state must be finite")]
+    InitialState,
+}
+
 impl QuadConfig {
     /// Checks every parameter.
-    pub fn validate(&self) -> Result<(), String> {
-        self.params.validate().map_err(|e| format!("params.{e}"))?;
+    pub fn validate(&self) -> Result<(), QuadConfigError> {
+        self.params.validate()?;
         if !(self.tau.is_finite() && self.tau > 0.0) {
-            return Err(format!("tau must be > 0 s, got {}", self.tau));
+            return Err(QuadConfigError::Tau(self.tau));
         }
         if !(self.hover_thrust.is_finite() && self.hover_thrust > 0.0 && self.hover_thrust <= 1.0) {
-            return Err(format!(
-                "hover_thrust must be in (0, 1], got {}",
-                self.hover_thrust
-            ));
+            return Err(QuadConfigError::HoverThrust(self.hover_thrust));
         }
         if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 0.02) {
-            return Err(format!("dt must be in (0, 0.02] s, got {}", self.dt));
+            return Err(QuadConfigError::Dt(self.dt));
         }
+        self.validate_px4()?;
+        self.validate_fast_pd()?;
+        self.validate_rigid_body()
+    }
+
+    /// Checks the `px4` inner loop's response, dead time and thrust lag.
+    fn validate_px4(&self) -> Result<(), QuadConfigError> {
         let p4 = &self.px4;
         if !(p4.wn.is_finite() && p4.wn > 0.0 && p4.zeta.is_finite() && p4.zeta > 0.0) {
-            return Err(format!(
-                "px4.wn and px4.zeta must be > 0, got {} and {}",
-                p4.wn, p4.zeta
-            ));
+            return Err(QuadConfigError::Px4Response {
+                wn: p4.wn,
+                zeta: p4.zeta,
+            });
         }
         if !(p4.delay_s.is_finite() && (0.0..=1.0).contains(&p4.delay_s)) {
-            return Err(format!(
-                "px4.delay_s must be in [0, 1] s, got {}",
-                p4.delay_s
-            ));
+            return Err(QuadConfigError::Px4Delay(p4.delay_s));
         }
         if !(p4.thrust_tau_s.is_finite() && (0.0..=1.0).contains(&p4.thrust_tau_s)) {
-            return Err(format!(
-                "px4.thrust_tau_s must be in [0, 1] s, got {}",
-                p4.thrust_tau_s
-            ));
+            return Err(QuadConfigError::Px4ThrustTau(p4.thrust_tau_s));
         }
-        let rb = &self.rigid_body;
-        let pos = |a: &[f64; 3]| a.iter().all(|x| x.is_finite() && *x > 0.0);
+        Ok(())
+    }
+
+    /// Checks the `fast-pd` gains and motor lag.
+    fn validate_fast_pd(&self) -> Result<(), QuadConfigError> {
         let fp = &self.fast_pd;
-        if !(pos(&fp.att_kp) && pos(&fp.att_kd)) {
-            return Err("fast_pd.att_kp and att_kd must be > 0 on every axis".into());
+        if !(all_positive(&fp.att_kp) && all_positive(&fp.att_kd)) {
+            return Err(QuadConfigError::FastPdGains);
         }
         if !(fp.motor_tau_s.is_finite() && (0.0..=1.0).contains(&fp.motor_tau_s)) {
-            return Err(format!(
-                "fast_pd.motor_tau_s must be in [0, 1] s, got {}",
-                fp.motor_tau_s
-            ));
+            return Err(QuadConfigError::FastPdMotorTau(fp.motor_tau_s));
         }
-        if !(pos(&rb.inertia) && pos(&rb.att_p) && pos(&rb.rate_max) && pos(&rb.rate_p)) {
-            return Err(
-                "rigid_body.inertia, att_p, rate_max and rate_p must be > 0 on every axis".into(),
-            );
+        Ok(())
+    }
+
+    /// Checks the rigid body's inertia, controller gains and geometry (`rigid-body` and
+    /// `fast-pd` both use them).
+    fn validate_rigid_body(&self) -> Result<(), QuadConfigError> {
+        let rb = &self.rigid_body;
+        if !(all_positive(&rb.inertia)
+            && all_positive(&rb.att_p)
+            && all_positive(&rb.rate_max)
+            && all_positive(&rb.rate_p))
+        {
+            return Err(QuadConfigError::RigidBodyGains);
         }
         if !(rb.arm_length > 0.0 && rb.yaw_moment_coeff > 0.0 && rb.rate_i_limit >= 0.0) {
-            return Err(
-                "rigid_body.arm_length and yaw_moment_coeff must be > 0, rate_i_limit >= 0".into(),
-            );
+            return Err(QuadConfigError::RigidBodyGeometry);
         }
         Ok(())
     }
@@ -315,6 +377,11 @@ impl QuadConfig {
             ThrustCurve::Quadratic => r.sqrt(),
         }
     }
+}
+
+/// Every axis finite and > 0.
+fn all_positive(a: &[f64; 3]) -> bool {
+    a.iter().all(|x| x.is_finite() && *x > 0.0)
 }
 
 /// What the flight stack asks the airframe for.
@@ -497,12 +564,12 @@ impl Quadrotor {
         cfg: QuadConfig,
         dist: &Disturbance,
         initial: &InitialState,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, QuadrotorError> {
         cfg.validate()?;
         let p = Vector3::from(initial.position);
         let v = Vector3::from(initial.velocity);
         if !(p.iter().chain(v.iter()).all(|x| x.is_finite()) && initial.yaw.is_finite()) {
-            return Err("initial state must be finite".into());
+            return Err(QuadrotorError::InitialState);
         }
         let landed = p.z <= 0.0;
         let q = level_with_yaw(initial.yaw);

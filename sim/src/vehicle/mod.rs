@@ -170,8 +170,7 @@ impl Vehicle {
     /// A vehicle from `cfg` (validated).
     pub fn new(cfg: SimConfig) -> Result<Self, SimError> {
         cfg.validate()?;
-        let quad = Quadrotor::new(cfg.vehicle.clone(), &cfg.disturbance, &cfg.initial)
-            .map_err(|e| SimError::invalid("vehicle", e))?;
+        let quad = Quadrotor::new(cfg.vehicle.clone(), &cfg.disturbance, &cfg.initial)?;
         let streams = telemetry::streams(&cfg);
         let p = quad.state().p;
         let yaw = yaw_enu_of(&quad.state().q);
