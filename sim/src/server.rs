@@ -274,84 +274,148 @@ impl Link {
     }
 }
 
+/// The server thread: serves until `stop`, then completes the log and reports the run.
 fn run(
     sock: UdpSocket,
-    mut vehicle: Vehicle,
+    vehicle: Vehicle,
     cfg: ServerConfig,
     signing: SigningSetup,
-    mut log: Option<TruthLog>,
+    log: Option<TruthLog>,
     stop: Arc<AtomicBool>,
     latest: Arc<Mutex<Option<TruthRow>>>,
 ) -> Result<SimStats, SimError> {
-    let mut link = Link {
-        sock,
-        peer: cfg.peer,
-        clients: Vec::new(),
-        seq: 0,
-        tx: 0,
-        tx_err: 0,
-        signer: signing.key.as_ref().map(|k| Signer::new(k, 0)),
-    };
-    let mut verifier = signing
-        .key
-        .map(|k| Verifier::new(k).allowing_unsigned(!signing.require));
-    let log_period = 1.0 / cfg.log_rate_hz;
-    let mut next_log = 0.0;
-    let mut rx_datagrams = 0u64;
-    let mut last_flush = Instant::now();
-    let start = Instant::now();
-    let mut buf = [0u8; 2048];
-    // Largest chunk of sim time stepped between two socket polls.
-    let max_chunk = 0.01;
-    let mut result = Ok(());
-    while !stop.load(Ordering::SeqCst) {
-        let wall_target = start.elapsed().as_secs_f64() * cfg.speed;
-        let target = wall_target.min(vehicle.time() + max_chunk);
-        // Step the sim, writing a log row whenever its time comes. Each pass either steps
-        // the sim or writes a row, so this terminates.
-        let half_dt = 0.5 * vehicle.quad().config().dt;
-        while vehicle.time() + half_dt <= target {
-            let until = if log.is_some() {
-                target.min(next_log)
+    let mut server = Server::new(sock, vehicle, &cfg, signing, log);
+    server.serve(&stop, &latest)?;
+    server.flush_log()?;
+    Ok(server.stats())
+}
+
+/// Largest chunk of sim time stepped between two socket polls, s.
+const MAX_CHUNK_S: f64 = 0.01;
+
+/// Datagrams read from the socket per pass at most, so stepping the sim can't starve.
+const MAX_DATAGRAMS_PER_PASS: usize = 256;
+
+/// What the server thread owns: the vehicle, the link to its clients, the truth log and the
+/// clocks that pace them.
+struct Server {
+    vehicle: Vehicle,
+    link: Link,
+    /// With a signing key: checks input before the vehicle sees it.
+    verifier: Option<Verifier>,
+    log: Option<TruthLog>,
+    /// Sim seconds between truth-log rows.
+    log_period: f64,
+    /// Sim time of the next truth-log row.
+    next_log: f64,
+    rx_datagrams: u64,
+    /// Sim-clock speed relative to the wall clock.
+    speed: f64,
+    /// Wall-clock time of the start (sim time 0).
+    start: Instant,
+    last_flush: Instant,
+}
+
+impl Server {
+    /// The server for `vehicle` on `sock`, its clock starting now.
+    fn new(
+        sock: UdpSocket,
+        vehicle: Vehicle,
+        cfg: &ServerConfig,
+        signing: SigningSetup,
+        log: Option<TruthLog>,
+    ) -> Self {
+        let link = Link {
+            sock,
+            peer: cfg.peer,
+            clients: Vec::new(),
+            seq: 0,
+            tx: 0,
+            tx_err: 0,
+            signer: signing.key.as_ref().map(|k| Signer::new(k, 0)),
+        };
+        let verifier = signing
+            .key
+            .map(|k| Verifier::new(k).allowing_unsigned(!signing.require));
+        Server {
+            vehicle,
+            link,
+            verifier,
+            log,
+            log_period: 1.0 / cfg.log_rate_hz,
+            next_log: 0.0,
+            rx_datagrams: 0,
+            speed: cfg.speed,
+            last_flush: Instant::now(),
+            start: Instant::now(),
+        }
+    }
+
+    /// Steps the sim against the wall clock and answers the socket until `stop`, publishing
+    /// the truth to `latest` each pass. A truth-log write error ends it (after a flush, so the
+    /// rows written are complete).
+    fn serve(
+        &mut self,
+        stop: &AtomicBool,
+        latest: &Mutex<Option<TruthRow>>,
+    ) -> Result<(), SimError> {
+        while !stop.load(Ordering::SeqCst) {
+            let wall_target = self.wall_sim_time();
+            let target = wall_target.min(self.vehicle.time() + MAX_CHUNK_S);
+            if let Err(e) = self.step_until(target) {
+                self.flush_log()?;
+                return Err(e);
+            }
+            self.drain_socket();
+            if let Ok(mut g) = latest.lock() {
+                *g = Some(self.vehicle.truth());
+            }
+            self.flush_log_every_second()?;
+            self.idle();
+        }
+        Ok(())
+    }
+
+    /// The sim time the wall clock says it is.
+    fn wall_sim_time(&self) -> f64 {
+        self.start.elapsed().as_secs_f64() * self.speed
+    }
+
+    /// Half the sim's step: a step is due once the clock is within it.
+    fn half_dt(&self) -> f64 {
+        0.5 * self.vehicle.quad().config().dt
+    }
+
+    /// Steps the sim to `target`, sending what it says and writing a log row whenever its time
+    /// comes. Each pass either steps the sim or writes a row, so this terminates.
+    fn step_until(&mut self, target: f64) -> Result<(), SimError> {
+        let half_dt = self.half_dt();
+        while self.vehicle.time() + half_dt <= target {
+            let until = if self.log.is_some() {
+                target.min(self.next_log)
             } else {
                 target
             };
-            let out = vehicle.tick(until);
-            link.send(&vehicle, out, None);
-            if let Some(w) = log.as_mut()
-                && vehicle.time() + half_dt >= next_log
+            let out = self.vehicle.tick(until);
+            self.link.send(&self.vehicle, out, None);
+            if let Some(w) = self.log.as_mut()
+                && self.vehicle.time() + half_dt >= self.next_log
             {
-                if let Err(e) = w.write(&vehicle.truth()) {
-                    result = Err(e);
-                    break;
-                }
-                next_log += log_period;
+                w.write(&self.vehicle.truth())?;
+                self.next_log += self.log_period;
             }
         }
-        if result.is_err() {
-            break;
-        }
-        // Drain the socket.
-        for _ in 0..256 {
-            match link.sock.recv_from(&mut buf) {
+        Ok(())
+    }
+
+    /// Hands the datagrams waiting on the socket to the vehicle and sends its answers back.
+    fn drain_socket(&mut self) {
+        let mut buf = [0u8; 2048];
+        for _ in 0..MAX_DATAGRAMS_PER_PASS {
+            match self.link.sock.recv_from(&mut buf) {
                 Ok((n, from)) => {
-                    rx_datagrams += 1;
-                    // With a key, only verified frames (and unsigned ones unless required)
-                    // reach the vehicle, and only their senders get telemetry.
-                    let verified;
-                    let data = match verifier.as_mut() {
-                        Some(v) => {
-                            verified = v.filter(&buf[..n]);
-                            if verified.is_empty() {
-                                continue;
-                            }
-                            &verified[..]
-                        }
-                        None => &buf[..n],
-                    };
-                    link.remember(from);
-                    let out = vehicle.handle_datagram(vehicle.time(), data);
-                    link.send(&vehicle, out, Some(from));
+                    self.rx_datagrams += 1;
+                    self.receive(&buf[..n], from);
                 }
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock => break,
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
@@ -359,47 +423,81 @@ fn run(
                 Err(_) => continue,
             }
         }
-        if let Ok(mut g) = latest.lock() {
-            *g = Some(vehicle.truth());
-        }
-        if last_flush.elapsed() >= Duration::from_secs(1) {
-            if let Some(w) = log.as_mut() {
-                w.flush()?;
+    }
+
+    /// One datagram from `from`. With a key, only verified frames (and unsigned ones unless
+    /// required) reach the vehicle, and only their senders get telemetry.
+    fn receive(&mut self, datagram: &[u8], from: SocketAddr) {
+        let verified;
+        let data = match self.verifier.as_mut() {
+            Some(v) => {
+                verified = v.filter(datagram);
+                if verified.is_empty() {
+                    return;
+                }
+                &verified[..]
             }
-            last_flush = Instant::now();
+            None => datagram,
+        };
+        self.link.remember(from);
+        let out = self.vehicle.handle_datagram(self.vehicle.time(), data);
+        self.link.send(&self.vehicle, out, Some(from));
+    }
+
+    /// Flushes the truth log once a (wall-clock) second, so a reader sees it grow.
+    fn flush_log_every_second(&mut self) -> Result<(), SimError> {
+        if self.last_flush.elapsed() >= Duration::from_secs(1) {
+            self.flush_log()?;
+            self.last_flush = Instant::now();
         }
-        // Idle until the next sim step is due (it runs once the wall clock reaches
-        // time + dt/2), or poll again at once when behind.
-        let due = vehicle.time() + half_dt - start.elapsed().as_secs_f64() * cfg.speed;
+        Ok(())
+    }
+
+    /// Writes out the truth log's buffered rows (nothing without a log).
+    fn flush_log(&mut self) -> Result<(), SimError> {
+        match self.log.as_mut() {
+            Some(w) => w.flush(),
+            None => Ok(()),
+        }
+    }
+
+    /// Idles until the next sim step is due (it runs once the wall clock reaches
+    /// time + dt/2), or returns at once when behind.
+    fn idle(&self) {
+        let due = self.vehicle.time() + self.half_dt() - self.wall_sim_time();
         if due > 0.0 {
-            let wait = (due / cfg.speed).clamp(0.00005, 0.001);
+            let wait = (due / self.speed).clamp(0.00005, 0.001);
             std::thread::sleep(Duration::from_secs_f64(wait));
         }
     }
-    if let Some(w) = log.as_mut() {
-        w.flush()?;
+
+    /// What happened during the run, and where the vehicle ended.
+    fn stats(&self) -> SimStats {
+        let st = self.vehicle.stats();
+        let s = self.vehicle.quad().state();
+        SimStats {
+            rx_datagrams: self.rx_datagrams,
+            rx_messages: st.rx_messages,
+            rx_malformed: st.rx_malformed,
+            rx_foreign: st.rx_foreign,
+            rx_unknown: st.rx_unknown,
+            rx_setpoints: st.rx_setpoints,
+            rx_invalid_setpoints: st.rx_invalid_setpoints,
+            commands_acked: st.commands_acked,
+            tx_datagrams: self.link.tx,
+            tx_errors: self.link.tx_err,
+            failsafes: st.failsafes,
+            sim_time_s: self.vehicle.time(),
+            final_armed: self.vehicle.armed(),
+            final_landed: s.landed,
+            final_mode: self.vehicle.mode().name().to_string(),
+            final_position_enu: [s.p.x, s.p.y, s.p.z],
+            log_rows: self.log.as_ref().map_or(0, TruthLog::rows),
+            signing: self
+                .verifier
+                .as_ref()
+                .map(|v| v.stats().clone())
+                .unwrap_or_default(),
+        }
     }
-    result?;
-    let st = vehicle.stats();
-    let s = vehicle.quad().state();
-    Ok(SimStats {
-        rx_datagrams,
-        rx_messages: st.rx_messages,
-        rx_malformed: st.rx_malformed,
-        rx_foreign: st.rx_foreign,
-        rx_unknown: st.rx_unknown,
-        rx_setpoints: st.rx_setpoints,
-        rx_invalid_setpoints: st.rx_invalid_setpoints,
-        commands_acked: st.commands_acked,
-        tx_datagrams: link.tx,
-        tx_errors: link.tx_err,
-        failsafes: st.failsafes,
-        sim_time_s: vehicle.time(),
-        final_armed: vehicle.armed(),
-        final_landed: s.landed,
-        final_mode: vehicle.mode().name().to_string(),
-        final_position_enu: [s.p.x, s.p.y, s.p.z],
-        log_rows: log.as_ref().map_or(0, TruthLog::rows),
-        signing: verifier.map(|v| v.stats().clone()).unwrap_or_default(),
-    })
 }
