@@ -16,6 +16,7 @@ use super::params::Param;
 use super::{Outgoing, Vehicle, text};
 use crate::frames::{wrap_pi, yaw_enu_from_ned, yaw_enu_of};
 use crate::poscontrol::TrajectorySetpoint;
+use crate::quadrotor::QuadState;
 use mavlink::dialects::common::*;
 use nalgebra::Vector3;
 
@@ -47,6 +48,31 @@ enum Phase {
     HoldForever,
     /// Descending at a NAV_LAND item.
     Descend,
+}
+
+/// What a mission pass reads once, at its start: every item it runs sees the same state,
+/// time and limits.
+#[derive(Clone, Copy, Debug)]
+struct Pass {
+    /// The vehicle's state.
+    s: QuadState,
+    /// Sim time, s.
+    now: f64,
+    /// Motion limits for legs.
+    lim: Limits,
+    /// The position controller's period, s (a leg advances by it each pass).
+    dt: f64,
+    /// NAV_MC_ALT_RAD, m: vertical acceptance.
+    acc_alt: f64,
+}
+
+/// What running a mission item did this pass.
+#[derive(Clone, Copy, Debug)]
+enum ItemStep {
+    /// Done with (or jumped from): run the next current item in the same pass.
+    Next,
+    /// This pass's setpoint.
+    Setpoint(TrajectorySetpoint),
 }
 
 /// A straight line travelled by the setpoint.
@@ -676,15 +702,19 @@ impl Vehicle {
         sp
     }
 
+    /// One pass of AUTO.MISSION: the items from the current one on, until one gives a
+    /// setpoint (at most 64 items).
     fn mission_pass(&mut self, out: &mut Vec<Outgoing>) -> TrajectorySetpoint {
-        let s = *self.quad.state();
-        let now = self.time();
-        let lim = self.limits();
-        let dt = self.pc_period;
-        let acc_alt = self.params.get(Param::NavMcAltRad);
+        let pass = Pass {
+            s: *self.quad.state(),
+            now: self.time(),
+            lim: self.limits(),
+            dt: self.pc_period,
+            acc_alt: self.params.get(Param::NavMcAltRad),
+        };
         if self.nav.progress == Progress::Complete {
             // Landed at the end of the mission: stay down until the auto-disarm.
-            return self.descend(s.p.x, s.p.y);
+            return self.descend(pass.s.p.x, pass.s.p.y);
         }
         for _ in 0..64 {
             if self.mode != Mode::AutoMission {
@@ -699,163 +729,197 @@ impl Vehicle {
                 self.mission_done(out);
                 return self.hold;
             };
-            let seq = self.nav.current;
-            use MavCmd::*;
-            match it.command {
-                MAV_CMD_DO_CHANGE_SPEED => {
-                    let v = f64::from(it.params[1]);
-                    self.change_speed((v.is_finite() && v > 0.0).then_some(v));
-                    self.reached(seq, out);
-                    self.next_item();
-                    continue;
-                }
-                MAV_CMD_DO_JUMP => {
-                    let target = it.params[0] as i64;
-                    let repeat = it.params[1] as i32;
-                    let left = match self.nav.jumps.iter_mut().find(|j| j.0 == seq) {
-                        Some(j) => &mut j.1,
-                        None => {
-                            self.nav.jumps.push((seq, repeat));
-                            &mut self.nav.jumps.last_mut().expect("just pushed").1
-                        }
-                    };
-                    let valid = target >= 0 && (target as usize) < self.plans.mission.len();
-                    if valid && (*left > 0 || repeat < 0) {
-                        *left -= 1;
-                        self.nav.current = target as u16;
-                        self.nav.phase = Phase::Start;
-                        self.nav.leg = None;
-                    } else {
-                        self.next_item();
-                    }
-                    continue;
-                }
-                MAV_CMD_NAV_RETURN_TO_LAUNCH => {
-                    self.reached(seq, out);
-                    self.nav.progress = Progress::Complete;
-                    self.set_mode(Mode::AutoRtl, out);
-                    return self.rtl_setpoint();
-                }
-                MAV_CMD_NAV_WAYPOINT
-                | MAV_CMD_NAV_LOITER_TIME
-                | MAV_CMD_NAV_LOITER_UNLIM
-                | MAV_CMD_NAV_TAKEOFF
-                | MAV_CMD_NAV_LAND
-                | MAV_CMD_NAV_DELAY => {}
-                // DO_ and CONDITION_ items the simulator has nothing to do for.
-                _ => {
-                    self.reached(seq, out);
-                    self.next_item();
-                    continue;
-                }
+            if let ItemStep::Setpoint(sp) = self.run_item(&it, &pass, out) {
+                return sp;
             }
-            // A NAV item.
-            if self.nav.phase == Phase::Start {
-                let target = self.item_target(&it, &s.p);
-                match it.command {
-                    MAV_CMD_NAV_TAKEOFF => {
-                        let z = if f64::from(it.z).is_finite() {
-                            target.z
-                        } else {
-                            self.params.get(Param::MisTakeoffAlt)
-                        };
-                        let to = Vector3::new(s.p.x, s.p.y, z);
-                        let v = self.params.get(Param::MpcTkoSpeed);
-                        self.nav.leg = Some(Leg::new(s.p, to, self.cruise(), None).climbing_at(v));
-                        self.nav.phase = Phase::Travel;
-                    }
-                    MAV_CMD_NAV_DELAY => {
-                        let d = f64::from(it.params[0]);
-                        self.hold = TrajectorySetpoint::hold(&s.p, yaw_enu_of(&s.q));
-                        self.nav.phase = Phase::Hold(now + if d > 0.0 { d } else { 0.0 });
-                    }
-                    _ if s.landed => {
-                        // Mission started on the ground: climb first (PX4 takes off to the
-                        // first waypoint's altitude, at least MIS_TAKEOFF_ALT).
-                        let z = target.z.max(self.params.get(Param::MisTakeoffAlt));
-                        let to = Vector3::new(s.p.x, s.p.y, z);
-                        let v = self.params.get(Param::MpcTkoSpeed);
-                        self.nav.leg = Some(Leg::new(s.p, to, self.cruise(), None).climbing_at(v));
-                        self.nav.phase = Phase::ImplicitTakeoff;
-                    }
-                    MAV_CMD_NAV_LAND => {
-                        let to = Vector3::new(target.x, target.y, s.p.z);
-                        self.nav.leg = Some(Leg::new(s.p, to, self.cruise(), None));
-                        self.nav.phase = Phase::Travel;
-                    }
-                    _ => {
-                        let yaw = f64::from(it.params[3]);
-                        let yaw = yaw.is_finite().then(|| yaw_enu_from_ned(yaw.to_radians()));
-                        self.nav.leg = Some(Leg::new(s.p, target, self.cruise(), yaw));
-                        self.nav.phase = Phase::Travel;
-                    }
-                }
-            }
-            let Some(mut leg) = self.nav.leg else {
-                // Holding (delay) with no leg.
-                if let Phase::Hold(until) = self.nav.phase
-                    && now >= until
-                {
-                    self.reached(seq, out);
-                    self.next_item();
-                    continue;
-                }
-                return self.hold;
-            };
-            let sp = leg.advance(dt, lim);
-            self.nav.leg = Some(leg);
-            let dz = (s.p.z - leg.to.z).abs();
-            let dxy = (s.p.xy() - leg.to.xy()).norm();
-            match self.nav.phase {
-                Phase::ImplicitTakeoff if leg.done() && dz < acc_alt => {
-                    self.nav.phase = Phase::Start;
-                    self.nav.leg = None;
-                }
-                Phase::Travel => {
-                    let radius = match it.command {
-                        MAV_CMD_NAV_WAYPOINT if it.params[1] > 0.0 => f64::from(it.params[1]),
-                        _ => self.params.get(Param::NavAccRad),
-                    };
-                    let arrived = leg.done()
-                        && dz < acc_alt
-                        && (it.command == MAV_CMD_NAV_TAKEOFF || dxy < radius);
-                    if arrived {
-                        match it.command {
-                            MAV_CMD_NAV_LAND => self.nav.phase = Phase::Descend,
-                            MAV_CMD_NAV_LOITER_UNLIM => {
-                                self.reached(seq, out);
-                                self.nav.phase = Phase::HoldForever;
-                            }
-                            MAV_CMD_NAV_WAYPOINT | MAV_CMD_NAV_LOITER_TIME
-                                if it.params[0] > 0.0 =>
-                            {
-                                self.nav.phase = Phase::Hold(now + f64::from(it.params[0]));
-                            }
-                            _ => {
-                                self.reached(seq, out);
-                                self.next_item();
-                                continue;
-                            }
-                        }
-                    }
-                }
-                Phase::Hold(until) if now >= until => {
-                    self.reached(seq, out);
-                    self.next_item();
-                    continue;
-                }
-                Phase::Descend => {
-                    if s.landed {
-                        self.reached(seq, out);
-                        self.nav.progress = Progress::Complete;
-                        self.nav.current = seq;
-                    }
-                    return self.descend(leg.to.x, leg.to.y);
-                }
-                _ => {}
-            }
-            return sp;
         }
         self.hold
+    }
+
+    /// The current item `it`, this pass: DO_ and CONDITION_ items act at once, NAV items fly.
+    fn run_item(&mut self, it: &Item, pass: &Pass, out: &mut Vec<Outgoing>) -> ItemStep {
+        let seq = self.nav.current;
+        use MavCmd::*;
+        match it.command {
+            MAV_CMD_DO_CHANGE_SPEED => {
+                let v = f64::from(it.params[1]);
+                self.change_speed((v.is_finite() && v > 0.0).then_some(v));
+                self.finish_item(seq, out)
+            }
+            MAV_CMD_DO_JUMP => {
+                self.jump(it, seq);
+                ItemStep::Next
+            }
+            MAV_CMD_NAV_RETURN_TO_LAUNCH => {
+                self.reached(seq, out);
+                self.nav.progress = Progress::Complete;
+                self.set_mode(Mode::AutoRtl, out);
+                ItemStep::Setpoint(self.rtl_setpoint())
+            }
+            MAV_CMD_NAV_WAYPOINT
+            | MAV_CMD_NAV_LOITER_TIME
+            | MAV_CMD_NAV_LOITER_UNLIM
+            | MAV_CMD_NAV_TAKEOFF
+            | MAV_CMD_NAV_LAND
+            | MAV_CMD_NAV_DELAY => self.fly_item(it, seq, pass, out),
+            // DO_ and CONDITION_ items the simulator has nothing to do for.
+            _ => self.finish_item(seq, out),
+        }
+    }
+
+    /// Item `seq` is done: report it reached and go on to the next within this pass.
+    fn finish_item(&mut self, seq: u16, out: &mut [Outgoing]) -> ItemStep {
+        self.reached(seq, out);
+        self.next_item();
+        ItemStep::Next
+    }
+
+    /// DO_JUMP at `seq`: to item param1, param2 times (negative: for ever), then on.
+    fn jump(&mut self, it: &Item, seq: u16) {
+        let target = it.params[0] as i64;
+        let repeat = it.params[1] as i32;
+        let k = match self.nav.jumps.iter().position(|j| j.0 == seq) {
+            Some(k) => k,
+            None => {
+                self.nav.jumps.push((seq, repeat));
+                self.nav.jumps.len() - 1
+            }
+        };
+        let valid = target >= 0 && (target as usize) < self.plans.mission.len();
+        let left = &mut self.nav.jumps[k].1;
+        if valid && (*left > 0 || repeat < 0) {
+            *left -= 1;
+            self.nav.current = target as u16;
+            self.nav.phase = Phase::Start;
+            self.nav.leg = None;
+        } else {
+            self.next_item();
+        }
+    }
+
+    /// The NAV item `it` (number `seq`): set up on the first pass, then follow its leg (or
+    /// wait, for a delay) and move to the item's next phase when it gets there.
+    fn fly_item(&mut self, it: &Item, seq: u16, pass: &Pass, out: &mut [Outgoing]) -> ItemStep {
+        if self.nav.phase == Phase::Start {
+            self.start_item(it, pass);
+        }
+        let Some(mut leg) = self.nav.leg else {
+            // Holding (delay) with no leg.
+            if let Phase::Hold(until) = self.nav.phase
+                && pass.now >= until
+            {
+                return self.finish_item(seq, out);
+            }
+            return ItemStep::Setpoint(self.hold);
+        };
+        let sp = leg.advance(pass.dt, pass.lim);
+        self.nav.leg = Some(leg);
+        let dz = (pass.s.p.z - leg.to.z).abs();
+        match self.nav.phase {
+            Phase::ImplicitTakeoff if leg.done() && dz < pass.acc_alt => {
+                self.nav.phase = Phase::Start;
+                self.nav.leg = None;
+            }
+            Phase::Travel if self.arrived(it, &leg, pass) => {
+                return self.arrive(it, seq, sp, pass.now, out);
+            }
+            Phase::Hold(until) if pass.now >= until => return self.finish_item(seq, out),
+            Phase::Descend => {
+                if pass.s.landed {
+                    self.reached(seq, out);
+                    self.nav.progress = Progress::Complete;
+                    self.nav.current = seq;
+                }
+                return ItemStep::Setpoint(self.descend(leg.to.x, leg.to.y));
+            }
+            _ => {}
+        }
+        ItemStep::Setpoint(sp)
+    }
+
+    /// The first pass of the NAV item `it`: its leg (or its hold, for a delay) and phase.
+    fn start_item(&mut self, it: &Item, pass: &Pass) {
+        use MavCmd::*;
+        let s = &pass.s;
+        let target = self.item_target(it, &s.p);
+        match it.command {
+            MAV_CMD_NAV_TAKEOFF => {
+                let z = if f64::from(it.z).is_finite() {
+                    target.z
+                } else {
+                    self.params.get(Param::MisTakeoffAlt)
+                };
+                self.nav.leg = Some(self.climb(&s.p, z));
+                self.nav.phase = Phase::Travel;
+            }
+            MAV_CMD_NAV_DELAY => {
+                let d = f64::from(it.params[0]);
+                self.hold = TrajectorySetpoint::hold(&s.p, yaw_enu_of(&s.q));
+                self.nav.phase = Phase::Hold(pass.now + if d > 0.0 { d } else { 0.0 });
+            }
+            _ if s.landed => {
+                // Mission started on the ground: climb first (PX4 takes off to the
+                // first waypoint's altitude, at least MIS_TAKEOFF_ALT).
+                let z = target.z.max(self.params.get(Param::MisTakeoffAlt));
+                self.nav.leg = Some(self.climb(&s.p, z));
+                self.nav.phase = Phase::ImplicitTakeoff;
+            }
+            MAV_CMD_NAV_LAND => {
+                let to = Vector3::new(target.x, target.y, s.p.z);
+                self.nav.leg = Some(Leg::new(s.p, to, self.cruise(), None));
+                self.nav.phase = Phase::Travel;
+            }
+            _ => {
+                let yaw = f64::from(it.params[3]);
+                let yaw = yaw.is_finite().then(|| yaw_enu_from_ned(yaw.to_radians()));
+                self.nav.leg = Some(Leg::new(s.p, target, self.cruise(), yaw));
+                self.nav.phase = Phase::Travel;
+            }
+        }
+    }
+
+    /// A vertical climb from `p` to height `z` at MPC_TKO_SPEED.
+    fn climb(&self, p: &Vector3<f64>, z: f64) -> Leg {
+        let to = Vector3::new(p.x, p.y, z);
+        let v = self.params.get(Param::MpcTkoSpeed);
+        Leg::new(*p, to, self.cruise(), None).climbing_at(v)
+    }
+
+    /// Whether the vehicle is at the end of `leg` flying item `it`: the setpoint there, within
+    /// NAV_MC_ALT_RAD vertically and (but for a takeoff) the acceptance radius horizontally.
+    fn arrived(&self, it: &Item, leg: &Leg, pass: &Pass) -> bool {
+        use MavCmd::*;
+        let radius = match it.command {
+            MAV_CMD_NAV_WAYPOINT if it.params[1] > 0.0 => f64::from(it.params[1]),
+            _ => self.params.get(Param::NavAccRad),
+        };
+        let dz = (pass.s.p.z - leg.to.z).abs();
+        let dxy = (pass.s.p.xy() - leg.to.xy()).norm();
+        leg.done() && dz < pass.acc_alt && (it.command == MAV_CMD_NAV_TAKEOFF || dxy < radius)
+    }
+
+    /// At item `it`'s position at time `now`: descend (land), loiter, hold for its time (all
+    /// with the leg's setpoint `sp` this pass), or go on.
+    fn arrive(
+        &mut self,
+        it: &Item,
+        seq: u16,
+        sp: TrajectorySetpoint,
+        now: f64,
+        out: &mut [Outgoing],
+    ) -> ItemStep {
+        use MavCmd::*;
+        match it.command {
+            MAV_CMD_NAV_LAND => self.nav.phase = Phase::Descend,
+            MAV_CMD_NAV_LOITER_UNLIM => {
+                self.reached(seq, out);
+                self.nav.phase = Phase::HoldForever;
+            }
+            MAV_CMD_NAV_WAYPOINT | MAV_CMD_NAV_LOITER_TIME if it.params[0] > 0.0 => {
+                self.nav.phase = Phase::Hold(now + f64::from(it.params[0]));
+            }
+            _ => return self.finish_item(seq, out),
+        }
+        ItemStep::Setpoint(sp)
     }
 }
