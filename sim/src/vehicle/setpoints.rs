@@ -81,106 +81,53 @@ impl Vehicle {
         self.accept_setpoint(OffboardSetpoint::Attitude(cmd));
     }
 
+    /// SET_POSITION_TARGET_LOCAL_NED: the used fields, in the local or the body frame, as a
+    /// trajectory setpoint. Refused (and counted) when PX4 would refuse it.
     pub(super) fn handle_position_target(
         &mut self,
         m: &SET_POSITION_TARGET_LOCAL_NED_DATA,
         out: &mut Vec<Outgoing>,
     ) {
-        type T = PositionTargetTypemask;
+        if let Some(why) = unsupported_position_target(m) {
+            self.reject_setpoint(why, out);
+            return;
+        }
+        let ned = NedTarget::of(m);
+        if ned.is_empty() {
+            self.reject_setpoint("SET_POSITION_TARGET_LOCAL_NED invalid", out);
+            return;
+        }
         let body = m.coordinate_frame == MavFrame::MAV_FRAME_BODY_NED;
-        if m.coordinate_frame != MavFrame::MAV_FRAME_LOCAL_NED && !body {
-            self.stats.rx_invalid_setpoints += 1;
-            out.push(text(
-                MavSeverity::MAV_SEVERITY_WARNING,
-                "SET_POSITION_TARGET_LOCAL_NED coordinate frame unsupported",
-            ));
-            return;
-        }
-        let mask = m.type_mask;
-        let ign = |bit: T| mask.contains(bit);
-        let acc_ignored = ign(T::POSITION_TARGET_TYPEMASK_AX_IGNORE)
-            && ign(T::POSITION_TARGET_TYPEMASK_AY_IGNORE)
-            && ign(T::POSITION_TARGET_TYPEMASK_AZ_IGNORE);
-        if ign(T::POSITION_TARGET_TYPEMASK_FORCE_SET) && !acc_ignored {
-            self.stats.rx_invalid_setpoints += 1;
-            out.push(text(
-                MavSeverity::MAV_SEVERITY_WARNING,
-                "SET_POSITION_TARGET_LOCAL_NED force setpoint unsupported",
-            ));
-            return;
-        }
-        let pick = |bit: T, v: f32| (!ign(bit) && v.is_finite()).then_some(f64::from(v));
-        let pos_ned = [
-            pick(T::POSITION_TARGET_TYPEMASK_X_IGNORE, m.x),
-            pick(T::POSITION_TARGET_TYPEMASK_Y_IGNORE, m.y),
-            pick(T::POSITION_TARGET_TYPEMASK_Z_IGNORE, m.z),
-        ];
-        let vel_ned = [
-            pick(T::POSITION_TARGET_TYPEMASK_VX_IGNORE, m.vx),
-            pick(T::POSITION_TARGET_TYPEMASK_VY_IGNORE, m.vy),
-            pick(T::POSITION_TARGET_TYPEMASK_VZ_IGNORE, m.vz),
-        ];
-        let acc_ned = [
-            pick(T::POSITION_TARGET_TYPEMASK_AX_IGNORE, m.afx),
-            pick(T::POSITION_TARGET_TYPEMASK_AY_IGNORE, m.afy),
-            pick(T::POSITION_TARGET_TYPEMASK_AZ_IGNORE, m.afz),
-        ];
-        let yaw_ned = pick(T::POSITION_TARGET_TYPEMASK_YAW_IGNORE, m.yaw);
-        let yaw_rate_ned = pick(T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE, m.yaw_rate);
-        let none3 = |a: &[Option<f64>; 3]| a.iter().all(Option::is_none);
-        if none3(&pos_ned)
-            && none3(&vel_ned)
-            && none3(&acc_ned)
-            && yaw_ned.is_none()
-            && yaw_rate_ned.is_none()
-        {
-            self.stats.rx_invalid_setpoints += 1;
-            out.push(text(
-                MavSeverity::MAV_SEVERITY_WARNING,
-                "SET_POSITION_TARGET_LOCAL_NED invalid",
-            ));
-            return;
-        }
-        // NED (north, east, down) → ENU (east, north, up), per axis.
-        let to_enu = |a: [Option<f64>; 3]| [a[1], a[0], a[2].map(|d| -d)];
-        let mut pos = to_enu(pos_ned);
-        let mut vel = to_enu(vel_ned);
-        let mut acc = to_enu(acc_ned);
+        let sp = self.trajectory_setpoint(ned, body);
+        self.accept_setpoint(OffboardSetpoint::Trajectory(sp));
+    }
+
+    /// Counts a refused setpoint and says why (as PX4 does, a warning).
+    fn reject_setpoint(&mut self, why: &'static str, out: &mut Vec<Outgoing>) {
+        self.stats.rx_invalid_setpoints += 1;
+        out.push(text(MavSeverity::MAV_SEVERITY_WARNING, why));
+    }
+
+    /// `ned` in the physics' ENU; `body`: given in MAV_FRAME_BODY_NED (x forward, y right,
+    /// z down), relative to the vehicle's heading and (for positions) its current position.
+    fn trajectory_setpoint(&self, ned: NedTarget, body: bool) -> TrajectorySetpoint {
+        let mut pos = ned_to_enu(ned.pos);
+        let mut vel = ned_to_enu(ned.vel);
+        let mut acc = ned_to_enu(ned.acc);
         if body {
-            // MAV_FRAME_BODY_NED: x forward, y right, z down, relative to the vehicle's heading
-            // and (for positions) its current position.
             let s = self.quad.state();
             let yaw = yaw_enu_of(&s.q);
-            let (c, sn) = (yaw.cos(), yaw.sin());
-            let rot = |a: [Option<f64>; 3], add: Option<&Vector3<f64>>| {
-                // body-NED (fwd, right) → ENU: fwd → (c, s), right → (s, −c).
-                let (f, r) = (a[1], a[0]); // to_enu swapped them: a[0] = right, a[1] = fwd
-                let (x, y) = match (f, r) {
-                    (None, None) => (None, None),
-                    (f, r) => {
-                        let (f, r) = (f.unwrap_or(0.0), r.unwrap_or(0.0));
-                        (Some(f * c + r * sn), Some(f * sn - r * c))
-                    }
-                };
-                let z = a[2];
-                match add {
-                    Some(p) => [x.map(|x| x + p.x), y.map(|y| y + p.y), z.map(|z| z + p.z)],
-                    None => [x, y, z],
-                }
-            };
-            let p = s.p;
-            pos = rot(pos, Some(&p));
-            vel = rot(vel, None);
-            acc = rot(acc, None);
+            pos = body_to_enu(pos, yaw, Some(&s.p));
+            vel = body_to_enu(vel, yaw, None);
+            acc = body_to_enu(acc, yaw, None);
         }
-        let sp = TrajectorySetpoint {
+        TrajectorySetpoint {
             pos,
             vel,
             acc,
-            yaw: yaw_ned.map(yaw_enu_from_ned),
-            yaw_rate: yaw_rate_ned.map(|r| -r),
-        };
-        self.accept_setpoint(OffboardSetpoint::Trajectory(sp));
+            yaw: ned.yaw.map(yaw_enu_from_ned),
+            yaw_rate: ned.yaw_rate.map(|r| -r),
+        }
     }
 
     fn accept_setpoint(&mut self, sp: OffboardSetpoint) {
@@ -189,5 +136,97 @@ impl Vehicle {
         // PX4 only *uses* setpoints in OFFBOARD; the stream is proof-of-life either way.
         // We store the latest so it takes effect the moment OFFBOARD is entered.
         self.offboard_sp = Some(sp);
+    }
+}
+
+/// Why PX4 refuses `m` whatever its values (the frame, or a force setpoint), if it does.
+fn unsupported_position_target(m: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> Option<&'static str> {
+    type T = PositionTargetTypemask;
+    let body = m.coordinate_frame == MavFrame::MAV_FRAME_BODY_NED;
+    if m.coordinate_frame != MavFrame::MAV_FRAME_LOCAL_NED && !body {
+        return Some("SET_POSITION_TARGET_LOCAL_NED coordinate frame unsupported");
+    }
+    let mask = m.type_mask;
+    let acc_ignored = mask.contains(T::POSITION_TARGET_TYPEMASK_AX_IGNORE)
+        && mask.contains(T::POSITION_TARGET_TYPEMASK_AY_IGNORE)
+        && mask.contains(T::POSITION_TARGET_TYPEMASK_AZ_IGNORE);
+    if mask.contains(T::POSITION_TARGET_TYPEMASK_FORCE_SET) && !acc_ignored {
+        return Some("SET_POSITION_TARGET_LOCAL_NED force setpoint unsupported");
+    }
+    None
+}
+
+/// The fields of a SET_POSITION_TARGET_LOCAL_NED that its type_mask uses and that are finite
+/// (`None` otherwise), still NED.
+#[derive(Clone, Copy, Debug)]
+struct NedTarget {
+    pos: [Option<f64>; 3],
+    vel: [Option<f64>; 3],
+    acc: [Option<f64>; 3],
+    yaw: Option<f64>,
+    yaw_rate: Option<f64>,
+}
+
+impl NedTarget {
+    /// The used fields of `m`.
+    fn of(m: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> Self {
+        type T = PositionTargetTypemask;
+        let pick =
+            |bit: T, v: f32| (!m.type_mask.contains(bit) && v.is_finite()).then_some(f64::from(v));
+        NedTarget {
+            pos: [
+                pick(T::POSITION_TARGET_TYPEMASK_X_IGNORE, m.x),
+                pick(T::POSITION_TARGET_TYPEMASK_Y_IGNORE, m.y),
+                pick(T::POSITION_TARGET_TYPEMASK_Z_IGNORE, m.z),
+            ],
+            vel: [
+                pick(T::POSITION_TARGET_TYPEMASK_VX_IGNORE, m.vx),
+                pick(T::POSITION_TARGET_TYPEMASK_VY_IGNORE, m.vy),
+                pick(T::POSITION_TARGET_TYPEMASK_VZ_IGNORE, m.vz),
+            ],
+            acc: [
+                pick(T::POSITION_TARGET_TYPEMASK_AX_IGNORE, m.afx),
+                pick(T::POSITION_TARGET_TYPEMASK_AY_IGNORE, m.afy),
+                pick(T::POSITION_TARGET_TYPEMASK_AZ_IGNORE, m.afz),
+            ],
+            yaw: pick(T::POSITION_TARGET_TYPEMASK_YAW_IGNORE, m.yaw),
+            yaw_rate: pick(T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE, m.yaw_rate),
+        }
+    }
+
+    /// Nothing to fly: every field ignored or not finite.
+    fn is_empty(&self) -> bool {
+        let none3 = |a: &[Option<f64>; 3]| a.iter().all(Option::is_none);
+        none3(&self.pos)
+            && none3(&self.vel)
+            && none3(&self.acc)
+            && self.yaw.is_none()
+            && self.yaw_rate.is_none()
+    }
+}
+
+/// NED (north, east, down) → ENU (east, north, up), per axis.
+fn ned_to_enu(a: [Option<f64>; 3]) -> [Option<f64>; 3] {
+    [a[1], a[0], a[2].map(|d| -d)]
+}
+
+/// A body-frame vector already passed through [`ned_to_enu`] (so `a[0]` is right, `a[1]`
+/// forward, `a[2]` up) turned to ENU for heading `yaw` (rad, ENU), plus `origin` when given.
+/// A missing forward or right component counts as 0 when the other is set.
+fn body_to_enu(a: [Option<f64>; 3], yaw: f64, origin: Option<&Vector3<f64>>) -> [Option<f64>; 3] {
+    // body-NED (fwd, right) → ENU: fwd → (c, s), right → (s, −c).
+    let (c, sn) = (yaw.cos(), yaw.sin());
+    let (f, r) = (a[1], a[0]);
+    let (x, y) = match (f, r) {
+        (None, None) => (None, None),
+        (f, r) => {
+            let (f, r) = (f.unwrap_or(0.0), r.unwrap_or(0.0));
+            (Some(f * c + r * sn), Some(f * sn - r * c))
+        }
+    };
+    let z = a[2];
+    match origin {
+        Some(p) => [x.map(|x| x + p.x), y.map(|y| y + p.y), z.map(|z| z + p.z)],
+        None => [x, y, z],
     }
 }
