@@ -10,6 +10,7 @@ use crate::frames::{
 use crate::streams::{STREAMS, default_hz};
 use mavlink::MessageData;
 use mavlink::dialects::common::*;
+use nalgebra::{UnitQuaternion, Vector3};
 
 /// One streamed message's schedule.
 #[derive(Clone, Debug)]
@@ -60,6 +61,38 @@ fn capabilities() -> MavProtocolCapability {
         | C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
         | C::MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
         | C::MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+}
+
+/// AUTOPILOT_VERSION of system `sysid`: a fixed software version (1.15.0, release) and the
+/// capabilities the emulation has.
+fn autopilot_version(sysid: u8) -> MavMessage {
+    MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+        capabilities: capabilities(),
+        uid: 0x5349_4D00_0000_0001 + u64::from(sysid),
+        flight_sw_version: 0x010F_00FF,
+        middleware_sw_version: 0x010F_00FF,
+        os_sw_version: 0,
+        board_version: 0,
+        vendor_id: 0,
+        product_id: 0,
+        ..Default::default()
+    })
+}
+
+/// The estimator's view of the vehicle, as the streamed messages report it.
+struct Estimate {
+    /// Time since boot, ms.
+    t_ms: u32,
+    /// Estimated position, m, ENU (the truth plus the emulated resets' shift).
+    p_enu: Vector3<f64>,
+    /// The same in NED.
+    p_ned: Vector3<f64>,
+    /// Velocity, m/s, NED.
+    v_ned: Vector3<f64>,
+    /// Attitude, body FRD → NED.
+    q_ned: UnitQuaternion<f64>,
+    /// Body rates, FRD, rad/s.
+    w_frd: Vector3<f64>,
 }
 
 impl Vehicle {
@@ -160,196 +193,235 @@ impl Vehicle {
 
     /// The message with id `id` built from the current state, if the vehicle produces it.
     pub fn message(&self, id: u32) -> Option<MavMessage> {
-        let s = self.quad.state();
-        let t_ms = self.time_boot_ms();
-        // The estimate: the true position plus the emulated resets' shift.
-        let p_est = s.p + self.est_offset;
-        let p_ned = enu_to_ned(&p_est);
-        let v_ned = enu_to_ned(&s.v);
-        let q_ned = q_ned_frd_from_q_enu_flu(&s.q);
-        let w_frd = flu_to_frd(&s.omega);
-        let home = &self.cfg.home;
         Some(match id {
             HEARTBEAT_DATA::ID => self.heartbeat(),
-            SYS_STATUS_DATA::ID => MavMessage::SYS_STATUS(SYS_STATUS_DATA {
-                onboard_control_sensors_present: sensors(),
-                onboard_control_sensors_enabled: sensors(),
-                // PX4 reports the pre-arm checks passing in `health` only (MAVSDK's
-                // is_armable reads that bit).
-                onboard_control_sensors_health: sensors()
-                    | MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK,
-                load: 200,
-                voltage_battery: 16_200,
-                current_battery: if self.armed { 1000 } else { 50 },
-                battery_remaining: 100,
-                ..Default::default()
-            }),
-            ATTITUDE_DATA::ID => {
-                let (roll, pitch, yaw) = q_ned.euler_angles();
-                MavMessage::ATTITUDE(ATTITUDE_DATA {
-                    time_boot_ms: t_ms,
-                    roll: roll as f32,
-                    pitch: pitch as f32,
-                    yaw: yaw as f32,
-                    rollspeed: w_frd.x as f32,
-                    pitchspeed: w_frd.y as f32,
-                    yawspeed: w_frd.z as f32,
-                })
-            }
-            ATTITUDE_QUATERNION_DATA::ID => {
-                let [q1, q2, q3, q4] = quat_to_wxyz(&q_ned);
-                MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
-                    time_boot_ms: t_ms,
-                    q1,
-                    q2,
-                    q3,
-                    q4,
-                    rollspeed: w_frd.x as f32,
-                    pitchspeed: w_frd.y as f32,
-                    yawspeed: w_frd.z as f32,
-                    repr_offset_q: [0.0; 4],
-                })
-            }
-            LOCAL_POSITION_NED_DATA::ID => {
-                MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
-                    time_boot_ms: t_ms,
-                    x: p_ned.x as f32,
-                    y: p_ned.y as f32,
-                    z: p_ned.z as f32,
-                    vx: v_ned.x as f32,
-                    vy: v_ned.y as f32,
-                    vz: v_ned.z as f32,
-                })
-            }
-            GLOBAL_POSITION_INT_DATA::ID => {
-                let (lat, lon) = self.lat_lon_of(&p_est);
-                let hdg = yaw_ned_from_enu(yaw_enu_of(&s.q))
-                    .to_degrees()
-                    .rem_euclid(360.0);
-                MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
-                    time_boot_ms: t_ms,
-                    lat,
-                    lon,
-                    alt: ((home.alt_m + p_est.z) * 1000.0).round() as i32,
-                    relative_alt: ((p_est.z - self.nav.home.z) * 1000.0).round() as i32,
-                    vx: (v_ned.x * 100.0).round() as i16,
-                    vy: (v_ned.y * 100.0).round() as i16,
-                    vz: (v_ned.z * 100.0).round() as i16,
-                    hdg: ((hdg * 100.0).round() as u16) % 36_000,
-                })
-            }
-            ODOMETRY_DATA::ID => {
-                // As PX4 sends it: position in local NED, velocity in body FRD, the EKF's
-                // reset counter.
-                let [qw, qx, qy, qz] = quat_to_wxyz(&q_ned);
-                let v_frd = q_ned.inverse_transform_vector(&v_ned);
-                MavMessage::ODOMETRY(ODOMETRY_DATA {
-                    time_usec: u64::from(t_ms) * 1000,
-                    x: p_ned.x as f32,
-                    y: p_ned.y as f32,
-                    z: p_ned.z as f32,
-                    q: [qw, qx, qy, qz],
-                    vx: v_frd.x as f32,
-                    vy: v_frd.y as f32,
-                    vz: v_frd.z as f32,
-                    rollspeed: w_frd.x as f32,
-                    pitchspeed: w_frd.y as f32,
-                    yawspeed: w_frd.z as f32,
-                    pose_covariance: [f32::NAN; 21],
-                    velocity_covariance: [f32::NAN; 21],
-                    frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
-                    child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
-                    reset_counter: self.reset_counter,
-                    estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_NAIVE,
-                    quality: 100,
-                })
-            }
+            SYS_STATUS_DATA::ID => self.sys_status(),
+            ATTITUDE_DATA::ID => self.attitude(),
+            ATTITUDE_QUATERNION_DATA::ID => self.attitude_quaternion(),
+            LOCAL_POSITION_NED_DATA::ID => self.local_position_ned(),
+            GLOBAL_POSITION_INT_DATA::ID => self.global_position_int(),
+            ODOMETRY_DATA::ID => self.odometry(),
             MISSION_CURRENT_DATA::ID => self.mission_current(),
-            GPS_RAW_INT_DATA::ID => {
-                // A healthy simulated receiver: 3D fix, PX4 SITL's accuracies.
-                let (lat, lon) = self.lat_lon();
-                let speed = s.v.xy().norm();
-                let cog = yaw_ned_from_enu(s.v.y.atan2(s.v.x))
-                    .to_degrees()
-                    .rem_euclid(360.0);
-                MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
-                    time_usec: (self.time() * 1e6) as u64,
-                    lat,
-                    lon,
-                    alt: ((home.alt_m + s.p.z) * 1000.0).round() as i32,
-                    eph: 70,
-                    epv: 100,
-                    vel: (speed * 100.0).round().min(65_534.0) as u16,
-                    cog: if speed > 0.2 {
-                        ((cog * 100.0).round() as u16) % 36_000
-                    } else {
-                        u16::MAX
-                    },
-                    fix_type: GpsFixType::GPS_FIX_TYPE_3D_FIX,
-                    satellites_visible: 12,
-                    alt_ellipsoid: ((home.alt_m + s.p.z) * 1000.0).round() as i32,
-                    h_acc: 300,
-                    v_acc: 500,
-                    vel_acc: 200,
-                    hdg_acc: 0,
-                    yaw: 0,
-                })
-            }
-            ALTITUDE_DATA::ID => MavMessage::ALTITUDE(ALTITUDE_DATA {
-                time_usec: (self.time() * 1e6) as u64,
-                altitude_monotonic: s.p.z as f32,
-                altitude_amsl: (home.alt_m + s.p.z) as f32,
-                altitude_local: s.p.z as f32,
-                altitude_relative: (s.p.z - self.nav.home.z) as f32,
-                altitude_terrain: f32::NAN,
-                bottom_clearance: s.p.z as f32,
-            }),
-            HOME_POSITION_DATA::ID => {
-                let h = self.nav.home;
-                let (lat, lon) = crate::geo::lat_lon_of(home, &h);
-                let h_ned = enu_to_ned(&h);
-                MavMessage::HOME_POSITION(HOME_POSITION_DATA {
-                    latitude: (lat * 1e7).round() as i32,
-                    longitude: (lon * 1e7).round() as i32,
-                    altitude: ((home.alt_m + h.z) * 1000.0).round() as i32,
-                    x: h_ned.x as f32,
-                    y: h_ned.y as f32,
-                    z: h_ned.z as f32,
-                    q: [1.0, 0.0, 0.0, 0.0],
-                    approach_x: 0.0,
-                    approach_y: 0.0,
-                    approach_z: 0.0,
-                    time_usec: (self.time() * 1e6) as u64,
-                })
-            }
-            EXTENDED_SYS_STATE_DATA::ID => {
-                use super::Mode;
-                let landed_state = if s.landed {
-                    MavLandedState::MAV_LANDED_STATE_ON_GROUND
-                } else if self.mode == Mode::AutoTakeoff {
-                    MavLandedState::MAV_LANDED_STATE_TAKEOFF
-                } else if self.mode == Mode::AutoLand {
-                    MavLandedState::MAV_LANDED_STATE_LANDING
-                } else {
-                    MavLandedState::MAV_LANDED_STATE_IN_AIR
-                };
-                MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
-                    vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
-                    landed_state,
-                })
-            }
-            AUTOPILOT_VERSION_DATA::ID => MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
-                capabilities: capabilities(),
-                uid: 0x5349_4D00_0000_0001 + u64::from(self.cfg.sysid),
-                flight_sw_version: 0x010F_00FF,
-                middleware_sw_version: 0x010F_00FF,
-                os_sw_version: 0,
-                board_version: 0,
-                vendor_id: 0,
-                product_id: 0,
-                ..Default::default()
-            }),
+            GPS_RAW_INT_DATA::ID => self.gps_raw_int(),
+            ALTITUDE_DATA::ID => self.altitude(),
+            HOME_POSITION_DATA::ID => self.home_position(),
+            EXTENDED_SYS_STATE_DATA::ID => self.extended_sys_state(),
+            AUTOPILOT_VERSION_DATA::ID => autopilot_version(self.cfg.sysid),
             _ => return None,
+        })
+    }
+
+    /// What the estimator reports now: the true state, the position shifted by the emulated
+    /// resets, in NED/FRD.
+    fn estimate(&self) -> Estimate {
+        let s = self.quad.state();
+        let p_enu = s.p + self.est_offset;
+        Estimate {
+            t_ms: self.time_boot_ms(),
+            p_enu,
+            p_ned: enu_to_ned(&p_enu),
+            v_ned: enu_to_ned(&s.v),
+            q_ned: q_ned_frd_from_q_enu_flu(&s.q),
+            w_frd: flu_to_frd(&s.omega),
+        }
+    }
+
+    /// SYS_STATUS: every sensor healthy, a full battery.
+    fn sys_status(&self) -> MavMessage {
+        MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+            onboard_control_sensors_present: sensors(),
+            onboard_control_sensors_enabled: sensors(),
+            // PX4 reports the pre-arm checks passing in `health` only (MAVSDK's
+            // is_armable reads that bit).
+            onboard_control_sensors_health: sensors()
+                | MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK,
+            load: 200,
+            voltage_battery: 16_200,
+            current_battery: if self.armed { 1000 } else { 50 },
+            battery_remaining: 100,
+            ..Default::default()
+        })
+    }
+
+    /// ATTITUDE: Euler angles (NED/FRD) and body rates.
+    fn attitude(&self) -> MavMessage {
+        let e = self.estimate();
+        let (roll, pitch, yaw) = e.q_ned.euler_angles();
+        MavMessage::ATTITUDE(ATTITUDE_DATA {
+            time_boot_ms: e.t_ms,
+            roll: roll as f32,
+            pitch: pitch as f32,
+            yaw: yaw as f32,
+            rollspeed: e.w_frd.x as f32,
+            pitchspeed: e.w_frd.y as f32,
+            yawspeed: e.w_frd.z as f32,
+        })
+    }
+
+    /// ATTITUDE_QUATERNION: the attitude (NED/FRD) and body rates.
+    fn attitude_quaternion(&self) -> MavMessage {
+        let e = self.estimate();
+        let [q1, q2, q3, q4] = quat_to_wxyz(&e.q_ned);
+        MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+            time_boot_ms: e.t_ms,
+            q1,
+            q2,
+            q3,
+            q4,
+            rollspeed: e.w_frd.x as f32,
+            pitchspeed: e.w_frd.y as f32,
+            yawspeed: e.w_frd.z as f32,
+            repr_offset_q: [0.0; 4],
+        })
+    }
+
+    /// LOCAL_POSITION_NED: the estimated position and the velocity.
+    fn local_position_ned(&self) -> MavMessage {
+        let e = self.estimate();
+        MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: e.t_ms,
+            x: e.p_ned.x as f32,
+            y: e.p_ned.y as f32,
+            z: e.p_ned.z as f32,
+            vx: e.v_ned.x as f32,
+            vy: e.v_ned.y as f32,
+            vz: e.v_ned.z as f32,
+        })
+    }
+
+    /// GLOBAL_POSITION_INT: the estimated position as latitude, longitude and altitudes, the
+    /// velocity and the heading.
+    fn global_position_int(&self) -> MavMessage {
+        let e = self.estimate();
+        let (lat, lon) = self.lat_lon_of(&e.p_enu);
+        let hdg = yaw_ned_from_enu(yaw_enu_of(&self.quad.state().q))
+            .to_degrees()
+            .rem_euclid(360.0);
+        MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+            time_boot_ms: e.t_ms,
+            lat,
+            lon,
+            alt: ((self.cfg.home.alt_m + e.p_enu.z) * 1000.0).round() as i32,
+            relative_alt: ((e.p_enu.z - self.nav.home.z) * 1000.0).round() as i32,
+            vx: (e.v_ned.x * 100.0).round() as i16,
+            vy: (e.v_ned.y * 100.0).round() as i16,
+            vz: (e.v_ned.z * 100.0).round() as i16,
+            hdg: ((hdg * 100.0).round() as u16) % 36_000,
+        })
+    }
+
+    /// ODOMETRY as PX4 sends it: position in local NED, velocity in body FRD, the EKF's reset
+    /// counter.
+    fn odometry(&self) -> MavMessage {
+        let e = self.estimate();
+        let [qw, qx, qy, qz] = quat_to_wxyz(&e.q_ned);
+        let v_frd = e.q_ned.inverse_transform_vector(&e.v_ned);
+        MavMessage::ODOMETRY(ODOMETRY_DATA {
+            time_usec: u64::from(e.t_ms) * 1000,
+            x: e.p_ned.x as f32,
+            y: e.p_ned.y as f32,
+            z: e.p_ned.z as f32,
+            q: [qw, qx, qy, qz],
+            vx: v_frd.x as f32,
+            vy: v_frd.y as f32,
+            vz: v_frd.z as f32,
+            rollspeed: e.w_frd.x as f32,
+            pitchspeed: e.w_frd.y as f32,
+            yawspeed: e.w_frd.z as f32,
+            pose_covariance: [f32::NAN; 21],
+            velocity_covariance: [f32::NAN; 21],
+            frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+            child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+            reset_counter: self.reset_counter,
+            estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_NAIVE,
+            quality: 100,
+        })
+    }
+
+    /// GPS_RAW_INT from a healthy simulated receiver: 3D fix, PX4 SITL's accuracies, the true
+    /// position (the receiver knows nothing of estimator resets).
+    fn gps_raw_int(&self) -> MavMessage {
+        let s = self.quad.state();
+        let alt_mm = ((self.cfg.home.alt_m + s.p.z) * 1000.0).round() as i32;
+        let (lat, lon) = self.lat_lon();
+        let speed = s.v.xy().norm();
+        let cog = yaw_ned_from_enu(s.v.y.atan2(s.v.x))
+            .to_degrees()
+            .rem_euclid(360.0);
+        MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
+            time_usec: (self.time() * 1e6) as u64,
+            lat,
+            lon,
+            alt: alt_mm,
+            eph: 70,
+            epv: 100,
+            vel: (speed * 100.0).round().min(65_534.0) as u16,
+            cog: if speed > 0.2 {
+                ((cog * 100.0).round() as u16) % 36_000
+            } else {
+                u16::MAX
+            },
+            fix_type: GpsFixType::GPS_FIX_TYPE_3D_FIX,
+            satellites_visible: 12,
+            alt_ellipsoid: alt_mm,
+            h_acc: 300,
+            v_acc: 500,
+            vel_acc: 200,
+            hdg_acc: 0,
+            yaw: 0,
+        })
+    }
+
+    /// ALTITUDE: the true height, above home and AMSL.
+    fn altitude(&self) -> MavMessage {
+        let z = self.quad.state().p.z;
+        MavMessage::ALTITUDE(ALTITUDE_DATA {
+            time_usec: (self.time() * 1e6) as u64,
+            altitude_monotonic: z as f32,
+            altitude_amsl: (self.cfg.home.alt_m + z) as f32,
+            altitude_local: z as f32,
+            altitude_relative: (z - self.nav.home.z) as f32,
+            altitude_terrain: f32::NAN,
+            bottom_clearance: z as f32,
+        })
+    }
+
+    /// HOME_POSITION: where home is, global and local.
+    fn home_position(&self) -> MavMessage {
+        let origin = &self.cfg.home;
+        let h = self.nav.home;
+        let (lat, lon) = crate::geo::lat_lon_of(origin, &h);
+        let h_ned = enu_to_ned(&h);
+        MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+            latitude: (lat * 1e7).round() as i32,
+            longitude: (lon * 1e7).round() as i32,
+            altitude: ((origin.alt_m + h.z) * 1000.0).round() as i32,
+            x: h_ned.x as f32,
+            y: h_ned.y as f32,
+            z: h_ned.z as f32,
+            q: [1.0, 0.0, 0.0, 0.0],
+            approach_x: 0.0,
+            approach_y: 0.0,
+            approach_z: 0.0,
+            time_usec: (self.time() * 1e6) as u64,
+        })
+    }
+
+    /// EXTENDED_SYS_STATE: on the ground, taking off, landing or in the air.
+    fn extended_sys_state(&self) -> MavMessage {
+        use super::Mode;
+        let landed_state = if self.quad.state().landed {
+            MavLandedState::MAV_LANDED_STATE_ON_GROUND
+        } else if self.mode == Mode::AutoTakeoff {
+            MavLandedState::MAV_LANDED_STATE_TAKEOFF
+        } else if self.mode == Mode::AutoLand {
+            MavLandedState::MAV_LANDED_STATE_LANDING
+        } else {
+            MavLandedState::MAV_LANDED_STATE_IN_AIR
+        };
+        MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+            vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+            landed_state,
         })
     }
 
@@ -359,7 +431,7 @@ impl Vehicle {
     }
 
     /// The latitude and longitude of `p` (ENU), 1e-7 deg.
-    fn lat_lon_of(&self, p: &nalgebra::Vector3<f64>) -> (i32, i32) {
+    fn lat_lon_of(&self, p: &Vector3<f64>) -> (i32, i32) {
         let (lat, lon) = crate::geo::lat_lon_of(&self.cfg.home, p);
         ((lat * 1e7).round() as i32, (lon * 1e7).round() as i32)
     }
