@@ -366,7 +366,7 @@ impl FileConfig {
         })?;
         Self::parse(&text).map_err(|e| SimError::File {
             path: path.to_path_buf(),
-            source: std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()),
+            source: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
         })
     }
 }
