@@ -6,7 +6,8 @@
 //! position, pre-arm checks, with progress lines) → setpoint stream ≥ `setpoint_warmup_s`,
 //! telemetry rates measured → DO_SET_MODE OFFBOARD, confirmed in HEARTBEAT → arm, confirmed (a
 //! refusal quotes the autopilot's reason) → climb + trajectory + end hover → land (wait for
-//! touchdown and disarm) or hold. Every refusal or timeout is retried `command_retries` times,
+//! touchdown and disarm) or hold. Every refusal or timeout is retried `command_retries` times
+//! ([`retry`]: the one retry loop of commands and parameter reads and writes),
 //! then the flight ends with an error. In flight ([`inflight`]): a telemetry gap is ridden
 //! through (HOLD, then resumed if the telemetry comes back in time); every other way a flight
 //! can fail commands the end action.
@@ -23,6 +24,7 @@ use tokio::time::Instant;
 
 mod params;
 mod readiness;
+mod retry;
 pub mod telemetry;
 
 use super::config::EndAction;
@@ -30,7 +32,7 @@ use super::mission::FlyPlan;
 use super::{ControlMode, Event, SafetyTrip, Shared, Timeline, VehicleView};
 use crate::control::Vec3;
 use crate::flightlog::Phase;
-use crate::link::messages::{self, Command, Landed};
+use crate::link::messages::{Command, Landed};
 use crate::link::{Mode, Profile};
 
 mod inflight;
@@ -81,13 +83,6 @@ pub enum CommandFailed {
         /// Attempts made.
         attempts: u32,
     },
-}
-
-/// How long an attempt of a command waits, and how long to back off after an unconfirmed one.
-#[derive(Clone, Copy, Debug)]
-struct Patience {
-    per_attempt: Duration,
-    backoff: Duration,
 }
 
 /// The mission state machine (owned by `app::run`).
@@ -283,115 +278,6 @@ impl Supervisor {
             Some((r, seq)) if *seq > seq0 && *r != MavResult::MAV_RESULT_IN_PROGRESS => Some(*r),
             _ => None,
         }
-    }
-
-    /// Send `cmd` until `confirmed` holds (given the supervisor and the autopilot's answer to
-    /// this attempt, if any), at most `link.command_retries` times. An attempt ends when
-    /// confirmed, when its answer is `refused`, or after `patience.per_attempt`; an
-    /// unconfirmed attempt is followed by `patience.backoff` (still watching `confirmed`).
-    /// `Ok(attempts)`; else [`CommandFailed`] (or the [`Interrupt`] that cut it short).
-    async fn command_until(
-        &mut self,
-        what: &str,
-        cmd: Command,
-        patience: Patience,
-        confirmed: impl Fn(&Supervisor, Option<MavResult>) -> bool,
-        refused: impl Fn(MavResult) -> bool,
-    ) -> Result<u32> {
-        let id = cmd.id() as u32;
-        let retries = self.shared.cfg.link.command_retries;
-        let mut last_refusal = None;
-        for attempt in 1..=retries {
-            let seq0 = self.ack_seq;
-            self.shared.send(cmd.message(self.target()));
-            let done = |s: &Supervisor| {
-                let ack = s.ack_since(id, seq0);
-                confirmed(s, ack) || ack.is_some_and(&refused)
-            };
-            self.wait(patience.per_attempt, done)
-                .await
-                .context(what.to_string())?;
-            if confirmed(self, self.ack_since(id, seq0)) {
-                return Ok(attempt);
-            }
-            match self.ack_since(id, seq0) {
-                Some(r) if refused(r) => {
-                    tracing::warn!(attempt, result = ?r, "{what} refused");
-                    last_refusal = Some(r);
-                }
-                _ => tracing::warn!(attempt, "{what}: not confirmed"),
-            }
-            if !patience.backoff.is_zero() {
-                self.wait(patience.backoff, |s| confirmed(s, None))
-                    .await
-                    .context(what.to_string())?;
-                if confirmed(self, None) {
-                    return Ok(attempt);
-                }
-            }
-        }
-        let what = what.to_string();
-        Err(match last_refusal {
-            Some(result) => CommandFailed::Refused {
-                what,
-                result,
-                attempts: retries,
-            },
-            None => CommandFailed::Unconfirmed {
-                what,
-                attempts: retries,
-            },
-        }
-        .into())
-    }
-
-    /// Commands confirmed by their COMMAND_ACK.
-    fn acked(&self) -> Patience {
-        Patience {
-            per_attempt: self.cmd_timeout(),
-            backoff: Duration::ZERO,
-        }
-    }
-
-    /// Commands confirmed in HEARTBEAT (1 Hz): at least 1.5 heartbeat periods per attempt.
-    fn seen_in_heartbeat(&self, backoff: bool) -> Patience {
-        Patience {
-            per_attempt: self.cmd_timeout().max(self.wall(1.5)),
-            backoff: if backoff {
-                self.cmd_timeout() / 2
-            } else {
-                Duration::ZERO
-            },
-        }
-    }
-
-    /// Read a parameter by name; retried; `None` if the vehicle never answers.
-    async fn read_param(&mut self, name: &str) -> Result<Option<(f32, MavParamType)>> {
-        self.read_param_tries(name, self.shared.cfg.link.command_retries)
-            .await
-    }
-
-    /// [`Self::read_param`] with `tries` attempts.
-    async fn read_param_tries(
-        &mut self,
-        name: &str,
-        tries: u32,
-    ) -> Result<Option<(f32, MavParamType)>> {
-        for _ in 0..tries {
-            self.params.remove(name);
-            self.shared
-                .send(messages::param_request_read(self.target(), name));
-            let t = self.cmd_timeout();
-            let n = name.to_string();
-            if let Wait::Met = self
-                .wait(t, |s| s.params.contains_key(&n))
-                .await
-                .with_context(|| format!("reading {name}"))?
-            {
-                return Ok(self.params.get(name).copied());
-            }
-        }
-        Ok(None)
     }
 
     /// Switch to `mode` and confirm it in HEARTBEAT.custom_mode (PX4 may ACK twice, so the

@@ -7,11 +7,95 @@
 use anyhow::{Result, bail};
 use mavlink::dialects::common::MavParamType;
 
-use super::{Supervisor, Wait};
+use super::Supervisor;
+use super::retry::{Patience, Request, Retried};
 use crate::link::messages;
 use crate::link::{Profile, ardupilot};
 
+/// PARAM_REQUEST_READ of one parameter, confirmed by its PARAM_VALUE.
+struct ParamRead<'a> {
+    name: &'a str,
+}
+
+impl Request for ParamRead<'_> {
+    type Sent = ();
+
+    /// Forget the last value heard, so that only an answer to this read counts.
+    fn send(&mut self, s: &mut Supervisor) {
+        s.params.remove(self.name);
+        s.shared
+            .send(messages::param_request_read(s.target(), self.name));
+    }
+
+    fn confirmed(&self, s: &Supervisor, _: Option<&()>) -> bool {
+        s.params.contains_key(self.name)
+    }
+}
+
+/// PARAM_SET of one parameter, confirmed by the PARAM_VALUE echo carrying the new value.
+struct ParamWrite<'a> {
+    name: &'a str,
+    value: f32,
+    ty: MavParamType,
+}
+
+impl Request for ParamWrite<'_> {
+    type Sent = ();
+
+    /// Forget the last value heard, so that only the echo of this write counts.
+    fn send(&mut self, s: &mut Supervisor) {
+        s.params.remove(self.name);
+        s.shared.send(messages::param_set(
+            s.target(),
+            self.name,
+            self.value,
+            self.ty,
+        ));
+    }
+
+    fn confirmed(&self, s: &Supervisor, _: Option<&()>) -> bool {
+        s.params
+            .get(self.name)
+            .is_some_and(|(v, _)| *v == self.value)
+    }
+
+    fn missed(&mut self, s: &Supervisor, _: &(), attempt: u32) {
+        let (name, value) = (self.name, self.value);
+        match s.params.get(name) {
+            Some((v, _)) => {
+                tracing::warn!(attempt, "{name}: the vehicle echoed {v}, not {value}")
+            }
+            None => tracing::warn!(attempt, "{name}: no PARAM_VALUE echo"),
+        }
+    }
+}
+
 impl Supervisor {
+    /// Read a parameter by name; retried; `None` if the vehicle never answers.
+    async fn read_param(&mut self, name: &str) -> Result<Option<(f32, MavParamType)>> {
+        let patience = self.acked();
+        self.read_param_with(name, patience).await
+    }
+
+    /// [`Self::read_param`] with one attempt: for a parameter the vehicle may not have.
+    async fn read_param_once(&mut self, name: &str) -> Result<Option<(f32, MavParamType)>> {
+        let patience = self.acked().with_attempts(1);
+        self.read_param_with(name, patience).await
+    }
+
+    /// [`Self::read_param`] with `patience`.
+    async fn read_param_with(
+        &mut self,
+        name: &str,
+        patience: Patience,
+    ) -> Result<Option<(f32, MavParamType)>> {
+        let what = format!("reading {name}");
+        match self.retry(&what, patience, &mut ParamRead { name }).await? {
+            Retried::Confirmed(_) => Ok(self.params.get(name).copied()),
+            Retried::Exhausted(_) => Ok(None),
+        }
+    }
+
     /// PARAM_SET `name` = `value` (as `ty`) and wait for the echo carrying it, retried;
     /// `Ok(true)` when the vehicle echoed the new value.
     async fn set_param_verified(
@@ -20,27 +104,11 @@ impl Supervisor {
         value: f32,
         ty: MavParamType,
     ) -> Result<bool> {
-        for attempt in 1..=self.shared.cfg.link.command_retries {
-            self.params.remove(name);
-            self.shared
-                .send(messages::param_set(self.target(), name, value, ty));
-            let n = name.to_string();
-            let t = self.cmd_timeout();
-            let r = self
-                .wait(t, |s| s.params.get(&n).is_some_and(|(v, _)| *v == value))
-                .await
-                .map_err(|i| anyhow::Error::new(i).context(format!("setting {name}")))?;
-            if let Wait::Met = r {
-                return Ok(true);
-            }
-            match self.params.get(name) {
-                Some((v, _)) => {
-                    tracing::warn!(attempt, "{name}: the vehicle echoed {v}, not {value}")
-                }
-                None => tracing::warn!(attempt, "{name}: no PARAM_VALUE echo"),
-            }
-        }
-        Ok(false)
+        let what = format!("setting {name}");
+        let patience = self.acked();
+        let mut req = ParamWrite { name, value, ty };
+        let r = self.retry(&what, patience, &mut req).await?;
+        Ok(matches!(r, Retried::Confirmed(_)))
     }
 
     /// ArduPilot: GUID_OPTIONS must have bit 3 (thrust as thrust). Set it only on the opt-in.
@@ -116,7 +184,7 @@ impl Supervisor {
             Profile::Ardupilot => ("ANGLE_MAX", 0.01), // centidegrees
         };
         // Best effort, one attempt: a vehicle without the parameter keeps ours.
-        match self.read_param_tries(name, 1).await? {
+        match self.read_param_once(name).await? {
             Some((val, _)) if val.is_finite() && val > 0.0 => {
                 let deg = val as f64 * scale;
                 let flown = deg.min(v.max_tilt_deg);
