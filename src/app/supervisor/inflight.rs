@@ -31,12 +31,13 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result, anyhow, bail};
+use tokio::sync::watch;
 use tokio::time::Instant;
 
 use super::{CommandFailed, Interrupt, Supervisor, Wait, interrupt};
 use crate::app::config::EndAction;
 use crate::app::mission::{FlyPlan, Leg};
-use crate::app::{ControlMode, Gap, GapOutcome, HandOver, Outcome, SafetyTrip};
+use crate::app::{ControlMode, Gap, GapOutcome, HandOver, Outcome, PosSample, SafetyTrip};
 use crate::flightlog::Phase;
 use crate::link::messages::Command;
 use crate::link::{Mode, Profile, px4};
@@ -68,6 +69,34 @@ enum Ride {
     Expired,
     /// Not resumable, and not ours to command (why).
     Lost(String),
+}
+
+/// What a ride-through ([`Supervisor::ride_through`]) keeps between its rounds: fixed at its
+/// start, or updated as it goes (HOLD resends, progress lines, the telemetry's state).
+struct RideWatch {
+    /// When the ride-through began.
+    start: Instant,
+    /// `mission.resume_within_s` after the start: then the ride expires.
+    deadline: Instant,
+    /// The mode commanded during the gap.
+    hold: Mode,
+    /// The bridge's own flight mode.
+    offboard: Mode,
+    /// PX4's offboard-loss failsafe (POSCTL), on the vehicle's way to HOLD; none on ArduPilot.
+    failsafe: Option<Mode>,
+    /// The last position before the gap: its count, its boot, its time (vehicle ms).
+    seq0: u64,
+    boot0: u32,
+    t0_ms: Option<u32>,
+    /// How long HOLD waits before it is sent again.
+    resend: Duration,
+    /// When HOLD was last sent (`None`: send it now).
+    hold_sent: Option<Instant>,
+    /// Whether the telemetry was back at the last round.
+    was_back: bool,
+    /// Progress lines: one every `every`, the next one at `report`.
+    every: Duration,
+    report: Instant,
 }
 
 /// How a resume ended.
@@ -336,116 +365,197 @@ impl Supervisor {
         }
     }
 
-    /// HOLD until confirmed, and wait for fresh telemetry (see the module docs).
+    /// HOLD until confirmed, and wait for fresh telemetry (see the module docs): each round
+    /// notes what changed, ends the ride when its outcome is known, keeps HOLD commanded and
+    /// the log alive, then sleeps until the next news.
     async fn ride_through(&mut self, g: usize) -> Result<Ride> {
         self.stopping = true;
-        let cfg = self.shared.cfg.clone();
+        let mut w = self.ride_watch();
+        let mut pos_rx = self.shared.pos.subscribe();
+        loop {
+            let now = Instant::now();
+            self.note_hold_confirmed(g, w.hold);
+            let hb = self.heartbeat_fresh();
+            if let Some(ride) = self.ride_verdict(&mut w, g, hb, now) {
+                return Ok(ride);
+            }
+            self.resend_hold(&mut w, now);
+            self.report_gap(&mut w, now, hb);
+            self.await_gap_news(&w, g, now, &mut pos_rx).await?;
+        }
+    }
+
+    /// The ride-through's starting point: its deadline (`mission.resume_within_s`), the modes
+    /// that are still ours, and the last position before the gap (what "fresh" and "rebooted"
+    /// are measured against).
+    fn ride_watch(&self) -> RideWatch {
         let start = Instant::now();
-        let deadline = start + self.wall(cfg.mission.resume_within_s);
-        let hold = self.profile().hold();
-        let offboard = self.offboard_mode();
-        let failsafe = match self.profile() {
-            Profile::Px4 => Some(px4::POSCTL),
-            Profile::Ardupilot => None, // GUIDED_NOGPS levels and stays in its mode
-        };
+        let every = self.wall(5.0);
         let gap_pos = *self.shared.pos.borrow();
         let (seq0, boot0, t0_ms) =
             gap_pos.map_or((0, 0, None), |p| (p.seq, p.boot, Some(p.time_boot_ms)));
-        let resend = self.seen_in_heartbeat(false).per_attempt;
-        let mut hold_sent: Option<Instant> = None;
-        let mut was_back = false;
-        let mut pos_rx = self.shared.pos.subscribe();
-        let every = self.wall(5.0);
-        let mut report = start + every;
-        loop {
-            let now = Instant::now();
-            if self.in_mode(hold) && self.timeline.gaps[g].hold_at.is_none() {
-                self.timeline.gaps[g].hold_at = Some(self.shared.elapsed());
-                self.shared.set_mode(ControlMode::Observe(Phase::Hold));
-                tracing::info!("HOLD confirmed");
-            }
-            let hb = self.heartbeat_fresh();
-            if hb && !self.view().armed {
-                return Ok(Ride::Lost("the vehicle disarmed during the gap".into()));
-            }
-            let pos = *self.shared.pos.borrow();
-            if pos.is_some_and(|p| p.boot != boot0) {
-                return Ok(Ride::Lost("the vehicle rebooted during the gap".into()));
-            }
-            let fresh = pos.is_some_and(|p| {
-                p.seq >= seq0 + RESUME_SAMPLES
-                    && p.received.elapsed() <= self.shared.stale_limit()
-                    && p.state.is_finite()
-            });
-            let back = fresh && hb;
-            if back && !was_back {
-                was_back = true;
-                hold_sent = None; // (re)send HOLD at once
-                self.timeline.gaps[g].back_at = Some(self.shared.elapsed());
-                tracing::info!("telemetry back");
-            } else if !back && was_back {
-                was_back = false;
-            }
-            if back {
-                if self.in_mode(hold) {
-                    return Ok(Ride::Back);
-                }
-                let ours = self.in_mode(offboard) || failsafe.is_some_and(|m| self.in_mode(m));
-                if !ours {
-                    return Ok(Ride::Lost(format!(
-                        "the vehicle is in {} (not {}, {} or the offboard-loss failsafe): someone \
-                         else has control",
-                        crate::link::mode_name(self.profile(), self.view().custom_mode),
-                        crate::link::mode_name(self.profile(), hold.custom_mode(self.profile())),
-                        self.profile().offboard_name(),
-                    )));
-                }
-            }
-            if now >= deadline {
-                return Ok(Ride::Expired);
-            }
-            if !self.in_mode(hold) && hold_sent.is_none_or(|t| now - t >= resend) {
-                self.shared
-                    .send(Command::SetMode(hold).message(self.target()));
-                hold_sent = Some(now);
-            }
-            if now >= report {
-                report = now + every;
-                let secs = (now - start).as_secs_f64() * cfg.time_scale;
-                tracing::info!(
-                    "telemetry gap: {secs:.0} s (HOLD {}, heartbeat {})",
-                    if self.in_mode(hold) {
-                        "confirmed"
-                    } else {
-                        "commanded"
-                    },
-                    if hb { "alive" } else { "lost" }
-                );
-            }
-            // The first position after the gap: the gap's length in the vehicle's clock.
-            let wake = deadline.min(report).min(now + self.wall(0.1));
-            tokio::select! {
-                ev = self.events.recv() => match ev {
-                    Some(ev) => match self.handle(ev) {
-                        Ok(()) | Err(Interrupt::HeartbeatLost) | Err(Interrupt::Safety(_)) => {}
-                        Err(i) => return Err(anyhow!(i)),
-                    },
-                    None => bail!("event channel closed"),
+        RideWatch {
+            start,
+            deadline: start + self.wall(self.shared.cfg.mission.resume_within_s),
+            hold: self.profile().hold(),
+            offboard: self.offboard_mode(),
+            failsafe: match self.profile() {
+                Profile::Px4 => Some(px4::POSCTL),
+                Profile::Ardupilot => None, // GUIDED_NOGPS levels and stays in its mode
+            },
+            seq0,
+            boot0,
+            t0_ms,
+            resend: self.seen_in_heartbeat(false).per_attempt,
+            hold_sent: None,
+            was_back: false,
+            every,
+            report: start + every,
+        }
+    }
+
+    /// The first time the vehicle is seen in `hold`: the gap's HOLD time, and the controller
+    /// observes the hold.
+    fn note_hold_confirmed(&mut self, g: usize, hold: Mode) {
+        if self.in_mode(hold) && self.timeline.gaps[g].hold_at.is_none() {
+            self.timeline.gaps[g].hold_at = Some(self.shared.elapsed());
+            self.shared.set_mode(ControlMode::Observe(Phase::Hold));
+            tracing::info!("HOLD confirmed");
+        }
+    }
+
+    /// How the ride ends this round, if it does: lost (disarmed, rebooted, someone else's
+    /// mode), back (fresh telemetry, heartbeat `hb` alive, the vehicle holding) or expired.
+    fn ride_verdict(
+        &mut self,
+        w: &mut RideWatch,
+        g: usize,
+        hb: bool,
+        now: Instant,
+    ) -> Option<Ride> {
+        if hb && !self.view().armed {
+            return Some(Ride::Lost("the vehicle disarmed during the gap".into()));
+        }
+        let pos = *self.shared.pos.borrow();
+        if pos.is_some_and(|p| p.boot != w.boot0) {
+            return Some(Ride::Lost("the vehicle rebooted during the gap".into()));
+        }
+        let back = self.positions_fresh(w, pos) && hb;
+        self.note_back(w, g, back);
+        if back && let Some(ride) = self.back_verdict(w) {
+            return Some(ride);
+        }
+        (now >= w.deadline).then_some(Ride::Expired)
+    }
+
+    /// Whether the positions are flowing again: [`RESUME_SAMPLES`] since the gap, the newest
+    /// younger than the stale limit, and finite.
+    fn positions_fresh(&self, w: &RideWatch, pos: Option<PosSample>) -> bool {
+        pos.is_some_and(|p| {
+            p.seq >= w.seq0 + RESUME_SAMPLES
+                && p.received.elapsed() <= self.shared.stale_limit()
+                && p.state.is_finite()
+        })
+    }
+
+    /// Telemetry coming `back` (or going again): when it comes back, the gap's back time and
+    /// HOLD resent at once.
+    fn note_back(&mut self, w: &mut RideWatch, g: usize, back: bool) {
+        if back && !w.was_back {
+            w.was_back = true;
+            w.hold_sent = None; // (re)send HOLD at once
+            self.timeline.gaps[g].back_at = Some(self.shared.elapsed());
+            tracing::info!("telemetry back");
+        } else if !back && w.was_back {
+            w.was_back = false;
+        }
+    }
+
+    /// With the telemetry back: [`Ride::Back`] once the vehicle holds, [`Ride::Lost`] if it is
+    /// in a mode that is not ours (hold, offboard, the offboard-loss failsafe on its way to
+    /// hold), else `None` (not holding yet).
+    fn back_verdict(&self, w: &RideWatch) -> Option<Ride> {
+        if self.in_mode(w.hold) {
+            return Some(Ride::Back);
+        }
+        let ours = self.in_mode(w.offboard) || w.failsafe.is_some_and(|m| self.in_mode(m));
+        if ours {
+            return None;
+        }
+        Some(Ride::Lost(format!(
+            "the vehicle is in {} (not {}, {} or the offboard-loss failsafe): someone \
+             else has control",
+            crate::link::mode_name(self.profile(), self.view().custom_mode),
+            crate::link::mode_name(self.profile(), w.hold.custom_mode(self.profile())),
+            self.profile().offboard_name(),
+        )))
+    }
+
+    /// Command HOLD while it is not confirmed, once per `resend` (HEARTBEAT shows it).
+    fn resend_hold(&mut self, w: &mut RideWatch, now: Instant) {
+        if !self.in_mode(w.hold) && w.hold_sent.is_none_or(|t| now - t >= w.resend) {
+            self.shared
+                .send(Command::SetMode(w.hold).message(self.target()));
+            w.hold_sent = Some(now);
+        }
+    }
+
+    /// A progress line every 5 s of vehicle time, so a long gap is visibly alive.
+    fn report_gap(&self, w: &mut RideWatch, now: Instant, hb: bool) {
+        if now < w.report {
+            return;
+        }
+        w.report = now + w.every;
+        let secs = (now - w.start).as_secs_f64() * self.shared.cfg.time_scale;
+        tracing::info!(
+            "telemetry gap: {secs:.0} s (HOLD {}, heartbeat {})",
+            if self.in_mode(w.hold) {
+                "confirmed"
+            } else {
+                "commanded"
+            },
+            if hb { "alive" } else { "lost" }
+        );
+    }
+
+    /// Sleep until something may have changed: an event (only those that end a ride-through
+    /// are fatal here: a lost heartbeat or a safety trip is what it rides through), a vehicle
+    /// update, a position, the deadline, the next progress line, or 0.1 s.
+    async fn await_gap_news(
+        &mut self,
+        w: &RideWatch,
+        g: usize,
+        now: Instant,
+        pos_rx: &mut watch::Receiver<Option<PosSample>>,
+    ) -> Result<()> {
+        let wake = w.deadline.min(w.report).min(now + self.wall(0.1));
+        tokio::select! {
+            ev = self.events.recv() => match ev {
+                Some(ev) => match self.handle(ev) {
+                    Ok(()) | Err(Interrupt::HeartbeatLost) | Err(Interrupt::Safety(_)) => {}
+                    Err(i) => return Err(anyhow!(i)),
                 },
-                r = self.vehicle.changed() => if r.is_err() { bail!("vehicle channel closed") },
-                r = pos_rx.changed() => {
-                    if r.is_err() { bail!("position channel closed") }
-                    let p = *pos_rx.borrow_and_update();
-                    if let (Some(p), Some(t0)) = (p, t0_ms)
-                        && p.seq == seq0 + 1
-                        && p.boot == boot0
-                    {
-                        let gap = p.time_boot_ms.saturating_sub(t0) as f64 / 1000.0;
-                        self.timeline.gaps[g].vehicle_gap_s = Some(gap);
-                    }
-                }
-                () = tokio::time::sleep_until(wake) => {}
+                None => bail!("event channel closed"),
+            },
+            r = self.vehicle.changed() => if r.is_err() { bail!("vehicle channel closed") },
+            r = pos_rx.changed() => {
+                if r.is_err() { bail!("position channel closed") }
+                let p = *pos_rx.borrow_and_update();
+                self.note_vehicle_gap(w, g, p);
             }
+            () = tokio::time::sleep_until(wake) => {}
+        }
+        Ok(())
+    }
+
+    /// The first position after the gap: the gap's length in the vehicle's clock.
+    fn note_vehicle_gap(&mut self, w: &RideWatch, g: usize, p: Option<PosSample>) {
+        if let (Some(p), Some(t0)) = (p, w.t0_ms)
+            && p.seq == w.seq0 + 1
+            && p.boot == w.boot0
+        {
+            let gap = p.time_boot_ms.saturating_sub(t0) as f64 / 1000.0;
+            self.timeline.gaps[g].vehicle_gap_s = Some(gap);
         }
     }
 
