@@ -66,6 +66,15 @@ pub struct TelemetryReport {
 }
 
 impl TelemetryReport {
+    /// Keep how stream `name` was set up, if the summary reports it (position, attitude).
+    fn record(&mut self, name: &str, setup: StreamSetup) {
+        match name {
+            "LOCAL_POSITION_NED" => self.position = setup,
+            "ATTITUDE_QUATERNION" => self.attitude = setup,
+            _ => {}
+        }
+    }
+
     /// One line for the flight summary.
     pub fn line(&self) -> String {
         let Some((p, q, e)) = self.measured else {
@@ -90,6 +99,20 @@ impl TelemetryReport {
             self.position.how()
         )
     }
+}
+
+/// One stream [`Supervisor::request_telemetry`] asks for.
+struct WantedStream {
+    /// The message's name (log lines, errors).
+    name: &'static str,
+    /// The message id.
+    id: u32,
+    /// The rate asked (Hz).
+    hz: f64,
+    /// The ArduPilot stream group that carries it (REQUEST_DATA_STREAM), if one does.
+    group: Option<DataStream>,
+    /// Needed to fly: `link.require_rate_ack` makes its refusal fatal.
+    needed: bool,
 }
 
 /// The slowest position stream the bridge flies on (Hz): one position per longest control step
@@ -131,25 +154,44 @@ impl Supervisor {
     /// (REQUEST_DATA_STREAM; ATTITUDE stands in for the quaternion, HEARTBEAT.system_status
     /// for the landed state); `link.require_rate_ack` makes it fatal instead. Said in the log.
     pub(super) async fn request_telemetry(&mut self) -> Result<()> {
-        let cfg = self.shared.cfg.clone();
-        let hz = cfg.link.telemetry_rate_hz;
-        let ap = self.profile() == Profile::Ardupilot;
+        let groups_only = self.shared.cfg.link.rate_request == RateRequest::StreamGroups;
+        for want in self.wanted_streams() {
+            let setup = if groups_only {
+                self.ask_group_only(&want)
+            } else {
+                self.ask_stream(&want).await?
+            };
+            self.telemetry.record(want.name, setup);
+        }
+        Ok(())
+    }
+
+    /// The streams [`Self::request_telemetry`] asks for, on this autopilot.
+    fn wanted_streams(&self) -> Vec<WantedStream> {
+        let hz = self.shared.cfg.link.telemetry_rate_hz;
+        let want = |name, id, rate, group, needed| WantedStream {
+            name,
+            id,
+            hz: rate,
+            group,
+            needed,
+        };
         let mut wanted = vec![
-            (
+            want(
                 "LOCAL_POSITION_NED",
                 messages::MSG_LOCAL_POSITION_NED,
                 hz,
                 Some(DataStream::Position),
                 true,
             ),
-            (
+            want(
                 "ATTITUDE_QUATERNION",
                 messages::MSG_ATTITUDE_QUATERNION,
                 hz,
                 Some(DataStream::Extra1),
                 true,
             ),
-            (
+            want(
                 "EXTENDED_SYS_STATE",
                 messages::MSG_EXTENDED_SYS_STATE,
                 5.0,
@@ -157,90 +199,101 @@ impl Supervisor {
                 false,
             ),
         ];
-        if !ap {
+        match self.profile() {
             // PX4: its estimator's reset counter (`control::reset`); not needed to fly.
-            wanted.push(("ODOMETRY", messages::MSG_ODOMETRY, hz, None, false));
-        }
-        if ap {
-            wanted.push((
-                "SYS_STATUS",
-                messages::MSG_SYS_STATUS,
-                2.0,
-                Some(DataStream::ExtendedStatus),
-                false,
-            ));
-            wanted.push((
-                "EKF_STATUS_REPORT",
-                messages::MSG_EKF_STATUS_REPORT,
-                2.0,
-                Some(DataStream::Extra3),
-                false,
-            ));
-        }
-        let groups_only = cfg.link.rate_request == RateRequest::StreamGroups;
-        for (name, id, rate, group, needed) in wanted {
-            if groups_only {
-                // Checked with the config: ArduPilot only.
-                let setup = StreamSetup {
-                    requested_hz: rate,
-                    interval_asked: false,
-                    answer: None,
-                    fallback: group,
-                };
-                if let Some(g) = group {
-                    self.shared
-                        .send(messages::request_data_stream(self.target(), g, rate));
-                }
-                match name {
-                    "LOCAL_POSITION_NED" => self.telemetry.position = setup,
-                    "ATTITUDE_QUATERNION" => self.telemetry.attitude = setup,
-                    _ => {}
-                }
-                continue;
-            }
-            let answer = self.ask_interval(name, id, rate).await?;
-            let mut setup = StreamSetup {
-                requested_hz: rate,
-                interval_asked: true,
-                answer,
-                fallback: None,
-            };
-            if answer != Some(MavResult::MAV_RESULT_ACCEPTED) {
-                let said = match answer {
-                    Some(r) => format!("refused ({r:?})"),
-                    None => "not answered".into(),
-                };
-                if needed && cfg.link.require_rate_ack {
-                    bail!(
-                        "SET_MESSAGE_INTERVAL {name} {rate} Hz {said} and link.require_rate_ack = true: not flying"
-                    );
-                }
-                match (ap, group) {
-                    (true, Some(g)) => {
-                        tracing::warn!(
-                            "SET_MESSAGE_INTERVAL {name} {said}: asking ArduPilot for its stream group {g:?} \
-                             at {rate:.0} Hz instead (REQUEST_DATA_STREAM)"
-                        );
-                        self.shared
-                            .send(messages::request_data_stream(self.target(), g, rate));
-                        setup.fallback = Some(g);
-                    }
-                    (true, None) => tracing::warn!(
-                        "SET_MESSAGE_INTERVAL {name} {said}: no stream group carries it; the landed \
-                         state comes from HEARTBEAT.system_status"
-                    ),
-                    (false, _) => tracing::warn!(
-                        "SET_MESSAGE_INTERVAL {name} {said}: the autopilot keeps its default rate"
-                    ),
-                }
-            }
-            match name {
-                "LOCAL_POSITION_NED" => self.telemetry.position = setup,
-                "ATTITUDE_QUATERNION" => self.telemetry.attitude = setup,
-                _ => {}
+            Profile::Px4 => wanted.push(want("ODOMETRY", messages::MSG_ODOMETRY, hz, None, false)),
+            Profile::Ardupilot => {
+                wanted.push(want(
+                    "SYS_STATUS",
+                    messages::MSG_SYS_STATUS,
+                    2.0,
+                    Some(DataStream::ExtendedStatus),
+                    false,
+                ));
+                wanted.push(want(
+                    "EKF_STATUS_REPORT",
+                    messages::MSG_EKF_STATUS_REPORT,
+                    2.0,
+                    Some(DataStream::Extra3),
+                    false,
+                ));
             }
         }
-        Ok(())
+        wanted
+    }
+
+    /// `link.rate_request = "stream_groups"` (checked with the config: ArduPilot only): only
+    /// the stream group that carries `want`, if one does; no SET_MESSAGE_INTERVAL.
+    fn ask_group_only(&mut self, want: &WantedStream) -> StreamSetup {
+        if let Some(g) = want.group {
+            self.shared
+                .send(messages::request_data_stream(self.target(), g, want.hz));
+        }
+        StreamSetup {
+            requested_hz: want.hz,
+            interval_asked: false,
+            answer: None,
+            fallback: want.group,
+        }
+    }
+
+    /// SET_MESSAGE_INTERVAL for `want`; if not accepted, fatal for a needed stream under
+    /// `link.require_rate_ack`, else [`Self::fall_back`].
+    async fn ask_stream(&mut self, want: &WantedStream) -> Result<StreamSetup> {
+        let answer = self.ask_interval(want.name, want.id, want.hz).await?;
+        let mut setup = StreamSetup {
+            requested_hz: want.hz,
+            interval_asked: true,
+            answer,
+            fallback: None,
+        };
+        if answer == Some(MavResult::MAV_RESULT_ACCEPTED) {
+            return Ok(setup);
+        }
+        let said = match answer {
+            Some(r) => format!("refused ({r:?})"),
+            None => "not answered".into(),
+        };
+        if want.needed && self.shared.cfg.link.require_rate_ack {
+            bail!(
+                "SET_MESSAGE_INTERVAL {} {} Hz {said} and link.require_rate_ack = true: not flying",
+                want.name,
+                want.hz
+            );
+        }
+        setup.fallback = self.fall_back(want, &said);
+        Ok(setup)
+    }
+
+    /// A stream SET_MESSAGE_INTERVAL did not set (`said`: how it was answered): on ArduPilot,
+    /// ask for its stream group instead (the group asked, if any); else say that the autopilot
+    /// keeps its default rate.
+    fn fall_back(&mut self, want: &WantedStream, said: &str) -> Option<DataStream> {
+        let (name, rate) = (want.name, want.hz);
+        match (self.profile() == Profile::Ardupilot, want.group) {
+            (true, Some(g)) => {
+                tracing::warn!(
+                    "SET_MESSAGE_INTERVAL {name} {said}: asking ArduPilot for its stream group {g:?} \
+                     at {rate:.0} Hz instead (REQUEST_DATA_STREAM)"
+                );
+                self.shared
+                    .send(messages::request_data_stream(self.target(), g, rate));
+                Some(g)
+            }
+            (true, None) => {
+                tracing::warn!(
+                    "SET_MESSAGE_INTERVAL {name} {said}: no stream group carries it; the landed \
+                     state comes from HEARTBEAT.system_status"
+                );
+                None
+            }
+            (false, _) => {
+                tracing::warn!(
+                    "SET_MESSAGE_INTERVAL {name} {said}: the autopilot keeps its default rate"
+                );
+                None
+            }
+        }
     }
 
     /// Measure the streams between two positions `p0`, `p1` (the warm-up) and refuse to fly on
