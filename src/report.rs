@@ -154,6 +154,7 @@ pub fn drag_mismatch(d: &LogData, k: f64) -> Result<f64> {
     Ok((num / den).sqrt())
 }
 
+/// The column `col` against time, labelled `label`.
 fn s(d: &LogData, label: &str, col: &str) -> Result<Series> {
     Ok(Series::new(
         label,
@@ -162,11 +163,27 @@ fn s(d: &LogData, label: &str, col: &str) -> Result<Series> {
     ))
 }
 
-/// Draw the figures of `d` into `out`.
-pub fn figures(d: &LogData, out: &Path) -> Result<Vec<PathBuf>> {
-    let mut files = Vec::new();
-    let t = "time (s)";
+/// The x axis of every time plot.
+const TIME_AXIS: &str = "time (s)";
 
+/// Draw the figures of `d` into `out`; returns the files written, in drawing order.
+pub fn figures(d: &LogData, out: &Path) -> Result<Vec<PathBuf>> {
+    let mut files = vec![
+        trajectory_figure(d, out)?,
+        altitude_figure(d, out)?,
+        errors_figure(d, out)?,
+        inputs_figure(d, out)?,
+        disturbance_figure(d, out)?,
+    ];
+    files.extend(weights_figure(d, out)?);
+    files.push(value_figure(d, out)?);
+    files.push(setpoint_figure(d, out)?);
+    files.push(oscillation_figure(d, out)?);
+    Ok(files)
+}
+
+/// The horizontal trajectory, flown against the reference, x and y to one scale.
+fn trajectory_figure(d: &LogData, out: &Path) -> Result<PathBuf> {
     let p = out.join("trajectory_xy.png");
     let xy = |a: &str, b: &str, label: &str| -> Result<Series> {
         Ok(Series::new(label, d.col(a)?.to_vec(), d.col(b)?.to_vec()))
@@ -179,25 +196,31 @@ pub fn figures(d: &LogData, out: &Path) -> Result<Vec<PathBuf>> {
         &[xy("ref_x", "ref_y", "reference")?, xy("x", "y", "flown")?],
         true,
     )?;
-    files.push(p);
+    Ok(p)
+}
 
+/// The altitude flown against the reference.
+fn altitude_figure(d: &LogData, out: &Path) -> Result<PathBuf> {
     let p = out.join("altitude.png");
     plot::panels(
         &p,
         "Altitude",
-        t,
+        TIME_AXIS,
         &[Panel::new(
             "z up (m)",
             vec![s(d, "reference", "ref_z")?, s(d, "flown", "z")?],
         )],
     )?;
-    files.push(p);
+    Ok(p)
+}
 
+/// The position and velocity tracking errors, per axis.
+fn errors_figure(d: &LogData, out: &Path) -> Result<PathBuf> {
     let p = out.join("tracking_errors.png");
     plot::panels(
         &p,
         "Tracking errors e = X − X_d",
-        t,
+        TIME_AXIS,
         &[
             Panel::new(
                 "position error (m)",
@@ -217,8 +240,11 @@ pub fn figures(d: &LogData, out: &Path) -> Result<Vec<PathBuf>> {
             ),
         ],
     )?;
-    files.push(p);
+    Ok(p)
+}
 
+/// The control inputs u = u_d + u_e and their two parts, one panel per axis.
+fn inputs_figure(d: &LogData, out: &Path) -> Result<PathBuf> {
     let p = out.join("control_inputs.png");
     let axis = |k: &str| -> Result<Panel> {
         Ok(Panel::new(
@@ -233,16 +259,19 @@ pub fn figures(d: &LogData, out: &Path) -> Result<Vec<PathBuf>> {
     plot::panels(
         &p,
         "Control inputs u = u_d + u_e",
-        t,
+        TIME_AXIS,
         &[axis("x")?, axis("y")?, axis("z")?],
     )?;
-    files.push(p);
+    Ok(p)
+}
 
+/// The ESO's estimate of the lumped disturbance δ, per axis.
+fn disturbance_figure(d: &LogData, out: &Path) -> Result<PathBuf> {
     let p = out.join("disturbance_estimate.png");
     plot::panels(
         &p,
         "ESO estimate of the lumped disturbance δ",
-        t,
+        TIME_AXIS,
         &[Panel::new(
             "δ estimate (m/s²)",
             vec![
@@ -252,33 +281,48 @@ pub fn figures(d: &LogData, out: &Path) -> Result<Vec<PathBuf>> {
             ],
         )],
     )?;
-    files.push(p);
+    Ok(p)
+}
 
+/// The critic weights Ŵ, if the log has any (a DR flight has none).
+fn weights_figure(d: &LogData, out: &Path) -> Result<Option<PathBuf>> {
     let names = d.weight_names();
-    if !names.is_empty() {
-        let p = out.join("critic_weights.png");
-        let series: Result<Vec<Series>> = names.iter().map(|n| s(d, n, n)).collect();
-        plot::panels(&p, "Critic weights Ŵ", t, &[Panel::new("Ŵ", series?)])?;
-        files.push(p);
+    if names.is_empty() {
+        return Ok(None);
     }
+    let p = out.join("critic_weights.png");
+    let series: Result<Vec<Series>> = names.iter().map(|n| s(d, n, n)).collect();
+    plot::panels(
+        &p,
+        "Critic weights Ŵ",
+        TIME_AXIS,
+        &[Panel::new("Ŵ", series?)],
+    )?;
+    Ok(Some(p))
+}
 
+/// The critic's value V(e) and the cost rate it learns from.
+fn value_figure(d: &LogData, out: &Path) -> Result<PathBuf> {
     let p = out.join("value_function.png");
     plot::panels(
         &p,
         "Value function and cost",
-        t,
+        TIME_AXIS,
         &[
             Panel::new("V(e) = Ŵᵀφ(e)", vec![s(d, "critic value", "value")?]),
             Panel::new("cost", vec![s(d, "eᵀQe + u_eᵀRu_e", "cost_e")?]),
         ],
     )?;
-    files.push(p);
+    Ok(p)
+}
 
+/// The setpoint sent to the flight controller: attitude quaternion and thrust.
+fn setpoint_figure(d: &LogData, out: &Path) -> Result<PathBuf> {
     let p = out.join("setpoint.png");
     plot::panels(
         &p,
         "Setpoint sent",
-        t,
+        TIME_AXIS,
         &[
             Panel::new(
                 "q (NED/FRD)",
@@ -292,63 +336,70 @@ pub fn figures(d: &LogData, out: &Path) -> Result<Vec<PathBuf>> {
             Panel::new("thrust (0..1)", vec![s(d, "thrust", "thrust")?]),
         ],
     )?;
-    files.push(p);
+    Ok(p)
+}
 
-    // Oscillation: the horizontal command with its 1 s average, and the tilt commanded vs
-    // achieved, over the whole log.
+/// Oscillation: the horizontal command with its 1 s average, and the tilt commanded vs
+/// achieved, over the whole log (what [`diagnosis`] summarises for the track phase).
+fn oscillation_figure(d: &LogData, out: &Path) -> Result<PathBuf> {
     let (ux, uy, which) = command_xy(d)?;
     let tt = d.col("time_s")?.to_vec();
-    let avg = |x: &[f64]| -> Vec<f64> {
-        let ok: Vec<usize> = (0..x.len()).filter(|&i| x[i].is_finite()).collect();
-        let t: Vec<f64> = ok.iter().map(|&i| tt[i]).collect();
-        let v: Vec<f64> = ok.iter().map(|&i| x[i]).collect();
-        let m = crate::diagnose::moving_average(&t, &v, 1.0);
-        let mut out = vec![f64::NAN; x.len()];
-        for (k, &i) in ok.iter().enumerate() {
-            out[i] = m[k];
-        }
-        out
-    };
-    let tilt_col = |prefix: &str| -> Vec<f64> {
-        let c: Vec<Vec<f64>> = ["w", "x", "y", "z"]
-            .iter()
-            .map(|k| col_or_nan(d, &format!("{prefix}_{k}")))
-            .collect();
-        (0..d.len())
-            .map(|i| crate::diagnose::tilt_of_q(&[c[0][i], c[1][i], c[2][i], c[3][i]]).to_degrees())
-            .collect()
-    };
     let p = out.join("oscillation.png");
     plot::panels(
         &p,
         "Oscillation: horizontal command and tilt",
-        t,
+        TIME_AXIS,
         &[
             Panel::new(
                 format!("{which}_x (m/s²)"),
                 vec![
                     Series::new(which, tt.clone(), ux.clone()),
-                    Series::new("1 s average", tt.clone(), avg(&ux)),
+                    Series::new("1 s average", tt.clone(), one_second_average(&tt, &ux)),
                 ],
             ),
             Panel::new(
                 format!("{which}_y (m/s²)"),
                 vec![
                     Series::new(which, tt.clone(), uy.clone()),
-                    Series::new("1 s average", tt.clone(), avg(&uy)),
+                    Series::new("1 s average", tt.clone(), one_second_average(&tt, &uy)),
                 ],
             ),
             Panel::new(
                 "tilt (deg)",
                 vec![
-                    Series::new("commanded", tt.clone(), tilt_col("q")),
-                    Series::new("achieved", tt.clone(), tilt_col("qm")),
+                    Series::new("commanded", tt.clone(), tilt_deg(d, "q")),
+                    Series::new("achieved", tt.clone(), tilt_deg(d, "qm")),
                 ],
             ),
         ],
     )?;
-    files.push(p);
-    Ok(files)
+    Ok(p)
+}
+
+/// The 1 s moving average of `x` over the times `t`, NaN where `x` is (the average skips the
+/// missing rows rather than spreading them).
+fn one_second_average(t: &[f64], x: &[f64]) -> Vec<f64> {
+    let ok: Vec<usize> = (0..x.len()).filter(|&i| x[i].is_finite()).collect();
+    let ts: Vec<f64> = ok.iter().map(|&i| t[i]).collect();
+    let v: Vec<f64> = ok.iter().map(|&i| x[i]).collect();
+    let m = crate::diagnose::moving_average(&ts, &v, 1.0);
+    let mut out = vec![f64::NAN; x.len()];
+    for (k, &i) in ok.iter().enumerate() {
+        out[i] = m[k];
+    }
+    out
+}
+
+/// The tilt (deg) per row of the quaternion columns `{prefix}_w..z` (`q` commanded, `qm`
+/// measured; NaN where the log lacks them).
+fn tilt_deg(d: &LogData, prefix: &str) -> Vec<f64> {
+    let c: Vec<Vec<f64>> = ["w", "x", "y", "z"]
+        .iter()
+        .map(|k| col_or_nan(d, &format!("{prefix}_{k}")))
+        .collect();
+    (0..d.len())
+        .map(|i| crate::diagnose::tilt_of_q(&[c[0][i], c[1][i], c[2][i], c[3][i]]).to_degrees())
+        .collect()
 }
 
 /// δ̂ against `−k v` (the known linear drag of a simulator, e.g. PX4 SIH's SIH_KDV/SIH_MASS).

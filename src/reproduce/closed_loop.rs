@@ -23,9 +23,9 @@
 //! (`tests/closed_loop.rs` checks both against a Richardson extrapolation of the ZOH runs).
 
 use crate::control::{
-    Controller, ControllerConfig, MeasuredState, PaperTrajectory, Reference, Vec3, Vec6,
+    Controller, ControllerConfig, MeasuredState, Output, PaperTrajectory, Reference, Vec3, Vec6,
 };
-use adp_sim::disturbance::Disturbance;
+use adp_sim::disturbance::{Disturbance, DisturbanceModel};
 use adp_sim::plant::{Params, PointMass};
 use anyhow::{Context, Result};
 
@@ -180,68 +180,245 @@ pub struct RunResult {
 
 /// Runs the closed loop of `spec`, recording a trace sample every `trace_period` seconds.
 pub fn simulate(spec: &RunSpec, trace_period: f64) -> Result<RunResult> {
-    let params = Params::default();
-    let dist = spec.disturbance.model();
-    let reference = PaperTrajectory { altitude: ALTITUDE };
-    let mut ctrl = Controller::new(&spec.controller)
-        .with_context(|| format!("controller configuration of {}", spec.key))?;
-    let mut plant = PointMass::at_rest(Vec3::from(P0));
-    ctrl.reset(&MeasuredState {
-        p: plant.p,
-        v: plant.v,
-    });
+    let mut run = ClosedLoop::new(spec, trace_period)?;
+    for k in 0..run.schedule.steps {
+        run.step(k);
+    }
+    Ok(run.finish())
+}
 
-    let dt = spec.dt;
-    let steps = (spec.horizon / dt).round() as usize;
-    let sample_every = ((trace_period / dt).round() as usize).max(1);
-    let sigma_every = ((0.01 / dt).round() as usize).max(1);
-    let steady_from = (T_STEADY / dt).round() as usize;
-    let after10_from = (10.0 / dt).round() as usize;
+/// The step counts of a run: its length, how often it is sampled, where its windows start.
+struct Schedule {
+    /// Control steps over the horizon.
+    steps: usize,
+    /// Steps between two trace samples.
+    sample_every: usize,
+    /// Steps between two samples of σ and the weights (10 ms).
+    sigma_every: usize,
+    /// First step of the steady-state window [T_i, T].
+    steady_from: usize,
+    /// First step of [10 s, T].
+    after10_from: usize,
+}
 
-    let mut m = Metrics {
-        horizon_s: spec.horizon,
-        dt_s: dt,
-        hold: spec.hold,
-        ..Metrics::default()
-    };
-    let mut trace = Trace::default();
-    // Quadrature: u is held over each step, so ∫u² is the exact sum ū_k²·dt; the error
-    // e(t) is continuous, so its integrals use the trapezoid rule on the samples t_k = k·dt,
-    // k = 0..=steps (e(T) is taken from the plant after the last step).
-    // For E: weighted Σ e and Σ e² over the steady window (variance form of ∫(e − ē)²).
-    let (mut sum_e, mut sum_e2, mut w_steady) = (Vec3::zeros(), Vec3::zeros(), 0.0);
-    let mut sum_ep2_steady = 0.0;
-    let mut max_after10 = f64::NAN;
-    let mut last_unsettled_t = 0.0;
-    let mut t10 = f64::NAN;
-    let mut ep0_norm = f64::NAN;
-    let mut w_hist: Vec<(f64, Vec<f64>)> = Vec::new();
-    let mut sigma_max = f64::NAN;
-    let has_critic = !ctrl.weights().is_empty();
-    // The previous step's samples (u_d, u_e), for the midpoint hold.
-    let mut previous: Option<(Vec3, Vec3)> = None;
+impl Schedule {
+    /// The schedule of `spec` with a trace sample every `trace_period` seconds.
+    fn new(spec: &RunSpec, trace_period: f64) -> Self {
+        let dt = spec.dt;
+        Schedule {
+            steps: (spec.horizon / dt).round() as usize,
+            sample_every: ((trace_period / dt).round() as usize).max(1),
+            sigma_every: ((0.01 / dt).round() as usize).max(1),
+            steady_from: (T_STEADY / dt).round() as usize,
+            after10_from: (10.0 / dt).round() as usize,
+        }
+    }
+}
 
-    for k in 0..steps {
-        let t = k as f64 * dt;
-        let r = reference.sample(t);
-        let x = MeasuredState {
+/// The running sums and extrema behind the indices known only at the end of a run.
+///
+/// Quadrature: u is held over each step, so ∫u² is the exact sum ū_k²·dt; the error e(t) is
+/// continuous, so its integrals use the trapezoid rule on the samples t_k = k·dt,
+/// k = 0..=steps (e(T) is taken from the plant after the last step). For E: weighted Σ e and
+/// Σ e² over the steady window (the variance form of ∫(e − ē)²).
+struct Accumulators {
+    /// ∫ e_p dt over the steady window, per axis.
+    sum_e: Vec3,
+    /// ∫ e_p² dt over the steady window, per axis.
+    sum_e2: Vec3,
+    /// The steady window's total weight, T − T_i.
+    w_steady: f64,
+    /// ∫ ‖e_p‖² dt over the steady window.
+    sum_ep2_steady: f64,
+    /// max ‖e_p‖ over [10 s, T].
+    max_after10: f64,
+    /// The end of the last step at which ‖e_p‖ ≥ 0.05 m.
+    last_unsettled_t: f64,
+    /// The first time ‖e_p‖ ≤ 10 % of ‖e_p(0)‖.
+    t10: f64,
+    /// ‖e_p(0)‖.
+    ep0_norm: f64,
+    /// The critic weights every 10 ms, for the settling time.
+    w_hist: Vec<(f64, Vec<f64>)>,
+    /// max_t σ over the 10 ms samples.
+    sigma_max: f64,
+}
+
+impl Accumulators {
+    /// Nothing accumulated yet (the extrema and first times NaN: not seen).
+    fn new() -> Self {
+        Accumulators {
+            sum_e: Vec3::zeros(),
+            sum_e2: Vec3::zeros(),
+            w_steady: 0.0,
+            sum_ep2_steady: 0.0,
+            max_after10: f64::NAN,
+            last_unsettled_t: 0.0,
+            t10: f64::NAN,
+            ep0_norm: f64::NAN,
+            w_hist: Vec::new(),
+            sigma_max: f64::NAN,
+        }
+    }
+
+    /// Add the position error `ep` of step `k` (at time `t`) to the windows it falls in and to
+    /// the settling and transient times.
+    fn add_error(&mut self, k: usize, t: f64, dt: f64, ep: Vec3, s: &Schedule) {
+        if k >= s.steady_from {
+            let w = if k == s.steady_from { 0.5 * dt } else { dt };
+            self.add_steady(w, ep);
+        }
+        if k >= s.after10_from {
+            self.max_after10 = self.max_after10.max(ep.norm());
+        }
+        if k == 0 {
+            self.ep0_norm = ep.norm();
+        }
+        if self.t10.is_nan() && ep.norm() <= 0.1 * self.ep0_norm {
+            self.t10 = t;
+        }
+        if ep.norm() >= 0.05 {
+            self.last_unsettled_t = t + dt;
+        }
+    }
+
+    /// Add `ep` with the trapezoid weight `w` to the steady window's sums.
+    fn add_steady(&mut self, w: f64, ep: Vec3) {
+        self.sum_e += w * ep;
+        self.sum_e2 += w * ep.component_mul(&ep);
+        self.sum_ep2_steady += w * ep.norm_squared();
+        self.w_steady += w;
+    }
+
+    /// Record the critic's σ and weights at time `t` (every 10 ms).
+    fn add_critic(&mut self, t: f64, sigma: f64, weights: &[f64]) {
+        self.sigma_max = if self.sigma_max.is_nan() {
+            sigma
+        } else {
+            self.sigma_max.max(sigma)
+        };
+        self.w_hist.push((t, weights.to_vec()));
+    }
+
+    /// Write the indices these sums give into `m` (E, the steady RMS, the times, σ's max).
+    fn write_into(&self, m: &mut Metrics, horizon: f64) {
+        if self.w_steady > 0.0 {
+            for a in 0..3 {
+                // ∫(e − ē)² dt = ∫e² − (∫e)²/(T − T_i).
+                m.e_index[a] =
+                    (self.sum_e2[a] - self.sum_e[a] * self.sum_e[a] / self.w_steady).max(0.0);
+            }
+            m.rms_pos_error_steady = (self.sum_ep2_steady / self.w_steady).sqrt();
+        }
+        m.max_pos_error_after_10s = self.max_after10;
+        m.t10_s = self.t10;
+        m.pos_settle_s = if self.last_unsettled_t >= horizon {
+            f64::NAN
+        } else {
+            self.last_unsettled_t
+        };
+        m.sigma_max = self.sigma_max;
+        m.w_settle_s = weight_settling_time(&self.w_hist);
+    }
+}
+
+/// One run in progress: the plant, the controller, and what is recorded of them.
+struct ClosedLoop<'a> {
+    spec: &'a RunSpec,
+    params: Params,
+    dist: DisturbanceModel,
+    reference: PaperTrajectory,
+    ctrl: Controller,
+    plant: PointMass,
+    schedule: Schedule,
+    metrics: Metrics,
+    acc: Accumulators,
+    trace: Trace,
+    /// Whether the controller has a critic (σ and weights to record).
+    has_critic: bool,
+    /// The previous step's samples (u_d, u_e), for the midpoint hold.
+    previous: Option<(Vec3, Vec3)>,
+}
+
+impl<'a> ClosedLoop<'a> {
+    /// The run of `spec` at t = 0: the plant at rest at [`P0`], the controller reset on it.
+    fn new(spec: &'a RunSpec, trace_period: f64) -> Result<Self> {
+        let mut ctrl = Controller::new(&spec.controller)
+            .with_context(|| format!("controller configuration of {}", spec.key))?;
+        let plant = PointMass::at_rest(Vec3::from(P0));
+        ctrl.reset(&MeasuredState {
             p: plant.p,
             v: plant.v,
+        });
+        let has_critic = !ctrl.weights().is_empty();
+        Ok(ClosedLoop {
+            spec,
+            params: Params::default(),
+            dist: spec.disturbance.model(),
+            reference: PaperTrajectory { altitude: ALTITUDE },
+            ctrl,
+            plant,
+            schedule: Schedule::new(spec, trace_period),
+            metrics: Metrics {
+                horizon_s: spec.horizon,
+                dt_s: spec.dt,
+                hold: spec.hold,
+                ..Metrics::default()
+            },
+            acc: Accumulators::new(),
+            trace: Trace::default(),
+            has_critic,
+            previous: None,
+        })
+    }
+
+    /// Control step `k`: the controller's output, held; the indices and samples recorded; the
+    /// plant advanced over the step.
+    fn step(&mut self, k: usize) {
+        let dt = self.spec.dt;
+        let t = k as f64 * dt;
+        let r = self.reference.sample(t);
+        let x = MeasuredState {
+            p: self.plant.p,
+            v: self.plant.v,
         };
-        let mut out = ctrl.step(&x, &r, dt);
+        let mut out = self.ctrl.step(&x, &r, dt);
         if !out.status.is_ok() {
-            m.held_steps += 1;
+            self.metrics.held_steps += 1;
         }
-        if spec.hold != Hold::Zoh {
-            // Hold the prediction of both parts (u = u_d + u_e is linear in them), and tell
-            // the observer what the plant gets.
-            let samples = (out.u_d, out.u_e);
-            out.u_d = spec.hold.held(&samples.0, previous.as_ref().map(|p| &p.0));
-            out.u_e = spec.hold.held(&samples.1, previous.as_ref().map(|p| &p.1));
-            out.u = out.u_d + out.u_e;
-            previous = Some(samples);
-            ctrl.record_applied(&out.u);
+        self.hold(&mut out);
+        self.integrate(k, t, &out);
+        if self.has_critic && k % self.schedule.sigma_every == 0 {
+            self.acc
+                .add_critic(t, self.ctrl.sigma(), self.ctrl.weights());
         }
+        if k % self.schedule.sample_every == 0 {
+            self.sample(t, r.p, &out);
+        }
+        let f = self.params.thrust_force_for(&out.u);
+        self.plant.step_rk4(&self.params, &self.dist, &f, t, dt);
+    }
+
+    /// Replace the output's parts by what the hold applies over the step (nothing for ZOH).
+    fn hold(&mut self, out: &mut Output) {
+        if self.spec.hold == Hold::Zoh {
+            return;
+        }
+        // Hold the prediction of both parts (u = u_d + u_e is linear in them), and tell the
+        // observer what the plant gets.
+        let hold = self.spec.hold;
+        let samples = (out.u_d, out.u_e);
+        out.u_d = hold.held(&samples.0, self.previous.as_ref().map(|p| &p.0));
+        out.u_e = hold.held(&samples.1, self.previous.as_ref().map(|p| &p.1));
+        out.u = out.u_d + out.u_e;
+        self.previous = Some(samples);
+        self.ctrl.record_applied(&out.u);
+    }
+
+    /// Add step `k`'s contribution to the indices (see [`Accumulators`] for the quadrature).
+    fn integrate(&mut self, k: usize, t: f64, out: &Output) {
+        let dt = self.spec.dt;
+        let m = &mut self.metrics;
         if out.weight_clamped {
             m.weight_clamped_steps += 1;
         }
@@ -257,99 +434,70 @@ pub fn simulate(spec: &RunSpec, trace_period: f64) -> Result<RunResult> {
             m.u_index[a] += out.u[a] * out.u[a] * dt;
         }
         m.max_abs_ue = m.max_abs_ue.max(out.u_e.amax());
-        if k >= steady_from {
-            let w = if k == steady_from { 0.5 * dt } else { dt };
-            sum_e += w * ep;
-            sum_e2 += w * ep.component_mul(&ep);
-            sum_ep2_steady += w * ep.norm_squared();
-            w_steady += w;
-        }
-        if k >= after10_from {
-            max_after10 = max_after10.max(ep.norm());
-        }
-        if k == 0 {
-            ep0_norm = ep.norm();
-        }
-        if t10.is_nan() && ep.norm() <= 0.1 * ep0_norm {
-            t10 = t;
-        }
-        if ep.norm() >= 0.05 {
-            last_unsettled_t = t + dt;
-        }
-        if has_critic && k % sigma_every == 0 {
-            let s = ctrl.sigma();
-            sigma_max = if sigma_max.is_nan() {
-                s
-            } else {
-                sigma_max.max(s)
-            };
-            w_hist.push((t, ctrl.weights().to_vec()));
-        }
-        if k % sample_every == 0 {
-            let d = dist.force(t);
-            trace.t.push(t);
-            trace.p.push(plant.p);
-            trace.p_d.push(r.p);
-            trace.e.push(out.e);
-            trace.u.push(out.u);
-            trace.u_d.push(out.u_d);
-            trace.u_e.push(out.u_e);
-            trace.delta_hat_v.push(Vec3::new(
-                out.delta_hat[3],
-                out.delta_hat[4],
-                out.delta_hat[5],
-            ));
-            trace.delta_v.push(params.lumped_disturbance(&plant.v, &d));
-            trace.j_u.push(m.j_u);
-            trace.j_e.push(m.j_e);
-            trace.w.push(ctrl.weights().to_vec());
-            trace.w_actor.push(
-                ctrl.actor_weights()
-                    .map(<[f64]>::to_vec)
-                    .unwrap_or_default(),
-            );
-            trace
-                .sigma
-                .push(if has_critic { ctrl.sigma() } else { f64::NAN });
-        }
-        let f = params.thrust_force_for(&out.u);
-        plant.step_rk4(&params, &dist, &f, t, dt);
+        self.acc.add_error(k, t, dt, ep, &self.schedule);
     }
 
-    // The trapezoid's last half-weight, at t = T.
-    let r_end = reference.sample(steps as f64 * dt);
-    let (ep_end, ev_end) = (plant.p - r_end.p, plant.v - r_end.v);
-    let ee_end = ep_end.norm_squared() + ev_end.norm_squared();
-    m.j_e += 0.5 * dt * ee_end;
-    m.j_u += 0.5 * dt * ee_end;
-    if steps > steady_from {
-        sum_e += 0.5 * dt * ep_end;
-        sum_e2 += 0.5 * dt * ep_end.component_mul(&ep_end);
-        sum_ep2_steady += 0.5 * dt * ep_end.norm_squared();
-        w_steady += 0.5 * dt;
+    /// Append a trace sample at time `t` (reference position `p_d`, this step's output).
+    fn sample(&mut self, t: f64, p_d: Vec3, out: &Output) {
+        let d = self.dist.force(t);
+        let trace = &mut self.trace;
+        trace.t.push(t);
+        trace.p.push(self.plant.p);
+        trace.p_d.push(p_d);
+        trace.e.push(out.e);
+        trace.u.push(out.u);
+        trace.u_d.push(out.u_d);
+        trace.u_e.push(out.u_e);
+        trace.delta_hat_v.push(Vec3::new(
+            out.delta_hat[3],
+            out.delta_hat[4],
+            out.delta_hat[5],
+        ));
+        trace
+            .delta_v
+            .push(self.params.lumped_disturbance(&self.plant.v, &d));
+        trace.j_u.push(self.metrics.j_u);
+        trace.j_e.push(self.metrics.j_e);
+        trace.w.push(self.ctrl.weights().to_vec());
+        trace.w_actor.push(
+            self.ctrl
+                .actor_weights()
+                .map(<[f64]>::to_vec)
+                .unwrap_or_default(),
+        );
+        trace.sigma.push(if self.has_critic {
+            self.ctrl.sigma()
+        } else {
+            f64::NAN
+        });
     }
-    if w_steady > 0.0 {
-        for a in 0..3 {
-            // ∫(e − ē)² dt = ∫e² − (∫e)²/(T − T_i).
-            m.e_index[a] = (sum_e2[a] - sum_e[a] * sum_e[a] / w_steady).max(0.0);
+
+    /// The run's result: the trapezoid's last half-weight at t = T (e(T) from the plant after
+    /// the last step), then the indices known only at the end.
+    fn finish(mut self) -> RunResult {
+        let dt = self.spec.dt;
+        let steps = self.schedule.steps;
+        let r_end = self.reference.sample(steps as f64 * dt);
+        let (ep_end, ev_end) = (self.plant.p - r_end.p, self.plant.v - r_end.v);
+        let ee_end = ep_end.norm_squared() + ev_end.norm_squared();
+        let m = &mut self.metrics;
+        m.j_e += 0.5 * dt * ee_end;
+        m.j_u += 0.5 * dt * ee_end;
+        if steps > self.schedule.steady_from {
+            self.acc.add_steady(0.5 * dt, ep_end);
         }
-        m.rms_pos_error_steady = (sum_ep2_steady / w_steady).sqrt();
+        self.acc.write_into(m, self.spec.horizon);
+        m.sigma_final = if self.has_critic {
+            self.ctrl.sigma()
+        } else {
+            f64::NAN
+        };
+        RunResult {
+            spec: self.spec.clone(),
+            metrics: self.metrics,
+            trace: self.trace,
+        }
     }
-    m.max_pos_error_after_10s = max_after10;
-    m.t10_s = t10;
-    m.pos_settle_s = if last_unsettled_t >= spec.horizon {
-        f64::NAN
-    } else {
-        last_unsettled_t
-    };
-    m.sigma_final = if has_critic { ctrl.sigma() } else { f64::NAN };
-    m.sigma_max = sigma_max;
-    m.w_settle_s = weight_settling_time(&w_hist);
-    Ok(RunResult {
-        spec: spec.clone(),
-        metrics: m,
-        trace,
-    })
 }
 
 /// The last time ‖Ŵ(t) − Ŵ(T)‖ exceeds 5 % of max_t ‖Ŵ(t)‖; 0 with no or all-zero weights.

@@ -10,6 +10,7 @@ use super::find;
 // The embedded font and the axis padding are `crate::plot`'s (one copy of the font).
 use crate::plot::{FONT, range, register_font};
 use anyhow::{Context, Result, anyhow};
+use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::Path;
@@ -227,7 +228,11 @@ fn draw_curves(chart: &mut Chart<'_, '_>, curves: &[Curve]) -> Result<()> {
     Ok(())
 }
 
+/// A drawing area of a figure (the whole image, the plots' part, the legend's column, one plot).
+type Area<'b> = DrawingArea<BitMapBackend<'b>, Shift>;
+
 impl Figure<'_> {
+    /// Draw the figure into the PNG `path`: title, legend column, then each plot of the grid.
     fn draw(&self, path: &Path) -> Result<()> {
         register_font()?;
         if self.plots.is_empty() {
@@ -240,13 +245,7 @@ impl Figure<'_> {
         let root = root
             .titled(self.title, (FONT, 22))
             .map_err(|e| anyhow!("drawing title: {e}"))?;
-        // The legend: every distinct label, in a column that no plot reaches.
-        let mut legend: Vec<(&str, Look)> = Vec::new();
-        for c in self.plots.iter().flat_map(|p| &p.curves) {
-            if !c.label.is_empty() && !legend.iter().any(|(l, _)| *l == c.label) {
-                legend.push((c.label.as_str(), c.look));
-            }
-        }
+        let legend = self.legend();
         let (main, side) = if legend.is_empty() {
             (root.clone(), None)
         } else {
@@ -255,25 +254,7 @@ impl Figure<'_> {
             (m, Some(s))
         };
         if let Some(side) = side {
-            for (i, (label, look)) in legend.iter().enumerate() {
-                let y = 40 + 26 * i as i32;
-                let style = look.color.stroke_width(look.width);
-                let line = if look.dashed {
-                    vec![(10, y), (22, y), (30, y), (42, y)]
-                } else {
-                    vec![(10, y), (42, y)]
-                };
-                if look.dashed {
-                    side.draw(&PathElement::new(vec![line[0], line[1]], style))
-                        .and_then(|_| side.draw(&PathElement::new(vec![line[2], line[3]], style)))
-                        .map_err(|e| anyhow!("{e}"))?;
-                } else {
-                    side.draw(&PathElement::new(line, style))
-                        .map_err(|e| anyhow!("{e}"))?;
-                }
-                side.draw(&Text::new(label.to_string(), (50, y - 8), (FONT, 15)))
-                    .map_err(|e| anyhow!("{e}"))?;
-            }
+            draw_legend(&side, &legend)?;
         }
         let areas = main.split_evenly((rows, self.cols));
         let all_x = self
@@ -281,63 +262,126 @@ impl Figure<'_> {
             .iter()
             .flat_map(|p| &p.curves)
             .flat_map(|c| &c.points);
-        let (x0, x1) = range(all_x.map(|p| p.0));
+        let x_range = range(all_x.map(|p| p.0));
         for (k, (plot, area)) in self.plots.iter().zip(areas).enumerate() {
-            let (mut px0, mut px1) = (x0, x1);
-            let (mut y0, mut y1) = range(plot.curves.iter().flat_map(|c| &c.points).map(|p| p.1));
-            if self.equal_aspect {
-                let (px, py) = plot.curves.iter().flat_map(|c| &c.points).fold(
-                    (Vec::new(), Vec::new()),
-                    |(mut a, mut b), p| {
-                        a.push(p.0);
-                        b.push(p.1);
-                        (a, b)
-                    },
-                );
-                (px0, px1) = range(px.into_iter());
-                (y0, y1) = range(py.into_iter());
-                let (w, h) = area.dim_in_pixel();
-                let (pw, ph) = (
-                    f64::from(w.saturating_sub(90)),
-                    f64::from(h.saturating_sub(90)),
-                );
-                let scale = ((px1 - px0) / pw).max((y1 - y0) / ph);
-                let (cx, cy) = (0.5 * (px0 + px1), 0.5 * (y0 + y1));
-                (px0, px1) = (cx - 0.5 * scale * pw, cx + 0.5 * scale * pw);
-                (y0, y1) = (cy - 0.5 * scale * ph, cy + 0.5 * scale * ph);
-            }
+            let (xs, ys) = self.ranges(plot, &area, x_range);
             let bottom = k / self.cols == rows - 1;
-            let mut builder = ChartBuilder::on(&area);
-            builder
-                .margin(8)
-                .x_label_area_size(if bottom { 34 } else { 18 })
-                .y_label_area_size(72);
-            if let Some(t) = &plot.title {
-                builder.caption(t, (FONT, 15));
-            }
-            let mut chart = builder
-                .build_cartesian_2d(px0..px1, y0..y1)
-                .map_err(|e| anyhow!("{e}"))?;
-            let (xspan, yspan) = (px1 - px0, y1 - y0);
-            let xf = move |v: &f64| tick(*v, xspan);
-            let yf = move |v: &f64| tick(*v, yspan);
-            let mut mesh = chart.configure_mesh();
-            mesh.y_desc(plot.y_label.as_str())
-                .x_label_formatter(&xf)
-                .y_label_formatter(&yf)
-                .label_style((FONT, 13))
-                .axis_desc_style((FONT, 14))
-                .light_line_style(RGBColor(235, 235, 235));
-            if bottom || self.equal_aspect {
-                mesh.x_desc(self.x_label);
-            }
-            mesh.draw().map_err(|e| anyhow!("{e}"))?;
-            draw_curves(&mut chart, &plot.curves)?;
+            self.draw_plot(plot, &area, bottom, xs, ys)?;
         }
         root.present()
             .with_context(|| format!("writing {}", path.display()))?;
         Ok(())
     }
+
+    /// The legend: every distinct label with its look, first seen first (one legend per
+    /// figure, in a column that no plot reaches, so it never hides a curve).
+    fn legend(&self) -> Vec<(&str, Look)> {
+        let mut legend: Vec<(&str, Look)> = Vec::new();
+        for c in self.plots.iter().flat_map(|p| &p.curves) {
+            if !c.label.is_empty() && !legend.iter().any(|(l, _)| *l == c.label) {
+                legend.push((c.label.as_str(), c.look));
+            }
+        }
+        legend
+    }
+
+    /// The x and y ranges of `plot` in `area`: the figure's common `x_range` and the plot's own
+    /// y range or, for an equal-aspect figure, the plot's ranges widened about their centre to
+    /// one scale (metres per pixel) on both axes.
+    fn ranges(
+        &self,
+        plot: &Plot,
+        area: &Area<'_>,
+        x_range: (f64, f64),
+    ) -> ((f64, f64), (f64, f64)) {
+        let (mut px0, mut px1) = x_range;
+        let (mut y0, mut y1) = range(plot.curves.iter().flat_map(|c| &c.points).map(|p| p.1));
+        if self.equal_aspect {
+            let (px, py) = plot.curves.iter().flat_map(|c| &c.points).fold(
+                (Vec::new(), Vec::new()),
+                |(mut a, mut b), p| {
+                    a.push(p.0);
+                    b.push(p.1);
+                    (a, b)
+                },
+            );
+            (px0, px1) = range(px.into_iter());
+            (y0, y1) = range(py.into_iter());
+            let (w, h) = area.dim_in_pixel();
+            let (pw, ph) = (
+                f64::from(w.saturating_sub(90)),
+                f64::from(h.saturating_sub(90)),
+            );
+            let scale = ((px1 - px0) / pw).max((y1 - y0) / ph);
+            let (cx, cy) = (0.5 * (px0 + px1), 0.5 * (y0 + y1));
+            (px0, px1) = (cx - 0.5 * scale * pw, cx + 0.5 * scale * pw);
+            (y0, y1) = (cy - 0.5 * scale * ph, cy + 0.5 * scale * ph);
+        }
+        ((px0, px1), (y0, y1))
+    }
+
+    /// Draw one plot in `area` over the ranges given: its caption, mesh and curves. Only the
+    /// `bottom` row (or an equal-aspect plot) names the x axis, and it alone gets room for it.
+    fn draw_plot(
+        &self,
+        plot: &Plot,
+        area: &Area<'_>,
+        bottom: bool,
+        (px0, px1): (f64, f64),
+        (y0, y1): (f64, f64),
+    ) -> Result<()> {
+        let mut builder = ChartBuilder::on(area);
+        builder
+            .margin(8)
+            .x_label_area_size(if bottom { 34 } else { 18 })
+            .y_label_area_size(72);
+        if let Some(t) = &plot.title {
+            builder.caption(t, (FONT, 15));
+        }
+        let mut chart = builder
+            .build_cartesian_2d(px0..px1, y0..y1)
+            .map_err(|e| anyhow!("{e}"))?;
+        let (xspan, yspan) = (px1 - px0, y1 - y0);
+        let xf = move |v: &f64| tick(*v, xspan);
+        let yf = move |v: &f64| tick(*v, yspan);
+        let mut mesh = chart.configure_mesh();
+        mesh.y_desc(plot.y_label.as_str())
+            .x_label_formatter(&xf)
+            .y_label_formatter(&yf)
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, 14))
+            .light_line_style(RGBColor(235, 235, 235));
+        if bottom || self.equal_aspect {
+            mesh.x_desc(self.x_label);
+        }
+        mesh.draw().map_err(|e| anyhow!("{e}"))?;
+        draw_curves(&mut chart, &plot.curves)
+    }
+}
+
+/// Draw the legend down the `side` column: per entry a line sample in the curve's look (a
+/// dashed one as two strokes) and its label.
+fn draw_legend(side: &Area<'_>, legend: &[(&str, Look)]) -> Result<()> {
+    for (i, (label, look)) in legend.iter().enumerate() {
+        let y = 40 + 26 * i as i32;
+        let style = look.color.stroke_width(look.width);
+        let line = if look.dashed {
+            vec![(10, y), (22, y), (30, y), (42, y)]
+        } else {
+            vec![(10, y), (42, y)]
+        };
+        if look.dashed {
+            side.draw(&PathElement::new(vec![line[0], line[1]], style))
+                .and_then(|_| side.draw(&PathElement::new(vec![line[2], line[3]], style)))
+                .map_err(|e| anyhow!("{e}"))?;
+        } else {
+            side.draw(&PathElement::new(line, style))
+                .map_err(|e| anyhow!("{e}"))?;
+        }
+        side.draw(&Text::new(label.to_string(), (50, y - 8), (FONT, 15)))
+            .map_err(|e| anyhow!("{e}"))?;
+    }
+    Ok(())
 }
 
 // --------------------------------------------------------------------------------- figures
@@ -413,114 +457,157 @@ fn grid<'a>(title: &'a str, plots: Vec<Plot>) -> Figure<'a> {
     }
 }
 
+/// The runs compared in IV.A's figures, drawn in this order (ADP1, the proposed, on top).
+const IVA_RUNS: [&str; 3] = ["iva_dr", "iva_adp2", "iva_adp1"];
+/// The runs compared in IV.B's figures (Table 2's rows), ADP1 on top.
+const IVB_RUNS: [&str; 3] = ["ivb_dr_w10", "ivb_dr_w20", "ivb_adp1"];
+
+/// A figure and the name of its PNG.
+type Named = (&'static str, Figure<'static>);
+
 /// Writes every figure; returns how many.
 pub fn write_all(runs: &[RunResult], out: &Path) -> Result<usize> {
-    let a = ["iva_dr", "iva_adp2", "iva_adp1"];
-    let b = ["ivb_dr_w10", "ivb_dr_w20", "ivb_adp1"];
-    let mut figures: Vec<(&str, Figure)> = Vec::new();
-    figures.push((
-        "fig03_errors_iva.png",
-        stacked(
-            "Fig. 3 — position tracking errors, IV.A (Table 1 disturbance)",
-            per_axis(runs, &a, "e_p (m)", |r, i, k| r.trace.e[i][k]),
-        ),
-    ));
+    let mut figures = iva_figures(runs);
+    figures.extend(ivb_figures(runs));
+    figures.push(("sigma_pe_monitor.png", sigma_figure(runs)));
+    figures.push(("trajectory_xy_iva.png", trajectory_figure(runs)));
+    for (name, fig) in &figures {
+        fig.draw(&out.join(name))?;
+    }
+    Ok(figures.len())
+}
+
+/// Figures 3–9 (IV.A, the Table 1 disturbance): errors, disturbance, inputs, weights, value.
+fn iva_figures(runs: &[RunResult]) -> Vec<Named> {
     let adp1 = find(runs, "iva_adp1");
-    figures.push((
-        "fig04_disturbance_iva.png",
-        stacked(
-            "Fig. 4 — lumped disturbance δ_v and its ESO estimate (ADP1, IV.A)",
-            (0..3)
-                .map(|k| {
-                    let t = &adp1.trace.t;
-                    let truth: Vec<f64> = adp1.trace.delta_v.iter().map(|v| v[k]).collect();
-                    let est: Vec<f64> = adp1.trace.delta_hat_v.iter().map(|v| v[k]).collect();
-                    Plot::new(
-                        format!("δ_v{} (m/s²)", AXES[k]),
-                        vec![
-                            Curve::new("true δ_v", t, &truth, Look::solid(color::TRUE)),
-                            Curve::new("ESO δ̂_v", t, &est, Look::dashed(color::ESTIMATE)),
-                        ],
-                    )
-                })
-                .collect(),
-        ),
-    ));
-    figures.push((
-        "fig05_inputs_iva.png",
-        stacked(
-            "Fig. 5 — control inputs u (virtual acceleration net of gravity), IV.A",
-            per_axis(runs, &a, "u (m/s²)", |r, i, k| r.trace.u[i][k]),
-        ),
-    ));
-    figures.push((
-        "fig06_critic_adp1.png",
-        grid(
-            "Fig. 6 — critic weights Ŵ, ADP1 (IV.A), final values in the titles",
-            weights(adp1, false, "Ŵ"),
-        ),
-    ));
     let adp2 = find(runs, "iva_adp2");
-    figures.push((
-        "fig07_actor_adp2.png",
-        grid(
-            "Fig. 7 — actor weights, ADP2 (IV.A)",
-            weights(adp2, true, "Ŵa"),
-        ),
-    ));
-    figures.push((
-        "fig08_critic_adp2.png",
-        grid(
-            "Fig. 8 — critic weights, ADP2 (IV.A)",
-            weights(adp2, false, "Ŵc"),
-        ),
-    ));
     // The ablation (DR with ADP1's gains, no learning) is listed before ADP1, so ADP1 is drawn
     // on top and the dashed ablation shows where the two differ.
-    let value = |keys: &[&str]| {
-        vec![Plot::new(
-            "∫ eᵀe + uᵀu dt",
-            keys.iter()
-                .map(|k| {
-                    let r = find(runs, k);
-                    curve_of(r, |i| r.trace.j_u[i])
-                })
-                .collect(),
-        )]
-    };
-    figures.push((
-        "fig09_value_iva.png",
-        stacked(
-            "Fig. 9 — value function along the run, IV.A (with the no-learning ablation)",
-            value(&["iva_dr", "iva_adp2", "iva_adp1", "iva_dr_adp1_gains"]),
-        ),
-    ));
-    figures.push((
-        "fig10_errors_ivb.png",
-        stacked(
-            "Fig. 10 — position tracking errors, IV.B, DR with two bandwidths and ADP1",
-            per_axis(runs, &b, "e_p (m)", |r, i, k| r.trace.e[i][k]),
-        ),
-    ));
-    figures.push((
-        "fig11_disturbance_error_ivb.png",
-        stacked(
-            "Fig. 11 — disturbance estimation error δ_v − δ̂_v, IV.B",
-            per_axis(
-                runs,
-                &["ivb_dr_w10", "ivb_dr_w20"],
-                "δ̃_v (m/s²)",
-                |r, i, k| r.trace.delta_v[i][k] - r.trace.delta_hat_v[i][k],
+    let value_keys = ["iva_dr", "iva_adp2", "iva_adp1", "iva_dr_adp1_gains"];
+    vec![
+        (
+            "fig03_errors_iva.png",
+            stacked(
+                "Fig. 3 — position tracking errors, IV.A (Table 1 disturbance)",
+                per_axis(runs, &IVA_RUNS, "e_p (m)", |r, i, k| r.trace.e[i][k]),
             ),
         ),
-    ));
-    figures.push((
-        "fig12_value_ivb.png",
-        stacked(
-            "Fig. 12 — value function, IV.B: ADP1 vs DR with two bandwidths (and the ablation)",
-            value(&["ivb_dr_w10", "ivb_dr_w20", "ivb_adp1", "ivb_dr_adp1_gains"]),
+        (
+            "fig04_disturbance_iva.png",
+            stacked(
+                "Fig. 4 — lumped disturbance δ_v and its ESO estimate (ADP1, IV.A)",
+                disturbance_and_estimate(adp1),
+            ),
         ),
-    ));
+        (
+            "fig05_inputs_iva.png",
+            stacked(
+                "Fig. 5 — control inputs u (virtual acceleration net of gravity), IV.A",
+                per_axis(runs, &IVA_RUNS, "u (m/s²)", |r, i, k| r.trace.u[i][k]),
+            ),
+        ),
+        (
+            "fig06_critic_adp1.png",
+            grid(
+                "Fig. 6 — critic weights Ŵ, ADP1 (IV.A), final values in the titles",
+                weights(adp1, false, "Ŵ"),
+            ),
+        ),
+        (
+            "fig07_actor_adp2.png",
+            grid(
+                "Fig. 7 — actor weights, ADP2 (IV.A)",
+                weights(adp2, true, "Ŵa"),
+            ),
+        ),
+        (
+            "fig08_critic_adp2.png",
+            grid(
+                "Fig. 8 — critic weights, ADP2 (IV.A)",
+                weights(adp2, false, "Ŵc"),
+            ),
+        ),
+        (
+            "fig09_value_iva.png",
+            stacked(
+                "Fig. 9 — value function along the run, IV.A (with the no-learning ablation)",
+                value(runs, &value_keys),
+            ),
+        ),
+    ]
+}
+
+/// Figures 10–12 (IV.B, the Section IV.B disturbance): errors, estimation error, value.
+fn ivb_figures(runs: &[RunResult]) -> Vec<Named> {
+    vec![
+        (
+            "fig10_errors_ivb.png",
+            stacked(
+                "Fig. 10 — position tracking errors, IV.B, DR with two bandwidths and ADP1",
+                per_axis(runs, &IVB_RUNS, "e_p (m)", |r, i, k| r.trace.e[i][k]),
+            ),
+        ),
+        (
+            "fig11_disturbance_error_ivb.png",
+            stacked(
+                "Fig. 11 — disturbance estimation error δ_v − δ̂_v, IV.B",
+                per_axis(
+                    runs,
+                    &["ivb_dr_w10", "ivb_dr_w20"],
+                    "δ̃_v (m/s²)",
+                    |r, i, k| r.trace.delta_v[i][k] - r.trace.delta_hat_v[i][k],
+                ),
+            ),
+        ),
+        (
+            "fig12_value_ivb.png",
+            stacked(
+                "Fig. 12 — value function, IV.B: ADP1 vs DR with two bandwidths (and the ablation)",
+                value(
+                    runs,
+                    &["ivb_dr_w10", "ivb_dr_w20", "ivb_adp1", "ivb_dr_adp1_gains"],
+                ),
+            ),
+        ),
+    ]
+}
+
+/// Per axis, the true lumped disturbance δ_v of run `r` and its ESO estimate dashed over it
+/// (Figure 4).
+fn disturbance_and_estimate(r: &RunResult) -> Vec<Plot> {
+    (0..3)
+        .map(|k| {
+            let t = &r.trace.t;
+            let truth: Vec<f64> = r.trace.delta_v.iter().map(|v| v[k]).collect();
+            let est: Vec<f64> = r.trace.delta_hat_v.iter().map(|v| v[k]).collect();
+            Plot::new(
+                format!("δ_v{} (m/s²)", AXES[k]),
+                vec![
+                    Curve::new("true δ_v", t, &truth, Look::solid(color::TRUE)),
+                    Curve::new("ESO δ̂_v", t, &est, Look::dashed(color::ESTIMATE)),
+                ],
+            )
+        })
+        .collect()
+}
+
+/// The value function ∫ eᵀe + uᵀu dt of the runs `keys` along time, in one plot (Figures 9
+/// and 12), drawn in the order given.
+fn value(runs: &[RunResult], keys: &[&str]) -> Vec<Plot> {
+    vec![Plot::new(
+        "∫ eᵀe + uᵀu dt",
+        keys.iter()
+            .map(|k| {
+                let r = find(runs, k);
+                curve_of(r, |i| r.trace.j_u[i])
+            })
+            .collect(),
+    )]
+}
+
+/// The PE monitor σ = λ_min(N) of ADP1 in IV.A and IV.B (not a figure of the paper: it shows
+/// why the weights do not converge in finite time).
+fn sigma_figure(runs: &[RunResult]) -> Figure<'static> {
     let sigma = ["iva_adp1", "ivb_adp1"]
         .iter()
         .zip([Look::solid(color::ADP1), Look::dashed(color::DR)])
@@ -535,20 +622,21 @@ pub fn write_all(runs: &[RunResult], out: &Path) -> Result<usize> {
             )
         })
         .collect();
-    figures.push((
-        "sigma_pe_monitor.png",
-        stacked(
-            "PE monitor σ = λ_min(N), ADP1 (IV.A and IV.B)",
-            vec![Plot::new("σ", sigma)],
-        ),
-    ));
+    stacked(
+        "PE monitor σ = λ_min(N), ADP1 (IV.A and IV.B)",
+        vec![Plot::new("σ", sigma)],
+    )
+}
+
+/// IV.A's horizontal trajectories with the reference dashed on top, x and y to one scale.
+fn trajectory_figure(runs: &[RunResult]) -> Figure<'static> {
     let reference = {
         let r = find(runs, "iva_dr");
         let xs: Vec<f64> = r.trace.p_d.iter().map(|p| p.x).collect();
         let ys: Vec<f64> = r.trace.p_d.iter().map(|p| p.y).collect();
         Curve::new("reference p_d", &xs, &ys, Look::dashed(color::REFERENCE))
     };
-    let traj: Vec<Curve> = a
+    let traj: Vec<Curve> = IVA_RUNS
         .iter()
         .map(|k| {
             let r = find(runs, k);
@@ -558,21 +646,14 @@ pub fn write_all(runs: &[RunResult], out: &Path) -> Result<usize> {
         })
         .chain(std::iter::once(reference))
         .collect();
-    figures.push((
-        "trajectory_xy_iva.png",
-        Figure {
-            title: "Horizontal trajectory, IV.A (ENU: x east, y north)",
-            x_label: "x (m)",
-            plots: vec![Plot::new("y (m)", traj)],
-            cols: 1,
-            plot_height: 760,
-            equal_aspect: true,
-        },
-    ));
-    for (name, fig) in &figures {
-        fig.draw(&out.join(name))?;
+    Figure {
+        title: "Horizontal trajectory, IV.A (ENU: x east, y north)",
+        x_label: "x (m)",
+        plots: vec![Plot::new("y (m)", traj)],
+        cols: 1,
+        plot_height: 760,
+        equal_aspect: true,
     }
-    Ok(figures.len())
 }
 
 #[cfg(test)]

@@ -5,7 +5,7 @@
 //! it, "partly" when the direction holds but the stated magnitude does not, "not reproduced"
 //! otherwise.
 
-use super::closed_loop::RunResult;
+use super::closed_loop::{Metrics, RunResult};
 use super::find;
 use crate::control::Vec6;
 use crate::control::lqr;
@@ -93,205 +93,242 @@ fn all3(f: impl Fn(usize) -> bool) -> bool {
     (0..3).all(f)
 }
 
-/// Every claim, checked.
-pub fn claims(runs: &[RunResult]) -> Vec<Claim> {
-    let mut out = Vec::new();
-    let ju = |k: &str| find(runs, k).metrics.j_u;
-    let m = |k: &str| &find(runs, k).metrics;
+/// J_u of the run `key` (the paper's value (46) along the run).
+fn ju(runs: &[RunResult], key: &str) -> f64 {
+    find(runs, key).metrics.j_u
+}
 
-    // 1. IV.A: ADP1 lowers the value function by 25 % against DR (Figure 9).
-    {
-        let red = 1.0 - ju("iva_adp1") / ju("iva_dr");
-        let abl = 1.0 - ju("iva_dr_adp1_gains") / ju("iva_dr");
-        // The claim credits the learning ("online optimization ability"), so the number alone
-        // is not enough: the learned part must account for at least half of the reduction
-        // (measured against the same gains without u_e).
-        let learning = red - abl;
-        let verdict = if red <= 0.0 {
+/// The metrics of the run `key`.
+fn metrics<'a>(runs: &'a [RunResult], key: &str) -> &'a Metrics {
+    &find(runs, key).metrics
+}
+
+/// Every claim, checked, in report order (one function per claim, each with its rule).
+pub fn claims(runs: &[RunResult]) -> Vec<Claim> {
+    vec![
+        value_25(runs),
+        adp1_vs_adp2_value(runs),
+        weights_2s(runs),
+        adp1_faster_than_adp2(runs),
+        pe_sigma(runs),
+        table2_e(runs),
+        table2_u(runs),
+        bandwidth(runs),
+        fig12_value(runs),
+    ]
+}
+
+/// 1. IV.A: ADP1 lowers the value function by 25 % against DR (Figure 9), at least half of it
+/// from the learning.
+fn value_25(runs: &[RunResult]) -> Claim {
+    let red = 1.0 - ju(runs, "iva_adp1") / ju(runs, "iva_dr");
+    let abl = 1.0 - ju(runs, "iva_dr_adp1_gains") / ju(runs, "iva_dr");
+    // The claim credits the learning ("online optimization ability"), so the number alone
+    // is not enough: the learned part must account for at least half of the reduction
+    // (measured against the same gains without u_e).
+    let learning = red - abl;
+    let verdict = if red <= 0.0 {
+        Verdict::NotReproduced
+    } else if (red - 0.25).abs() <= 0.10 && learning >= 0.5 * red {
+        Verdict::Reproduced
+    } else {
+        Verdict::Partly
+    };
+    Claim {
+        id: "value_25",
+        claim: "IV.A, Fig. 9: ADP1 decreases the value function ∫eᵀQe+uᵀRu by 25 % against DR (rule: reduction within 25 ± 10 %, at least half of it from the learning, i.e. beyond DR with ADP1's gains and u_e = 0)".into(),
+        measured: format!(
+            "J_u DR {:.2}, ADP1 {:.2}: reduction {}; DR with ADP1's gains and no learning {:.2}: reduction {}",
+            ju(runs, "iva_dr"),
+            ju(runs, "iva_adp1"),
+            pct(red),
+            ju(runs, "iva_dr_adp1_gains"),
+            pct(abl)
+        ),
+        verdict,
+        why: format!(
+            "the ablation shows how much comes from the softer gains alone (K = diag(1,1,1,2,2,2) vs DR's diag(1,1,1,4,4,4)): {} of DR's value is saved without any learning; the learning adds {}",
+            pct(abl),
+            pct(red - abl)
+        ),
+    }
+}
+
+/// 2. IV.A: ADP1 slightly better than ADP2 in value (Figure 9).
+fn adp1_vs_adp2_value(runs: &[RunResult]) -> Claim {
+    let (a1, a2) = (ju(runs, "iva_adp1"), ju(runs, "iva_adp2"));
+    Claim {
+        id: "adp1_vs_adp2_value",
+        claim: "IV.A, Fig. 9: ADP1's value is slightly better than ADP2's (rule: J_u(ADP1) < J_u(ADP2))".into(),
+        measured: format!("J_u ADP1 {a1:.2}, ADP2 {a2:.2} ({} difference)", pct(a1 / a2 - 1.0)),
+        verdict: if a1 < a2 { Verdict::Reproduced } else { Verdict::NotReproduced },
+        why: String::new(),
+    }
+}
+
+/// 3. IV.A: ADP1's critic weights converge in 2 s (Figure 6), before ADP2's.
+fn weights_2s(runs: &[RunResult]) -> Claim {
+    let s = metrics(runs, "iva_adp1").w_settle_s;
+    let s2 = metrics(runs, "iva_adp2").w_settle_s;
+    Claim {
+        id: "weights_2s",
+        claim: "IV.A, Fig. 6: the proposed update drives ADP1's critic weights to convergence in 2 s; ADP2's lag (rule: ADP1 settles within 5 % by 2 s, and before ADP2)".into(),
+        measured: format!("weight settling time (5 % band) ADP1 {s:.2} s, ADP2 {s2:.2} s"),
+        verdict: if s <= 2.0 && s < s2 {
+            Verdict::Reproduced
+        } else if s < s2 {
+            Verdict::Partly
+        } else {
             Verdict::NotReproduced
-        } else if (red - 0.25).abs() <= 0.10 && learning >= 0.5 * red {
+        },
+        why: "the finite-time argument (35) needs σ = λ_min(N) > 0 (PE); see the PE claim".into(),
+    }
+}
+
+/// 4. IV.A: ADP1's transient is faster than ADP2's (Figure 3).
+fn adp1_faster_than_adp2(runs: &[RunResult]) -> Claim {
+    let m = |k: &str| metrics(runs, k);
+    let (a1, a2) = (m("iva_adp1").t10_s, m("iva_adp2").t10_s);
+    Claim {
+        id: "adp1_faster_than_adp2",
+        claim: "IV.A, Fig. 3: ADP1's transient tracking is faster than ADP2's (rule: ‖e_p‖ first falls to 10 % of ‖e_p(0)‖ earlier for ADP1)".into(),
+        measured: format!(
+            "time to 10 % of the initial position error: ADP1 {a1:.3} s, ADP2 {a2:.3} s, DR {:.3} s",
+            m("iva_dr").t10_s
+        ),
+        verdict: if a1 < a2 { Verdict::Reproduced } else { Verdict::NotReproduced },
+        why: String::new(),
+    }
+}
+
+/// 5. PE can be checked online, σ > 0 (Remark 4, Theorem 1's assumption).
+fn pe_sigma(runs: &[RunResult]) -> Claim {
+    let s = metrics(runs, "iva_adp1").sigma_final;
+    let smax = metrics(runs, "iva_adp1").sigma_max;
+    Claim {
+        id: "pe_sigma",
+        claim: "Remark 4 / Theorem 1: PE holds, i.e. σ = λ_min(N) > 0, so the weights converge in finite time (rule: σ > 1e-6 at T)".into(),
+        measured: format!("σ(T) = {s:.3e}, max_t σ = {smax:.3e} (ADP1, IV.A)"),
+        verdict: if s > 1e-6 { Verdict::Reproduced } else { Verdict::NotReproduced },
+        why: "ΦΦᵀ has rank 1 at each instant, and with centres on one line, c_i = s_i·(1,…,1), Φ_i = φ_i(e)·(α − β s_i) with φ_i ∝ exp(κ s_i − 6 s_i²/b²) for scalars α, β, κ of (e, ė): Φ stays in a family of numerical rank a few out of 15, so the filtered N never becomes positive definite; PE does not hold and Theorem 1's finite-time bound does not apply".into(),
+    }
+}
+
+/// The metrics of IV.B's DR (w0 = 10), DR (w0 = 20) and ADP1 runs (Table 2's rows).
+fn table2_runs(runs: &[RunResult]) -> (&Metrics, &Metrics, &Metrics) {
+    (
+        metrics(runs, "ivb_dr_w10"),
+        metrics(runs, "ivb_dr_w20"),
+        metrics(runs, "ivb_adp1"),
+    )
+}
+
+/// 6. IV.B, Table 2: ADP has the smallest steady tracking index E on every axis.
+fn table2_e(runs: &[RunResult]) -> Claim {
+    let (w10, w20, adp) = table2_runs(runs);
+    let ok = all3(|k| adp.e_index[k] < w10.e_index[k].min(w20.e_index[k]));
+    Claim {
+        id: "table2_e",
+        claim: "IV.B, Table 2: ADP has the smallest steady tracking index E on every axis (rule: E_k(ADP1) < E_k(DR w0=10), E_k(DR w0=20), k = x, y, z)".into(),
+        measured: format!(
+            "E ADP1 [{:.4}, {:.4}, {:.4}], DR10 [{:.4}, {:.4}, {:.4}], DR20 [{:.4}, {:.4}, {:.4}]",
+            adp.e_index[0], adp.e_index[1], adp.e_index[2],
+            w10.e_index[0], w10.e_index[1], w10.e_index[2],
+            w20.e_index[0], w20.e_index[1], w20.e_index[2]
+        ),
+        verdict: if ok { Verdict::Reproduced } else { Verdict::NotReproduced },
+        why: String::new(),
+    }
+}
+
+/// 7. IV.B, Table 2: ADP spends less control than DR on every axis, and less than the same
+/// gains without u_e (else the saving is the gains', partly).
+fn table2_u(runs: &[RunResult]) -> Claim {
+    let (w10, w20, adp) = table2_runs(runs);
+    let abl = metrics(runs, "ivb_dr_adp1_gains");
+    let ok = all3(|k| adp.u_index[k] < w10.u_index[k].min(w20.u_index[k]));
+    let red: Vec<String> = (0..3)
+        .map(|k| pct(1.0 - adp.u_index[k] / w10.u_index[k]))
+        .collect();
+    // Credit to the learning: ADP1 must also spend less than the same gains without u_e on
+    // every axis, else the saving is the gains' (partly).
+    let learned = all3(|k| adp.u_index[k] < abl.u_index[k]);
+    Claim {
+        id: "table2_u",
+        claim: "IV.B, Table 2: ADP spends less control, U ≈ 38–46 % below DR's on every axis (rule: lower on every axis than DR, and lower than the same gains without u_e, else partly)".into(),
+        measured: format!(
+            "U ADP1 [{:.2}, {:.2}, {:.2}], DR10 [{:.2}, {:.2}, {:.2}]: reduction x {}, y {}, z {} (paper 37.7 %, 39.2 %, 45.7 %)",
+            adp.u_index[0], adp.u_index[1], adp.u_index[2],
+            w10.u_index[0], w10.u_index[1], w10.u_index[2],
+            red[0], red[1], red[2]
+        ),
+        verdict: match (ok, learned) {
+            (true, true) => Verdict::Reproduced,
+            (true, false) => Verdict::Partly,
+            _ => Verdict::NotReproduced,
+        },
+        why: format!(
+            "the ablation (DR with ADP1's gains, no learning) has U [{:.2}, {:.2}, {:.2}]: compare it with ADP1 to see what the learning itself changes",
+            abl.u_index[0],
+            abl.u_index[1],
+            abl.u_index[2]
+        ),
+    }
+}
+
+/// 8. IV.B, Figures 10–11, Table 2: a higher observer bandwidth lowers the tracking error at
+/// about the same control effort.
+fn bandwidth(runs: &[RunResult]) -> Claim {
+    let (w10, w20, _) = table2_runs(runs);
+    let e_ok = all3(|k| w20.e_index[k] < w10.e_index[k]);
+    let u_close = all3(|k| (w20.u_index[k] / w10.u_index[k] - 1.0).abs() < 0.05);
+    Claim {
+        id: "bandwidth",
+        claim: "IV.B, Figs. 10–11, Table 2: a higher observer bandwidth lowers the tracking error at about the same control effort (rule: E(w0=20) < E(w0=10) on every axis, U within 5 %)".into(),
+        measured: format!(
+            "E ratio w20/w10 [{:.2}, {:.2}, {:.2}], U ratio [{:.3}, {:.3}, {:.3}]",
+            w20.e_index[0] / w10.e_index[0],
+            w20.e_index[1] / w10.e_index[1],
+            w20.e_index[2] / w10.e_index[2],
+            w20.u_index[0] / w10.u_index[0],
+            w20.u_index[1] / w10.u_index[1],
+            w20.u_index[2] / w10.u_index[2]
+        ),
+        verdict: match (e_ok, u_close) {
+            (true, true) => Verdict::Reproduced,
+            (true, false) => Verdict::Partly,
+            _ => Verdict::NotReproduced,
+        },
+        why: String::new(),
+    }
+}
+
+/// 9. IV.B, Figure 12: ADP1 has a lower value function than DR with either bandwidth, at least
+/// half of the gap from the learning.
+fn fig12_value(runs: &[RunResult]) -> Claim {
+    let (a, d10, d20, abl) = (
+        ju(runs, "ivb_adp1"),
+        ju(runs, "ivb_dr_w10"),
+        ju(runs, "ivb_dr_w20"),
+        ju(runs, "ivb_dr_adp1_gains"),
+    );
+    Claim {
+        id: "fig12_value",
+        claim: "IV.B, Fig. 12: ADP1 has a lower value function than DR with either bandwidth (rule: J_u(ADP1) < J_u(DR w0=10), J_u(DR w0=20), at least half of the gap from the learning)".into(),
+        measured: format!(
+            "J_u ADP1 {a:.2}, DR10 {d10:.2}, DR20 {d20:.2}, DR with ADP1's gains {abl:.2}"
+        ),
+        verdict: if a >= d10.min(d20) {
+            Verdict::NotReproduced
+        } else if (d10.min(d20) - a) * 0.5 <= abl - a {
             Verdict::Reproduced
         } else {
+            // Lower, but not because of the learning: the same gains without u_e do as well.
             Verdict::Partly
-        };
-        out.push(Claim {
-            id: "value_25",
-            claim: "IV.A, Fig. 9: ADP1 decreases the value function ∫eᵀQe+uᵀRu by 25 % against DR (rule: reduction within 25 ± 10 %, at least half of it from the learning, i.e. beyond DR with ADP1's gains and u_e = 0)".into(),
-            measured: format!(
-                "J_u DR {:.2}, ADP1 {:.2}: reduction {}; DR with ADP1's gains and no learning {:.2}: reduction {}",
-                ju("iva_dr"),
-                ju("iva_adp1"),
-                pct(red),
-                ju("iva_dr_adp1_gains"),
-                pct(abl)
-            ),
-            verdict,
-            why: format!(
-                "the ablation shows how much comes from the softer gains alone (K = diag(1,1,1,2,2,2) vs DR's diag(1,1,1,4,4,4)): {} of DR's value is saved without any learning; the learning adds {}",
-                pct(abl),
-                pct(red - abl)
-            ),
-        });
+        },
+        why: format!(
+            "learning's own share: ADP1 vs the same gains without u_e: {}",
+            pct(1.0 - a / abl)
+        ),
     }
-
-    // 2. IV.A: ADP1 slightly better than ADP2 in value.
-    {
-        let (a1, a2) = (ju("iva_adp1"), ju("iva_adp2"));
-        out.push(Claim {
-            id: "adp1_vs_adp2_value",
-            claim: "IV.A, Fig. 9: ADP1's value is slightly better than ADP2's (rule: J_u(ADP1) < J_u(ADP2))".into(),
-            measured: format!("J_u ADP1 {a1:.2}, ADP2 {a2:.2} ({} difference)", pct(a1 / a2 - 1.0)),
-            verdict: if a1 < a2 { Verdict::Reproduced } else { Verdict::NotReproduced },
-            why: String::new(),
-        });
-    }
-
-    // 3. IV.A: ADP1's critic weights converge in 2 s (Fig. 6).
-    {
-        let s = m("iva_adp1").w_settle_s;
-        let s2 = m("iva_adp2").w_settle_s;
-        out.push(Claim {
-            id: "weights_2s",
-            claim: "IV.A, Fig. 6: the proposed update drives ADP1's critic weights to convergence in 2 s; ADP2's lag (rule: ADP1 settles within 5 % by 2 s, and before ADP2)".into(),
-            measured: format!("weight settling time (5 % band) ADP1 {s:.2} s, ADP2 {s2:.2} s"),
-            verdict: if s <= 2.0 && s < s2 {
-                Verdict::Reproduced
-            } else if s < s2 {
-                Verdict::Partly
-            } else {
-                Verdict::NotReproduced
-            },
-            why: "the finite-time argument (35) needs σ = λ_min(N) > 0 (PE); see the PE claim".into(),
-        });
-    }
-
-    // 4. IV.A: ADP1's transient is faster than ADP2's (Fig. 3).
-    {
-        let (a1, a2) = (m("iva_adp1").t10_s, m("iva_adp2").t10_s);
-        out.push(Claim {
-            id: "adp1_faster_than_adp2",
-            claim: "IV.A, Fig. 3: ADP1's transient tracking is faster than ADP2's (rule: ‖e_p‖ first falls to 10 % of ‖e_p(0)‖ earlier for ADP1)".into(),
-            measured: format!(
-                "time to 10 % of the initial position error: ADP1 {a1:.3} s, ADP2 {a2:.3} s, DR {:.3} s",
-                m("iva_dr").t10_s
-            ),
-            verdict: if a1 < a2 { Verdict::Reproduced } else { Verdict::NotReproduced },
-            why: String::new(),
-        });
-    }
-
-    // 5. PE can be checked online, σ > 0 (Remark 4, Theorem 1's assumption).
-    {
-        let s = m("iva_adp1").sigma_final;
-        let smax = m("iva_adp1").sigma_max;
-        out.push(Claim {
-            id: "pe_sigma",
-            claim: "Remark 4 / Theorem 1: PE holds, i.e. σ = λ_min(N) > 0, so the weights converge in finite time (rule: σ > 1e-6 at T)".into(),
-            measured: format!("σ(T) = {s:.3e}, max_t σ = {smax:.3e} (ADP1, IV.A)"),
-            verdict: if s > 1e-6 { Verdict::Reproduced } else { Verdict::NotReproduced },
-            why: "ΦΦᵀ has rank 1 at each instant, and with centres on one line, c_i = s_i·(1,…,1), Φ_i = φ_i(e)·(α − β s_i) with φ_i ∝ exp(κ s_i − 6 s_i²/b²) for scalars α, β, κ of (e, ė): Φ stays in a family of numerical rank a few out of 15, so the filtered N never becomes positive definite; PE does not hold and Theorem 1's finite-time bound does not apply".into(),
-        });
-    }
-
-    // 6–9. IV.B, Table 2 and Fig. 12.
-    let (w10, w20, adp) = (m("ivb_dr_w10"), m("ivb_dr_w20"), m("ivb_adp1"));
-    {
-        let ok = all3(|k| adp.e_index[k] < w10.e_index[k].min(w20.e_index[k]));
-        out.push(Claim {
-            id: "table2_e",
-            claim: "IV.B, Table 2: ADP has the smallest steady tracking index E on every axis (rule: E_k(ADP1) < E_k(DR w0=10), E_k(DR w0=20), k = x, y, z)".into(),
-            measured: format!(
-                "E ADP1 [{:.4}, {:.4}, {:.4}], DR10 [{:.4}, {:.4}, {:.4}], DR20 [{:.4}, {:.4}, {:.4}]",
-                adp.e_index[0], adp.e_index[1], adp.e_index[2],
-                w10.e_index[0], w10.e_index[1], w10.e_index[2],
-                w20.e_index[0], w20.e_index[1], w20.e_index[2]
-            ),
-            verdict: if ok { Verdict::Reproduced } else { Verdict::NotReproduced },
-            why: String::new(),
-        });
-    }
-    {
-        let ok = all3(|k| adp.u_index[k] < w10.u_index[k].min(w20.u_index[k]));
-        let red: Vec<String> = (0..3)
-            .map(|k| pct(1.0 - adp.u_index[k] / w10.u_index[k]))
-            .collect();
-        out.push(Claim {
-            id: "table2_u",
-            claim: "IV.B, Table 2: ADP spends less control, U ≈ 38–46 % below DR's on every axis (rule: lower on every axis than DR, and lower than the same gains without u_e, else partly)".into(),
-            measured: format!(
-                "U ADP1 [{:.2}, {:.2}, {:.2}], DR10 [{:.2}, {:.2}, {:.2}]: reduction x {}, y {}, z {} (paper 37.7 %, 39.2 %, 45.7 %)",
-                adp.u_index[0], adp.u_index[1], adp.u_index[2],
-                w10.u_index[0], w10.u_index[1], w10.u_index[2],
-                red[0], red[1], red[2]
-            ),
-            verdict: {
-                // Credit to the learning: ADP1 must also spend less than the same gains
-                // without u_e on every axis, else the saving is the gains' (partly).
-                let abl = m("ivb_dr_adp1_gains");
-                let learned = all3(|k| adp.u_index[k] < abl.u_index[k]);
-                match (ok, learned) {
-                    (true, true) => Verdict::Reproduced,
-                    (true, false) => Verdict::Partly,
-                    _ => Verdict::NotReproduced,
-                }
-            },
-            why: format!(
-                "the ablation (DR with ADP1's gains, no learning) has U [{:.2}, {:.2}, {:.2}]: compare it with ADP1 to see what the learning itself changes",
-                m("ivb_dr_adp1_gains").u_index[0],
-                m("ivb_dr_adp1_gains").u_index[1],
-                m("ivb_dr_adp1_gains").u_index[2]
-            ),
-        });
-    }
-    {
-        let e_ok = all3(|k| w20.e_index[k] < w10.e_index[k]);
-        let u_close = all3(|k| (w20.u_index[k] / w10.u_index[k] - 1.0).abs() < 0.05);
-        out.push(Claim {
-            id: "bandwidth",
-            claim: "IV.B, Figs. 10–11, Table 2: a higher observer bandwidth lowers the tracking error at about the same control effort (rule: E(w0=20) < E(w0=10) on every axis, U within 5 %)".into(),
-            measured: format!(
-                "E ratio w20/w10 [{:.2}, {:.2}, {:.2}], U ratio [{:.3}, {:.3}, {:.3}]",
-                w20.e_index[0] / w10.e_index[0],
-                w20.e_index[1] / w10.e_index[1],
-                w20.e_index[2] / w10.e_index[2],
-                w20.u_index[0] / w10.u_index[0],
-                w20.u_index[1] / w10.u_index[1],
-                w20.u_index[2] / w10.u_index[2]
-            ),
-            verdict: match (e_ok, u_close) {
-                (true, true) => Verdict::Reproduced,
-                (true, false) => Verdict::Partly,
-                _ => Verdict::NotReproduced,
-            },
-            why: String::new(),
-        });
-    }
-    {
-        let (a, d10, d20, abl) = (
-            ju("ivb_adp1"),
-            ju("ivb_dr_w10"),
-            ju("ivb_dr_w20"),
-            ju("ivb_dr_adp1_gains"),
-        );
-        out.push(Claim {
-            id: "fig12_value",
-            claim: "IV.B, Fig. 12: ADP1 has a lower value function than DR with either bandwidth (rule: J_u(ADP1) < J_u(DR w0=10), J_u(DR w0=20), at least half of the gap from the learning)".into(),
-            measured: format!(
-                "J_u ADP1 {a:.2}, DR10 {d10:.2}, DR20 {d20:.2}, DR with ADP1's gains {abl:.2}"
-            ),
-            verdict: if a >= d10.min(d20) {
-                Verdict::NotReproduced
-            } else if (d10.min(d20) - a) * 0.5 <= abl - a {
-                Verdict::Reproduced
-            } else {
-                // Lower, but not because of the learning: the same gains without u_e do as well.
-                Verdict::Partly
-            },
-            why: format!(
-                "learning's own share: ADP1 vs the same gains without u_e: {}",
-                pct(1.0 - a / abl)
-            ),
-        });
-    }
-    out
 }
