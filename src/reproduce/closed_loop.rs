@@ -388,11 +388,11 @@ impl<'a> ClosedLoop<'a> {
         }
         self.hold(&mut out);
         self.integrate(k, t, &out);
-        if self.has_critic && k % self.schedule.sigma_every == 0 {
+        if self.has_critic && k.is_multiple_of(self.schedule.sigma_every) {
             self.acc
                 .add_critic(t, self.ctrl.sigma(), self.ctrl.weights());
         }
-        if k % self.schedule.sample_every == 0 {
+        if k.is_multiple_of(self.schedule.sample_every) {
             self.sample(t, r.p, &out);
         }
         let f = self.params.thrust_force_for(&out.u);

@@ -118,8 +118,8 @@ pub fn claims(runs: &[RunResult]) -> Vec<Claim> {
     ]
 }
 
-/// 1. IV.A: ADP1 lowers the value function by 25 % against DR (Figure 9), at least half of it
-/// from the learning.
+/// Claim 1, IV.A: ADP1 lowers the value function by 25 % against DR (Figure 9), at least half
+/// of it from the learning.
 fn value_25(runs: &[RunResult]) -> Claim {
     let red = 1.0 - ju(runs, "iva_adp1") / ju(runs, "iva_dr");
     let abl = 1.0 - ju(runs, "iva_dr_adp1_gains") / ju(runs, "iva_dr");
@@ -154,7 +154,7 @@ fn value_25(runs: &[RunResult]) -> Claim {
     }
 }
 
-/// 2. IV.A: ADP1 slightly better than ADP2 in value (Figure 9).
+/// Claim 2, IV.A: ADP1 slightly better than ADP2 in value (Figure 9).
 fn adp1_vs_adp2_value(runs: &[RunResult]) -> Claim {
     let (a1, a2) = (ju(runs, "iva_adp1"), ju(runs, "iva_adp2"));
     Claim {
@@ -166,7 +166,7 @@ fn adp1_vs_adp2_value(runs: &[RunResult]) -> Claim {
     }
 }
 
-/// 3. IV.A: ADP1's critic weights converge in 2 s (Figure 6), before ADP2's.
+/// Claim 3, IV.A: ADP1's critic weights converge in 2 s (Figure 6), before ADP2's.
 fn weights_2s(runs: &[RunResult]) -> Claim {
     let s = metrics(runs, "iva_adp1").w_settle_s;
     let s2 = metrics(runs, "iva_adp2").w_settle_s;
@@ -185,7 +185,7 @@ fn weights_2s(runs: &[RunResult]) -> Claim {
     }
 }
 
-/// 4. IV.A: ADP1's transient is faster than ADP2's (Figure 3).
+/// Claim 4, IV.A: ADP1's transient is faster than ADP2's (Figure 3).
 fn adp1_faster_than_adp2(runs: &[RunResult]) -> Claim {
     let m = |k: &str| metrics(runs, k);
     let (a1, a2) = (m("iva_adp1").t10_s, m("iva_adp2").t10_s);
@@ -201,7 +201,7 @@ fn adp1_faster_than_adp2(runs: &[RunResult]) -> Claim {
     }
 }
 
-/// 5. PE can be checked online, σ > 0 (Remark 4, Theorem 1's assumption).
+/// Claim 5: PE can be checked online, σ > 0 (Remark 4, Theorem 1's assumption).
 fn pe_sigma(runs: &[RunResult]) -> Claim {
     let s = metrics(runs, "iva_adp1").sigma_final;
     let smax = metrics(runs, "iva_adp1").sigma_max;
@@ -223,7 +223,7 @@ fn table2_runs(runs: &[RunResult]) -> (&Metrics, &Metrics, &Metrics) {
     )
 }
 
-/// 6. IV.B, Table 2: ADP has the smallest steady tracking index E on every axis.
+/// Claim 6, IV.B, Table 2: ADP has the smallest steady tracking index E on every axis.
 fn table2_e(runs: &[RunResult]) -> Claim {
     let (w10, w20, adp) = table2_runs(runs);
     let ok = all3(|k| adp.e_index[k] < w10.e_index[k].min(w20.e_index[k]));
@@ -241,8 +241,8 @@ fn table2_e(runs: &[RunResult]) -> Claim {
     }
 }
 
-/// 7. IV.B, Table 2: ADP spends less control than DR on every axis, and less than the same
-/// gains without u_e (else the saving is the gains', partly).
+/// Claim 7, IV.B, Table 2: ADP spends less control than DR on every axis, and less than the
+/// same gains without u_e (else the saving is the gains', partly).
 fn table2_u(runs: &[RunResult]) -> Claim {
     let (w10, w20, adp) = table2_runs(runs);
     let abl = metrics(runs, "ivb_dr_adp1_gains");
@@ -276,8 +276,8 @@ fn table2_u(runs: &[RunResult]) -> Claim {
     }
 }
 
-/// 8. IV.B, Figures 10–11, Table 2: a higher observer bandwidth lowers the tracking error at
-/// about the same control effort.
+/// Claim 8, IV.B, Figures 10–11, Table 2: a higher observer bandwidth lowers the tracking error
+/// at about the same control effort.
 fn bandwidth(runs: &[RunResult]) -> Claim {
     let (w10, w20, _) = table2_runs(runs);
     let e_ok = all3(|k| w20.e_index[k] < w10.e_index[k]);
@@ -303,8 +303,8 @@ fn bandwidth(runs: &[RunResult]) -> Claim {
     }
 }
 
-/// 9. IV.B, Figure 12: ADP1 has a lower value function than DR with either bandwidth, at least
-/// half of the gap from the learning.
+/// Claim 9, IV.B, Figure 12: ADP1 has a lower value function than DR with either bandwidth, at
+/// least half of the gap from the learning.
 fn fig12_value(runs: &[RunResult]) -> Claim {
     let (a, d10, d20, abl) = (
         ju(runs, "ivb_adp1"),
