@@ -19,11 +19,11 @@ forbid() {
 }
 
 io='\b(tokio|mavlink)::|std::net|std::time::(Instant|SystemTime)|std::thread'
-forbid src/control "$io|crate::(link|app|transport|reproduce|flightlog)" "sans-IO core: no tokio, mavlink, sockets, clocks or shell"
+forbid src/control "$io|crate::(link|app|transport|reproduce|offline)" "sans-IO core: no tokio, mavlink, sockets, clocks or shell"
 forbid src/link '\btokio::|crate::(app|transport)|adp_sim' "pure MAVLink glue: no tokio, no shell, no simulator"
 forbid src/transport 'crate::app|adp_sim' "transports: no mission logic, no simulator"
 
-forbid src/diagnose.rs "$io|crate::(link|app|transport)" "the diagnosis is pure"
+forbid src/offline/diagnose.rs "$io|crate::(link|app|transport)" "the diagnosis is pure"
 # The simulator: physics sans-IO and MAVLink-free; the vehicle sans-IO (only server.rs and
 # main.rs touch sockets, threads and the wall clock).
 for f in plant disturbance quadrotor poscontrol frames streams; do

@@ -5,12 +5,9 @@
 #[cfg(feature = "daemon")]
 pub mod app;
 pub mod control;
-pub mod diagnose;
-pub mod flightlog;
 #[cfg(feature = "link")]
 pub mod link;
-pub mod plot;
-pub mod report;
+pub mod offline;
 #[cfg(feature = "reproduce")]
 pub mod reproduce;
 #[cfg(feature = "daemon")]

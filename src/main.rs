@@ -34,7 +34,7 @@ enum Command {
     #[cfg(feature = "demo")]
     Demo(adp_bridge::app::demo::DemoArgs),
     /// Plot a flight log (PNG figures).
-    Report(adp_bridge::report::ReportArgs),
+    Report(adp_bridge::offline::report::ReportArgs),
 }
 
 fn main() -> ExitCode {
@@ -59,7 +59,7 @@ fn main() -> ExitCode {
         Command::Fly(args) => adp_bridge::app::cli::fly(&args),
         #[cfg(feature = "demo")]
         Command::Demo(args) => done(adp_bridge::app::demo::run(&args)),
-        Command::Report(args) => done(adp_bridge::report::run_cli(&args)),
+        Command::Report(args) => done(adp_bridge::offline::report::run_cli(&args)),
     };
     match result {
         Ok(code) => code,

@@ -62,7 +62,7 @@ fn sigint_mid_flight_lands_completes_the_log_and_exits_zero() {
         "stderr {} bytes",
         stderr.len()
     );
-    let d = adp_bridge::flightlog::read(&log).expect("complete, parseable log");
+    let d = adp_bridge::offline::flightlog::read(&log).expect("complete, parseable log");
     let rows_line = stdout
         .lines()
         .find(|l| l.contains("flight-log rows"))

@@ -61,12 +61,12 @@ fn paper_trajectory_on_adp_sim_tracks_lands_and_disarms() {
     );
     assert_eq!(run.sim.failsafes, 0);
     // The log has the required columns and every phase.
-    let d = adp_bridge::flightlog::read(&run.flight_log).unwrap();
+    let d = adp_bridge::offline::flightlog::read(&run.flight_log).unwrap();
     assert_eq!(d.len() as u64, s.log_rows);
     // Exactly the writer's columns (one list, `flightlog::header`), every critic weight in.
     let weights = d.weight_names().len();
     assert!(weights > 0);
-    let want: Vec<String> = adp_bridge::flightlog::header(weights)
+    let want: Vec<String> = adp_bridge::offline::flightlog::header(weights)
         .split(',')
         .map(str::to_string)
         .collect();
@@ -84,7 +84,7 @@ fn paper_trajectory_on_adp_sim_tracks_lands_and_disarms() {
         .collect();
     assert!(z.iter().all(|z| (z - 9.0).abs() < 0.5), "tracked at 9 m");
     // The report draws from it.
-    let files = adp_bridge::report::run(&run.flight_log, &dir.join("plots")).unwrap();
+    let files = adp_bridge::offline::report::run(&run.flight_log, &dir.join("plots")).unwrap();
     assert!(files.len() >= 7 && files.iter().all(|f| f.exists()));
     std::fs::remove_dir_all(dir).ok();
 }
@@ -115,7 +115,7 @@ fn ctrl_c_mid_flight_on_adp_sim_lands_and_exits_ok() {
         "sim landing, mode {}",
         run.sim.final_mode
     );
-    let d = adp_bridge::flightlog::read(&run.flight_log).unwrap();
+    let d = adp_bridge::offline::flightlog::read(&run.flight_log).unwrap();
     assert_eq!(d.len() as u64, run.summary.log_rows, "log complete");
     std::fs::remove_dir_all(dir).ok();
 }

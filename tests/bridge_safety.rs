@@ -496,7 +496,7 @@ fn ctrl_c_mid_flight_lands_completes_the_log_and_exits_ok() {
     let s = r.expect("interrupted flight is not an error");
     assert_eq!(s.outcome, Outcome::Interrupted(EndAction::Land));
     assert_eq!(log.commands_of(21).len(), 1, "NAV_LAND sent");
-    let d = adp_bridge::flightlog::read(&dir.join("flight.csv")).unwrap();
+    let d = adp_bridge::offline::flightlog::read(&dir.join("flight.csv")).unwrap();
     assert_eq!(d.len() as u64, s.log_rows, "every row written");
     assert!(d.len() > 100);
     std::fs::remove_dir_all(dir).ok();

@@ -99,7 +99,7 @@ fn fly(attitude: &str, counter: bool) {
     }
 
     // The log: the command around each reset, the tilt limit after it.
-    let d = adp_bridge::flightlog::read(&run.flight_log).unwrap();
+    let d = adp_bridge::offline::flightlog::read(&run.flight_log).unwrap();
     let t = d.col("time_s").unwrap();
     let vt = d.col("vehicle_time_ms").unwrap();
     let n = d.col("resets").unwrap();

@@ -32,7 +32,7 @@ struct Seen {
 }
 
 fn read_log(path: &Path) -> Seen {
-    let d = adp_bridge::flightlog::read(path).expect("flight log");
+    let d = adp_bridge::offline::flightlog::read(path).expect("flight log");
     let t = d.col("time_s").unwrap();
     let lim = d.col("tilt_limited").unwrap();
     let sent = d.col("sent").unwrap();
@@ -67,7 +67,7 @@ struct Flight {
     error: Option<String>,
     seen: Seen,
     /// `report`'s diagnosis of the track phase.
-    diagnosis: adp_bridge::report::Diagnosis,
+    diagnosis: adp_bridge::offline::report::Diagnosis,
 }
 
 async fn fly(name: &str, model: &str, faults: Faults, cfg: RawConfig) -> Flight {
@@ -98,8 +98,8 @@ async fn fly(name: &str, model: &str, faults: Faults, cfg: RawConfig) -> Flight 
     }
     let seen = read_log(&log);
     println!("{name}: {seen:?}");
-    let data = adp_bridge::flightlog::read(&log).expect("flight log");
-    let diagnosis = adp_bridge::report::diagnosis(&data).expect("diagnosis");
+    let data = adp_bridge::offline::flightlog::read(&log).expect("flight log");
+    let diagnosis = adp_bridge::offline::report::diagnosis(&data).expect("diagnosis");
     println!("{diagnosis}");
     Flight {
         summary,

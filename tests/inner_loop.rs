@@ -10,12 +10,12 @@
 //! - told the command but with the bandwidth rule (w0 capped by the attitude loop's lag), it
 //!   must not cycle either.
 //!
-//! The diagnosis is `adp-bridge report`'s ([`adp_bridge::diagnose`]).
+//! The diagnosis is `adp-bridge report`'s ([`adp_bridge::offline::diagnose`]).
 
 use adp_bridge::control::{
     FlightLaw, FlightLawConfig, Hover, MeasuredState, ObserverInput, Reference, Vec3,
 };
-use adp_bridge::diagnose::{self, Oscillation};
+use adp_bridge::offline::diagnose::{self, Oscillation};
 use adp_sim::disturbance::Disturbance;
 use adp_sim::quadrotor::{AttitudeCommand, AttitudeModelKind, InitialState, QuadConfig, Quadrotor};
 

@@ -129,7 +129,7 @@ fn spawn_serves_udp_clients_and_stops_cleanly() {
     assert!(stats.tx_datagrams > 10);
 
     // The truth log is complete and has the required columns. Deliberately spelled out here,
-    // not taken from `adp_bridge::flightlog` (whose columns share these names): adp-sim's
+    // not taken from `adp_bridge::offline::flightlog` (whose columns share these names): adp-sim's
     // tests never depend on adp-bridge.
     let text = std::fs::read_to_string(&log).unwrap();
     let _ = std::fs::remove_file(&log);

@@ -16,9 +16,9 @@ use serde::{Deserialize, Serialize};
 
 use super::mission::{self, TrajectorySpec};
 use crate::control::{AllocationLimits, ControllerConfig, flight};
-use crate::flightlog::FlightLog;
 use crate::link::Profile;
 use crate::link::signing::SigningKey;
+use crate::offline::flightlog::FlightLog;
 
 /// What to do at the end of the trajectory, or on Ctrl-C / SIGTERM in flight.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]

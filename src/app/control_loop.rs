@@ -16,9 +16,9 @@ use super::{ControlMode, Event, GuardEvent, Metrics, PosSample, SafetyTrip, Shar
 use crate::control::flight::{FlightLaw, FlightLawConfig};
 use crate::control::guard::{self, Decision, Guard, GuardAction, GuardSample};
 use crate::control::{MeasuredState, StepStatus};
-use crate::flightlog::{LogSender, MAX_WEIGHTS, Phase, Row};
 use crate::link::frames;
 use crate::link::messages::{self, Attitude};
+use crate::offline::flightlog::{LogSender, MAX_WEIGHTS, Phase, Row};
 
 struct FlyCtx {
     /// The plan or leg engaged (its `Arc`'s address): a new one re-engages the controller.

@@ -126,7 +126,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         })?;
     let wall = t0.elapsed().as_secs_f64();
     if !args.no_plots {
-        let files = crate::report::run(&run.flight_log, &args.out)?;
+        let files = crate::offline::report::run(&run.flight_log, &args.out)?;
         println!("plots: {} PNGs in {}", files.len(), args.out.display());
     }
     println!(

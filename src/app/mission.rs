@@ -473,8 +473,8 @@ impl FlyPlan {
     }
 
     /// Phase and reference at mission time `t` (s since the climb started).
-    pub fn sample(&self, t: f64) -> (crate::flightlog::Phase, RefSample) {
-        use crate::flightlog::Phase;
+    pub fn sample(&self, t: f64) -> (crate::offline::flightlog::Phase, RefSample) {
+        use crate::offline::flightlog::Phase;
         let (phase, mut r) = if t < self.climb_s {
             (Phase::Climb, self.entry.sample(t))
         } else if t < self.climb_s + self.traj.duration {
@@ -553,12 +553,16 @@ impl Leg {
     }
 
     /// Phase and reference `tau` s into the leg, and the plan time then.
-    pub fn sample(&self, tau: f64) -> (crate::flightlog::Phase, RefSample, f64) {
+    pub fn sample(&self, tau: f64) -> (crate::offline::flightlog::Phase, RefSample, f64) {
         let t = self.from_t + tau;
         if let Some((entry, len)) = &self.rejoin
             && tau < *len
         {
-            return (crate::flightlog::Phase::Rejoin, entry.sample(tau), t);
+            return (
+                crate::offline::flightlog::Phase::Rejoin,
+                entry.sample(tau),
+                t,
+            );
         }
         let (phase, r) = self.plan.sample(t);
         (phase, r, t)
@@ -617,13 +621,13 @@ mod tests {
         let p0 = plan.sample(stop_t).1.p + Vec3::new(0.8, 0.0, 0.0);
         let leg = Leg::rejoin(plan.clone(), stop_t, p0, 3.0, 1).unwrap();
         let (ph, r0, t0) = leg.sample(0.0);
-        assert_eq!(ph, crate::flightlog::Phase::Rejoin);
+        assert_eq!(ph, crate::offline::flightlog::Phase::Rejoin);
         assert!((r0.p - p0).norm() < 1e-12 && r0.v.norm() < 1e-12 && r0.a.norm() < 1e-12);
         assert!((t0 - stop_t).abs() < 1e-12, "the plan's clock stood still");
         // Continuous in p, v, a where the transfer hands over to the plan.
         let (_, a, _) = leg.sample(3.0 - 1e-9);
         let (ph1, b, t1) = leg.sample(3.0);
-        assert_eq!(ph1, crate::flightlog::Phase::Track);
+        assert_eq!(ph1, crate::offline::flightlog::Phase::Track);
         assert!((t1 - (stop_t + 3.0)).abs() < 1e-12);
         assert!(
             (a.p - b.p).norm() < 1e-6 && (a.v - b.v).norm() < 1e-6 && (a.a - b.a).norm() < 1e-5

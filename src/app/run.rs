@@ -12,7 +12,7 @@ use tokio_util::task::TaskTracker;
 
 use super::state::{ControlMode, Metrics, Outcome, Shared, Stats, Summary, VehicleView};
 use super::{Config, control_loop, rx, supervisor, tx, watchdog};
-use crate::flightlog::{FlightLog, LogSender};
+use crate::offline::flightlog::{FlightLog, LogSender};
 use crate::transport::Conn;
 
 /// Run the daemon until the mission ends or `shutdown` resolves. `Err` = the flight failed
@@ -80,7 +80,7 @@ where
     // Opening the file is a blocking call: not on the runtime's threads.
     let log = match cfg.log.clone() {
         Some(p) => {
-            let n = crate::flightlog::MAX_WEIGHTS.min(law.controller().weights().len());
+            let n = crate::offline::flightlog::MAX_WEIGHTS.min(law.controller().weights().len());
             Some(
                 tokio::task::spawn_blocking(move || FlightLog::create(&p, n))
                     .await

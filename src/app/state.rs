@@ -12,10 +12,10 @@ use super::config::{Config, EndAction};
 use super::mission;
 
 use crate::control::MeasuredState;
-use crate::flightlog::Phase;
 use crate::link::health::Health;
 use crate::link::messages;
 use crate::link::messages::{Attitude, Landed};
+use crate::offline::flightlog::Phase;
 use crate::transport::Conn;
 use mavlink::dialects::common::{MavAutopilot, MavParamType};
 

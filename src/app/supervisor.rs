@@ -29,9 +29,9 @@ use super::config::EndAction;
 use super::mission::FlyPlan;
 use super::{ControlMode, Event, SafetyTrip, Shared, Timeline, VehicleView};
 use crate::control::Vec3;
-use crate::flightlog::Phase;
 use crate::link::messages::{self, Command, Landed};
 use crate::link::{Mode, Profile};
+use crate::offline::flightlog::Phase;
 
 mod inflight;
 

@@ -1,7 +1,7 @@
 //! The in-flight stability guard: the diagnosis `adp-bridge report` makes of a flight afterwards
-//! ([`crate::diagnose`], on the same pieces, [`super::oscillation`]), made online over a sliding
-//! window of the steps flown, with a reaction ladder. Sans-IO: stepped with each step's row
-//! data and `dt` (vehicle time).
+//! ([`crate::offline::diagnose`], on the same pieces, [`super::oscillation`]), made online over
+//! a sliding window of the steps flown, with a reaction ladder. Sans-IO: stepped with each
+//! step's row data and `dt` (vehicle time).
 //!
 //! What it measures over the last [`GuardConfig::window_s`]: the time at the tilt limit (and the
 //! run of it in a row), the thrust-limited share, the horizontal command's fluctuation about its

@@ -1,8 +1,8 @@
 //! The pure pieces of the oscillation diagnosis, shared by the offline report
-//! (`crate::diagnose`) and the in-flight guard ([`super::guard`]): a centred moving average,
-//! the amplitude of a tone in unevenly sampled data (a direct Fourier sum over the samples'
-//! own times), the spectral scan for the dominant tone of a horizontal command, and the tilt of
-//! an attitude quaternion. No allocation but what the caller hands in.
+//! (`crate::offline::diagnose`) and the in-flight guard ([`super::guard`]): a centred moving
+//! average, the amplitude of a tone in unevenly sampled data (a direct Fourier sum over the
+//! samples' own times), the spectral scan for the dominant tone of a horizontal command, and the
+//! tilt of an attitude quaternion. No allocation but what the caller hands in.
 
 /// Fluctuation (m/s² RMS) above which a dominant tone is called a limit cycle: about a tenth
 /// of g, ≈ 6° of tilt swinging about the manoeuvre's (issue 18's bound for a nominal PX4 SITL

@@ -1,14 +1,14 @@
 //! CSVs and PNG figures of the reproduction, in the spirit of the paper's Figures 3–12.
 //!
-//! The figures are drawn here (with plotters) rather than through `crate::plot`, because they
-//! need what a glance needs: the legend beside the plot, never over a curve; a look (colour,
-//! width, dash) chosen per curve, so an ablation drawn over the run it ablates stays visible;
-//! weights as small multiples, one panel each; tick labels that never read "-0.0".
+//! The figures are drawn here (with plotters) rather than through `crate::offline::plot`,
+//! because they need what a glance needs: the legend beside the plot, never over a curve; a look
+//! (colour, width, dash) chosen per curve, so an ablation drawn over the run it ablates stays
+//! visible; weights as small multiples, one panel each; tick labels that never read "-0.0".
 
 use super::closed_loop::RunResult;
 use super::find;
-// The embedded font and the axis padding are `crate::plot`'s (one copy of the font).
-use crate::plot::{FONT, range, register_font};
+// The embedded font and the axis padding are `crate::offline::plot`'s (one copy of the font).
+use crate::offline::plot::{FONT, range, register_font};
 use anyhow::{Context, Result, anyhow};
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;

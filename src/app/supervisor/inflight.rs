@@ -37,9 +37,9 @@ use super::{CommandFailed, Interrupt, Supervisor, Wait, interrupt};
 use crate::app::config::EndAction;
 use crate::app::mission::{FlyPlan, Leg};
 use crate::app::{ControlMode, Gap, GapOutcome, HandOver, Outcome, SafetyTrip};
-use crate::flightlog::Phase;
 use crate::link::messages::Command;
 use crate::link::{Mode, Profile, px4};
+use crate::offline::flightlog::Phase;
 
 /// Positions after a gap before the telemetry counts as back.
 const RESUME_SAMPLES: u64 = 10;

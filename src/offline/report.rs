@@ -1,5 +1,5 @@
 //! `adp-bridge report flight.csv --out DIR`: the paper-style figures of a flight log, drawn
-//! with [`crate::plot`] (embedded font): trajectory XY and altitude, tracking errors, control
+//! with [`super::plot`] (embedded font): trajectory XY and altitude, tracking errors, control
 //! inputs, disturbance estimate, critic weights and value function. (Labels avoid combining
 //! accents, which the embedded font cannot place.)
 
@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use crate::flightlog::{self, LogData};
-use crate::plot::{self, Panel, Series};
+use super::flightlog::{self, LogData};
+use super::plot::{self, Panel, Series};
 
 /// Write every figure of `log` into `out`; returns the files written.
 pub fn run(log: &Path, out: &Path) -> Result<Vec<PathBuf>> {
@@ -43,7 +43,7 @@ fn command_xy(d: &LogData) -> Result<(Vec<f64>, Vec<f64>, &'static str)> {
     }
 }
 
-/// The oscillation diagnosis of the `track` phase ([`crate::diagnose`]).
+/// The oscillation diagnosis of the `track` phase ([`super::diagnose`]).
 pub fn diagnosis(d: &LogData) -> Result<Diagnosis> {
     let rows = track_rows(d);
     let t = d.col("time_s")?;
@@ -56,7 +56,7 @@ pub fn diagnosis(d: &LogData) -> Result<Diagnosis> {
         col_or_nan(d, "qm_y"),
         col_or_nan(d, "qm_z"),
     ];
-    let tilt = |q: [f64; 4]| crate::diagnose::tilt_of_q(&q);
+    let tilt = |q: [f64; 4]| super::diagnose::tilt_of_q(&q);
     let ts: Vec<f64> = rows.iter().map(|&i| t[i]).collect();
     let u: Vec<[f64; 2]> = rows.iter().map(|&i| [ux[i], uy[i]]).collect();
     let l: Vec<bool> = rows.iter().map(|&i| lim[i] > 0.5).collect();
@@ -69,7 +69,7 @@ pub fn diagnosis(d: &LogData) -> Result<Diagnosis> {
         .map(|&i| tilt([q_meas[0][i], q_meas[1][i], q_meas[2][i], q_meas[3][i]]))
         .collect();
     Ok(Diagnosis {
-        osc: crate::diagnose::oscillation(&ts, &u, &l, &tc, &tm),
+        osc: super::diagnose::oscillation(&ts, &u, &l, &tc, &tm),
         command: which,
     })
 }
@@ -78,7 +78,7 @@ pub fn diagnosis(d: &LogData) -> Result<Diagnosis> {
 #[derive(Clone, Copy, Debug)]
 pub struct Diagnosis {
     /// The numbers.
-    pub osc: crate::diagnose::Oscillation,
+    pub osc: super::diagnose::Oscillation,
     /// `uc` (commanded after the lead) or `u` (the law's output, older logs).
     pub command: &'static str,
 }
@@ -382,7 +382,7 @@ fn one_second_average(t: &[f64], x: &[f64]) -> Vec<f64> {
     let ok: Vec<usize> = (0..x.len()).filter(|&i| x[i].is_finite()).collect();
     let ts: Vec<f64> = ok.iter().map(|&i| t[i]).collect();
     let v: Vec<f64> = ok.iter().map(|&i| x[i]).collect();
-    let m = crate::diagnose::moving_average(&ts, &v, 1.0);
+    let m = super::diagnose::moving_average(&ts, &v, 1.0);
     let mut out = vec![f64::NAN; x.len()];
     for (k, &i) in ok.iter().enumerate() {
         out[i] = m[k];
@@ -398,7 +398,7 @@ fn tilt_deg(d: &LogData, prefix: &str) -> Vec<f64> {
         .map(|k| col_or_nan(d, &format!("{prefix}_{k}")))
         .collect();
     (0..d.len())
-        .map(|i| crate::diagnose::tilt_of_q(&[c[0][i], c[1][i], c[2][i], c[3][i]]).to_degrees())
+        .map(|i| super::diagnose::tilt_of_q(&[c[0][i], c[1][i], c[2][i], c[3][i]]).to_degrees())
         .collect()
 }
 

@@ -12,7 +12,7 @@ use std::sync::Once;
 
 /// The font family name figures use (also the reproduction's, `reproduce::figures`).
 pub(crate) const FONT: &str = "sans-serif";
-static FONT_BYTES: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+static FONT_BYTES: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
 
 /// Longest series drawn point by point; longer ones are decimated (every k-th point) to keep
