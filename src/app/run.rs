@@ -13,7 +13,7 @@ use tokio_util::task::TaskTracker;
 use super::state::{ControlMode, Shared, Stats, VehicleView};
 use super::summary::{Metrics, Outcome, Summary};
 use super::{Config, control_loop, rx, supervisor, tx, watchdog};
-use crate::flightlog::{FlightLog, LogSender};
+use crate::offline::flightlog::{FlightLog, LogSender};
 use crate::transport::Conn;
 
 /// Run the daemon until the mission ends or `shutdown` resolves. `Err` = the flight failed
@@ -161,7 +161,7 @@ async fn open_log(cfg: &Config, law: &crate::control::FlightLaw) -> Result<Optio
     let Some(p) = cfg.log.clone() else {
         return Ok(None);
     };
-    let n = crate::flightlog::MAX_WEIGHTS.min(law.controller().weights().len());
+    let n = crate::offline::flightlog::MAX_WEIGHTS.min(law.controller().weights().len());
     let log = tokio::task::spawn_blocking(move || FlightLog::create(&p, n))
         .await
         .context("opening the flight log")?

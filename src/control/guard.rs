@@ -1,7 +1,7 @@
 //! The in-flight stability guard: the diagnosis `adp-bridge report` makes of a flight afterwards
-//! ([`crate::diagnose`], on the same pieces, [`super::oscillation`]), made online over a sliding
-//! window of the steps flown, with a reaction ladder. Sans-IO: stepped with each step's row
-//! data and `dt` (vehicle time).
+//! ([`crate::offline::diagnose`], on the same pieces, [`super::oscillation`]), made online over
+//! a sliding window of the steps flown, with a reaction ladder. Sans-IO: stepped with each
+//! step's row data and `dt` (vehicle time).
 //!
 //! What it measures over the last [`GuardConfig::window_s`]: the time at the tilt limit (and the
 //! run of it in a row), the thrust-limited share, the horizontal command's fluctuation about its
@@ -794,7 +794,7 @@ mod tests {
         // A run at the tilt limit counts on the ground too.
         let mut g = Guard::new(&cfg);
         let mut held = None;
-        for k in 0..400 {
+        for _ in 0..400 {
             let mut s = sample(dt, [0.0; 2], true, 0.3);
             s.airborne = false;
             held = held.or(g.step(&s));
