@@ -50,6 +50,8 @@ if python3 scripts/import_cycles.py --crate-root "$cyc/src" > /dev/null; then
 fi
 rm -rf "$cyc"
 python3 scripts/import_cycles.py --crate-root src --crate-root sim/src || fail=1
+# No function over 100 lines outside tests (issue 20): split into named steps.
+python3 scripts/long_functions.py src sim/src > /dev/null || { python3 scripts/long_functions.py src sim/src; fail=1; }
 
 # Build rules.
 cargo check -q -p adp-bridge --lib --no-default-features

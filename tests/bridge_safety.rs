@@ -182,7 +182,11 @@ fn blackout_resumes(len: f64) {
     let gaps = &s.timeline.gaps;
     assert_eq!(gaps.len(), 1, "{gaps:?}");
     let g = &gaps[0];
-    assert_eq!(g.outcome, adp_bridge::app::GapOutcome::Resumed, "{g}");
+    assert_eq!(
+        g.outcome,
+        adp_bridge::app::summary::GapOutcome::Resumed,
+        "{g}"
+    );
     let (hold, back, resumed) = (
         g.hold_at.unwrap(),
         g.back_at.unwrap(),

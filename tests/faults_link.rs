@@ -352,7 +352,11 @@ async fn blackout_2s_detected_held_then_resumed() {
         held.lock().unwrap().is_some_and(|z| z > 3.0),
         "the vehicle did not hold in the air"
     );
-    assert_eq!(g.outcome, adp_bridge::app::GapOutcome::Resumed, "{g}");
+    assert_eq!(
+        g.outcome,
+        adp_bridge::app::summary::GapOutcome::Resumed,
+        "{g}"
+    );
     assert!(g.hold_at.is_some() && g.back_at.is_some(), "{g}");
     assert_eq!(s.outcome, adp_bridge::app::Outcome::Completed);
     assert!(!s.armed_at_end && !truth.armed, "disarmed at the end");

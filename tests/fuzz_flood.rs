@@ -99,7 +99,7 @@ struct Flight {
     /// Vehicle time (ms) when the flood (or the clean flight's same window) ended.
     flood_end_ms: u32,
     /// The bridge's link counters at the end.
-    link: adp_bridge::app::LinkCounts,
+    link: adp_bridge::app::state::LinkCounts,
 }
 
 /// The flight log's last row: its vehicle time (ms) and its `rx_msgs`, `rx_errors` counters.
@@ -208,7 +208,7 @@ async fn flood_50k_msgs_per_s_while_flying() {
     let f = fly(true).await;
     let rss1 = adp_bridge::app::summary::peak_rss_kb();
     let rate = f.injected as f64 / FLOOD.as_secs_f64();
-    let d = adp_bridge::app::LinkCounts {
+    let d = adp_bridge::app::state::LinkCounts {
         rx_errors: f.link.rx_errors - clean.link.rx_errors,
         rx_unknown: f.link.rx_unknown - clean.link.rx_unknown,
         rx_ignored: f.link.rx_ignored - clean.link.rx_ignored,

@@ -9,7 +9,8 @@ use super::EndAction;
 use crate::link::Profile;
 
 use super::runtime::{runtime, shutdown_signal};
-use super::{Config, RawConfig, Summary};
+use super::summary::Summary;
+use super::{Config, RawConfig};
 
 /// The config file and mission flags `fly` and `demo` share.
 #[derive(Args, Debug, Clone)]

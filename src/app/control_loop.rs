@@ -12,7 +12,8 @@ use nalgebra::UnitQuaternion;
 
 use super::config::{Config, StepTrigger};
 use super::mission::Leg;
-use super::{ControlMode, Event, GuardEvent, Metrics, PosSample, SafetyTrip, Shared};
+use super::state::{ControlMode, Event, GuardEvent, PosSample, ResetEntry, SafetyTrip, Shared};
+use super::summary::Metrics;
 use crate::control::flight::{FlightLaw, FlightLawConfig};
 use crate::control::guard::{self, Decision, Guard, GuardAction, GuardSample};
 use crate::control::{FlightStep, MeasuredState, RefSample, StepStatus};
@@ -270,7 +271,7 @@ impl Loop {
             if s.reset.count != self.resets_seen {
                 self.resets_seen = s.reset.count;
                 let flying = matches!(mode, ControlMode::Fly(_) | ControlMode::Rejoin(_));
-                self.m.resets.push(super::ResetEntry {
+                self.m.resets.push(ResetEntry {
                     at: self.shared.elapsed(),
                     plan_t: flying.then(|| self.shared.plan_t()),
                     reset,

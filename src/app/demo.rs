@@ -12,7 +12,8 @@ use adp_sim::disturbance::Disturbance;
 use adp_sim::quadrotor::AttitudeModelKind;
 use adp_sim::server::{ServerConfig, SimStats};
 
-use super::{Config, RawConfig, Summary};
+use super::summary::Summary;
+use super::{Config, RawConfig};
 
 /// `adp-bridge demo`.
 #[derive(Args, Debug, Clone)]

@@ -38,5 +38,6 @@ pub mod watchdog;
 
 pub use config::{Config, EndAction, RawConfig};
 pub use run::{FlightFailed, run, run_on};
-pub use state::*;
-pub use summary::*;
+// What a run returns, named where callers of `run` look; every other type of the tasks and the
+// summary is named by its module (`state::Shared`, `summary::Timeline`).
+pub use summary::{EXIT_HANDED_OVER, EXIT_UNSTABLE, Outcome, Summary};

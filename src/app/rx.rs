@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use tokio::time::Instant;
 
-use super::{Event, PosSample, ResetState, Shared};
+use super::state::{Event, PosSample, ResetState, Shared, VehicleView};
 use crate::control::reset::{ResetDetector, ResetSource};
 use crate::link::clock::{PositionPeriod, Tick, VehicleClock, stale_limit_ms};
 use crate::link::extra::Extra;
@@ -422,7 +422,7 @@ const EULER_AFTER: std::time::Duration = std::time::Duration::from_millis(200);
 
 /// ArduPilot's landed state from HEARTBEAT.system_status, until EXTENDED_SYS_STATE reports it
 /// (ArduPilot streams EXTENDED_SYS_STATE only when asked; no stream group carries it).
-fn landed_from_heartbeat(v: &mut super::VehicleView, profile: Profile, status: MavState) {
+fn landed_from_heartbeat(v: &mut VehicleView, profile: Profile, status: MavState) {
     v.health.system_status = Some(status);
     if v.health.landed_source == LandedSource::ExtendedSysState {
         return;

@@ -29,7 +29,8 @@ pub mod telemetry;
 
 use super::config::EndAction;
 use super::mission::FlyPlan;
-use super::{ControlMode, Event, SafetyTrip, Shared, Timeline, VehicleView};
+use super::state::{ControlMode, Event, PosSample, SafetyTrip, Shared, VehicleView};
+use super::summary::{CommandAnswers, Outcome, Timeline};
 use crate::control::Vec3;
 use crate::link::messages::{Command, Landed};
 use crate::link::{Mode, Profile};
@@ -112,7 +113,7 @@ pub struct Supervisor {
     /// How the telemetry was asked for and what arrived.
     pub telemetry: telemetry::TelemetryReport,
     /// Every final COMMAND_ACK from the autopilot, counted by result.
-    pub answers: super::CommandAnswers,
+    pub answers: CommandAnswers,
 }
 
 enum Wait {
@@ -142,7 +143,7 @@ impl Supervisor {
             full_scale_n,
             texts: readiness::StatusTexts::default(),
             telemetry: telemetry::TelemetryReport::default(),
-            answers: super::CommandAnswers::default(),
+            answers: CommandAnswers::default(),
         }
     }
 
@@ -420,7 +421,7 @@ impl Supervisor {
 
     /// Compare the vehicle clock's rate with `time_scale` over the warm-up and warn when they
     /// disagree (wall-clock timeouts are scaled by `time_scale`, not by the measurement).
-    fn check_clock_rate(&self, p0: Option<super::PosSample>, p1: Option<super::PosSample>) {
+    fn check_clock_rate(&self, p0: Option<PosSample>, p1: Option<PosSample>) {
         let (Some(a), Some(b)) = (p0, p1) else { return };
         let wall = b
             .received
@@ -490,7 +491,7 @@ impl Supervisor {
 
     /// The whole mission: how it ended ([`super::Outcome::Completed`] or
     /// [`super::Outcome::HandedOver`]); `Err` = failed (message says why).
-    pub async fn mission(&mut self) -> Result<super::Outcome> {
+    pub async fn mission(&mut self) -> Result<Outcome> {
         // Pre-flight, restarted if the heartbeat drops before we armed.
         let mut restarts = 0;
         loop {

@@ -7,7 +7,7 @@ use std::sync::atomic::Ordering;
 use mavlink::dialects::common::MavMessage;
 use tokio::sync::mpsc;
 
-use super::Shared;
+use super::state::Shared;
 use crate::link::messages;
 
 /// Drain the outgoing queue until cancelled.

@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use tokio::time::Instant;
 
-use super::{ControlMode, Event, SafetyTrip, Shared};
+use super::state::{ControlMode, Event, SafetyTrip, Shared};
 
 /// Run until cancelled.
 pub async fn run(shared: Arc<Shared>) {

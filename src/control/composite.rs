@@ -502,7 +502,7 @@ impl Controller {
         eso.set_known_velocity(cfg.reading == DrReading::BacksteppingFull);
         next.eso = eso;
         next.u_applied = self.u_applied;
-        next.last = self.last.clone();
+        next.last = self.last;
         next.initialized = self.initialized;
         next.steps = self.steps;
         next.best = self.best;

@@ -893,7 +893,7 @@ pub async fn fly_fake_full(
         match control_panic_after {
             None => app::run_on(cfg, conn, shutdown).await,
             Some(after) => {
-                let control = move |shared: Arc<app::Shared>, law, log| async move {
+                let control = move |shared: Arc<app::state::Shared>, law, log| async move {
                     // The real control loop, until `after` vehicle s into the flight: then a panic.
                     let mut mode = shared.mode.subscribe();
                     let fly = app::control_loop::run(shared.clone(), law, log);

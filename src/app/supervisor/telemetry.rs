@@ -8,8 +8,8 @@ use anyhow::{Result, bail};
 use mavlink::dialects::common::MavResult;
 
 use super::Supervisor;
-use crate::app::PosSample;
 use crate::app::config::RateRequest;
+use crate::app::state::PosSample;
 use crate::link::Profile;
 use crate::link::clock::STALE_CAP_MS;
 use crate::link::messages::{self, Command, DataStream};
