@@ -5,7 +5,8 @@
 
 use super::config::EndAction;
 use super::state::{GuardEvent, LinkCounts, ResetEntry};
-use crate::link::messages::Landed;
+use crate::link::messages::{DataStream, Landed};
+use mavlink::dialects::common::MavResult;
 
 /// Tracking metrics over the `track` phase.
 #[derive(Clone, Debug, Default)]
@@ -214,7 +215,7 @@ pub struct Summary {
     /// The autopilot's answers to the bridge's commands.
     pub answers: CommandAnswers,
     /// How the telemetry was set up and what arrived.
-    pub telemetry: super::supervisor::telemetry::TelemetryReport,
+    pub telemetry: TelemetryReport,
 }
 
 /// How a run ended.
@@ -481,6 +482,94 @@ impl Summary {
         if let Some(kb) = peak_rss_kb() {
             println!("peak RSS (VmHWM): {:.1} MB", kb as f64 / 1024.0);
         }
+    }
+}
+
+/// How one stream was asked for, and what came of it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StreamSetup {
+    /// The rate asked (Hz).
+    pub requested_hz: f64,
+    /// Asked with SET_MESSAGE_INTERVAL (not with `link.rate_request = "stream_groups"`).
+    pub interval_asked: bool,
+    /// The autopilot's answer to SET_MESSAGE_INTERVAL (`None`: no answer).
+    pub answer: Option<MavResult>,
+    /// The stream group asked for instead (REQUEST_DATA_STREAM), if any.
+    pub fallback: Option<DataStream>,
+}
+
+impl StreamSetup {
+    /// How it was asked for and answered, in words.
+    pub(crate) fn how(&self) -> String {
+        if !self.interval_asked {
+            return match self.fallback {
+                Some(g) => format!(
+                    "REQUEST_DATA_STREAM {g:?} {:.0} Hz, link.rate_request = stream_groups",
+                    self.requested_hz
+                ),
+                None => "not asked".into(),
+            };
+        }
+        let answer = match self.answer {
+            Some(r) => format!("{r:?}")
+                .trim_start_matches("MAV_RESULT_")
+                .to_string(),
+            None => "no answer".into(),
+        };
+        match self.fallback {
+            Some(g) => format!(
+                "SET_MESSAGE_INTERVAL {answer}, then REQUEST_DATA_STREAM {g:?} {:.0} Hz",
+                self.requested_hz
+            ),
+            None => format!("SET_MESSAGE_INTERVAL {:.0} Hz {answer}", self.requested_hz),
+        }
+    }
+}
+
+/// The telemetry as set up and measured (for the summary).
+#[derive(Clone, Debug, Default)]
+pub struct TelemetryReport {
+    /// LOCAL_POSITION_NED.
+    pub position: StreamSetup,
+    /// ATTITUDE_QUATERNION.
+    pub attitude: StreamSetup,
+    /// Measured over the warm-up (Hz): positions, ATTITUDE_QUATERNION, ATTITUDE (Euler).
+    pub measured: Option<(f64, f64, f64)>,
+}
+
+impl TelemetryReport {
+    /// Keep how stream `name` was set up, if the summary reports it (position, attitude).
+    pub(crate) fn record(&mut self, name: &str, setup: StreamSetup) {
+        match name {
+            "LOCAL_POSITION_NED" => self.position = setup,
+            "ATTITUDE_QUATERNION" => self.attitude = setup,
+            _ => {}
+        }
+    }
+
+    /// One line for the flight summary.
+    pub fn line(&self) -> String {
+        let Some((p, q, e)) = self.measured else {
+            return "telemetry: not measured (the flight ended before the warm-up)".into();
+        };
+        let att = if q > 0.0 {
+            format!("ATTITUDE_QUATERNION {q:.1} Hz ({})", self.attitude.how())
+        } else if e > 0.0 {
+            format!(
+                "ATTITUDE (Euler) {e:.1} Hz — ATTITUDE_QUATERNION not streamed ({})",
+                self.attitude.how()
+            )
+        } else {
+            format!(
+                "NONE — neither ATTITUDE_QUATERNION nor ATTITUDE streamed ({}): the observer \
+                 was told the commanded attitude",
+                self.attitude.how()
+            )
+        };
+        format!(
+            "telemetry (measured before OFFBOARD): LOCAL_POSITION_NED {p:.1} Hz ({}), attitude {att}",
+            self.position.how()
+        )
     }
 }
 

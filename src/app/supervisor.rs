@@ -30,7 +30,7 @@ pub mod telemetry;
 use super::config::EndAction;
 use super::mission::FlyPlan;
 use super::state::{ControlMode, Event, PosSample, SafetyTrip, Shared, VehicleView};
-use super::summary::{CommandAnswers, Outcome, Timeline};
+use super::summary::{CommandAnswers, Outcome, TelemetryReport, Timeline};
 use crate::control::Vec3;
 use crate::link::messages::{Command, Landed};
 use crate::link::{Mode, Profile};
@@ -111,7 +111,7 @@ pub struct Supervisor {
     /// The autopilot's recent STATUSTEXTs (quoted when it refuses).
     texts: readiness::StatusTexts,
     /// How the telemetry was asked for and what arrived.
-    pub telemetry: telemetry::TelemetryReport,
+    pub telemetry: TelemetryReport,
     /// Every final COMMAND_ACK from the autopilot, counted by result.
     pub answers: CommandAnswers,
 }
@@ -142,7 +142,7 @@ impl Supervisor {
             vehicle_tilt_deg: None,
             full_scale_n,
             texts: readiness::StatusTexts::default(),
-            telemetry: telemetry::TelemetryReport::default(),
+            telemetry: TelemetryReport::default(),
             answers: CommandAnswers::default(),
         }
     }
