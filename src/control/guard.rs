@@ -815,9 +815,10 @@ mod tests {
         let d = d.expect("swings");
         assert_eq!(d.trigger, Trigger::TiltEntries, "{d}");
         assert!((d.t - 1.01).abs() < 0.02, "{}", d.t);
-        // one step off the limit now and then is the same entry
+        // one step off the limit now and then is the same entry (0.22 s at the limit: under
+        // tilt_limited_s)
         let mut g = Guard::new(&GuardConfig::default());
-        for k in 0..40 {
+        for k in 0..30 {
             assert!(g.step(&sample(dt, [0.0; 2], k % 4 != 0, 0.1)).is_none());
         }
         assert_eq!(g.figures().tilt_entries, 1);
