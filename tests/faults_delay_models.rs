@@ -13,7 +13,10 @@ use crate::util::fault_proxy::Faults;
 use crate::util::rig::{Rig, bridge_config, flight_slot, fly_with, init_tracing, wall};
 use adp_bridge::app::EndAction;
 
-const SPEED: f64 = 4.0;
+// 2, not 4: the proxy's delays and the tasks' scheduling are wall-clock, so a loaded machine's
+// hiccups reach the vehicle multiplied by the speed; at 4 a run beside CI's proptests once
+// measured ideal/100 Hz at 3.21× (0.329 m) where quiet runs give 2.0–2.3×.
+const SPEED: f64 = 2.0;
 /// A shorter paper trajectory than the paper's 30 s: its clean RMS is still set by the law
 /// (centimetres on every model), and the matrix (20 flights) stays within ≈ 2 min of wall.
 const PAPER_S: f64 = 6.0;
