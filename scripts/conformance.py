@@ -555,6 +555,12 @@ class Probe:
         last_wp = len(mission) - 2
         self.record("mission.items reached (MISSION_ITEM_REACHED, but the last waypoint)",
                     " ".join(str(i) for i in self.reached if i != last_wp))
+        # PX4 passes through AUTO_LOITER for a moment between the mission's last waypoint and
+        # its RTL item in some runs and not in others (seen 2026-12-22): that moment is dropped,
+        # so the table is the same from run to run.
+        for i in range(len(modes) - 2, 0, -1):
+            if modes[i - 1:i + 2] == ["AUTO_MISSION", "AUTO_LOITER", "AUTO_RTL"]:
+                del modes[i]
         self.record("mission.modes", " → ".join(modes))
         self.record("mission.landed and disarmed", "yes" if done is not None else f"no ({self.mode()})")
         self.record("mission.landed from where it armed", band(math.hypot(self.pos[0] - armed_at[0], self.pos[1] - armed_at[1]), [1.5, 3, 6], " m"))
