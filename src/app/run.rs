@@ -2,15 +2,13 @@
 
 use std::future::Future;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU8, AtomicU64};
 use tokio::time::Instant;
 
 use anyhow::{Context, Result};
-use tokio::sync::{mpsc, watch};
-use tokio_util::sync::CancellationToken;
+use tokio::sync::mpsc;
 use tokio_util::task::TaskTracker;
 
-use super::state::{ControlMode, Shared, Stats, VehicleView};
+use super::state::{ControlMode, Shared};
 use super::summary::{Metrics, Outcome, Summary};
 use super::{Config, control_loop, rx, supervisor, tx, watchdog};
 use crate::offline::flightlog::{FlightLog, LogSender};
@@ -85,7 +83,7 @@ where
     let log_tx: Option<LogSender> = log.as_ref().map(|l| l.sender());
     let (events_tx, events_rx) = mpsc::channel(super::state::EVENTS_CAP);
     let (out_tx, out_rx) = mpsc::channel(super::state::OUTGOING_CAP);
-    let shared = shared_state(cfg, conn, events_tx, out_tx);
+    let shared = Arc::new(Shared::new(cfg, conn, events_tx, out_tx));
     let tracker = spawn_link_tasks(&shared, out_rx);
     // Supervised: if it ends before the mission does (a panic, an error), the failsafe path.
     let mut control = tokio::spawn(control(shared.clone(), law, log_tx));
@@ -167,32 +165,6 @@ async fn open_log(cfg: &Config, law: &crate::control::FlightLaw) -> Result<Optio
         .context("opening the flight log")?
         .context("opening the flight log")?;
     Ok(Some(log))
-}
-
-/// What the tasks share, fresh: the vehicle unheard, the stream off.
-fn shared_state(
-    cfg: Config,
-    conn: Conn,
-    events: mpsc::Sender<super::state::Event>,
-    outgoing: mpsc::Sender<mavlink::dialects::common::MavMessage>,
-) -> Arc<Shared> {
-    let stale_us = cfg.wall(cfg.link.stale_telemetry_ms / 1000.0).as_micros() as u64;
-    Arc::new(Shared {
-        stale_limit_us: AtomicU64::new(stale_us),
-        plan_t_bits: AtomicU64::new(0),
-        delay: std::sync::Mutex::new(crate::link::latency::LinkDelay::new(cfg.time_scale)),
-        cfg,
-        conn: Arc::new(conn),
-        token: CancellationToken::new(),
-        target: AtomicU8::new(0),
-        vehicle: watch::Sender::new(VehicleView::default()),
-        pos: watch::Sender::new(None),
-        mode: watch::Sender::new(ControlMode::Off),
-        events,
-        outgoing,
-        stats: Stats::default(),
-        start: Instant::now(),
-    })
 }
 
 /// The link's tasks (receive, send, heartbeat, TIMESYNC, watchdog), tracked so the end of the

@@ -384,6 +384,33 @@ impl LinkCounts {
 }
 
 impl Shared {
+    /// What the tasks share, fresh: the vehicle unheard, the stream off, the stale-telemetry
+    /// limit the configured one.
+    pub fn new(
+        cfg: Config,
+        conn: Conn,
+        events: mpsc::Sender<Event>,
+        outgoing: mpsc::Sender<mavlink::dialects::common::MavMessage>,
+    ) -> Self {
+        let stale_us = cfg.wall(cfg.link.stale_telemetry_ms / 1000.0).as_micros() as u64;
+        Shared {
+            stale_limit_us: AtomicU64::new(stale_us),
+            plan_t_bits: AtomicU64::new(0),
+            delay: std::sync::Mutex::new(crate::link::latency::LinkDelay::new(cfg.time_scale)),
+            cfg,
+            conn: Arc::new(conn),
+            token: CancellationToken::new(),
+            target: AtomicU8::new(0),
+            vehicle: watch::Sender::new(VehicleView::default()),
+            pos: watch::Sender::new(None),
+            mode: watch::Sender::new(ControlMode::Off),
+            events,
+            outgoing,
+            stats: Stats::default(),
+            start: Instant::now(),
+        }
+    }
+
     /// Target sysid, if locked.
     pub fn target(&self) -> Option<u8> {
         match self.target.load(Ordering::Relaxed) {
@@ -493,22 +520,8 @@ mod tests {
         let conn = crate::transport::connect_udp_socket(sock).await.unwrap();
         let (events, mut rx) = mpsc::channel(EVENTS_CAP);
         let (outgoing, _out_rx) = mpsc::channel(OUTGOING_CAP);
-        let shared = Shared {
-            stale_limit_us: AtomicU64::new(200_000),
-            plan_t_bits: AtomicU64::new(0),
-            delay: std::sync::Mutex::new(crate::link::latency::LinkDelay::new(1.0)),
-            cfg,
-            conn: Arc::new(conn),
-            token: CancellationToken::new(),
-            target: AtomicU8::new(1),
-            vehicle: watch::Sender::new(VehicleView::default()),
-            pos: watch::Sender::new(None),
-            mode: watch::Sender::new(ControlMode::Off),
-            events,
-            outgoing,
-            stats: Stats::default(),
-            start: Instant::now(),
-        };
+        let shared = Shared::new(cfg, conn, events, outgoing);
+        shared.target.store(1, Ordering::Relaxed);
         let ack = || Event::Ack {
             command: mavlink::dialects::common::MavCmd::MAV_CMD_NAV_LAND,
             result: mavlink::dialects::common::MavResult::MAV_RESULT_ACCEPTED,
