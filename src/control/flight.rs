@@ -7,7 +7,8 @@
 //!    from the measured attitude ([`AppliedAcceleration`]) when
 //!    [`ObserverInput::Measured`] and an attitude is there, else the commanded one;
 //! 2. the composite controller (12) steps ([`Controller::step`]);
-//! 3. its feed-forward is led through the inner loop's lag ([`LeadCompensation`]);
+//! 3. its feed-forward is led through the inner loop's lag ([`LeadCompensation`]): the attitude
+//!    loop's horizontally, the motors' vertically;
 //! 4. allocation to attitude and collective thrust with the tilt and thrust limits
 //!    ([`allocate`]); the commanded acceleration of the result is recorded as the fallback for
 //!    the next step, and the thrust enters the motor-lag model.
@@ -324,6 +325,10 @@ impl FlightLaw {
         };
         let out = self.ctrl.step_split(x, &x_ctl, r, dt);
         let dh_v = Vec3::new(out.delta_hat[3], out.delta_hat[4], out.delta_hat[5]);
+        if self.lead.tau() > 0.0 {
+            // Vertically the inner loop is the motors (identified, or configured).
+            self.lead.set_vertical_tau(self.motor_lag_s());
+        }
         let mut u_cmd = self.lead.command(&out.u, &dh_v, j_d, dt);
         if delay_s > 0.0 {
             // The disturbance is cancelled when the command acts: δ̂ a round trip later.

@@ -170,6 +170,7 @@ impl AppliedAcceleration {
 #[derive(Clone, Debug)]
 pub struct LeadCompensation {
     tau: f64,
+    tau_z: f64,
     filter_tau: f64,
     prev_dh: Option<Vec3>,
     dh_rate: Vec3,
@@ -181,6 +182,7 @@ impl LeadCompensation {
         let nn = |x: f64| if x.is_finite() { x.max(0.0) } else { 0.0 };
         Self {
             tau: nn(tau),
+            tau_z: nn(tau),
             filter_tau: nn(filter_tau),
             prev_dh: None,
             dh_rate: Vec3::zeros(),
@@ -190,6 +192,20 @@ impl LeadCompensation {
     /// The lead time τ (s).
     pub fn tau(&self) -> f64 {
         self.tau
+    }
+
+    /// The vertical axis's lead time (s): [`Self::tau`] unless [`Self::set_vertical_tau`].
+    pub fn vertical_tau(&self) -> f64 {
+        self.tau_z
+    }
+
+    /// Lead the vertical axis by `tau_z` s (≥ 0) from now on: the vertical acceleration follows
+    /// the collective through the motors' lag, not the attitude loop's (PX4 SIH: 0.05 s
+    /// against 0.20 s). Non-finite: unchanged.
+    pub fn set_vertical_tau(&mut self, tau_z: f64) {
+        if tau_z.is_finite() {
+            self.tau_z = tau_z.max(0.0);
+        }
     }
 
     /// Low-pass `δ̂̇` with time constant `filter_tau` s (≥ 0) from now on, keeping its state.
@@ -207,7 +223,8 @@ impl LeadCompensation {
         self.dh_rate = Vec3::zeros();
     }
 
-    /// The command for this step: `u + τ (j_d − δ̂̇_v)`. `u` is the composite law's output,
+    /// The command for this step: `u + τ (j_d − δ̂̇_v)` (τ per axis: [`Self::tau`]
+    /// horizontally, [`Self::vertical_tau`] vertically). `u` is the composite law's output,
     /// `delta_hat_v` the observer's δ̂_v of this step, `j_d` the reference's jerk (m/s³), `dt`
     /// the step (s). Non-finite results return `u` unchanged.
     pub fn command(&mut self, u: &Vec3, delta_hat_v: &Vec3, j_d: &Vec3, dt: f64) -> Vec3 {
@@ -223,7 +240,8 @@ impl LeadCompensation {
             self.dh_rate += (raw - self.dh_rate) * k;
         }
         self.prev_dh = Some(*delta_hat_v);
-        let out = u + (j_d - self.dh_rate) * self.tau;
+        let lead = (j_d - self.dh_rate).component_mul(&Vec3::new(self.tau, self.tau, self.tau_z));
+        let out = u + lead;
         if all_finite3(&out) { out } else { *u }
     }
 
@@ -368,6 +386,18 @@ mod tests {
         }
         assert!((l.disturbance_rate().x - 1.0).abs() < 1e-6);
         assert!((out.x - (1.0 + 0.2 * (0.5 - 1.0))).abs() < 1e-6, "{out:?}");
+        // the vertical axis leads by its own time
+        let mut v = LeadCompensation::new(0.2, 0.05);
+        v.set_vertical_tau(0.05);
+        let (uz, jz) = (Vec3::zeros(), Vec3::new(1.0, 0.0, 1.0));
+        v.command(&uz, &Vec3::zeros(), &jz, 0.01);
+        let o = v.command(&uz, &Vec3::zeros(), &jz, 0.01);
+        assert!(
+            (o.x - 0.2).abs() < 1e-12 && (o.z - 0.05).abs() < 1e-12,
+            "{o:?}"
+        );
+        v.set_vertical_tau(f64::NAN);
+        assert_eq!(v.vertical_tau(), 0.05);
         // no lead: passes through; the first step has no rate yet
         let mut off = LeadCompensation::new(0.0, 0.05);
         assert_eq!(off.command(&u, &Vec3::zeros(), &j, 0.01), u);
