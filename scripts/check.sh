@@ -31,42 +31,60 @@ out=$(mktemp -d)
 test -s "$out/reproduce.json"
 rm -rf "$out"
 
-step "real PX4 SITL: the paper trajectory on ../shared/px4-sih, bounds of issue 10"
-px4out=$(mktemp -d)
-scripts/px4_sitl_flight.sh "$px4out/px4"   # on failure its logs stay in $px4out
-rm -rf "$px4out"
-
-step "real PX4 SITL: a 20 s hover, issue 10's hover bound as decided (RMS ≤ 0.15 m, fluctuation ≤ 0.5 m/s², no tilt limit)"
-px4out=$(mktemp -d)
-scripts/px4_sitl_hover.sh "$px4out/px4-hover"   # on failure its logs stay in $px4out
-rm -rf "$px4out"
-
-step "real ArduPilot SITL: the paper trajectory on ../shared/ardupilot-sitl right after boot (default parameters, float traps on, --set-guid-options), bounds of issue 14"
-apout=$(mktemp -d)
-scripts/ardupilot_sitl_flight.sh "$apout/ap"   # on failure its logs stay in $apout
-rm -rf "$apout"
-
-step "real ArduPilot SITL through a 33 m GPS glitch (SIM_GPS1_GLTCH_X from a second client on SERIAL1): estimator resets re-anchored, bounds of issue 18"
-# pymavlink for the second client (the same project-local venv as the missions step below).
+# The two SITL kits have separate locks (../shared/*/fly.sh): the PX4 group and the ArduPilot
+# group fly at the same time, each in its own order, each to its own log (printed whole, one
+# after the other, when both are done). The Python tools both need are installed first.
+step "Python tools for the SITL and mission scripts (pymavlink, MAVSDK-Python: a project-local venv from PyPI)"
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r scripts/requirements.txt
-glout=$(mktemp -d)
-PYTHON="$PWD/.venv/bin/python" scripts/ardupilot_sitl_glitch.sh "$glout/ap"   # on failure its logs stay in $glout
-rm -rf "$glout"
+export PYTHON="$PWD/.venv/bin/python" ADP_SIM="$PWD/target/debug/adp-sim"
 
-step "real ArduPilot SITL killed while the bridge waits for it: the dead link named within 1 s (issue 14)"
-killout=$(mktemp -d)
-scripts/ardupilot_sitl_killed.sh "$killout/ap"   # on failure its logs stay in $killout
-rm -rf "$killout"
+px4_group() {
+    step "real PX4 SITL: the paper trajectory on ../shared/px4-sih, bounds of issue 10"
+    px4out=$(mktemp -d)
+    scripts/px4_sitl_flight.sh "$px4out/px4"   # on failure its logs stay in $px4out
+    rm -rf "$px4out"
 
-step "pymavlink and MAVSDK missions against adp-sim"
-# Python tools for the mission scripts (pymavlink; MAVSDK-Python's classic API, which bundles
-# mavsdk_server), from PyPI into a project-local venv.
-if [ ! -x .venv/bin/python ]; then
-  python3 -m venv .venv
-fi
-.venv/bin/python -m pip install --quiet --disable-pip-version-check -r scripts/requirements.txt
-ADP_SIM="$PWD/target/debug/adp-sim" PYTHON="$PWD/.venv/bin/python" scripts/run_missions.sh
+    step "real PX4 SITL: a 20 s hover, issue 10's hover bound as decided (RMS ≤ 0.15 m, fluctuation ≤ 0.5 m/s², no tilt limit)"
+    px4out=$(mktemp -d)
+    scripts/px4_sitl_hover.sh "$px4out/px4-hover"   # on failure its logs stay in $px4out
+    rm -rf "$px4out"
 
-step "adp-sim against the real PX4 SITL: scripts/conformance.sh (fails on an unlisted difference)"
-ADP_SIM="$PWD/target/debug/adp-sim" PYTHON="$PWD/.venv/bin/python" scripts/conformance.sh
+    step "adp-sim against the real PX4 SITL: scripts/conformance.sh (fails on an unlisted difference)"
+    scripts/conformance.sh
+}
+
+ardupilot_group() {
+    step "real ArduPilot SITL: the paper trajectory on ../shared/ardupilot-sitl right after boot (default parameters, float traps on, --set-guid-options), bounds of issue 14"
+    apout=$(mktemp -d)
+    scripts/ardupilot_sitl_flight.sh "$apout/ap"   # on failure its logs stay in $apout
+    rm -rf "$apout"
+
+    step "real ArduPilot SITL through a 33 m GPS glitch (SIM_GPS1_GLTCH_X from a second client on SERIAL1): estimator resets re-anchored, bounds of issue 18"
+    glout=$(mktemp -d)
+    scripts/ardupilot_sitl_glitch.sh "$glout/ap"   # on failure its logs stay in $glout
+    rm -rf "$glout"
+
+    step "real ArduPilot SITL killed while the bridge waits for it: the dead link named within 1 s (issue 14)"
+    killout=$(mktemp -d)
+    scripts/ardupilot_sitl_killed.sh "$killout/ap"   # on failure its logs stay in $killout
+    rm -rf "$killout"
+
+    step "pymavlink and MAVSDK missions against adp-sim"
+    scripts/run_missions.sh
+}
+
+step "the SITL groups, side by side: PX4 (flight, hover, conformance) and ArduPilot (flight, glitch, killed; then the adp-sim missions)"
+logs=$(mktemp -d)
+(set -euo pipefail; px4_group) >"$logs/px4.log" 2>&1 & px4_pid=$!
+(set -euo pipefail; ardupilot_group) >"$logs/ardupilot.log" 2>&1 & ap_pid=$!
+px4_rc=0; wait "$px4_pid" || px4_rc=$?
+ap_rc=0; wait "$ap_pid" || ap_rc=$?
+for g in px4 ardupilot; do
+    printf '\n---- the %s group (its own clock: "at N s" counts from the start of check.sh) ----\n' "$g"
+    cat "$logs/$g.log"
+done
+rm -rf "$logs"
+echo
+echo "PX4 group exit $px4_rc, ArduPilot group exit $ap_rc (at $SECONDS s)"
+[ "$px4_rc" -eq 0 ] && [ "$ap_rc" -eq 0 ]

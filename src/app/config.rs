@@ -314,8 +314,9 @@ pub struct ControlConfig {
     /// What the observer is told was applied: `measured` (default) or `command`.
     pub observer_input: ObserverInput,
     /// Lead through the inner loop (s): the command is `u + τ u̇` so the applied acceleration
-    /// follows the law despite the autopilot's attitude lag (`control::LeadCompensation`);
-    /// default `vehicle.attitude_lag_s`; 0 = off.
+    /// follows the law despite the autopilot's attitude lag (`control::LeadCompensation`),
+    /// horizontally; the vertical axis leads by the motors' lag (identified, or
+    /// `vehicle.thrust_tau_s`). Default `vehicle.attitude_lag_s`; 0 = off (both).
     pub lead_s: Option<f64>,
     /// Compensate the link's delay: the law acts on the state predicted over the round trip
     /// (`control::delay`), measured with TIMESYNC unless `delay_ms` is given.
