@@ -23,6 +23,7 @@ mod fuzz_flood;
 mod fuzz_telemetry;
 mod guard;
 mod inner_loop;
+mod link_budget;
 
 /// Every `tests/*.rs` is a module here: a file left out would silently never run.
 #[test]

@@ -105,6 +105,11 @@ pub struct LinkConfig {
     pub signing_key_file: Option<PathBuf>,
     /// Drop unsigned input (the vehicle must sign); requires a key.
     pub require_signing: bool,
+    /// The link's capacity each way (bytes/s) for the link budget (`link::budget`); default:
+    /// a serial link's baud ÷ 10, UDP and TCP unlimited (set it for a radio behind them).
+    pub bytes_per_s: Option<f64>,
+    /// Share of a limited link's capacity the budget keeps free, in [0, 0.9).
+    pub budget_margin: f64,
 }
 
 impl Default for LinkConfig {
@@ -127,6 +132,8 @@ impl Default for LinkConfig {
             our_sysid: None,
             signing_key_file: None,
             require_signing: false,
+            bytes_per_s: None,
+            budget_margin: 0.2,
         }
     }
 }
@@ -542,6 +549,17 @@ fn check_link(l: &LinkConfig, profile: Profile, controller_dt_max: f64) -> Resul
     }
     if l.telemetry_rate_hz < 50.0 {
         bail!("config `link.telemetry_rate_hz` must be ≥ 50 Hz");
+    }
+    if let Some(b) = l.bytes_per_s
+        && !(b.is_finite() && b > 0.0)
+    {
+        bail!("config `link.bytes_per_s` must be > 0 (or left out: unlimited), got {b}");
+    }
+    if !(l.budget_margin.is_finite() && (0.0..0.9).contains(&l.budget_margin)) {
+        bail!(
+            "config `link.budget_margin` must be in [0, 0.9), got {}",
+            l.budget_margin
+        );
     }
     // The observer's rule w0 · dt ≤ 1 is the controller's own (checked with it, below, for
     // every step up to `controller.dt_max`); here only: the nominal step is accepted.

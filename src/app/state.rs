@@ -290,8 +290,10 @@ pub const OUTGOING_CAP: usize = 256;
 
 /// State shared by the tasks (handles only; no locks held across `.await`).
 pub struct Shared {
-    /// Configuration.
+    /// Configuration (`link.telemetry_rate_hz` as the link budget chose it).
     pub cfg: Config,
+    /// The link budget: the rates chosen to fit the link (`link::budget`).
+    pub budget: crate::link::budget::Plan,
     /// The connection.
     pub conn: Arc<Conn>,
     /// Stops every task.
@@ -388,6 +390,7 @@ impl Shared {
     /// limit the configured one.
     pub fn new(
         cfg: Config,
+        budget: crate::link::budget::Plan,
         conn: Conn,
         events: mpsc::Sender<Event>,
         outgoing: mpsc::Sender<mavlink::dialects::common::MavMessage>,
@@ -398,6 +401,7 @@ impl Shared {
             plan_t_bits: AtomicU64::new(0),
             delay: std::sync::Mutex::new(crate::link::latency::LinkDelay::new(cfg.time_scale)),
             cfg,
+            budget,
             conn: Arc::new(conn),
             token: CancellationToken::new(),
             target: AtomicU8::new(0),
@@ -520,7 +524,17 @@ mod tests {
         let conn = crate::transport::connect_udp_socket(sock).await.unwrap();
         let (events, mut rx) = mpsc::channel(EVENTS_CAP);
         let (outgoing, _out_rx) = mpsc::channel(OUTGOING_CAP);
-        let shared = Shared::new(cfg, conn, events, outgoing);
+        use crate::link::budget;
+        let wanted = budget::Wanted {
+            ceiling_hz: cfg.link.telemetry_rate_hz,
+            min_hz: 10.0,
+            fixed_setpoint_hz: None,
+            odometry: true,
+            signed: false,
+            margin: 0.2,
+        };
+        let budget = budget::plan(&budget::Capacity::of(&cfg.connect, None), &wanted).unwrap();
+        let shared = Shared::new(cfg, budget, conn, events, outgoing);
         shared.target.store(1, Ordering::Relaxed);
         let ack = || Event::Ack {
             command: mavlink::dialects::common::MavCmd::MAV_CMD_NAV_LAND,

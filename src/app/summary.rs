@@ -216,6 +216,8 @@ pub struct Summary {
     pub answers: CommandAnswers,
     /// How the telemetry was set up and what arrived.
     pub telemetry: TelemetryReport,
+    /// The link budget: the rates chosen to fit the link ([`crate::link::budget::Plan`]).
+    pub budget: crate::link::budget::Plan,
 }
 
 /// How a run ended.
@@ -462,6 +464,7 @@ impl Summary {
             "positions skipped (a newer one was already there): {}; queues full: {} events, {} outgoing messages dropped",
             m.skipped_positions, s.link.events_dropped, s.link.tx_dropped
         );
+        println!("{}", s.budget.line());
         println!("{}", s.telemetry.line());
         println!(
             "observer told the measured attitude on {} of {} steps (the command on {}: observer_fallback_steps)",

@@ -4,6 +4,7 @@
 //! async shell is `crate::app`.
 
 pub mod address;
+pub mod budget;
 pub mod clock;
 pub mod discovery;
 pub mod extra;

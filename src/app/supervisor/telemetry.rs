@@ -62,9 +62,9 @@ impl Supervisor {
 
     /// Ask for the streams the flight needs: LOCAL_POSITION_NED and ATTITUDE_QUATERNION at
     /// `link.telemetry_rate_hz`, EXTENDED_SYS_STATE (landed state) at 5 Hz, on PX4 ODOMETRY
-    /// (its estimator's `reset_counter`) at `link.telemetry_rate_hz` and, on ArduPilot,
-    /// its readiness reports (SYS_STATUS, EKF_STATUS_REPORT) at 2 Hz. A refused or unanswered
-    /// request falls back, on ArduPilot, to the stream group that carries the message
+    /// (its estimator's `reset_counter`) at the link budget's rate (`link::budget`: the
+    /// position rate, at most 10 Hz on a limited link) and, on ArduPilot, its readiness reports
+    /// (SYS_STATUS, EKF_STATUS_REPORT) at 2 Hz. A refused or unanswered request falls back, on ArduPilot, to the stream group that carries the message
     /// (REQUEST_DATA_STREAM; ATTITUDE stands in for the quaternion, HEARTBEAT.system_status
     /// for the landed state); `link.require_rate_ack` makes it fatal instead. Said in the log.
     pub(super) async fn request_telemetry(&mut self) -> Result<()> {
@@ -115,7 +115,13 @@ impl Supervisor {
         ];
         match self.profile() {
             // PX4: its estimator's reset counter (`control::reset`); not needed to fly.
-            Profile::Px4 => wanted.push(want("ODOMETRY", messages::MSG_ODOMETRY, hz, None, false)),
+            // (None on a link too slow for it: resets are then found from position steps.)
+            Profile::Px4 => {
+                let odo = self.shared.budget.odometry_hz;
+                if odo > 0.0 {
+                    wanted.push(want("ODOMETRY", messages::MSG_ODOMETRY, odo, None, false));
+                }
+            }
             Profile::Ardupilot => {
                 wanted.push(want(
                     "SYS_STATUS",
