@@ -34,6 +34,9 @@ rm -rf "$out"
 # The two SITL kits have separate locks (../shared/*/fly.sh): the PX4 group and the ArduPilot
 # group fly at the same time, each in its own order, each to its own log (printed whole, one
 # after the other, when both are done). The Python tools both need are installed first.
+step "socat for the serial lines (Debian)"
+command -v socat >/dev/null || { apt-get update -qq && apt-get install -y -qq socat; }
+
 step "Python tools for the SITL and mission scripts (pymavlink, MAVSDK-Python: a project-local venv from PyPI)"
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r scripts/requirements.txt
@@ -52,12 +55,17 @@ px4_group() {
 
     step "adp-sim against the real PX4 SITL: scripts/conformance.sh (fails on an unlisted difference)"
     scripts/conformance.sh
+
+    step "pymavlink and MAVSDK missions against adp-sim"
+    scripts/run_missions.sh
 }
 
 ardupilot_group() {
     step "real ArduPilot SITL: the paper trajectory on ../shared/ardupilot-sitl right after boot (default parameters, float traps on, --set-guid-options), bounds of issue 14"
     apout=$(mktemp -d)
     scripts/ardupilot_sitl_flight.sh "$apout/ap"   # on failure its logs stay in $apout
+    # The serial flights' bounds are this TCP flight's RMS × 1.5 (921600) and × 2 (115200).
+    tcp_rms=$(python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))["rms_m"])' "$apout/ap/report.json")
     rm -rf "$apout"
 
     step "real ArduPilot SITL through a 33 m GPS glitch (SIM_GPS1_GLTCH_X from a second client on SERIAL1): estimator resets re-anchored, bounds of issue 18"
@@ -70,11 +78,17 @@ ardupilot_group() {
     scripts/ardupilot_sitl_killed.sh "$killout/ap"   # on failure its logs stay in $killout
     rm -rf "$killout"
 
-    step "pymavlink and MAVSDK missions against adp-sim"
-    scripts/run_missions.sh
+    for run in 921600:1.5 115200:2; do
+        baud=${run%%:*}; factor=${run#*:}
+        step "real ArduPilot SITL over a serial line at $baud baud (SERIAL2 on a pty, held to the byte rate by scripts/serial_relay.py; the link budget chooses the rates): RMS ≤ $factor × the TCP flight's, issue 22"
+        serout=$(mktemp -d)
+        MAX_RMS=$(python3 -c "print(round($factor * $tcp_rms, 4))") \
+            scripts/ardupilot_sitl_serial.sh "$baud" "$serout/ap"   # on failure its logs stay in $serout
+        rm -rf "$serout"
+    done
 }
 
-step "the SITL groups, side by side: PX4 (flight, hover, conformance) and ArduPilot (flight, glitch, killed; then the adp-sim missions)"
+step "the SITL groups, side by side: PX4 (flight, hover, conformance; then the adp-sim missions) and ArduPilot (flight, glitch, killed, serial at 921600 and 115200)"
 logs=$(mktemp -d)
 (set -euo pipefail; px4_group) >"$logs/px4.log" 2>&1 & px4_pid=$!
 (set -euo pipefail; ardupilot_group) >"$logs/ardupilot.log" 2>&1 & ap_pid=$!

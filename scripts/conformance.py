@@ -606,6 +606,10 @@ class Probe:
         far = [(F, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, 0.0, 0.0, 4.0), wp(0.0, 25.0)]
         self.record("plan.mission with a waypoint 25 m out", self.upload(far, 0)[1])
         self.sleep(1.2)
+        # PX4 takes its time to report the new plan: one run in CI still read the previous
+        # mission's total (6) 1.2 s after the upload. Wait (5 s at most) for MISSION_CURRENT
+        # to count the items just uploaded; if it never does, the last one seen is recorded.
+        self.wait(lambda: self.mission_current is not None and self.mission_current.total == len(far), 5)
         mc = self.mission_current
         self.record("mission_current.infeasible", f"total {mc.total} state {mc.mission_state}" if mc else "none")
         self.record("cmd.MISSION_START infeasible", self.command(M.MAV_CMD_MISSION_START, 0, 0))
