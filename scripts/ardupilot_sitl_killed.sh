@@ -31,7 +31,10 @@ if [ "${1:-}" = "--inner" ]; then
     [ $rc -ne 0 ] || { echo "killed-SITL: the bridge exited 0" >&2; exit 1; }
     [ $ms -lt 1000 ] || { echo "killed-SITL: named after $ms ms (bound 1 s)" >&2; exit 1; }
     case $err in
+        # EOF, or a reset when the kill left unread bytes in the socket (once, on a loaded
+        # machine): either names the dead link.
         *"tcpout:127.0.0.1:5760: the autopilot closed the connection"*) ;;
+        *"tcpout:127.0.0.1:5760: the connection was reset by the autopilot"*) ;;
         *) echo "killed-SITL: the error does not name the dead link" >&2; tail -n 20 "$out/bridge.log" >&2; exit 1 ;;
     esac
     exit 0

@@ -31,9 +31,8 @@ out=$(mktemp -d)
 test -s "$out/reproduce.json"
 rm -rf "$out"
 
-# The two SITL kits have separate locks (../shared/*/fly.sh): the PX4 group and the ArduPilot
-# group fly at the same time, each in its own order, each to its own log (printed whole, one
-# after the other, when both are done). The Python tools both need are installed first.
+# The SITL flights, in two groups (one per kit), one after the other. The tools both need are
+# installed first.
 step "socat for the serial lines (Debian)"
 command -v socat >/dev/null || { apt-get update -qq && apt-get install -y -qq socat; }
 
@@ -88,17 +87,9 @@ ardupilot_group() {
     done
 }
 
-step "the SITL groups, side by side: PX4 (flight, hover, conformance; then the adp-sim missions) and ArduPilot (flight, glitch, killed, serial at 921600 and 115200)"
-logs=$(mktemp -d)
-(set -euo pipefail; px4_group) >"$logs/px4.log" 2>&1 & px4_pid=$!
-(set -euo pipefail; ardupilot_group) >"$logs/ardupilot.log" 2>&1 & ap_pid=$!
-px4_rc=0; wait "$px4_pid" || px4_rc=$?
-ap_rc=0; wait "$ap_pid" || ap_rc=$?
-for g in px4 ardupilot; do
-    printf '\n---- the %s group (its own clock: "at N s" counts from the start of check.sh) ----\n' "$g"
-    cat "$logs/$g.log"
-done
-rm -rf "$logs"
-echo
-echo "PX4 group exit $px4_rc, ArduPilot group exit $ap_rc (at $SECONDS s)"
-[ "$px4_rc" -eq 0 ] && [ "$ap_rc" -eq 0 ]
+# One group after the other: flown side by side (the kits have separate locks) they took 384 s
+# instead of 677 s, but two fresh-clone runs of three then failed on timing in the PX4 group's
+# conformance probe and in the killed-SITL check, with both SITLs, two bridges and the serial
+# relay on two cores. Sequential is what held in every run before.
+px4_group
+ardupilot_group

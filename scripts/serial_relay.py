@@ -141,7 +141,9 @@ def main():
                     s.reopened += 1
         fds = [s.fd for s in (a, b) if s.fd is not None]
         try:
-            ready, _, _ = select.select(fds, [], [], 0.001)
+            # 1 ms while a lane drains (the pacing), else sleep until bytes arrive (or 50 ms).
+            busy = lanes["a"].queue or lanes["b"].queue
+            ready, _, _ = select.select(fds, [], [], 0.001 if busy else 0.05)
         except InterruptedError:
             continue
         for side, lane in ((a, lanes["a"]), (b, lanes["b"])):
