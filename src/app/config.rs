@@ -16,8 +16,8 @@ use serde::{Deserialize, Serialize};
 
 use super::trajectory::TrajectorySpec;
 use crate::control::{AllocationLimits, ControllerConfig, flight};
-use crate::link::Profile;
 use crate::link::signing::SigningKey;
+use crate::link::{Profile, budget};
 use crate::offline::flightlog::FlightLog;
 
 /// What to do at the end of the trajectory, or on Ctrl-C / SIGTERM in flight.
@@ -466,6 +466,26 @@ pub struct Config {
     pub trajectory: TrajectorySpec,
     /// The MAVLink 2 signing key (`link.signing_key_file` or `$ADP_MAVLINK_SIGNING_KEY`), read.
     pub signing_key: Option<SigningKey>,
+}
+
+impl Config {
+    /// The link budget ([`budget::plan`]): the capacity from the address or
+    /// `link.bytes_per_s`, the configured rate as the ceiling, the slowest rate the
+    /// stale-telemetry rule accepts as the floor ([`budget::min_position_hz`]), ODOMETRY on PX4
+    /// (its reset counter), signing's bytes if on.
+    pub fn link_plan(&self) -> Result<budget::Plan, budget::TooSlow> {
+        let cap = budget::Capacity::of(&self.connect, self.link.bytes_per_s);
+        let wanted = budget::Wanted {
+            ceiling_hz: self.link.telemetry_rate_hz,
+            min_hz: budget::min_position_hz(self.link.stale_telemetry_ms, self.link.dt_max_ms),
+            fixed_setpoint_hz: (self.control.trigger == StepTrigger::FixedRate)
+                .then_some(self.control.rate_hz),
+            odometry: self.profile == Profile::Px4,
+            signed: self.signing_key.is_some(),
+            margin: self.link.budget_margin,
+        };
+        budget::plan(&cap, &wanted)
+    }
 }
 
 impl TryFrom<RawConfig> for Config {

@@ -8,33 +8,11 @@ use anyhow::{Context, Result};
 use tokio::sync::mpsc;
 use tokio_util::task::TaskTracker;
 
-use super::config::StepTrigger;
 use super::state::{ControlMode, Shared};
 use super::summary::{Metrics, Outcome, Summary};
 use super::{Config, control_loop, rx, supervisor, tx, watchdog};
-use crate::link::{Profile, budget};
 use crate::offline::flightlog::{FlightLog, LogSender};
 use crate::transport::Conn;
-
-/// The link budget of `cfg` ([`budget::plan`]): the capacity from the address or
-/// `link.bytes_per_s`, the configured rate as the ceiling, the slowest rate the stale-telemetry
-/// rule accepts as the floor, ODOMETRY on PX4 (its reset counter), signing's bytes if on.
-pub fn link_plan(cfg: &Config) -> Result<budget::Plan> {
-    let cap = budget::Capacity::of(&cfg.connect, cfg.link.bytes_per_s);
-    let wanted = budget::Wanted {
-        ceiling_hz: cfg.link.telemetry_rate_hz,
-        min_hz: supervisor::telemetry::min_position_hz(
-            cfg.link.stale_telemetry_ms,
-            cfg.link.dt_max_ms,
-        ),
-        fixed_setpoint_hz: (cfg.control.trigger == StepTrigger::FixedRate)
-            .then_some(cfg.control.rate_hz),
-        odometry: cfg.profile == Profile::Px4,
-        signed: cfg.signing_key.is_some(),
-        margin: cfg.link.budget_margin,
-    };
-    Ok(budget::plan(&cap, &wanted)?)
-}
 
 /// Run the daemon until the mission ends or `shutdown` resolves. `Err` = the flight failed
 /// (clear message; the caller exits non-zero).
@@ -96,7 +74,7 @@ where
     super::mission::check_config_plan(&cfg)?;
     // The link budget, before anything is sent: rates that fit, or a refusal naming them.
     let mut cfg = cfg;
-    let budget = link_plan(&cfg)?;
+    let budget = cfg.link_plan()?;
     tracing::info!("{}", budget.line());
     cfg.link.telemetry_rate_hz = budget.rate_hz;
     if let Some(key) = &cfg.signing_key {

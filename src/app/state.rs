@@ -524,16 +524,7 @@ mod tests {
         let conn = crate::transport::connect_udp_socket(sock).await.unwrap();
         let (events, mut rx) = mpsc::channel(EVENTS_CAP);
         let (outgoing, _out_rx) = mpsc::channel(OUTGOING_CAP);
-        use crate::link::budget;
-        let wanted = budget::Wanted {
-            ceiling_hz: cfg.link.telemetry_rate_hz,
-            min_hz: 10.0,
-            fixed_setpoint_hz: None,
-            odometry: true,
-            signed: false,
-            margin: 0.2,
-        };
-        let budget = budget::plan(&budget::Capacity::of(&cfg.connect, None), &wanted).unwrap();
+        let budget = cfg.link_plan().unwrap();
         let shared = Shared::new(cfg, budget, conn, events, outgoing);
         shared.target.store(1, Ordering::Relaxed);
         let ack = || Event::Ack {

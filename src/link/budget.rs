@@ -23,6 +23,8 @@
 
 use std::fmt;
 
+use super::clock::STALE_CAP_MS;
+
 /// A MAVLink 2 frame's bytes on top of its payload (header 10, CRC 2).
 pub const MAV2_OVERHEAD: f64 = 12.0;
 /// The signature's bytes (link id 1, timestamp 6, signature 6).
@@ -51,6 +53,14 @@ pub const ALLOWANCE_UP: f64 = 100.0;
 pub const LADDER_HZ: [f64; 6] = [100.0, 50.0, 40.0, 25.0, 20.0, 10.0];
 /// ODOMETRY's rate on a limited link (Hz): its reset counter, not the control loop's input.
 pub const ODOMETRY_LIMITED_HZ: f64 = 10.0;
+
+/// The slowest position stream the bridge flies on (Hz): one position per longest control step
+/// (`link.dt_max_ms`) and four per stale-telemetry limit (one lost position never trips it). The
+/// limit grows with the measured period up to [`STALE_CAP_MS`] (or `link.stale_telemetry_ms`
+/// if larger, `link::clock::stale_limit_ms`), so it is the cap that bounds the rate here.
+pub fn min_position_hz(stale_telemetry_ms: f64, dt_max_ms: f64) -> f64 {
+    (4000.0 / stale_telemetry_ms.max(STALE_CAP_MS)).max(1000.0 / dt_max_ms)
+}
 
 /// What the link carries each way (bytes/s); `None`: unlimited.
 #[derive(Clone, Debug, PartialEq)]

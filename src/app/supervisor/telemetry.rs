@@ -12,6 +12,7 @@ use crate::app::config::RateRequest;
 use crate::app::state::PosSample;
 use crate::app::summary::StreamSetup;
 use crate::link::Profile;
+use crate::link::budget::min_position_hz;
 use crate::link::clock::STALE_CAP_MS;
 use crate::link::messages::{self, Command, DataStream};
 
@@ -27,14 +28,6 @@ struct WantedStream {
     group: Option<DataStream>,
     /// Needed to fly: `link.require_rate_ack` makes its refusal fatal.
     needed: bool,
-}
-
-/// The slowest position stream the bridge flies on (Hz): one position per longest control step
-/// (`link.dt_max_ms`) and four per stale-telemetry limit (one lost position never trips it). The
-/// limit grows with the measured period up to [`STALE_CAP_MS`] (or `link.stale_telemetry_ms`
-/// if larger, `link::clock::stale_limit_ms`), so it is the cap that bounds the rate here.
-pub fn min_position_hz(stale_telemetry_ms: f64, dt_max_ms: f64) -> f64 {
-    (4000.0 / stale_telemetry_ms.max(STALE_CAP_MS)).max(1000.0 / dt_max_ms)
 }
 
 impl Supervisor {
