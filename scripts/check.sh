@@ -9,37 +9,27 @@ step() { printf '\n== %s (at %d s)\n' "$*" "$SECONDS"; }
 step "cargo fmt --all --check"
 cargo fmt --all --check
 
-step "cargo clippy --workspace --all-targets -- -D warnings"
-cargo clippy --workspace --all-targets -- -D warnings
-
-step "layers (ARCHITECTURE.md): no forbidden import; core, reproduction and link without tokio, the daemon without adp-sim"
-scripts/check_layers.sh
-
-step "cargo test --workspace"
-cargo test --workspace
-
-step "docs: every relative link resolves, the docs' cheap commands still run (scripts/check_docs.sh)"
-# The debug binaries cargo test built.
-scripts/check_docs.sh
-
-step "reproduce finishes and writes its JSON (test profile: deps optimised)"
-# The binary `cargo test` built for the integration tests (CARGO_BIN_EXE_adp-bridge): the same
-# features, so no second debug build.
-test -x target/debug/adp-bridge
-out=$(mktemp -d)
-./target/debug/adp-bridge reproduce --out "$out/figures" --json "$out/reproduce.json"
-test -s "$out/reproduce.json"
-rm -rf "$out"
-
-# The SITL flights, in two groups (one per kit), one after the other. The tools both need are
-# installed first.
+# The SITL flights are wall-clock bound (≈ 15 min, half a core: PX4 SIH, a bridge, a proxy),
+# the builds are CPU bound (≈ 13 min of both cores from a fresh clone). So: build the binaries
+# the flights fly first, start the flights, and build everything else beside them at nice 19
+# (CFS gives a nice-19 task ≈ 1.5 % of a core a nice-0 task wants: the flights keep their
+# timing); the tests run once both are done, on a quiet machine (their own flights are
+# wall-clock too). The flights fly a copy of the binaries (cargo test relinks
+# target/debug/adp-bridge with the dev-dependencies' features while they run).
+step "cargo build --workspace --bins (what the SITL flights and the mission scripts fly)"
+cargo build --workspace --bins
+bins=$(mktemp -d)
+sitl_log="$bins/sitl.log"
+cp target/debug/adp-bridge target/debug/adp-sim "$bins/"
+export ADP_BRIDGE="$bins/adp-bridge" ADP_SIM="$bins/adp-sim"
+# The tools the SITL flights need, installed first.
 step "socat for the serial lines (Debian)"
 command -v socat >/dev/null || { apt-get update -qq && apt-get install -y -qq socat; }
 
 step "Python tools for the SITL and mission scripts (pymavlink, MAVSDK-Python: a project-local venv from PyPI)"
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r scripts/requirements.txt
-export PYTHON="$PWD/.venv/bin/python" ADP_SIM="$PWD/target/debug/adp-sim"
+export PYTHON="$PWD/.venv/bin/python"
 
 px4_group() {
     step "real PX4 SITL: the paper trajectory on ../shared/px4-sih, bounds of issue 10"
@@ -91,5 +81,59 @@ ardupilot_group() {
 # instead of 677 s, but two fresh-clone runs of three then failed on timing in the PX4 group's
 # conformance probe and in the killed-SITL check, with both SITLs, two bridges and the serial
 # relay on two cores. Sequential is what held in every run before.
-px4_group
-ardupilot_group
+step "the SITL flights start, in the background (their log follows the tests): PX4 (flight, hover, conformance; then the adp-sim missions), then ArduPilot (flight, glitch, killed, serial at 921600 and 115200)"
+( px4_group; ardupilot_group ) > "$sitl_log" 2>&1 &
+sitl_pid=$!
+# Whatever fails below, the flights are stopped (each fly.sh stops its SITL on TERM) and their
+# log shown.
+kill_tree() {
+    local child
+    for child in $(pgrep -P "$1" || true); do kill_tree "$child"; done
+    kill -TERM "$1" 2>/dev/null || true
+}
+stop_sitl() {
+    if kill -0 "$sitl_pid" 2>/dev/null; then
+        kill_tree "$sitl_pid"
+        wait "$sitl_pid" 2>/dev/null || true
+        echo "(the SITL flights were stopped; their log so far:)"
+        cat "$sitl_log"
+    fi
+}
+trap stop_sitl EXIT
+
+step "cargo clippy --workspace --all-targets -- -D warnings (nice 19, beside the flights)"
+nice -n 19 cargo clippy --workspace --all-targets -- -D warnings
+
+step "layers (ARCHITECTURE.md): no forbidden import; core, reproduction and link without tokio, the daemon without adp-sim (nice 19)"
+nice -n 19 scripts/check_layers.sh
+
+step "cargo test --workspace --no-run (nice 19: the test binaries, built beside the flights)"
+nice -n 19 cargo test --workspace --no-run
+
+step "waiting for the SITL flights"
+sitl_rc=0
+wait "$sitl_pid" || sitl_rc=$?
+trap - EXIT
+cat "$sitl_log"
+rm -rf "$bins"
+if [ "$sitl_rc" -ne 0 ]; then
+    echo "the SITL flights failed (exit $sitl_rc): see their log above" >&2
+    exit "$sitl_rc"
+fi
+
+step "cargo test --workspace"
+cargo test --workspace
+
+step "docs: every relative link resolves, the docs' cheap commands still run (scripts/check_docs.sh)"
+# The debug binaries cargo test built.
+scripts/check_docs.sh
+
+step "reproduce finishes and writes its JSON (test profile: deps optimised)"
+# The binary `cargo test` built for the integration tests (CARGO_BIN_EXE_adp-bridge): the same
+# features, so no second debug build.
+test -x target/debug/adp-bridge
+out=$(mktemp -d)
+./target/debug/adp-bridge reproduce --out "$out/figures" --json "$out/reproduce.json"
+test -s "$out/reproduce.json"
+rm -rf "$out"
+

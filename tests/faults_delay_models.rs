@@ -18,7 +18,9 @@ use adp_bridge::app::EndAction;
 // measured ideal/100 Hz at 3.21× (0.329 m) where quiet runs give 2.0–2.3×.
 const SPEED: f64 = 2.0;
 /// A shorter paper trajectory than the paper's 30 s: its clean RMS is still set by the law
-/// (centimetres on every model), and the matrix (20 flights) stays within ≈ 2 min of wall.
+/// (centimetres on every model). The matrix's 20 flights fly two at a time (a model's clean
+/// and delayed flight side by side, [`fly_pair`]): ≈ 3 min of wall instead of ≈ 6, and the
+/// two flights of a ratio fly on the same machine load.
 const PAPER_S: f64 = 6.0;
 const LIMIT: Duration = Duration::from_secs(60);
 /// The bound asserted. Issue 18 asks for 3×; the delayed flight's floor is ≈ 0.18 m on every
@@ -37,9 +39,20 @@ struct Flown {
     steps: u64,
 }
 
-async fn fly(model: &str, rate_hz: f64, seed: u64, delayed: bool) -> Flown {
+/// A model's clean flight (seed 1) and its delayed one (seed 100) at `rate_hz`, side by side
+/// in one flight slot: two sims, proxies and bridges at speed 2 load the machine as one flight
+/// at speed 4 does (well under a core), and each pair holds the slot for one flight's time.
+async fn fly_pair(model: &str, rate_hz: f64) -> (Flown, Flown) {
     init_tracing();
     let _slot = flight_slot().await;
+    tokio::join!(
+        fly(model, rate_hz, 1, false),
+        fly(model, rate_hz, 100, true)
+    )
+}
+
+/// One flight (the caller holds the flight slot).
+async fn fly(model: &str, rate_hz: f64, seed: u64, delayed: bool) -> Flown {
     let sim = adp_bridge::app::demo::demo_sim(model, "table1").expect("sim");
     let mut rig = Rig::start(SPEED, seed, sim);
     if delayed {
@@ -74,8 +87,7 @@ async fn delay_models_100ms_jitter_50ms_within_3x_clean_on_every_model_and_rate(
     let mut rows = Vec::new();
     for model in MODELS {
         for rate in [50.0, 100.0] {
-            let clean = fly(model, rate, 1, false).await;
-            let delayed = fly(model, rate, 100, true).await;
+            let (clean, delayed) = fly_pair(model, rate).await;
             println!(
                 "| {model} | {rate:.0} Hz | {:.3} m | {:.3} m | {:.2}× | max {:.3} m, \
                  tilt-limited {}/{} steps |",
