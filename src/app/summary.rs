@@ -466,6 +466,9 @@ impl Summary {
         );
         println!("{}", s.budget.line());
         println!("{}", s.telemetry.line());
+        if s.telemetry.measured.is_some() {
+            println!("{}", s.telemetry.in_flight_line());
+        }
         println!(
             "observer told the measured attitude on {} of {} steps (the command on {}: observer_fallback_steps)",
             m.steps.saturating_sub(m.observer_fallback_steps),
@@ -538,6 +541,21 @@ pub struct TelemetryReport {
     pub attitude: StreamSetup,
     /// Measured over the warm-up (Hz): positions, ATTITUDE_QUATERNION, ATTITUDE (Euler).
     pub measured: Option<(f64, f64, f64)>,
+    /// The position stream in flight (`link::ratewatch`).
+    pub in_flight: InFlightRates,
+}
+
+/// The position stream in flight against its rate before OFFBOARD (`link::ratewatch`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct InFlightRates {
+    /// Times it dropped below `link::ratewatch::DROP_SHARE` of that rate.
+    pub drops: u64,
+    /// The lowest rate a window measured in a drop (Hz).
+    pub lowest_hz: Option<f64>,
+    /// Times the bridge asked for its rates again.
+    pub reasserts: u64,
+    /// Times it was back (`link::ratewatch::BACK_SHARE`).
+    pub backs: u64,
 }
 
 impl TelemetryReport {
@@ -572,6 +590,24 @@ impl TelemetryReport {
         format!(
             "telemetry (measured before OFFBOARD): LOCAL_POSITION_NED {p:.1} Hz ({}), attitude {att}",
             self.position.how()
+        )
+    }
+
+    /// The in-flight line: the position stream's drops, re-asserts and returns.
+    pub fn in_flight_line(&self) -> String {
+        let f = &self.in_flight;
+        if f.drops == 0 {
+            return "telemetry in flight: the position stream held its rate (no drop below \
+                    70 % of the rate before OFFBOARD)"
+                .into();
+        }
+        format!(
+            "telemetry in flight: the position stream dropped {} time(s) (lowest {:.1} Hz); the \
+             bridge asked for its rates again {} time(s); back {} time(s)",
+            f.drops,
+            f.lowest_hz.unwrap_or(0.0),
+            f.reasserts,
+            f.backs
         )
     }
 }

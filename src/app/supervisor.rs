@@ -114,7 +114,14 @@ pub struct Supervisor {
     pub telemetry: TelemetryReport,
     /// Every final COMMAND_ACK from the autopilot, counted by result.
     pub answers: CommandAnswers,
+    /// The position stream's rate in flight against the rate measured before OFFBOARD.
+    rates: Option<crate::link::ratewatch::RateWatch>,
+    /// When the bridge last asked for its rates again (wall).
+    last_reassert: Option<Instant>,
 }
+
+/// How often the position stream's rate is looked at in flight (s of vehicle time).
+const RATE_TICK_S: f64 = 0.5;
 
 enum Wait {
     Met,
@@ -144,6 +151,8 @@ impl Supervisor {
             texts: readiness::StatusTexts::default(),
             telemetry: TelemetryReport::default(),
             answers: CommandAnswers::default(),
+            rates: None,
+            last_reassert: None,
         }
     }
 
@@ -213,6 +222,38 @@ impl Supervisor {
                 Wait::Timeout => {
                     let secs = start.elapsed().as_secs_f64() * self.shared.cfg.time_scale;
                     tracing::info!("{what}: {secs:.0} s");
+                }
+            }
+        }
+    }
+
+    /// [`Supervisor::wait_reporting`] in flight: also the position stream's rate, every
+    /// [`RATE_TICK_S`] of vehicle time ([`Supervisor::watch_rates`]).
+    async fn wait_flying<F>(
+        &mut self,
+        timeout: Duration,
+        what: &str,
+        mut pred: F,
+    ) -> Result<Wait, Interrupt>
+    where
+        F: FnMut(&Supervisor) -> bool,
+    {
+        let start = Instant::now();
+        let deadline = start + timeout;
+        let (tick, every) = (self.wall(RATE_TICK_S), self.wall(5.0));
+        let mut next_report = start + every;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.wait(left.min(tick), &mut pred).await? {
+                Wait::Met => return Ok(Wait::Met),
+                Wait::Timeout if left <= tick => return Ok(Wait::Timeout),
+                Wait::Timeout => {
+                    self.watch_rates();
+                    if Instant::now() >= next_report {
+                        next_report += every;
+                        let secs = start.elapsed().as_secs_f64() * self.shared.cfg.time_scale;
+                        tracing::info!("{what}: {secs:.0} s");
+                    }
                 }
             }
         }

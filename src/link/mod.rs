@@ -13,6 +13,7 @@ pub mod health;
 pub mod latency;
 pub mod messages;
 pub mod parser;
+pub mod ratewatch;
 pub mod signing;
 
 use serde::{Deserialize, Serialize};

@@ -244,7 +244,7 @@ impl Supervisor {
         let offboard = self.offboard_mode();
         let what = format!("flying ({:.0} s in all)", plan.end_time());
         let r = self
-            .wait_reporting(budget, &what, |s| {
+            .wait_flying(budget, &what, |s| {
                 s.mission_done || !s.view().armed || !s.in_mode(offboard)
             })
             .await;

@@ -4,6 +4,8 @@
 //! what really arrives during the setpoint warm-up ([`Supervisor::check_rates`]) and refuse to
 //! fly when the position stream is too slow for the stale-telemetry limit.
 
+use tokio::time::Instant;
+
 use anyhow::{Result, bail};
 use mavlink::dialects::common::MavResult;
 
@@ -15,6 +17,11 @@ use crate::link::Profile;
 use crate::link::budget::min_position_hz;
 use crate::link::clock::STALE_CAP_MS;
 use crate::link::messages::{self, Command, DataStream};
+use crate::link::ratewatch::{RateNews, RateWatch, StreamMark};
+
+/// While the position stream stays low, the bridge asks for its rates again at most this often
+/// (s of vehicle time): once at the drop, then again while it lasts.
+const REASSERT_EVERY_S: f64 = 2.0;
 
 /// One stream [`Supervisor::request_telemetry`] asks for.
 struct WantedStream {
@@ -243,6 +250,7 @@ impl Supervisor {
         let q_hz = (h.attitude_quaternions - att0.0) as f64 / secs;
         let e_hz = (h.attitude_eulers - att0.1) as f64 / secs;
         self.telemetry.measured = Some((pos_hz, q_hz, e_hz));
+        self.rates = Some(RateWatch::new(pos_hz));
         let need = min_position_hz(cfg.link.stale_telemetry_ms, cfg.link.dt_max_ms);
         tracing::info!("{}", self.telemetry.line());
         if pos_hz < need {
@@ -269,6 +277,80 @@ impl Supervisor {
             );
         }
         Ok(())
+    }
+}
+
+impl Supervisor {
+    /// In flight: the position stream against the rate measured before OFFBOARD
+    /// ([`RateWatch`]). A drop is said (what arrives, what was measured, who may have lowered
+    /// it) and the streams are asked for again; its return is said with how long it lasted.
+    pub(super) fn watch_rates(&mut self) {
+        let Some(p) = *self.shared.pos.borrow() else {
+            return;
+        };
+        let Some(w) = self.rates.as_mut() else {
+            return;
+        };
+        let news = w.observe(StreamMark {
+            seq: p.seq,
+            time_boot_ms: p.time_boot_ms,
+            boot: p.boot,
+        });
+        let f = &mut self.telemetry.in_flight;
+        f.drops = w.drops();
+        f.lowest_hz = w.lowest_hz();
+        match news {
+            Some(RateNews::Dropped { hz, expected }) => {
+                tracing::warn!(
+                    "LOCAL_POSITION_NED arrives at {hz:.1} Hz in flight, {expected:.1} Hz before \
+                     OFFBOARD: another client or the autopilot lowered it (a router's or GCS's \
+                     stream-rate request, e.g. MAVProxy's REQUEST_DATA_STREAM at 4 Hz every 15 s \
+                     unless --streamrate -1; PX4's MAV_x_RATE budget); asking for the rates again"
+                );
+                self.reassert_rates();
+            }
+            Some(RateNews::StillLow { hz }) => {
+                let due = self
+                    .last_reassert
+                    .is_none_or(|t| t.elapsed() >= self.shared.cfg.wall(REASSERT_EVERY_S));
+                if due {
+                    tracing::warn!(
+                        "LOCAL_POSITION_NED still at {hz:.1} Hz in flight: asking for the rates again"
+                    );
+                    self.reassert_rates();
+                }
+            }
+            Some(RateNews::Back { hz, after_s }) => {
+                self.telemetry.in_flight.backs += 1;
+                tracing::info!("LOCAL_POSITION_NED back at {hz:.1} Hz after {after_s:.1} s low");
+            }
+            None => {}
+        }
+    }
+
+    /// Ask for the flight's streams again, as before OFFBOARD but without waiting for the
+    /// answers (the control loop is flying): SET_MESSAGE_INTERVAL for the position and the
+    /// attitude, and the stream group where ArduPilot's groups carried one.
+    fn reassert_rates(&mut self) {
+        let hz = self.shared.cfg.link.telemetry_rate_hz;
+        let target = self.target();
+        let streams = [
+            (messages::MSG_LOCAL_POSITION_NED, &self.telemetry.position),
+            (messages::MSG_ATTITUDE_QUATERNION, &self.telemetry.attitude),
+        ]
+        .map(|(id, s)| (id, s.interval_asked, s.fallback));
+        for (id, interval_asked, fallback) in streams {
+            if interval_asked {
+                self.shared
+                    .send(Command::SetMessageInterval { id, hz }.message(target));
+            }
+            if let Some(g) = fallback {
+                self.shared
+                    .send(messages::request_data_stream(target, g, hz));
+            }
+        }
+        self.telemetry.in_flight.reasserts += 1;
+        self.last_reassert = Some(Instant::now());
     }
 }
 
@@ -307,6 +389,7 @@ mod tests {
                 fallback: Some(DataStream::Extra1),
             },
             measured: Some((99.0, 0.0, 10.0)),
+            in_flight: Default::default(),
         };
         let l = t.line();
         assert!(
@@ -316,5 +399,17 @@ mod tests {
         assert!(l.contains("ATTITUDE (Euler) 10.0 Hz — ATTITUDE_QUATERNION not streamed (SET_MESSAGE_INTERVAL DENIED, then REQUEST_DATA_STREAM Extra1 100 Hz)"), "{l}");
         t.measured = Some((99.0, 0.0, 0.0));
         assert!(t.line().contains("attitude NONE"));
+        assert!(t.in_flight_line().contains("held its rate"));
+        t.in_flight = crate::app::summary::InFlightRates {
+            drops: 1,
+            lowest_hz: Some(4.0),
+            reasserts: 2,
+            backs: 1,
+        };
+        assert_eq!(
+            t.in_flight_line(),
+            "telemetry in flight: the position stream dropped 1 time(s) (lowest 4.0 Hz); the \
+             bridge asked for its rates again 2 time(s); back 1 time(s)"
+        );
     }
 }
