@@ -24,7 +24,7 @@ mod fuzz_telemetry;
 mod guard;
 mod inner_loop;
 mod link_budget;
-mod rate_watch;
+mod other_clients;
 
 /// Every `tests/*.rs` is a module here: a file left out would silently never run.
 #[test]

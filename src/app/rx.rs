@@ -192,8 +192,23 @@ impl Rx {
             } => self.on_attitude(shared, attitude, source, now),
             Telemetry::ExtendedSysState { landed } => on_landed(shared, landed),
             Telemetry::SysStatus(bits) => on_sys_status(shared, bits),
-            Telemetry::CommandAck { command, result } => {
-                shared.event(Event::Ack { command, result });
+            Telemetry::CommandAck {
+                command,
+                result,
+                target,
+            } => {
+                if ack_is_ours(target, shared.our_sysid()) {
+                    shared.event(Event::Ack { command, result });
+                } else {
+                    shared.stats.rx_for_others.fetch_add(1, Ordering::Relaxed);
+                    tracing::debug!(
+                        ?command,
+                        ?result,
+                        "COMMAND_ACK for {}/{}: another client's, ignored",
+                        target.0,
+                        target.1
+                    );
+                }
             }
             Telemetry::ParamValue {
                 name,
@@ -532,5 +547,33 @@ fn count_rejection(shared: &Shared, why: Rejection) {
             ),
             _ => tracing::debug!(?why, "rejected input; counting the rest"),
         }
+    }
+}
+/// Does a COMMAND_ACK addressed to `target` answer the bridge (system `our_sysid`, component
+/// [`crate::link::messages::OUR_COMPID`])? Yes when it names no one (`0`: MAVLink 1, or an
+/// autopilot that does not fill the extension) or names us (component 0: the whole system).
+/// Behind a router the bridge sees the autopilot's answers to a GCS too: those must not
+/// satisfy a command of ours.
+fn ack_is_ours(target: (u8, u8), our_sysid: u8) -> bool {
+    let (sys, comp) = target;
+    sys == 0 || (sys == our_sysid && (comp == 0 || comp == crate::link::messages::OUR_COMPID))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ack_is_ours;
+    use crate::link::messages::OUR_COMPID;
+
+    #[test]
+    fn only_acks_for_us_or_for_no_one_answer_the_bridge() {
+        assert!(ack_is_ours((0, 0), 1), "MAVLink 1 / not filled");
+        assert!(ack_is_ours((1, OUR_COMPID), 1));
+        assert!(ack_is_ours((1, 0), 1), "the whole system");
+        assert!(!ack_is_ours((255, 190), 1), "a GCS's");
+        assert!(!ack_is_ours((1, 1), 1), "the autopilot's own component");
+        assert!(
+            !ack_is_ours((1, OUR_COMPID), 2),
+            "another system's onboard computer"
+        );
     }
 }

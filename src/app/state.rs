@@ -268,6 +268,9 @@ pub struct Stats {
     pub rx_foreign_addr: AtomicU64,
     /// Valid messages from other systems or components, ignored.
     pub rx_ignored: AtomicU64,
+    /// The autopilot's answers to another client (a GCS's COMMAND_ACKs behind a router),
+    /// ignored: they must not answer the bridge's own commands.
+    pub rx_for_others: AtomicU64,
     /// Positions older than the newest (reordered by the link), dropped.
     pub rx_late: AtomicU64,
     /// SET_ATTITUDE_TARGETs sent.
@@ -336,6 +339,7 @@ impl Stats {
             rx_bad_signature: l(&self.rx_bad_signature),
             rx_foreign_addr: l(&self.rx_foreign_addr),
             rx_ignored: l(&self.rx_ignored),
+            rx_for_others: l(&self.rx_for_others),
             rx_late: l(&self.rx_late),
             tx_setpoints: l(&self.tx_setpoints),
             tx_other: l(&self.tx_other),
@@ -362,6 +366,8 @@ pub struct LinkCounts {
     pub rx_foreign_addr: u64,
     /// See [`Stats::rx_ignored`].
     pub rx_ignored: u64,
+    /// See [`Stats::rx_for_others`].
+    pub rx_for_others: u64,
     /// See [`Stats::rx_late`].
     pub rx_late: u64,
     /// SET_ATTITUDE_TARGETs sent.
@@ -424,8 +430,11 @@ impl Shared {
     }
     /// Our header.
     pub fn header(&self) -> mavlink::MavHeader {
-        let sysid = self.cfg.link.our_sysid.or(self.target()).unwrap_or(1);
-        messages::header(sysid)
+        messages::header(self.our_sysid())
+    }
+    /// The system id the bridge speaks as: `link.our_sysid`, else the autopilot's own.
+    pub fn our_sysid(&self) -> u8 {
+        self.cfg.link.our_sysid.or(self.target()).unwrap_or(1)
     }
     /// Seconds since start (wall).
     pub fn elapsed(&self) -> f64 {

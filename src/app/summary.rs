@@ -464,6 +464,11 @@ impl Summary {
             "positions skipped (a newer one was already there): {}; queues full: {} events, {} outgoing messages dropped",
             m.skipped_positions, s.link.events_dropped, s.link.tx_dropped
         );
+        println!(
+            "ignored: {} messages of other systems or components, {} answers of the autopilot to \
+             another client (COMMAND_ACKs addressed elsewhere)",
+            s.link.rx_ignored, s.link.rx_for_others
+        );
         println!("{}", s.budget.line());
         println!("{}", s.telemetry.line());
         if s.telemetry.measured.is_some() {

@@ -127,6 +127,9 @@ pub enum Telemetry {
         command: MavCmd,
         /// The answer.
         result: mav::MavResult,
+        /// Whom it answers: `(target_system, target_component)` (MAVLink 2 extension fields;
+        /// `(0, 0)`: not said, as in a MAVLink 1 frame).
+        target: (u8, u8),
     },
     /// PARAM_VALUE.
     ParamValue {
@@ -215,6 +218,7 @@ pub fn decode(msg: &MavMessage) -> Option<Telemetry> {
         MavMessage::COMMAND_ACK(a) => Telemetry::CommandAck {
             command: a.command,
             result: a.result,
+            target: (a.target_system, a.target_component),
         },
         MavMessage::PARAM_VALUE(p) => Telemetry::ParamValue {
             name: char_array_str(&p.param_id),
