@@ -33,12 +33,13 @@ fn lower_positions(hz: f32) -> Vec<u8> {
     encode(true, 255, 190, &msg)
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_rate_lowered_by_another_client_in_flight_is_noticed_and_asked_for_again() {
+/// Fly the paper trajectory while a GCS lowers LOCAL_POSITION_NED to `hz` mid-track (seed
+/// `seed`); the flight's summary.
+async fn fly_lowered_to(hz: f32, seed: u64) -> adp_bridge::app::Summary {
     init_tracing();
     let _slot = flight_slot().await;
     let sim = adp_bridge::app::demo::demo_sim("px4", "table1").expect("px4 sim");
-    let mut rig = Rig::start(SPEED, 11, sim);
+    let mut rig = Rig::start(SPEED, seed, sim);
     let sim_addr = rig.sim.as_ref().expect("sim").local_addr();
     let cfg = bridge_config("paper", 12.0, EndAction::Hold, SPEED);
     let conn = rig.connect().await;
@@ -48,8 +49,7 @@ async fn a_rate_lowered_by_another_client_in_flight_is_noticed_and_asked_for_aga
         tokio::time::sleep(wall(12.0, SPEED)).await;
         let sock = UdpSocket::bind("127.0.0.1:0").expect("gcs socket");
         for _ in 0..3 {
-            sock.send_to(&lower_positions(20.0), sim_addr)
-                .expect("send");
+            sock.send_to(&lower_positions(hz), sim_addr).expect("send");
             tokio::time::sleep(wall(0.1, SPEED)).await;
         }
     };
@@ -57,8 +57,13 @@ async fn a_rate_lowered_by_another_client_in_flight_is_noticed_and_asked_for_aga
     rig.stop_sim();
     let s = r.unwrap_or_else(|e| panic!("flight failed: {e:#}\n{}", rig.proxy.report()));
     s.print();
+    s
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_rate_lowered_by_another_client_in_flight_is_noticed_and_asked_for_again() {
+    let s = fly_lowered_to(20.0, 11).await;
     let f = &s.telemetry.in_flight;
-    println!("{}", s.telemetry.in_flight_line());
     assert_eq!(s.outcome, Outcome::Completed);
     assert!(f.drops >= 1, "the drop to 20 Hz was not noticed: {f:?}");
     // The window that saw the drop also saw the rate before it and, asked again at once, the
@@ -70,6 +75,22 @@ async fn a_rate_lowered_by_another_client_in_flight_is_noticed_and_asked_for_aga
     );
     assert!(f.reasserts >= 1, "{f:?}");
     assert!(f.backs >= 1, "the rate never came back: {f:?}");
+    assert_eq!(
+        s.timeline.gaps.len(),
+        0,
+        "a telemetry gap: {:?}",
+        s.timeline.gaps
+    );
+}
+
+/// 4 Hz, MAVProxy's default: a period longer than the stale limit (200 ms). The watchdog asks
+/// again as soon as a position is 3 periods overdue, so the stream is back before the limit.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_rate_lowered_below_the_stale_limit_is_asked_for_again_before_it() {
+    let s = fly_lowered_to(4.0, 13).await;
+    let f = &s.telemetry.in_flight;
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(f.reasserts >= 1, "never asked again: {f:?}");
     assert_eq!(
         s.timeline.gaps.len(),
         0,

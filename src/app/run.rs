@@ -129,26 +129,8 @@ where
             .context("joining the flight-log writer")??,
         None => 0,
     };
-    let view = *shared.vehicle.borrow();
-    let summary = Summary {
-        outcome: Outcome::judged(result.as_ref().ok().cloned(), &sup.timeline, &metrics),
-        metrics,
-        timeline: sup.timeline.clone(),
-        log_rows,
-        link: shared.stats.snapshot(),
-        link_delay: shared
-            .delay
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .summary(),
-        compensation: shared.cfg.compensation(),
-        armed_at_end: view.armed,
-        landed_at_end: view.landed,
-        landed_source: view.health.landed_source,
-        answers: sup.answers,
-        telemetry: sup.telemetry.clone(),
-        budget: shared.budget.clone(),
-    };
+    let judged = Outcome::judged(result.as_ref().ok().cloned(), &sup.timeline, &metrics);
+    let summary = summarize(&shared, &sup, judged, metrics, log_rows);
     match result {
         Ok(_) => Ok(summary),
         Err(error) => Err(FlightFailed {
@@ -245,5 +227,38 @@ fn panic_text(p: Box<dyn std::any::Any + Send>) -> String {
             Ok(s) => (*s).to_string(),
             Err(_) => "(no message)".to_string(),
         },
+    }
+}
+
+/// The flight's summary: what the tasks counted and the supervisor saw, at the end.
+fn summarize(
+    shared: &Shared,
+    sup: &supervisor::Supervisor,
+    outcome: Outcome,
+    metrics: Metrics,
+    log_rows: u64,
+) -> Summary {
+    let view = *shared.vehicle.borrow();
+    let link = shared.stats.snapshot();
+    let mut telemetry = sup.telemetry.clone();
+    telemetry.in_flight.reasserts = link.tx_reasserts;
+    Summary {
+        outcome,
+        metrics,
+        timeline: sup.timeline.clone(),
+        log_rows,
+        link,
+        link_delay: shared
+            .delay
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .summary(),
+        compensation: shared.cfg.compensation(),
+        armed_at_end: view.armed,
+        landed_at_end: view.landed,
+        landed_source: view.health.landed_source,
+        answers: sup.answers,
+        telemetry,
+        budget: shared.budget.clone(),
     }
 }

@@ -273,6 +273,8 @@ pub struct Stats {
     pub rx_for_others: AtomicU64,
     /// Positions older than the newest (reordered by the link), dropped.
     pub rx_late: AtomicU64,
+    /// Times the flight's streams were asked for again in flight ([`Shared::reassert_rates`]).
+    pub tx_reasserts: AtomicU64,
     /// SET_ATTITUDE_TARGETs sent.
     pub tx_setpoints: AtomicU64,
     /// Other messages sent.
@@ -325,6 +327,12 @@ pub struct Shared {
     /// The link's delay as measured (TIMESYNC, positions' timestamps): written by the receive
     /// task, read by the control loop (never held across an `.await`).
     pub delay: std::sync::Mutex<crate::link::latency::LinkDelay>,
+    /// What asks for the flight's streams again (set once they are measured before OFFBOARD;
+    /// empty before): sent by the supervisor on a rate drop and by the watchdog on an overdue
+    /// position ([`Shared::reassert_rates`]).
+    pub reassert: std::sync::Mutex<Vec<mavlink::dialects::common::MavMessage>>,
+    /// The position period measured before OFFBOARD (µs of vehicle time; 0: not yet).
+    pub position_period_us: AtomicU64,
 }
 
 impl Stats {
@@ -341,6 +349,7 @@ impl Stats {
             rx_ignored: l(&self.rx_ignored),
             rx_for_others: l(&self.rx_for_others),
             rx_late: l(&self.rx_late),
+            tx_reasserts: l(&self.tx_reasserts),
             tx_setpoints: l(&self.tx_setpoints),
             tx_other: l(&self.tx_other),
             events_dropped: l(&self.events_dropped),
@@ -370,6 +379,8 @@ pub struct LinkCounts {
     pub rx_for_others: u64,
     /// See [`Stats::rx_late`].
     pub rx_late: u64,
+    /// See [`Stats::tx_reasserts`].
+    pub tx_reasserts: u64,
     /// SET_ATTITUDE_TARGETs sent.
     pub tx_setpoints: u64,
     /// Other messages sent.
@@ -406,6 +417,8 @@ impl Shared {
             stale_limit_us: AtomicU64::new(stale_us),
             plan_t_bits: AtomicU64::new(0),
             delay: std::sync::Mutex::new(crate::link::latency::LinkDelay::new(cfg.time_scale)),
+            reassert: std::sync::Mutex::new(Vec::new()),
+            position_period_us: AtomicU64::new(0),
             cfg,
             budget,
             conn: Arc::new(conn),
@@ -432,6 +445,24 @@ impl Shared {
     pub fn header(&self) -> mavlink::MavHeader {
         messages::header(self.our_sysid())
     }
+    /// Ask for the flight's streams again ([`Shared::reassert`]), counted; `false` if there is
+    /// nothing to ask yet.
+    pub fn reassert_rates(&self) -> bool {
+        let msgs = self
+            .reassert
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
+        if msgs.is_empty() {
+            return false;
+        }
+        for m in msgs {
+            self.send(m);
+        }
+        self.stats.tx_reasserts.fetch_add(1, Ordering::Relaxed);
+        true
+    }
+
     /// The system id the bridge speaks as: `link.our_sysid`, else the autopilot's own.
     pub fn our_sysid(&self) -> u8 {
         self.cfg.link.our_sysid.or(self.target()).unwrap_or(1)

@@ -460,20 +460,7 @@ impl Summary {
         for g in &tl.guard {
             println!("stability guard: {g}");
         }
-        println!(
-            "positions skipped (a newer one was already there): {}; queues full: {} events, {} outgoing messages dropped",
-            m.skipped_positions, s.link.events_dropped, s.link.tx_dropped
-        );
-        println!(
-            "ignored: {} messages of other systems or components, {} answers of the autopilot to \
-             another client (COMMAND_ACKs addressed elsewhere)",
-            s.link.rx_ignored, s.link.rx_for_others
-        );
-        println!("{}", s.budget.line());
-        println!("{}", s.telemetry.line());
-        if s.telemetry.measured.is_some() {
-            println!("{}", s.telemetry.in_flight_line());
-        }
+        s.print_link();
         println!(
             "observer told the measured attitude on {} of {} steps (the command on {}: observer_fallback_steps)",
             m.steps.saturating_sub(m.observer_fallback_steps),
@@ -492,6 +479,28 @@ impl Summary {
         );
         if let Some(kb) = peak_rss_kb() {
             println!("peak RSS (VmHWM): {:.1} MB", kb as f64 / 1024.0);
+        }
+    }
+}
+
+impl Summary {
+    /// The link's lines of [`Summary::print`]: what was skipped, dropped and ignored, the
+    /// budget, the telemetry before OFFBOARD and in flight.
+    fn print_link(&self) {
+        let s = self;
+        println!(
+            "positions skipped (a newer one was already there): {}; queues full: {} events, {} outgoing messages dropped",
+            s.metrics.skipped_positions, s.link.events_dropped, s.link.tx_dropped
+        );
+        println!(
+            "ignored: {} messages of other systems or components, {} answers of the autopilot to \
+             another client (COMMAND_ACKs addressed elsewhere)",
+            s.link.rx_ignored, s.link.rx_for_others
+        );
+        println!("{}", s.budget.line());
+        println!("{}", s.telemetry.line());
+        if s.telemetry.measured.is_some() {
+            println!("{}", s.telemetry.in_flight_line());
         }
     }
 }
@@ -602,9 +611,14 @@ impl TelemetryReport {
     pub fn in_flight_line(&self) -> String {
         let f = &self.in_flight;
         if f.drops == 0 {
-            return "telemetry in flight: the position stream held its rate (no drop below \
-                    70 % of the rate before OFFBOARD)"
-                .into();
+            let asked = match f.reasserts {
+                0 => String::new(),
+                n => format!("; asked for again {n} time(s) on an overdue position"),
+            };
+            return format!(
+                "telemetry in flight: the position stream held its rate (no drop below 70 % of \
+                 the rate before OFFBOARD){asked}"
+            );
         }
         format!(
             "telemetry in flight: the position stream dropped {} time(s) (lowest {:.1} Hz); the \

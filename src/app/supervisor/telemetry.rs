@@ -251,6 +251,7 @@ impl Supervisor {
         let e_hz = (h.attitude_eulers - att0.1) as f64 / secs;
         self.telemetry.measured = Some((pos_hz, q_hz, e_hz));
         self.rates = Some(RateWatch::new(pos_hz));
+        self.prepare_reassert(pos_hz);
         let need = min_position_hz(cfg.link.stale_telemetry_ms, cfg.link.dt_max_ms);
         tracing::info!("{}", self.telemetry.line());
         if pos_hz < need {
@@ -299,6 +300,11 @@ impl Supervisor {
         let f = &mut self.telemetry.in_flight;
         f.drops = w.drops();
         f.lowest_hz = w.lowest_hz();
+        f.reasserts = self
+            .shared
+            .stats
+            .tx_reasserts
+            .load(std::sync::atomic::Ordering::Relaxed);
         match news {
             Some(RateNews::Dropped { hz, expected }) => {
                 tracing::warn!(
@@ -328,28 +334,40 @@ impl Supervisor {
         }
     }
 
-    /// Ask for the flight's streams again, as before OFFBOARD but without waiting for the
-    /// answers (the control loop is flying): SET_MESSAGE_INTERVAL for the position and the
-    /// attitude, and the stream group where ArduPilot's groups carried one.
-    fn reassert_rates(&mut self) {
+    /// What asks for the flight's streams again, as before OFFBOARD but without waiting for
+    /// the answers (the control loop is flying): SET_MESSAGE_INTERVAL for the position and the
+    /// attitude, and the stream group where ArduPilot's groups carried one; into
+    /// [`crate::app::state::Shared::reassert`], with the position period measured (`pos_hz`).
+    fn prepare_reassert(&self, pos_hz: f64) {
         let hz = self.shared.cfg.link.telemetry_rate_hz;
         let target = self.target();
-        let streams = [
+        let mut msgs = Vec::new();
+        for (id, setup) in [
             (messages::MSG_LOCAL_POSITION_NED, &self.telemetry.position),
             (messages::MSG_ATTITUDE_QUATERNION, &self.telemetry.attitude),
-        ]
-        .map(|(id, s)| (id, s.interval_asked, s.fallback));
-        for (id, interval_asked, fallback) in streams {
-            if interval_asked {
-                self.shared
-                    .send(Command::SetMessageInterval { id, hz }.message(target));
+        ] {
+            if setup.interval_asked {
+                msgs.push(Command::SetMessageInterval { id, hz }.message(target));
             }
-            if let Some(g) = fallback {
-                self.shared
-                    .send(messages::request_data_stream(target, g, hz));
+            if let Some(g) = setup.fallback {
+                msgs.push(messages::request_data_stream(target, g, hz));
             }
         }
-        self.telemetry.in_flight.reasserts += 1;
+        *self
+            .shared
+            .reassert
+            .lock()
+            .unwrap_or_else(|e| e.into_inner()) = msgs;
+        if pos_hz > 0.0 {
+            self.shared
+                .position_period_us
+                .store((1e6 / pos_hz) as u64, std::sync::atomic::Ordering::Relaxed);
+        }
+    }
+
+    /// Ask for the flight's streams again now ([`Self::prepare_reassert`]'s messages).
+    fn reassert_rates(&mut self) {
+        self.shared.reassert_rates();
         self.last_reassert = Some(Instant::now());
     }
 }
