@@ -10,9 +10,10 @@ use tracing_subscriber::EnvFilter;
     about = "ESO + critic-only ADP quadrotor control over MAVLink offboard"
 )]
 struct Cli {
-    /// tracing output format (level via RUST_LOG, default `info`).
-    #[arg(long, value_enum, default_value_t = LogFormat::Human, global = true)]
-    log_format: LogFormat,
+    /// tracing output format (level via RUST_LOG, default `info`); default `json` when
+    /// `$JOURNAL_STREAM` is set (systemd: output to the journal), else `human`.
+    #[arg(long, value_enum, global = true)]
+    log_format: Option<LogFormat>,
     #[command(subcommand)]
     command: Command,
 }
@@ -30,6 +31,11 @@ enum Command {
     Reproduce(adp_bridge::reproduce::ReproduceArgs),
     /// Fly a PX4 / ArduPilot vehicle in offboard with the composite controller.
     Fly(adp_bridge::app::cli::FlyArgs),
+    /// Run as a service: wait for the autopilot (no timeout), idle, fly the mission on a
+    /// trigger (SIGUSR1 or MAV_CMD_MISSION_START; `mission.start = "at_boot"`: once at start),
+    /// idle again. Config: --config, else $ADP_BRIDGE_CONFIG, else /etc/adp-bridge/bridge.toml;
+    /// exit 0 on SIGTERM, 2 on a bad config.
+    Serve(adp_bridge::app::cli::ServeArgs),
     /// Fly the paper's trajectory on the bundled simulator (in-process, loopback UDP).
     #[cfg(feature = "demo")]
     Demo(adp_bridge::app::demo::DemoArgs),
@@ -46,7 +52,13 @@ fn main() -> ExitCode {
         .with_env_filter(filter)
         .with_ansi(ansi)
         .with_writer(std::io::stderr);
-    match cli.log_format {
+    let journal = std::env::var_os("JOURNAL_STREAM").is_some_and(|v| !v.is_empty());
+    let format = cli.log_format.unwrap_or(if journal {
+        LogFormat::Json
+    } else {
+        LogFormat::Human
+    });
+    match format {
         LogFormat::Human => fmt.init(),
         LogFormat::Json => fmt.json().init(),
     }
@@ -57,6 +69,7 @@ fn main() -> ExitCode {
         // 0 completed, 1 failed, 3 handed over to the autopilot (`app::EXIT_HANDED_OVER`), 4
         // held by the stability guard (`app::EXIT_UNSTABLE`).
         Command::Fly(args) => adp_bridge::app::cli::fly(&args),
+        Command::Serve(args) => done(adp_bridge::app::cli::serve(&args)),
         #[cfg(feature = "demo")]
         Command::Demo(args) => done(adp_bridge::app::demo::run(&args)),
         Command::Report(args) => done(adp_bridge::offline::report::run_cli(&args)),
@@ -65,6 +78,12 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(err) => {
             eprintln!("error: {err:#}");
+            if err
+                .downcast_ref::<adp_bridge::app::service::BadConfig>()
+                .is_some()
+            {
+                return ExitCode::from(adp_bridge::app::service::EXIT_BAD_CONFIG);
+            }
             // A failed flight's outcome may say more (the stability guard held it); never 0.
             let code = adp_bridge::app::FlightFailed::summary_of(&err)
                 .map_or(1, |s| s.outcome.exit_code().max(1));

@@ -24,6 +24,7 @@ mod fuzz_telemetry;
 mod guard;
 mod inner_loop;
 mod link_budget;
+mod service;
 
 /// Every `tests/*.rs` is a module here: a file left out would silently never run.
 #[test]

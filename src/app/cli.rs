@@ -16,7 +16,7 @@ use super::{Config, RawConfig};
 #[derive(Args, Debug, Clone)]
 pub struct MissionArgs {
     /// Config file (TOML); default: built-in defaults (`demo` sets the connection and time
-    /// scale itself).
+    /// scale itself; `serve`: `$ADP_BRIDGE_CONFIG`, else /etc/adp-bridge/bridge.toml).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// `paper`, `hover`, `circle`, `figure8` or a waypoint file (CSV `x,y,z[,t]` / TOML);
@@ -151,4 +151,81 @@ pub fn fly(args: &FlyArgs) -> Result<std::process::ExitCode> {
             Err(e)
         }
     }
+}
+
+/// `adp-bridge serve`: `fly`'s flags; the config defaults to `$ADP_BRIDGE_CONFIG`, else
+/// [`super::service::DEFAULT_CONFIG`].
+#[derive(Args, Debug, Clone)]
+pub struct ServeArgs {
+    #[command(flatten)]
+    pub fly: FlyArgs,
+}
+
+impl ServeArgs {
+    /// The config file `serve` reads: `--config`, `$ADP_BRIDGE_CONFIG`, the default path.
+    pub fn config_path(&self) -> PathBuf {
+        self.fly.mission.config.clone().unwrap_or_else(|| {
+            std::env::var_os(super::service::CONFIG_ENV)
+                .filter(|v| !v.is_empty())
+                .map_or_else(|| super::service::DEFAULT_CONFIG.into(), PathBuf::from)
+        })
+    }
+
+    /// The checked config; any error is a [`super::service::BadConfig`] (exit 2).
+    pub fn config(&self) -> Result<Config> {
+        let mut fly = self.fly.clone();
+        fly.mission.config = Some(self.config_path());
+        fly.config()
+            .map_err(|e| super::service::BadConfig(e).into())
+    }
+}
+
+/// `adp-bridge serve` (see [`super::service`]): `Ok` after a stop (SIGTERM / Ctrl-C); a config
+/// it cannot run on is a [`super::service::BadConfig`].
+pub fn serve(args: &ServeArgs) -> Result<()> {
+    let cfg = args.config()?;
+    tracing::info!(
+        config = %args.config_path().display(),
+        start = ?cfg.mission.start,
+        "adp-bridge serve"
+    );
+    runtime()?.block_on(async move {
+        let stop = tokio_util::sync::CancellationToken::new();
+        let signals = usr1_signals()?;
+        let on_stop = stop.clone();
+        tokio::spawn(async move {
+            shutdown_signal().await;
+            tracing::info!("stop requested");
+            on_stop.cancel();
+        });
+        let service = super::service::Service::new(cfg, signals, stop)?;
+        let report = service.run().await?;
+        tracing::info!(
+            missions = report.missions.len(),
+            refused = report.refused,
+            "adp-bridge serve stopped"
+        );
+        Ok(())
+    })
+}
+
+/// SIGUSR1, one `()` each (installed before the service idles: SIGUSR1's default action
+/// would end the process).
+fn usr1_signals() -> Result<tokio::sync::mpsc::Receiver<()>> {
+    let (tx, rx) = tokio::sync::mpsc::channel(4);
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        let mut usr1 = signal(SignalKind::user_defined1())
+            .map_err(|e| anyhow::anyhow!("installing the SIGUSR1 handler: {e}"))?;
+        tokio::spawn(async move {
+            while usr1.recv().await.is_some() {
+                tracing::info!("SIGUSR1 received");
+                let _ = tx.try_send(());
+            }
+        });
+    }
+    #[cfg(not(unix))]
+    drop(tx);
+    Ok(rx)
 }

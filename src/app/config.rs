@@ -31,6 +31,20 @@ pub enum EndAction {
     Hold,
 }
 
+/// When `adp-bridge serve` flies the mission (`adp-bridge fly` always flies at once: running it
+/// is the trigger).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum StartMode {
+    /// Idle (never arm) until a trigger: SIGUSR1, or COMMAND_LONG MAV_CMD_MISSION_START
+    /// addressed to the bridge (its sysid, compid 191); back to idle after each mission.
+    #[default]
+    OnCommand,
+    /// Fly once as soon as the autopilot is first ready after the service starts, then idle
+    /// for triggers as `on_command` does.
+    AtBoot,
+}
+
 /// How control steps are triggered.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -249,6 +263,9 @@ pub struct MissionConfig {
     /// proof-of-life stream), switches to OFFBOARD without re-arming, then flies the plan
     /// from the current position.
     pub takeover_armed: bool,
+    /// `adp-bridge serve` only: `on_command` (default: idle until SIGUSR1 or
+    /// MAV_CMD_MISSION_START) or `at_boot` (fly once when the autopilot is first ready).
+    pub start: StartMode,
 }
 
 impl Default for MissionConfig {
@@ -274,6 +291,7 @@ impl Default for MissionConfig {
             figure8_period: 20.0,
             waypoint_speed: 1.0,
             takeover_armed: false,
+            start: StartMode::OnCommand,
         }
     }
 }

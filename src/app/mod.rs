@@ -2,7 +2,8 @@
 //!
 //! Rooms: [`config`] (raw → checked config), [`mission`] (the plan), [`state`] (what the tasks
 //! share), [`run`] (starts and stops the tasks), [`runtime`] (the tokio runtime, signals),
-//! [`cli`] (`fly`), and one module per task:
+//! [`cli`] (`fly`, `serve`), [`service`] (`serve`: idle until a trigger, then a mission), and
+//! one module per task:
 //!
 //! Tasks, one per concern, under a `CancellationToken` + `TaskTracker`:
 //! - [`rx`]: the only `recv()` caller; filters to the target autopilot, decodes telemetry
@@ -29,6 +30,7 @@ pub mod mission;
 pub mod run;
 pub mod runtime;
 pub mod rx;
+pub mod service;
 pub mod state;
 pub mod summary;
 pub mod supervisor;

@@ -69,6 +69,31 @@ where
     C: FnOnce(Arc<Shared>, crate::control::FlightLaw, Option<LogSender>) -> F,
     F: Future<Output = Metrics> + Send + 'static,
 {
+    setup_signing(&cfg, &mut conn);
+    run_shared(cfg, Arc::new(conn), None, shutdown, control).await
+}
+
+/// MAVLink 2 signing on `conn` if the config has a key (before the link is shared).
+pub(crate) fn setup_signing(cfg: &Config, conn: &mut Conn) {
+    if let Some(key) = &cfg.signing_key {
+        conn.setup_signing(Some(key), cfg.link.require_signing);
+        tracing::info!(require = cfg.link.require_signing, "MAVLink 2 signing on");
+    }
+}
+
+/// One mission on a shared connection whose signing is set up (`adp-bridge serve` keeps it
+/// open between missions); commands addressed to the bridge go to `own_commands`.
+pub(crate) async fn run_shared<C, F>(
+    cfg: Config,
+    conn: Arc<Conn>,
+    own_commands: Option<mpsc::Sender<super::state::OwnCommand>>,
+    shutdown: impl Future<Output = ()>,
+    control: C,
+) -> Result<Summary>
+where
+    C: FnOnce(Arc<Shared>, crate::control::FlightLaw, Option<LogSender>) -> F,
+    F: Future<Output = Metrics> + Send + 'static,
+{
     // The plan against the geofence, before anything is sent (the CLI checked it already; a
     // library caller may not have).
     super::mission::check_config_plan(&cfg)?;
@@ -77,10 +102,6 @@ where
     let budget = cfg.link_plan()?;
     tracing::info!("{}", budget.line());
     cfg.link.telemetry_rate_hz = budget.rate_hz;
-    if let Some(key) = &cfg.signing_key {
-        conn.setup_signing(Some(key), cfg.link.require_signing);
-        tracing::info!(require = cfg.link.require_signing, "MAVLink 2 signing on");
-    }
     // The controller, built once (its configuration was checked with the rest).
     let law = crate::control::FlightLaw::new(&control_loop::flight_law_config(&cfg))
         .context("building the controller")?;
@@ -88,7 +109,9 @@ where
     let log_tx: Option<LogSender> = log.as_ref().map(|l| l.sender());
     let (events_tx, events_rx) = mpsc::channel(super::state::EVENTS_CAP);
     let (out_tx, out_rx) = mpsc::channel(super::state::OUTGOING_CAP);
-    let shared = Arc::new(Shared::new(cfg, budget, conn, events_tx, out_tx));
+    let mut shared = Shared::new(cfg, budget, conn, events_tx, out_tx);
+    shared.own_commands = own_commands;
+    let shared = Arc::new(shared);
     let tracker = spawn_link_tasks(&shared, out_rx);
     // Supervised: if it ends before the mission does (a panic, an error), the failsafe path.
     let mut control = tokio::spawn(control(shared.clone(), law, log_tx));

@@ -48,6 +48,10 @@ pub async fn run(shared: Arc<Shared>) {
                 break;
             }
         };
+        // `serve`: its triggers (commands addressed to the bridge itself), before the filter.
+        if shared.take_own_command(&header, &msg) {
+            continue;
+        }
         if !rx.accept(&shared, &header, &msg, from) {
             shared.stats.rx_ignored.fetch_add(1, Ordering::Relaxed);
             continue;

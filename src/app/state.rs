@@ -17,7 +17,7 @@ use crate::link::messages;
 use crate::link::messages::{Attitude, Landed};
 use crate::offline::flightlog::Phase;
 use crate::transport::Conn;
-use mavlink::dialects::common::{MavAutopilot, MavParamType};
+use mavlink::dialects::common::{MavAutopilot, MavMessage, MavParamType};
 
 /// The latest position of the target vehicle (LOCAL_POSITION_NED, in ENU).
 #[derive(Clone, Copy, Debug)]
@@ -322,6 +322,21 @@ pub struct Shared {
     /// The link's delay as measured (TIMESYNC, positions' timestamps): written by the receive
     /// task, read by the control loop (never held across an `.await`).
     pub delay: std::sync::Mutex<crate::link::latency::LinkDelay>,
+    /// Where COMMAND_LONGs addressed to the bridge itself go (`adp-bridge serve`: its
+    /// triggers, `app::service`); `None` (`fly`): they are ignored like any other system's.
+    pub own_commands: Option<mpsc::Sender<OwnCommand>>,
+}
+
+/// A COMMAND_LONG addressed to the bridge itself (our sysid and compid 191, exactly: a
+/// broadcast is the autopilot's business), and who sent it.
+#[derive(Clone, Debug)]
+pub struct OwnCommand {
+    /// The sender's system id.
+    pub from_sysid: u8,
+    /// The sender's component id.
+    pub from_compid: u8,
+    /// The command.
+    pub cmd: mavlink::dialects::common::COMMAND_LONG_DATA,
 }
 
 impl Stats {
@@ -391,7 +406,7 @@ impl Shared {
     pub fn new(
         cfg: Config,
         budget: crate::link::budget::Plan,
-        conn: Conn,
+        conn: impl Into<Arc<Conn>>,
         events: mpsc::Sender<Event>,
         outgoing: mpsc::Sender<mavlink::dialects::common::MavMessage>,
     ) -> Self {
@@ -402,7 +417,8 @@ impl Shared {
             delay: std::sync::Mutex::new(crate::link::latency::LinkDelay::new(cfg.time_scale)),
             cfg,
             budget,
-            conn: Arc::new(conn),
+            conn: conn.into(),
+            own_commands: None,
             token: CancellationToken::new(),
             target: AtomicU8::new(0),
             vehicle: watch::Sender::new(VehicleView::default()),
@@ -458,6 +474,28 @@ impl Shared {
                 "supervisor queue full: dropping the vehicle's ACKs, parameters and STATUSTEXTs (counted)"
             );
         }
+    }
+    /// Hand a COMMAND_LONG addressed to the bridge itself to [`Shared::own_commands`], if it is
+    /// one and someone listens (counted as `rx_ignored`: the flight does not act on it).
+    /// `false`: not taken, the receive task goes on with it.
+    pub fn take_own_command(&self, header: &mavlink::MavHeader, msg: &MavMessage) -> bool {
+        let (Some(tap), MavMessage::COMMAND_LONG(c)) = (&self.own_commands, msg) else {
+            return false;
+        };
+        let us = self.header();
+        if u32::from(c.target_system) != us.system_id || c.target_component != us.component_id {
+            return false;
+        }
+        self.stats.rx_ignored.fetch_add(1, Ordering::Relaxed);
+        let own = OwnCommand {
+            from_sysid: u8::try_from(header.system_id).unwrap_or(0),
+            from_compid: header.component_id,
+            cmd: c.clone(),
+        };
+        if tap.try_send(own).is_err() {
+            tracing::warn!("a command addressed to the bridge was dropped (queue full)");
+        }
+        true
     }
     /// Set the control mode.
     pub fn set_mode(&self, m: ControlMode) {
