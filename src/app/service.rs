@@ -47,8 +47,9 @@ pub const CONFIG_ENV: &str = "ADP_BRIDGE_CONFIG";
 /// `RestartPreventExitStatus`: restarting would not help).
 pub const EXIT_BAD_CONFIG: u8 = 2;
 
-/// How often (vehicle s) the idle service says it is still waiting for the autopilot.
-const WAITING_EVERY_S: f64 = 30.0;
+/// How often the idle service says it is still waiting for the autopilot (wall time: there is
+/// no vehicle clock before the autopilot is heard).
+const WAITING_EVERY: Duration = Duration::from_secs(30);
 
 /// A config `serve` refuses (exit [`EXIT_BAD_CONFIG`]).
 #[derive(Debug, thiserror::Error)]
@@ -508,7 +509,7 @@ impl Waiting {
         Waiting {
             heard: false,
             since: now,
-            next_report: now + cfg.wall(WAITING_EVERY_S),
+            next_report: now + WAITING_EVERY,
         }
     }
 
@@ -520,14 +521,14 @@ impl Waiting {
         );
         self.heard = false;
         self.since = Instant::now();
-        self.next_report = self.since + cfg.wall(WAITING_EVERY_S);
+        self.next_report = self.since + WAITING_EVERY;
     }
 
     /// The progress line, while not heard.
     fn report(&mut self, cfg: &Config) {
-        self.next_report = Instant::now() + cfg.wall(WAITING_EVERY_S);
+        self.next_report = Instant::now() + WAITING_EVERY;
         if !self.heard {
-            let secs = self.since.elapsed().as_secs_f64() * cfg.time_scale;
+            let secs = self.since.elapsed().as_secs_f64();
             tracing::info!(
                 "waiting for the autopilot on {} (no timeout): {secs:.0} s",
                 cfg.connect
