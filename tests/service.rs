@@ -197,6 +197,90 @@ async fn serve_idles_flies_on_each_trigger_and_idles_again() {
     assert_eq!(report.refused, 4, "{report:?}");
 }
 
+/// `mission.start = "at_boot"`: flown once when the autopilot is first heard, with no
+/// trigger; then idle, and a broadcast MISSION_START (component 0: the autopilot's business)
+/// is neither answered nor flown.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serve_at_boot_flies_once_and_ignores_broadcasts() {
+    init_tracing();
+    let _slot = support::flight_slot().await;
+    let mut rig = Rig::start(SPEED, 23, demo_sim());
+    let mut raw = bridge_config("hover", 2.0, EndAction::Land, SPEED);
+    raw.mission.start = adp_bridge::app::config::StartMode::AtBoot;
+    raw.mission.altitude = 2.0;
+    raw.mission.climb_s = 4.0;
+    raw.mission.hold_s = 1.0;
+    let cfg = Config::try_from(raw).unwrap();
+    let conn = rig.connect().await;
+    let stop = CancellationToken::new();
+    let (_usr1, signals) = tokio::sync::mpsc::channel(4);
+    let serving = tokio::spawn(
+        Service::new(cfg, signals, stop.clone())
+            .unwrap()
+            .run_on(conn),
+    );
+    rig.wait_truth(Duration::from_secs(20), |t| t.armed && t.p.z > 1.0)
+        .await
+        .expect("at_boot never took off");
+    rig.wait_truth(Duration::from_secs(30), |t| !t.armed && t.landed)
+        .await
+        .expect("the at_boot mission never landed");
+    // Idle again: not flown a second time, a broadcast command not taken.
+    tokio::time::sleep(Duration::from_secs_f64(8.0 / SPEED)).await;
+    let t0 = Instant::now();
+    let mut cmd = COMMAND_LONG_DATA {
+        target_system: 1,
+        target_component: 0,
+        command: MavCmd::MAV_CMD_MISSION_START,
+        ..Default::default()
+    };
+    assert!(rig.proxy.inject(&encode(
+        true,
+        255,
+        190,
+        &MavMessage::COMMAND_LONG(cmd.clone())
+    )));
+    cmd.target_component = 191;
+    cmd.command = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM;
+    assert!(
+        rig.proxy
+            .inject(&encode(true, 255, 190, &MavMessage::COMMAND_LONG(cmd)))
+    );
+    tokio::time::sleep(Duration::from_secs_f64(8.0 / SPEED)).await;
+    assert!(
+        acks_after(&rig.proxy, t0).is_empty(),
+        "a broadcast MISSION_START was answered"
+    );
+    assert_eq!(
+        commands_after(&rig.proxy, t0),
+        0,
+        "the bridge commanded the vehicle"
+    );
+    assert!(!rig.truth().unwrap().armed);
+    stop.cancel();
+    let report = tokio::time::timeout(Duration::from_secs(10), serving)
+        .await
+        .expect("serve did not stop")
+        .unwrap()
+        .expect("serve failed");
+    rig.stop_sim();
+    assert_eq!(report.missions.len(), 1, "{report:?}");
+    assert_eq!(report.missions[0].trigger, Trigger::Boot);
+    assert_eq!(report.missions[0].outcome, Outcome::Completed);
+    assert!(
+        report.missions[0].rms_m > 0.0 && report.missions[0].rms_m < 0.3,
+        "{report:?}"
+    );
+    // The ARM_DISARM addressed to the bridge: UNSUPPORTED (the bridge takes only MISSION_START).
+    assert_eq!(
+        report.acks,
+        AckCounts {
+            unsupported: 1,
+            ..AckCounts::default()
+        }
+    );
+}
+
 const BIN: &str = env!("CARGO_BIN_EXE_adp-bridge");
 
 fn repo(path: &str) -> std::path::PathBuf {

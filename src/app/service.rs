@@ -32,7 +32,7 @@ use tokio_util::task::TaskTracker;
 
 use super::config::{Config, StartMode};
 use super::state::{Event, OwnCommand, Shared, VehicleView};
-use super::summary::Outcome;
+use super::summary::{Outcome, Summary};
 use super::{control_loop, rx, tx, watchdog};
 use crate::link::messages;
 use crate::transport::Conn;
@@ -93,6 +93,10 @@ pub struct MissionRecord {
     pub outcome: Outcome,
     /// Why it failed, if it did.
     pub error: Option<String>,
+    /// RMS position error over the tracked part (m); 0 when nothing was tracked.
+    pub rms_m: f64,
+    /// Steps at the tilt limit.
+    pub tilt_limited: u64,
 }
 
 /// What the service did, when it stops.
@@ -447,32 +451,37 @@ impl Service {
                 }
             }
         };
+        let record = |s: Option<&Summary>, error: Option<String>| MissionRecord {
+            trigger,
+            outcome: s.map_or(Outcome::Failed, |s| s.outcome.clone()),
+            error,
+            rms_m: s.map_or(0.0, |s| s.metrics.rms()),
+            tilt_limited: s.map_or(0, |s| s.metrics.tilt_limited),
+        };
         let record = match result {
             Ok(summary) => {
                 summary.print();
-                MissionRecord {
-                    trigger,
-                    outcome: summary.outcome.clone(),
-                    error: None,
-                }
+                record(Some(&summary), None)
             }
             Err(e) => {
-                let outcome = super::FlightFailed::summary_of(&e).map(|s| {
+                let s = super::FlightFailed::summary_of(&e);
+                if let Some(s) = s {
                     s.print();
-                    s.outcome.clone()
-                });
-                MissionRecord {
-                    trigger,
-                    outcome: outcome.unwrap_or(Outcome::Failed),
-                    error: Some(format!("{e:#}")),
                 }
+                record(s, Some(format!("{e:#}")))
             }
         };
+        // One event with the figures, for the journal (the summary above is text).
+        let (outcome, rms_m, tilt) = (&record.outcome, record.rms_m, record.tilt_limited);
         match &record.error {
-            None => tracing::info!(outcome = %record.outcome, "mission ended; idle again"),
-            Some(e) => {
-                tracing::error!(outcome = %record.outcome, "mission failed: {e}; idle again")
-            }
+            None => tracing::info!(
+                %outcome, rms_m, tilt_limited = tilt, %trigger,
+                "mission ended; idle again"
+            ),
+            Some(e) => tracing::error!(
+                %outcome, rms_m, tilt_limited = tilt, %trigger,
+                "mission failed: {e}; idle again"
+            ),
         }
         self.report.missions.push(record);
     }
