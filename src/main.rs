@@ -10,8 +10,8 @@ use tracing_subscriber::EnvFilter;
     about = "ESO + critic-only ADP quadrotor control over MAVLink offboard"
 )]
 struct Cli {
-    /// tracing output format (level via RUST_LOG, default `info`); default `json` when
-    /// `$JOURNAL_STREAM` is set (systemd: output to the journal), else `human`.
+    /// tracing output format (level via RUST_LOG, default `info`); default `json` when stderr
+    /// is the journal (systemd's `$JOURNAL_STREAM` names it), else `human`.
     #[arg(long, value_enum, global = true)]
     log_format: Option<LogFormat>,
     #[command(subcommand)]
@@ -52,8 +52,7 @@ fn main() -> ExitCode {
         .with_env_filter(filter)
         .with_ansi(ansi)
         .with_writer(std::io::stderr);
-    let journal = std::env::var_os("JOURNAL_STREAM").is_some_and(|v| !v.is_empty());
-    let format = cli.log_format.unwrap_or(if journal {
+    let format = cli.log_format.unwrap_or(if stderr_is_journal() {
         LogFormat::Json
     } else {
         LogFormat::Human
@@ -89,5 +88,35 @@ fn main() -> ExitCode {
                 .map_or(1, |s| s.outcome.exit_code().max(1));
             ExitCode::from(code)
         }
+    }
+}
+
+/// Whether stderr is the journal: systemd sets `$JOURNAL_STREAM` to `DEVICE:INODE` of the
+/// stream it connects to the journal, and children inherit it even when their stderr is
+/// redirected, so it counts only when it names our stderr (systemd.exec(5)).
+fn stderr_is_journal() -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::fd::AsFd;
+        use std::os::unix::fs::MetadataExt;
+        let Some(v) = std::env::var_os("JOURNAL_STREAM") else {
+            return false;
+        };
+        let Some((dev, ino)) = v.to_str().and_then(|s| s.split_once(':')) else {
+            return false;
+        };
+        let (Ok(dev), Ok(ino)) = (dev.parse::<u64>(), ino.parse::<u64>()) else {
+            return false;
+        };
+        let Ok(fd) = std::io::stderr().as_fd().try_clone_to_owned() else {
+            return false;
+        };
+        std::fs::File::from(fd)
+            .metadata()
+            .is_ok_and(|m| m.dev() == dev && m.ino() == ino)
+    }
+    #[cfg(not(unix))]
+    {
+        false
     }
 }

@@ -364,60 +364,96 @@ fn service_bad_config_exits_2() {
     std::fs::remove_dir_all(dir).ok();
 }
 
-/// Under systemd (`$JOURNAL_STREAM` set) the log is JSON; SIGTERM while idle (waiting for an
-/// autopilot that never comes) exits 0 at once.
+/// Under systemd (`$JOURNAL_STREAM` naming stderr's device and inode) the log is JSON; the
+/// variable inherited by a process whose stderr goes elsewhere does not count. SIGTERM while
+/// idle (waiting for an autopilot that never comes) exits 0 at once.
 #[test]
 fn service_logs_json_to_the_journal_and_stops_on_sigterm() {
-    use std::io::{BufRead, BufReader};
+    use std::os::unix::fs::MetadataExt;
+    let dir = crate::util::fake::temp_dir("service-journal");
     let port = std::net::UdpSocket::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
         .unwrap()
         .port();
-    let mut child = std::process::Command::new(BIN)
-        .args(["serve", "--connect", &format!("udpin:127.0.0.1:{port}")])
-        .env("ADP_BRIDGE_CONFIG", repo("configs/bridge.toml"))
-        .env("JOURNAL_STREAM", "8:12345")
-        .env("RUST_LOG", "info")
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let mut waiting = None;
-    for _ in 0..20 {
-        let Some(Ok(l)) = lines.next() else { break };
-        let v: serde_json::Value = serde_json::from_str(&l).unwrap_or_else(|e| panic!("{e}: {l}"));
-        let msg = v["fields"]["message"]
-            .as_str()
-            .unwrap_or_default()
-            .to_string();
-        if msg.starts_with("waiting for the autopilot") {
-            waiting = Some(msg);
-            break;
-        }
-    }
-    let waiting = waiting.expect("no 'waiting for the autopilot' line");
-    assert!(waiting.contains("no timeout"), "{waiting}");
-    let t0 = Instant::now();
-    let kill = std::process::Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if t0.elapsed() > Duration::from_secs(5) {
-            child.kill().ok();
-            panic!("serve did not stop within 5 s of SIGTERM");
-        }
-        std::thread::sleep(Duration::from_millis(20));
+    let serve = |log: &std::path::Path, journal: &str| {
+        let file = std::fs::OpenOptions::new().append(true).open(log).unwrap();
+        std::process::Command::new(BIN)
+            .args(["serve", "--connect", &format!("udpin:127.0.0.1:{port}")])
+            .env("ADP_BRIDGE_CONFIG", repo("configs/bridge.toml"))
+            .env("JOURNAL_STREAM", journal)
+            .env("RUST_LOG", "info")
+            .stderr(file)
+            .spawn()
+            .unwrap()
     };
-    assert_eq!(status.code(), Some(0));
-    let rest: Vec<String> = lines.map_while(Result::ok).collect();
+    let waiting_line = |log: &std::path::Path| {
+        let deadline = Instant::now() + Duration::from_secs(10);
+        loop {
+            let text = std::fs::read_to_string(log).unwrap();
+            if let Some(l) = text
+                .lines()
+                .find(|l| l.contains("waiting for the autopilot"))
+            {
+                return l.to_string();
+            }
+            assert!(
+                Instant::now() < deadline,
+                "no 'waiting for the autopilot' line: {text}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    };
+    let stop = |mut child: std::process::Child| {
+        let t0 = Instant::now();
+        let kill = std::process::Command::new("kill")
+            .args(["-TERM", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(kill.success());
+        loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                return s;
+            }
+            if t0.elapsed() > Duration::from_secs(5) {
+                child.kill().ok();
+                panic!("serve did not stop within 5 s of SIGTERM");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    };
+
+    // JOURNAL_STREAM inherited, stderr elsewhere: human lines.
+    let human = dir.join("human.log");
+    std::fs::File::create(&human).unwrap();
+    let child = serve(&human, "8:12345");
+    let line = waiting_line(&human);
     assert!(
-        rest.iter().any(|l| l.contains("adp-bridge serve stopped")),
-        "{rest:?}"
+        serde_json::from_str::<serde_json::Value>(&line).is_err(),
+        "{line}"
     );
+    assert_eq!(stop(child).code(), Some(0));
+
+    // JOURNAL_STREAM naming stderr (the log file here): JSON.
+    let json = dir.join("json.log");
+    std::fs::File::create(&json).unwrap();
+    let m = std::fs::metadata(&json).unwrap();
+    let child = serve(&json, &format!("{}:{}", m.dev(), m.ino()));
+    let line = waiting_line(&json);
+    let v: serde_json::Value =
+        serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line}"));
+    let msg = v["fields"]["message"].as_str().unwrap_or_default();
+    assert!(
+        msg.starts_with("waiting for the autopilot") && msg.contains("no timeout"),
+        "{msg}"
+    );
+    assert_eq!(stop(child).code(), Some(0));
+    let text = std::fs::read_to_string(&json).unwrap();
+    assert!(
+        text.lines()
+            .all(|l| serde_json::from_str::<serde_json::Value>(l).is_ok()),
+        "{text}"
+    );
+    assert!(text.contains("adp-bridge serve stopped"), "{text}");
+    std::fs::remove_dir_all(dir).ok();
 }
