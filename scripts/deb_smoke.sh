@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # CI smoke test of the Debian package and its service (issue 22, item 4), without systemctl:
 # build the .deb (scripts/build_deb.sh), install it (dpkg -i: needs root), check the files
-# landed, then run the unit's ExecStart line with the unit's environment against adp-sim on
-# loopback, the sim started 20 s after the service:
+# landed (and that `systemd-analyze verify` accepts the unit, where it exists), then run the
+# unit's ExecStart line with the unit's environment against adp-sim on loopback, the sim
+# started 20 s after the service:
 #   the service waits (JSON log lines), a MAV_CMD_MISSION_START from a pymavlink client before
 #   the sim is up is answered TEMPORARILY_REJECTED; the sim comes, the service idles (5 s: the
 #   sim stays disarmed); SIGUSR1 → the hover mission of the packaged config flies, lands,
@@ -82,6 +83,11 @@ test -s "$unit" || fail "$unit not installed"
 grep -qx /etc/adp-bridge/bridge.toml /var/lib/dpkg/info/adp-bridge.conffiles \
     || fail "bridge.toml is not a conffile"
 say "installed: $(/usr/bin/adp-bridge --version)"
+if command -v systemd-analyze >/dev/null; then
+    systemd-analyze verify --man=no "$unit" >"$out/verify.log" 2>&1 \
+        || { cat "$out/verify.log" >&2; fail "systemd-analyze verify $unit"; }
+    say "systemd-analyze verify $unit: ok"
+fi
 
 # The unit's command and environment, as systemd would run them; the installed config with
 # the link pointed at the sim's loopback port, its clock and the log moved to $out.
