@@ -25,6 +25,7 @@ mod guard;
 mod inner_loop;
 mod link_budget;
 mod other_clients;
+mod service;
 
 /// Every `tests/*.rs` is a module here: a file left out would silently never run.
 #[test]
