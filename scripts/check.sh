@@ -77,12 +77,17 @@ ardupilot_group() {
     done
 }
 
+service_group() {
+    step "the Debian package and its service (scripts/deb_smoke.sh, issue 22): build, dpkg -i, the unit's ExecStart against adp-sim started 20 s later, idle, SIGUSR1 flies and lands, SIGTERM exits 0, purge"
+    ADP_BRIDGE_BIN="$ADP_BRIDGE" scripts/deb_smoke.sh
+}
+
 # One group after the other: flown side by side (the kits have separate locks) they took 384 s
 # instead of 677 s, but two fresh-clone runs of three then failed on timing in the PX4 group's
 # conformance probe and in the killed-SITL check, with both SITLs, two bridges and the serial
 # relay on two cores. Sequential is what held in every run before.
-step "the SITL flights start, in the background (their log follows the tests): PX4 (flight, hover, conformance; then the adp-sim missions), then ArduPilot (flight, glitch, killed, serial at 921600 and 115200)"
-( px4_group; ardupilot_group ) > "$sitl_log" 2>&1 &
+step "the SITL flights start, in the background (their log follows the tests): PX4 (flight, hover, conformance; then the adp-sim missions), then ArduPilot (flight, glitch, killed, serial at 921600 and 115200), then the .deb's service on adp-sim"
+( px4_group; ardupilot_group; service_group ) > "$sitl_log" 2>&1 &
 sitl_pid=$!
 # Whatever fails below, the flights are stopped (each fly.sh stops its SITL on TERM) and their
 # log shown.
