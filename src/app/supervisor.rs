@@ -415,22 +415,7 @@ impl Supervisor {
             self.shared.set_mode(ControlMode::Idle);
         }
         let sent0 = self.shared.stats.tx_setpoints.load(Ordering::Relaxed);
-        let p0 = *self.shared.pos.borrow();
-        let h0 = self.view().health;
-        let warm_start = Instant::now();
-        let warm = self.wall(cfg.link.setpoint_warmup_s);
-        let _ = self
-            .wait(warm, |_| false)
-            .await
-            .context("setpoint warm-up")?;
-        let p1 = *self.shared.pos.borrow();
-        self.check_clock_rate(p0, p1);
-        self.check_rates(
-            p0,
-            p1,
-            (h0.attitude_quaternions, h0.attitude_eulers),
-            warm_start.elapsed().as_secs_f64(),
-        )?;
+        self.warm_up_measuring().await?;
         let sent = self.shared.stats.tx_setpoints.load(Ordering::Relaxed) - sent0;
         // ≥ 10 Hz, within one sample (a 10 Hz position link streams 11 or 12 in 1.2 s).
         let need = ((cfg.link.setpoint_warmup_s * 10.0) as u64).saturating_sub(1);
@@ -458,6 +443,46 @@ impl Supervisor {
         self.timeline.armed = Some(self.shared.elapsed());
         tracing::info!("armed");
         Ok(())
+    }
+
+    /// The setpoint warm-up, measuring the streams over it ([`Self::check_rates`]). A position
+    /// stream too slow although the autopilot accepted its rate was lowered by someone else
+    /// since it was asked for — a router's or GCS's stream-rate request during the readiness
+    /// wait (MAVProxy re-asks ArduPilot for 4 Hz every 15 s by default): said, the streams are
+    /// asked for again and measured once more before the bridge refuses.
+    async fn warm_up_measuring(&mut self) -> Result<()> {
+        let mut asked_again = false;
+        loop {
+            let p0 = *self.shared.pos.borrow();
+            let h0 = self.view().health;
+            let warm_start = Instant::now();
+            let warm = self.wall(self.shared.cfg.link.setpoint_warmup_s);
+            let _ = self
+                .wait(warm, |_| false)
+                .await
+                .context("setpoint warm-up")?;
+            let p1 = *self.shared.pos.borrow();
+            self.check_clock_rate(p0, p1);
+            let r = self.check_rates(
+                p0,
+                p1,
+                (h0.attitude_quaternions, h0.attitude_eulers),
+                warm_start.elapsed().as_secs_f64(),
+            );
+            let accepted = self.telemetry.position.answer == Some(MavResult::MAV_RESULT_ACCEPTED);
+            match r {
+                Err(e) if !asked_again && accepted => {
+                    tracing::warn!(
+                        "{e:#} — but the autopilot accepted that rate: another client lowered it \
+                         since (a router's or GCS's stream-rate request, e.g. MAVProxy's 4 Hz \
+                         every 15 s unless --streamrate -1); asking again and measuring once more"
+                    );
+                    self.request_telemetry().await?;
+                    asked_again = true;
+                }
+                r => return r,
+            }
+        }
     }
 
     /// Compare the vehicle clock's rate with `time_scale` over the warm-up and warn when they
