@@ -142,6 +142,7 @@ where
             .unwrap_or_else(|e| e.into_inner())
             .summary(),
         compensation: shared.cfg.compensation(),
+        cost: shared.cfg.controller.critic.cost_text(),
         armed_at_end: view.armed,
         landed_at_end: view.landed,
         landed_source: view.health.landed_source,

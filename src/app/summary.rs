@@ -206,6 +206,9 @@ pub struct Summary {
     pub link_delay: Option<crate::link::latency::DelaySummary>,
     /// How the delay was compensated (`control.compensate_delay`, `control.delay_ms`).
     pub compensation: String,
+    /// The cost J's weights and whether the critic learned
+    /// ([`crate::control::CriticConfig::cost_text`]).
+    pub cost: String,
     /// Vehicle armed at the end (last HEARTBEAT).
     pub armed_at_end: bool,
     /// Landed state at the end.
@@ -409,8 +412,8 @@ impl Summary {
             );
         }
         println!(
-            "value integral ∫(eᵀQe + u_eᵀRu_e)dt: {:.3}",
-            m.value_integral
+            "J = ∫(eᵀQe + u_eᵀRu_e)dt over the track: {:.3} with {}",
+            m.value_integral, s.cost
         );
         println!(
             "steps: {} (tilt-limited {}, thrust-limited {}, held {}), max ‖Ŵ‖ {:.4} ({} clamps)",

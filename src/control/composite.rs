@@ -561,6 +561,8 @@ impl Controller {
         // One monomorphised step per learner (a compact path each), each dispatched to its
         // AVX2 + FMA build when the CPU has it.
         let out = match learner {
+            // `critic.learn = false`: the same controller with u_e held at 0 and no update.
+            _ if !cfg.critic.learn => step_with::<false, _>(ctx, &mut NoLearner, x, x_ctl, r, dt),
             Learner::None => step_with::<false, _>(ctx, &mut NoLearner, x, x_ctl, r, dt),
             Learner::Adp1G(l) => dispatch(*best, ctx, l, x, x_ctl, r, dt),
             Learner::Adp1Qp(l) => dispatch(*best, ctx, l, x, x_ctl, r, dt),

@@ -132,10 +132,16 @@ pub struct CriticConfig {
     pub basis: BasisKind,
     /// Error model defining Φ (paper: (14)).
     pub error_model: ErrorModel,
-    /// `Q = diag(q)` of (15) (paper: I6).
+    /// `Q = diag(q)` of the cost (15), ordered `[e_px, e_py, e_pz, e_vx, e_vy, e_vz]` (paper:
+    /// I6). In TOML a scalar (`q = 10`, all six) or six numbers; serialised as six.
+    #[serde(deserialize_with = "scalar_or_array::<_, 6>")]
     pub q: Vec6,
-    /// `R = diag(r)` of (15) (paper: I3).
+    /// `R = diag(r)` of (15), one weight per axis x, y, z (paper: I3). A scalar or three.
+    #[serde(deserialize_with = "scalar_or_array::<_, 3>")]
     pub r: Vec3,
+    /// `false`: fly the very same controller with the learned part held at its start (`u_e = 0`
+    /// for the paper's critic: the DR law bit for bit), no weight update — the ablation.
+    pub learn: bool,
     /// Maximum ‖Ŵ‖ (projection onto a ball; default 1e3).
     pub weight_bound: f64,
     /// If > 0, the controller recomputes σ = λ_min(N) every this many steps (0: on demand only).
@@ -157,11 +163,50 @@ impl Default for CriticConfig {
             weight_bound: 1e3,
             sigma_every: 0,
             normalization: PhiNormalization::Auto,
+            learn: true,
         }
     }
 }
 
+/// Deserialise `N` numbers from a scalar (repeated) or an array of exactly `N`.
+fn scalar_or_array<'de, D, const N: usize>(d: D) -> Result<SVector<f64, N>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+{
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum ScalarOr {
+        Scalar(f64),
+        Array(Vec<f64>),
+    }
+    match ScalarOr::deserialize(d)? {
+        ScalarOr::Scalar(x) => Ok(SVector::<f64, N>::repeat(x)),
+        ScalarOr::Array(v) if v.len() == N => Ok(SVector::<f64, N>::from_column_slice(&v)),
+        ScalarOr::Array(v) => Err(serde::de::Error::custom(format!(
+            "expected a number or {N} numbers, got {} numbers",
+            v.len()
+        ))),
+    }
+}
+
 impl CriticConfig {
+    /// The cost's weights and whether the learning is on, in words (for summaries and logs):
+    /// `Q = diag(10, 10, 10, 10, 10, 10), R = diag(1, 1, 1); learning on`.
+    pub fn cost_text(&self) -> String {
+        let list = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        format!(
+            "Q = diag({}), R = diag({}); learning {}",
+            list(self.q.as_slice()),
+            list(self.r.as_slice()),
+            if self.learn { "on" } else { "off" }
+        )
+    }
+
     /// Checks every field (Γ's length is checked against the basis when the critic is built).
     pub fn validate(&self) -> Result<(), ControlError> {
         positive("critic.c", self.c)?;

@@ -90,24 +90,43 @@ pub fn care_2x2(a: &Matrix2<f64>, q: &Matrix2<f64>, r: f64) -> Result<Matrix2<f6
     Ok(p)
 }
 
+/// `(Q_k, r_k)` of axis `k` from the cost's diagonals: `Q_k = diag(q[k], q[k+3])` (position,
+/// velocity error of that axis), `r_k = r[k]`.
+fn axis_weights(q: &Vec6, r: &Vec3, k: usize) -> (Matrix2<f64>, f64) {
+    (Matrix2::new(q[k], 0.0, 0.0, q[k + 3]), r[k])
+}
+
 /// Riccati matrices, one per axis (x, y, z), for the critic's error model (14), `Q = I`, `R = I`.
 pub fn critic_model_riccati(kp: &Vec3, kv: &Vec3) -> [Matrix2<f64>; 3] {
+    critic_model_riccati_qr(kp, kv, &Vec6::repeat(1.0), &Vec3::repeat(1.0))
+}
+
+/// [`critic_model_riccati`] for the cost `Q = diag(q)`, `R = diag(r)` (all > 0).
+pub fn critic_model_riccati_qr(kp: &Vec3, kv: &Vec3, q: &Vec6, r: &Vec3) -> [Matrix2<f64>; 3] {
     std::array::from_fn(|i| {
-        care_2x2(
-            &Matrix2::new(-kp[i], 0.0, 0.0, -kv[i]),
-            &Matrix2::identity(),
-            1.0,
-        )
-        .expect("diag(−kp, −kv) with kp, kv > 0 is stabilisable")
+        let (qk, rk) = axis_weights(q, r, i);
+        care_2x2(&Matrix2::new(-kp[i], 0.0, 0.0, -kv[i]), &qk, rk)
+            .expect("diag(−kp, −kv) with kp, kv > 0 is stabilisable")
     })
 }
 
-/// Riccati matrices per axis for the true closed-loop error dynamics of `reading`.
+/// Riccati matrices per axis for the true closed-loop error dynamics of `reading`, `Q = R = I`.
 pub fn closed_loop_model_riccati(reading: DrReading, kp: &Vec3, kv: &Vec3) -> [Matrix2<f64>; 3] {
+    closed_loop_model_riccati_qr(reading, kp, kv, &Vec6::repeat(1.0), &Vec3::repeat(1.0))
+}
+
+/// [`closed_loop_model_riccati`] for the cost `Q = diag(q)`, `R = diag(r)` (all > 0).
+pub fn closed_loop_model_riccati_qr(
+    reading: DrReading,
+    kp: &Vec3,
+    kv: &Vec3,
+    q: &Vec6,
+    r: &Vec3,
+) -> [Matrix2<f64>; 3] {
     std::array::from_fn(|i| {
         let (a11, a12, a21, a22) = reading.closed_loop(kp[i], kv[i]);
-        care_2x2(&Matrix2::new(a11, a12, a21, a22), &Matrix2::identity(), 1.0)
-            .expect("a12 = 1: controllable")
+        let (qk, rk) = axis_weights(q, r, i);
+        care_2x2(&Matrix2::new(a11, a12, a21, a22), &qk, rk).expect("a12 = 1: controllable")
     })
 }
 
@@ -115,6 +134,15 @@ pub fn closed_loop_model_riccati(reading: DrReading, kp: &Vec3, kv: &Vec3) -> [M
 pub fn double_integrator_riccati() -> Matrix2<f64> {
     care_2x2(&Matrix2::new(0.0, 1.0, 0.0, 0.0), &Matrix2::identity(), 1.0)
         .expect("double integrator is controllable")
+}
+
+/// Riccati matrices of the double integrator per axis for `Q = diag(q)`, `R = diag(r)`.
+pub fn double_integrator_riccati_qr(q: &Vec6, r: &Vec3) -> [Matrix2<f64>; 3] {
+    std::array::from_fn(|i| {
+        let (qk, rk) = axis_weights(q, r, i);
+        care_2x2(&Matrix2::new(0.0, 1.0, 0.0, 0.0), &qk, rk)
+            .expect("double integrator is controllable")
+    })
 }
 
 /// `Σ_axes z0ᵀ P_axis z0` with `z0 = [e0_p; e0_v]` of each axis.
@@ -198,6 +226,50 @@ mod tests {
             .sum();
         assert!((plant_optimal_cost(&e0) - by_hand).abs() < 1e-9);
         assert!(critic_model_optimal_cost(&Vec3::repeat(1.0), &Vec3::repeat(2.0), &e0) > 0.0);
+    }
+
+    /// Issue 19: the hand-solved CARE of the backstepping loop s² + 3s + 2 at Q = 10·I, R = 1
+    /// (p12 = −2 + √14, p22 = p12, p11 = 3p12 + 2p22 + p12p22), and per-axis weights.
+    #[test]
+    fn weighted_closed_loop_riccati_matches_hand_solution() {
+        let (kp, kv) = (Vec3::repeat(1.0), Vec3::repeat(2.0));
+        let q = Vec6::repeat(10.0);
+        let ps =
+            closed_loop_model_riccati_qr(DrReading::Backstepping, &kp, &kv, &q, &Vec3::repeat(1.0));
+        let p12 = -2.0 + 14f64.sqrt();
+        let want = Matrix2::new(5.0 * p12 + p12 * p12, p12, p12, p12);
+        for p in &ps {
+            assert!((p - want).norm() < 1e-10, "{p} vs {want}");
+        }
+        assert!((want[(0, 0)] - 11.741657).abs() < 1e-6);
+        // Q = R = I wrappers are the weighted form with ones, exactly.
+        let ones = closed_loop_model_riccati_qr(
+            DrReading::Backstepping,
+            &kp,
+            &kv,
+            &Vec6::repeat(1.0),
+            &Vec3::repeat(1.0),
+        );
+        assert_eq!(
+            ones,
+            closed_loop_model_riccati(DrReading::Backstepping, &kp, &kv)
+        );
+        // A per-axis weight moves only its axis; the ARE holds with Q_k, r_k.
+        let q2 = Vec6::new(1.0, 10.0, 100.0, 2.0, 20.0, 200.0);
+        let r2 = Vec3::new(1.0, 0.5, 4.0);
+        let ps2 = closed_loop_model_riccati_qr(DrReading::Backstepping, &kp, &kv, &q2, &r2);
+        let a = Matrix2::new(0.0, 1.0, -2.0, -3.0);
+        let b = Vector2::new(0.0, 1.0);
+        for k in 0..3 {
+            let (qk, rk) = axis_weights(&q2, &r2, k);
+            let p = ps2[k];
+            let res = a.transpose() * p + p * a - p * b * b.transpose() * p / rk + qk;
+            assert!(res.norm() < 1e-9 * p.norm(), "axis {k}: {res}");
+        }
+        assert_eq!(
+            double_integrator_riccati_qr(&Vec6::repeat(1.0), &Vec3::repeat(1.0))[1],
+            double_integrator_riccati()
+        );
     }
 
     #[test]

@@ -426,10 +426,11 @@ impl<'a> ClosedLoop<'a> {
             m.e0 = out.e.into();
         }
         let ep = Vec3::new(out.e[0], out.e[1], out.e[2]);
-        let ee = out.e.norm_squared();
+        let c = &self.spec.controller.critic;
+        let ee = weighted(&out.e, &c.q);
         let w_e = if k == 0 { 0.5 * dt } else { dt };
-        m.j_e += ee * w_e + out.u_e.norm_squared() * dt;
-        m.j_u += ee * w_e + out.u.norm_squared() * dt;
+        m.j_e += ee * w_e + weighted(&out.u_e, &c.r) * dt;
+        m.j_u += ee * w_e + weighted(&out.u, &c.r) * dt;
         for a in 0..3 {
             m.u_index[a] += out.u[a] * out.u[a] * dt;
         }
@@ -479,7 +480,9 @@ impl<'a> ClosedLoop<'a> {
         let steps = self.schedule.steps;
         let r_end = self.reference.sample(steps as f64 * dt);
         let (ep_end, ev_end) = (self.plant.p - r_end.p, self.plant.v - r_end.v);
-        let ee_end = ep_end.norm_squared() + ev_end.norm_squared();
+        let c = &self.spec.controller.critic;
+        let ee_end = weighted(&ep_end, &c.q.fixed_rows::<3>(0).into_owned())
+            + weighted(&ev_end, &c.q.fixed_rows::<3>(3).into_owned());
         let m = &mut self.metrics;
         m.j_e += 0.5 * dt * ee_end;
         m.j_u += 0.5 * dt * ee_end;
@@ -498,6 +501,16 @@ impl<'a> ClosedLoop<'a> {
             trace: self.trace,
         }
     }
+}
+
+/// `xᵀ diag(w) x`. With unit weights it is exactly `x.norm_squared()` (the same products,
+/// summed in the same order), so the paper's Q = R = I runs are unchanged to the last bit.
+fn weighted<const N: usize>(x: &nalgebra::SVector<f64, N>, w: &nalgebra::SVector<f64, N>) -> f64 {
+    let mut s = 0.0;
+    for i in 0..N {
+        s += w[i] * x[i] * x[i];
+    }
+    s
 }
 
 /// The last time ‖Ŵ(t) − Ŵ(T)‖ exceeds 5 % of max_t ‖Ŵ(t)‖; 0 with no or all-zero weights.

@@ -71,17 +71,18 @@ pub struct LqrBounds {
     pub plant: f64,
 }
 
-/// The LQR bounds for the run's gains and initial error.
+/// The LQR bounds for the run's gains, cost weights (`critic.q`, `critic.r`) and initial error.
 pub fn lqr_bounds(r: &RunResult) -> LqrBounds {
     let c = &r.spec.controller;
+    let (q, rr) = (&c.critic.q, &c.critic.r);
     let e0 = Vec6::from(r.metrics.e0);
     LqrBounds {
-        error_model: lqr::critic_model_optimal_cost(&c.kp, &c.kv, &e0),
+        error_model: lqr::optimal_cost(&lqr::critic_model_riccati_qr(&c.kp, &c.kv, q, rr), &e0),
         closed_loop_model: lqr::optimal_cost(
-            &lqr::closed_loop_model_riccati(c.reading, &c.kp, &c.kv),
+            &lqr::closed_loop_model_riccati_qr(c.reading, &c.kp, &c.kv, q, rr),
             &e0,
         ),
-        plant: lqr::plant_optimal_cost(&e0),
+        plant: lqr::optimal_cost(&lqr::double_integrator_riccati_qr(q, rr), &e0),
     }
 }
 

@@ -369,3 +369,60 @@ fn paper_adp1_sigma_is_near_zero() {
     let s = c.sigma();
     assert!(s.abs() < 1e-8, "σ = {s}");
 }
+
+/// Issue 19, item 1: `critic.learn = false` flies the very same controller with u_e held at 0,
+/// which is the DR law with the same gains bit for bit (every learner, every basis), and the
+/// weights never move. The same run with learning on differs (so the test can fail).
+#[test]
+fn learn_false_is_the_dr_law_bit_for_bit() {
+    let run = |cfg: &ControllerConfig| {
+        let mut c = Controller::new(cfg).unwrap();
+        c.reset(&x0());
+        let r = PaperTrajectory::default();
+        let mut x = x0();
+        let mut us = Vec::new();
+        for k in 0..3000 {
+            let out = c.step(&x, &r.sample(k as f64 * 0.001), 0.001);
+            us.push((out.u, out.u_e, out.cost_e));
+            x.v += out.u * 0.001;
+            x.p += x.v * 0.001;
+        }
+        (us, c.weights().to_vec())
+    };
+    let (dr, _) = run(&ControllerConfig::dr_with_adp1_gains());
+    for mut cfg in all_kinds()
+        .into_iter()
+        .filter(|c| c.kind != ControllerKind::Dr)
+    {
+        let (on, _) = run(&cfg);
+        assert_ne!(
+            on, dr,
+            "{:?} {:?}: learning on differs",
+            cfg.kind, cfg.critic.basis
+        );
+        cfg.critic.learn = false;
+        let (off, w) = run(&cfg);
+        assert_eq!(off, dr, "{:?} {:?}", cfg.kind, cfg.critic.basis);
+        assert!(w.iter().all(|&x| x == 0.0), "weights held at 0");
+    }
+}
+
+/// `q` and `r` take a scalar or one number per component, and are written as full vectors.
+#[test]
+fn critic_q_r_scalar_or_vector() {
+    let c: CriticConfig = toml::from_str("q = 10\nr = 2.5").unwrap();
+    assert_eq!((c.q, c.r), (Vec6::repeat(10.0), Vec3::repeat(2.5)));
+    let c: CriticConfig = toml::from_str("q = [1, 2, 3, 4, 5, 6]\nr = [1.0, 2.0, 3.0]").unwrap();
+    assert_eq!(c.q, Vec6::new(1.0, 2.0, 3.0, 4.0, 5.0, 6.0));
+    assert_eq!(c.r, Vec3::new(1.0, 2.0, 3.0));
+    let e = toml::from_str::<CriticConfig>("q = [1, 2, 3]").unwrap_err();
+    assert!(e.to_string().contains("6 numbers"), "{e}");
+    assert!(toml::from_str::<CriticConfig>("r = [1, 2]").is_err());
+    // Serialised as full vectors: the round trip is exact.
+    let back: CriticConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
+    assert_eq!(back, c);
+    assert_eq!(
+        c.cost_text(),
+        "Q = diag(1, 2, 3, 4, 5, 6), R = diag(1, 2, 3); learning on"
+    );
+}
