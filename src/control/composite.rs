@@ -21,9 +21,10 @@
 
 use super::actor_critic::{ActorCritic, ActorCriticConfig};
 use super::basis::{Basis, BasisKind, Gaussian15, QuadraticAll, QuadraticPerAxis};
-use super::critic::{Critic, CriticConfig, ErrorDynamics, Gamma};
+use super::critic::{Critic, CriticConfig, CriticLaw, ErrorDynamics, Gamma};
 use super::dr::{DrReading, dr_law};
 use super::eso::{self, Eso};
+use super::irl::IrlCritic;
 use super::{ControlError, MeasuredState, RefSample, Vec3, Vec6, all_finite3, positive, stack};
 use multiversion::multiversion;
 use multiversion::target::selected_target;
@@ -130,6 +131,12 @@ impl ControllerConfig {
         eso::check_sampling(self.w0, self.dt_max)?;
         self.critic.validate()?;
         self.adp2.validate()?;
+        if self.kind == ControllerKind::Adp2 && self.critic.law == CriticLaw::Irl {
+            return Err(ControlError::Invalid {
+                name: "critic.law",
+                reason: "irl is a critic-only law: use it with kind = \"adp1\"",
+            });
+        }
         if let Gamma::Diag(v) = &self.critic.gamma {
             let l = match self.critic.basis {
                 BasisKind::Gaussian15 => 15,
@@ -218,6 +225,34 @@ trait Learn {
         u_d: &Vec3,
         dt: f64,
     ) -> Result<(Vec3, bool), StepStatus>;
+
+    /// What the vehicle got beyond the DR law over the step just ended (`u_applied − u_d`);
+    /// only the IRL law, which learns from measured intervals, reads it.
+    #[inline(always)]
+    fn note_applied(&mut self, _beyond: &Vec3) {}
+}
+
+impl Learn for IrlCritic {
+    #[inline(always)]
+    fn learn<const F: bool>(
+        &mut self,
+        e: &Vec6,
+        u_d: &Vec3,
+        dt: f64,
+    ) -> Result<(Vec3, bool), StepStatus> {
+        let u_e = self
+            .evaluate(e, dt)
+            .ok_or(StepStatus::HeldNonFiniteOutput)?;
+        if !all_finite3(&(u_d + u_e)) {
+            return Err(StepStatus::HeldNonFiniteOutput);
+        }
+        Ok(self.commit(e, dt))
+    }
+
+    #[inline(always)]
+    fn note_applied(&mut self, beyond: &Vec3) {
+        IrlCritic::note_applied(self, beyond);
+    }
 }
 
 impl<B: Basis<L>, const L: usize> Learn for Critic<B, L> {
@@ -263,6 +298,7 @@ enum Learner {
     Adp2G(ActorCritic<Gaussian15, 15>),
     Adp2Qp(ActorCritic<QuadraticPerAxis, 9>),
     Adp2Qa(ActorCritic<QuadraticAll, 21>),
+    Irl(IrlCritic),
 }
 
 macro_rules! each_learner {
@@ -275,6 +311,7 @@ macro_rules! each_learner {
             Learner::Adp2G($x) => $body,
             Learner::Adp2Qp($x) => $body,
             Learner::Adp2Qa($x) => $body,
+            Learner::Irl($x) => $body,
         }
     };
 }
@@ -396,6 +433,7 @@ fn step_with<const F: bool, T: Learn>(
     if !all_finite3(&u_d) {
         return ctx.held(StepStatus::HeldNonFiniteOutput);
     }
+    l.note_applied(&(*ctx.u_applied - ctx.last.u_d));
     let (u_e, weight_clamped) = match l.learn::<F>(&e, &u_d, dt) {
         Ok(v) => v,
         Err(s) => return ctx.held(s),
@@ -461,6 +499,9 @@ impl Controller {
         let c = &cfg.critic;
         let learner = match (cfg.kind, c.basis) {
             (ControllerKind::Dr, _) => Learner::None,
+            (ControllerKind::Adp1, _) if c.law == CriticLaw::Irl => {
+                Learner::Irl(IrlCritic::new(&c.irl, &c.q, &c.r)?)
+            }
             (ControllerKind::Adp1, BasisKind::Gaussian15) => Learner::Adp1G(Critic::new(c, model)?),
             (ControllerKind::Adp1, BasisKind::QuadraticPerAxis) => {
                 Learner::Adp1Qp(Critic::new(c, model)?)
@@ -570,6 +611,7 @@ impl Controller {
             Learner::Adp2G(l) => dispatch(*best, ctx, l, x, x_ctl, r, dt),
             Learner::Adp2Qp(l) => dispatch(*best, ctx, l, x, x_ctl, r, dt),
             Learner::Adp2Qa(l) => dispatch(*best, ctx, l, x, x_ctl, r, dt),
+            Learner::Irl(l) => step_with::<false, _>(ctx, l, x, x_ctl, r, dt),
         };
         let every = self.cfg.critic.sigma_every as u64;
         if out.status.is_ok() && every > 0 && self.steps.is_multiple_of(every) {
@@ -605,6 +647,15 @@ impl Controller {
             Learner::Adp2G(a) => a.critic_weights(),
             Learner::Adp2Qp(a) => a.critic_weights(),
             Learner::Adp2Qa(a) => a.critic_weights(),
+            Learner::Irl(c) => c.weights(),
+        }
+    }
+
+    /// The IRL critic (`critic.law = "irl"`), for its P, gains, σ and counters.
+    pub fn irl(&self) -> Option<&IrlCritic> {
+        match &self.learner {
+            Learner::Irl(c) => Some(c),
+            _ => None,
         }
     }
 

@@ -117,6 +117,18 @@ pub enum PhiNormalization {
     On,
 }
 
+/// Which critic-only law runs for `kind = "adp1"`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CriticLaw {
+    /// The paper's (24)–(31) on the chosen basis (default; the reproduction's ADP1).
+    #[default]
+    Paper,
+    /// Off-policy integral RL on the per-axis quadratic value ([`super::irl`]); needs
+    /// `basis = "quadratic_per_axis"`.
+    Irl,
+}
+
 /// Critic (ADP1) parameters. Also supplies `basis`, `error_model`, `q`, `r`, `weight_bound` to
 /// the ADP2 baseline and `q`, `r` to the cost diagnostics of every controller.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -142,6 +154,10 @@ pub struct CriticConfig {
     /// `false`: fly the very same controller with the learned part held at its start (`u_e = 0`
     /// for the paper's critic: the DR law bit for bit), no weight update — the ablation.
     pub learn: bool,
+    /// The critic-only law (`paper` | `irl`).
+    pub law: CriticLaw,
+    /// The IRL law's parameters (`law = "irl"`).
+    pub irl: super::irl::IrlConfig,
     /// Maximum ‖Ŵ‖ (projection onto a ball; default 1e3).
     pub weight_bound: f64,
     /// If > 0, the controller recomputes σ = λ_min(N) every this many steps (0: on demand only).
@@ -164,6 +180,8 @@ impl Default for CriticConfig {
             sigma_every: 0,
             normalization: PhiNormalization::Auto,
             learn: true,
+            law: CriticLaw::Paper,
+            irl: super::irl::IrlConfig::default(),
         }
     }
 }
@@ -218,6 +236,13 @@ impl CriticConfig {
         for i in 0..3 {
             positive("critic.r", self.r[i])?;
         }
+        if self.law == CriticLaw::Irl && self.basis != BasisKind::QuadraticPerAxis {
+            return Err(ControlError::Invalid {
+                name: "critic.basis",
+                reason: "law = \"irl\" learns the per-axis quadratic value: set basis = \"quadratic_per_axis\"",
+            });
+        }
+        self.irl.validate()?;
         match &self.gamma {
             Gamma::Scalar(g) => positive("critic.gamma", *g),
             Gamma::Diag(v) => v.iter().try_for_each(|&g| positive("critic.gamma", g)),

@@ -25,6 +25,7 @@ pub mod eso;
 pub mod flight;
 pub mod guard;
 pub mod inner_loop;
+pub mod irl;
 pub mod lqr;
 pub mod oscillation;
 pub mod reference;
@@ -46,11 +47,12 @@ pub use actor_critic::{ActorCritic, ActorCriticConfig, ActorLaw};
 pub use allocation::{AllocationLimits, AttitudeThrust, acceleration_from, allocate};
 pub use basis::{Basis, BasisKind, Gaussian15, QuadraticAll, QuadraticPerAxis};
 pub use composite::{Controller, ControllerConfig, ControllerKind, Output, StepStatus};
-pub use critic::{Critic, CriticConfig, ErrorModel, Gamma, PhiNormalization};
+pub use critic::{Critic, CriticConfig, CriticLaw, ErrorModel, Gamma, PhiNormalization};
 pub use dr::{DrReading, dr_law};
 pub use eso::Eso;
 pub use flight::{FlightLaw, FlightLawConfig, FlightStep, ObserverInput};
 pub use inner_loop::{AppliedAcceleration, LeadCompensation, max_observer_bandwidth};
+pub use irl::{IrlConfig, IrlCritic, IrlStats, ProbeConfig};
 pub use reference::{
     Circle, Climb, Figure8, Hover, MinJerk, PaperTrajectory, Reference, Sequence, Waypoints,
 };

@@ -87,7 +87,8 @@ pub struct RunSpec {
     pub hold: Hold,
 }
 
-/// Integrated performance indices of one run (Section IV's definitions, Q = R = I).
+/// Integrated performance indices of one run (Section IV's definitions, with the run's
+/// `critic.q`, `critic.r`: Q = R = I for the paper's runs).
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct Metrics {
     /// Horizon T, s.
@@ -132,6 +133,58 @@ pub struct Metrics {
     pub weight_clamped_steps: u64,
     /// Initial error e(0) = X(0) − X_d(0).
     pub e0: [f64; 6],
+    /// The IRL critic's result (`critic.law = "irl"` runs only; absent from the others' JSON).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub irl: Option<IrlMetrics>,
+}
+
+/// What the IRL critic learnt, against the Riccati optimum of the run's true closed-loop error
+/// dynamics (`lqr::closed_loop_model_riccati_qr` for the run's reading, gains, Q and R).
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct IrlMetrics {
+    /// Learned P per axis at T, `[p11, p12, p22]` (0 on an axis that never updated).
+    pub p_learned: [[f64; 3]; 3],
+    /// The Riccati P* per axis, `[p11, p12, p22]`.
+    pub p_riccati: [[f64; 3]; 3],
+    /// `‖P − P*‖_F / ‖P*‖_F` per axis.
+    pub p_rel_err: [f64; 3],
+    /// The gains flying at T per axis, `u_e = −[k1, k2]·[e_p, e_v]` (+ probe while it runs).
+    pub gains: [[f64; 2]; 3],
+    /// When each axis converged (learning stopped, policy held), s; NaN (null) if it did not.
+    pub axis_converged_s: [f64; 3],
+    /// `λ_min(N)` per axis at its last accepted update (0 if none).
+    pub sigma_accepted: [f64; 3],
+    /// `λ_min(N)/(tr N/3)` per axis at its last accepted update.
+    pub sigma_rel_accepted: [f64; 3],
+    /// Counters and times of the learner.
+    pub stats: crate::control::IrlStats,
+}
+
+impl IrlMetrics {
+    /// From the learner at the end of the run `spec`.
+    fn of(c: &crate::control::IrlCritic, spec: &RunSpec) -> Self {
+        let k = &spec.controller;
+        let want = crate::control::lqr::closed_loop_model_riccati_qr(
+            k.reading,
+            &k.kp,
+            &k.kv,
+            &k.critic.q,
+            &k.critic.r,
+        );
+        let got = c.p();
+        let flat = |p: &nalgebra::Matrix2<f64>| [p[(0, 0)], p[(0, 1)], p[(1, 1)]];
+        let acc = c.sigma_accepted();
+        IrlMetrics {
+            p_learned: std::array::from_fn(|a| flat(&got[a])),
+            p_riccati: std::array::from_fn(|a| flat(&want[a])),
+            p_rel_err: std::array::from_fn(|a| (got[a] - want[a]).norm() / want[a].norm()),
+            gains: c.gains(),
+            axis_converged_s: c.axis_converged_s(),
+            sigma_accepted: acc.map(|x| x.0),
+            sigma_rel_accepted: acc.map(|x| x.1),
+            stats: *c.stats(),
+        }
+    }
 }
 
 /// Time series of one run, sampled every `sample_every` steps (for CSVs and figures).
@@ -495,6 +548,7 @@ impl<'a> ClosedLoop<'a> {
         } else {
             f64::NAN
         };
+        m.irl = self.ctrl.irl().map(|c| IrlMetrics::of(c, self.spec));
         RunResult {
             spec: self.spec.clone(),
             metrics: self.metrics,

@@ -73,7 +73,40 @@ pub fn scenarios(horizon: f64, dt: f64, hold: Hold) -> Vec<RunSpec> {
         spec("ivb_adp1", "ADP1", ControllerConfig::paper_adp1(), &b),
         spec("ivb_adp2", "ADP2", ControllerConfig::paper_adp2(), &b),
         spec("ivb_dr_adp1_gains", "DR, ADP1's K", ablation(), &b),
+        // Issue 19: the user's cost Q = 10·I, R = I; the IRL critic beside the paper's.
+        spec("iva_irl_q10", "IRL, Q=10I", irl_q10(), &a),
+        spec(
+            "iva_adp1_q10",
+            "ADP1, Q=10I",
+            q10(ControllerConfig::paper_adp1()),
+            &a,
+        ),
+        spec("iva_dr_q10", "DR, K1, Q=10I", q10(ablation()), &a),
     ]
+}
+
+/// `c` with the cost Q = 10·I, R = I (issue 19's must-show).
+fn q10(mut c: ControllerConfig) -> ControllerConfig {
+    c.critic.q = crate::control::Vec6::repeat(10.0);
+    c
+}
+
+/// ADP1's gains and reading with the IRL critic (`critic.law = "irl"`) at Q = 10·I, R = I.
+/// Intervals of 20 ms and an update every 50 ms (the 1 kHz loop's transient lasts ~2 s; the
+/// flight defaults, 50/250 ms, are for a 50 Hz loop); ue_max 50 m/s²: the paper's plant has no
+/// actuator limit, and the bound must not bite here (the run reports max |u_e|).
+fn irl_q10() -> ControllerConfig {
+    use crate::control::{BasisKind, CriticLaw, IrlConfig};
+    let mut c = q10(ControllerConfig::paper_adp1());
+    c.critic.law = CriticLaw::Irl;
+    c.critic.basis = BasisKind::QuadraticPerAxis;
+    c.critic.irl = IrlConfig {
+        interval_s: 0.02,
+        update_s: 0.05,
+        ue_max: 50.0,
+        ..IrlConfig::default()
+    };
+    c
 }
 
 /// Runs every scenario (each on its own thread: they are independent and deterministic).
@@ -197,7 +230,7 @@ pub fn report(runs: &[RunResult]) -> String {
     let hold = runs.first().map_or(Hold::default(), |r| r.metrics.hold);
     let _ = writeln!(
         s,
-        "== Section IV reproduction (T = {t} s, dt = {dt} s, {hold} hold, T_i = 4 s, Q = R = I)"
+        "== Section IV reproduction (T = {t} s, dt = {dt} s, {hold} hold, T_i = 4 s, Q = R = I; issue 19's *_q10 runs: Q = 10·I)"
     );
     let _ = writeln!(s);
     let _ = writeln!(s, "Table 2 (IV.B disturbance): ours | paper");
@@ -232,7 +265,7 @@ pub fn report(runs: &[RunResult]) -> String {
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "Every run: J_u = ∫eᵀe+uᵀu, J_e = ∫eᵀe+u_eᵀu_e; LQR optima from the same e(0): J_u,LQR on the double integrator (feedback part only), J_e,LQR on the paper's error model ė = −Ke + g u_e (14), J_e,cl on the true closed-loop error dynamics of the DR reading"
+        "Every run: J_u = ∫eᵀQe+uᵀRu, J_e = ∫eᵀQe+u_eᵀRu_e with the run's Q, R (Q = R = I but the *_q10 runs: Q = 10·I); LQR optima from the same e(0): J_u,LQR on the double integrator (feedback part only), J_e,LQR on the paper's error model ė = −Ke + g u_e (14), J_e,cl on the true closed-loop error dynamics of the DR reading"
     );
     let _ = writeln!(
         s,

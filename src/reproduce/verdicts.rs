@@ -116,7 +116,69 @@ pub fn claims(runs: &[RunResult]) -> Vec<Claim> {
         table2_u(runs),
         bandwidth(runs),
         fig12_value(runs),
+        critic_q10(runs),
     ]
+}
+
+/// Issue 19's must-show, beside the paper's critic: at Q = 10·I, R = I on IV.A (Table 1
+/// disturbance), the IRL critic's learned P is within 5 % (relative Frobenius) of the Riccati P*
+/// of the true closed-loop error dynamics on every axis, J_e is within 5 % of the LQR bound
+/// z0ᵀP*z0, and σ = λ_min(N) > 0 at the last accepted update on every axis. All three:
+/// reproduced; some: partly; none: not.
+fn critic_q10(runs: &[RunResult]) -> Claim {
+    let irl = find(runs, "iva_irl_q10");
+    let (m, bound) = (&irl.metrics, lqr_bounds(irl).closed_loop_model);
+    let i = m.irl.clone().unwrap_or_default();
+    let p_ok = all3(|k| i.p_rel_err[k] <= 0.05);
+    let j_ok = m.j_e <= 1.05 * bound;
+    let s_ok = all3(|k| i.sigma_accepted[k] > 0.0);
+    let (dr, adp1) = (metrics(runs, "iva_dr_q10"), find(runs, "iva_adp1_q10"));
+    let verdict = match (p_ok, j_ok, s_ok) {
+        (true, true, true) => Verdict::Reproduced,
+        (false, false, false) => Verdict::NotReproduced,
+        _ => Verdict::Partly,
+    };
+    let e = &i.p_rel_err;
+    let t = &i.axis_converged_s;
+    Claim {
+        id: "critic_q10",
+        claim: "issue 19: the IRL critic (critic.law = \"irl\") learns the optimum of the user's cost Q = 10·I, R = I on IV.A (rule: ‖P − P*‖_F/‖P*‖_F ≤ 5 % on every axis, P* the Riccati solution of the true closed-loop error dynamics; J_e ≤ 1.05 × the LQR bound; σ > 0 on every axis), beside the paper's ADP1 at the same cost".into(),
+        measured: format!(
+            "IRL: P error x {}, y {}, z {} (converged at {:.2}, {:.2}, {:.2} s); J_e {:.2} vs LQR bound {bound:.2} ({}), DR with the same gains {:.2} ({}); σ x {:.2e}, y {:.2e}, z {:.2e}; paper's ADP1 at Q = 10·I: J_e {:.2} ({}), σ(T) {}",
+            pct(e[0]),
+            pct(e[1]),
+            pct(e[2]),
+            t[0],
+            t[1],
+            t[2],
+            m.j_e,
+            signed_pct(m.j_e / bound - 1.0),
+            dr.j_e,
+            signed_pct(dr.j_e / bound - 1.0),
+            i.sigma_accepted[0],
+            i.sigma_accepted[1],
+            i.sigma_accepted[2],
+            adp1.metrics.j_e,
+            signed_pct(adp1.metrics.j_e / bound - 1.0),
+            near_zero(adp1.metrics.sigma_final)
+        ),
+        verdict,
+        why: "y starts at z0 = [3, −π], 1.3° off the slow eigenvector [1, −1] of s² + 3s + 2: its transient is nearly rank 1, so the PE guard (σ/(tr N/3) ≥ 1e-3) keeps the DR law on y until the 0.2 m/s² probe and the steady error lift σ; that error is driven by the observer's residual δ̃, which the identity θᵀw = −ρ does not see, and it biases P_y. x's error is the same bias on its transient; z, off A's eigenvectors, has neither problem".into(),
+    }
+}
+
+/// `≈ 0` below 1e-12 in magnitude (round-off, which differs between the FMA and portable
+/// builds), else the value.
+fn near_zero(x: f64) -> String {
+    if x.abs() < 1e-12 {
+        "≈ 0 (|σ| < 1e-12)".into()
+    } else {
+        format!("= {x:.2e}")
+    }
+}
+
+fn signed_pct(x: f64) -> String {
+    format!("{:+.1} %", 100.0 * x)
 }
 
 /// Claim 1, IV.A: ADP1 lowers the value function by 25 % against DR (Figure 9), at least half
@@ -331,5 +393,50 @@ fn fig12_value(runs: &[RunResult]) -> Claim {
             "learning's own share: ADP1 vs the same gains without u_e: {}",
             pct(1.0 - a / abl)
         ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{Hold, scenarios, simulate};
+    use super::*;
+
+    /// Issue 19's must-show on IV.A at Q = 10·I, R = I (`iva_irl_q10`, the reproduction's own
+    /// spec): what holds is asserted at the must-show's bounds — J_e within 5 % of the LQR bound
+    /// (and below DR with the same gains), P within 5 % of the Riccati P* on x and z, σ > 0 on
+    /// every axis, the probe off and |u_e| below its bound. **y does not meet 5 %** (measured
+    /// 6.9 %: see `critic_q10`'s why); it is held to 10 % here so a regression still fails.
+    #[test]
+    fn irl_critic_learns_riccati_q10() {
+        let specs = scenarios(20.0, 1e-3, Hold::Midpoint);
+        let run = |key: &str| {
+            let spec = specs.iter().find(|s| s.key == key).unwrap();
+            simulate(spec, 0.01).unwrap()
+        };
+        let (irl, dr) = (run("iva_irl_q10"), run("iva_dr_q10"));
+        let bound = lqr_bounds(&irl).closed_loop_model;
+        let m = &irl.metrics;
+        let i = m.irl.as_ref().expect("an IRL run reports its learning");
+        eprintln!("J_e {} (DR {}) bound {bound}; {i:?}", m.j_e, dr.metrics.j_e);
+        assert!(
+            (bound - 958.92).abs() < 0.01,
+            "z0ᵀP*z0 at Q = 10·I: {bound}"
+        );
+        assert!(m.j_e <= 1.05 * bound, "J_e {} vs {bound}", m.j_e);
+        assert!(m.j_e < dr.metrics.j_e);
+        assert!(
+            i.p_rel_err[0] <= 0.05 && i.p_rel_err[2] <= 0.05,
+            "{:?}",
+            i.p_rel_err
+        );
+        assert!(i.p_rel_err[1] <= 0.10, "{:?}", i.p_rel_err);
+        assert!(
+            i.sigma_accepted.iter().all(|&s| s > 0.0),
+            "{:?}",
+            i.sigma_accepted
+        );
+        assert!(i.axis_converged_s.iter().all(|t| t.is_finite()));
+        assert!(i.stats.probe_off_s < 20.0 && i.stats.ue_clips == 0);
+        assert!(m.max_abs_ue < 50.0 && m.held_steps == 0);
     }
 }

@@ -371,7 +371,8 @@ fn paper_adp1_sigma_is_near_zero() {
 }
 
 /// Issue 19, item 1: `critic.learn = false` flies the very same controller with u_e held at 0,
-/// which is the DR law with the same gains bit for bit (every learner, every basis), and the
+/// which is the DR law with the same gains bit for bit (every learner, every basis, the IRL
+/// law — whose probe is off too), and the
 /// weights never move. The same run with learning on differs (so the test can fail).
 #[test]
 fn learn_false_is_the_dr_law_bit_for_bit() {
@@ -390,10 +391,11 @@ fn learn_false_is_the_dr_law_bit_for_bit() {
         (us, c.weights().to_vec())
     };
     let (dr, _) = run(&ControllerConfig::dr_with_adp1_gains());
-    for mut cfg in all_kinds()
-        .into_iter()
-        .filter(|c| c.kind != ControllerKind::Dr)
-    {
+    let mut irl = ControllerConfig::paper_adp1();
+    irl.critic.law = crate::control::CriticLaw::Irl;
+    irl.critic.basis = BasisKind::QuadraticPerAxis;
+    let kinds = all_kinds().into_iter().chain([irl]);
+    for mut cfg in kinds.filter(|c| c.kind != ControllerKind::Dr) {
         let (on, _) = run(&cfg);
         assert_ne!(
             on, dr,
@@ -425,4 +427,28 @@ fn critic_q_r_scalar_or_vector() {
         c.cost_text(),
         "Q = diag(1, 2, 3, 4, 5, 6), R = diag(1, 2, 3); learning on"
     );
+}
+
+/// `critic.law = "irl"` needs the per-axis quadratic basis and a critic-only kind; the errors
+/// name the field.
+#[test]
+fn irl_law_config_is_checked() {
+    let mut c = ControllerConfig::paper_adp1();
+    c.critic.law = crate::control::CriticLaw::Irl;
+    let e = Controller::new(&c).unwrap_err().to_string();
+    assert!(e.contains("critic.basis"), "{e}");
+    c.critic.basis = BasisKind::QuadraticPerAxis;
+    let ctl = Controller::new(&c).unwrap();
+    assert_eq!(ctl.weights().len(), 9);
+    assert!(ctl.irl().is_some());
+    c.kind = ControllerKind::Adp2;
+    let e = Controller::new(&c).unwrap_err().to_string();
+    assert!(e.contains("critic.law"), "{e}");
+    let from_toml: CriticConfig = toml::from_str(
+        "law = \"irl\"\nbasis = \"quadratic_per_axis\"\nq = 10\n[irl]\ninterval_s = 0.02\n[irl.probe]\namp = 0.1",
+    )
+    .unwrap();
+    assert_eq!(from_toml.irl.interval_s, 0.02);
+    assert_eq!(from_toml.irl.probe.amp, 0.1);
+    from_toml.validate().unwrap();
 }

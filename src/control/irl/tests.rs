@@ -1,0 +1,203 @@
+//! IRL unit tests on ideal per-axis LTI error loops (no observer), integrated with RK4.
+use super::*;
+use crate::control::lqr;
+
+/// `ė_p = e_v`, `ė_v = a21 e_p + a22 e_v + u + d(t)` per axis (`d` a disturbance in the B
+/// channel that the learner does not see). Returns the learner after `seconds`.
+fn fly(
+    cfg: &IrlConfig,
+    q: f64,
+    a: (f64, f64),
+    e0: Vec6,
+    seconds: f64,
+    d: impl Fn(f64) -> Vec3,
+) -> IrlCritic {
+    let mut c = IrlCritic::new(cfg, &Vec6::repeat(q), &Vec3::repeat(1.0)).unwrap();
+    let dt = 1e-3;
+    let mut e = e0;
+    let f = |e: &Vec6, u: &Vec3, t: f64| {
+        let dd = d(t);
+        Vec6::from_fn(|i, _| {
+            if i < 3 {
+                e[i + 3]
+            } else {
+                let k = i - 3;
+                a.0 * e[k] + a.1 * e[i] + u[k] + dd[k]
+            }
+        })
+    };
+    for n in 0..(seconds / dt).round() as usize {
+        let t = n as f64 * dt;
+        let (u, _) = c.commit(&e, dt);
+        let k1 = f(&e, &u, t);
+        let k2 = f(&(e + k1 * (dt / 2.0)), &u, t + dt / 2.0);
+        let k3 = f(&(e + k2 * (dt / 2.0)), &u, t + dt / 2.0);
+        let k4 = f(&(e + k3 * dt), &u, t + dt);
+        e += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0);
+    }
+    c
+}
+
+fn riccati(a: (f64, f64), q: f64) -> Matrix2<f64> {
+    lqr::care_2x2(
+        &Matrix2::new(0.0, 1.0, a.0, a.1),
+        &Matrix2::new(q, 0.0, 0.0, q),
+        1.0,
+    )
+    .unwrap()
+}
+
+fn rel_err(c: &IrlCritic, want: &Matrix2<f64>) -> [f64; 3] {
+    let p = c.p();
+    std::array::from_fn(|k| (p[k] - want).norm() / want.norm())
+}
+
+fn fast() -> IrlConfig {
+    IrlConfig {
+        interval_s: 0.02,
+        update_s: 0.05,
+        ue_max: 50.0,
+        ..IrlConfig::default()
+    }
+}
+
+/// Exact data (no disturbance): from a transient and the probe, the off-policy Kleinman
+/// iteration from K = 0 reaches the Riccati P of Q = 10·I within 1 % and stops (converged),
+/// σ > 0, without any model of A — for two different loops. (The initial errors are off A's
+/// eigenvectors: along one, the transient alone is rank 1, see the next tests.)
+#[test]
+fn learns_the_riccati_p_of_an_unknown_loop() {
+    let e0 = Vec6::new(-5.0, 3.0, -7.0, 0.0, 0.0, 0.0);
+    for a in [(-2.0, -3.0), (-0.5, -1.5)] {
+        let c = fly(&fast(), 10.0, a, e0, 10.0, |_| Vec3::zeros());
+        let err = rel_err(&c, &riccati(a, 10.0));
+        assert!(err.iter().all(|&x| x < 0.01), "{a:?}: {err:?}");
+        assert!(c.converged(), "{a:?}: {:?}", c.stats());
+        assert!(
+            c.sigma_accepted()
+                .iter()
+                .all(|&(s, r)| s > 0.0 && r >= 1e-3)
+        );
+        let want_k = riccati(a, 10.0);
+        for k in c.gains() {
+            assert!((k[0] - want_k[(0, 1)]).abs() < 0.02 * want_k[(0, 1)].abs() + 1e-3);
+        }
+        // The weights are P in QuadraticPerAxis's layout.
+        assert_eq!(c.weights()[1], 2.0 * c.p()[0][(0, 1)]);
+    }
+}
+
+/// The probe alone (zero initial error) excites enough: three tones give rank 3.
+#[test]
+fn the_probe_alone_is_persistently_exciting() {
+    let c = fly(&fast(), 10.0, (-2.0, -3.0), Vec6::zeros(), 20.0, |_| {
+        Vec3::zeros()
+    });
+    let err = rel_err(&c, &riccati((-2.0, -3.0), 10.0));
+    assert!(err.iter().all(|&x| x < 0.01), "{err:?} {:?}", c.stats());
+    assert!(c.converged());
+    assert!(
+        c.sigma_accepted()
+            .iter()
+            .all(|&(s, r)| s > 0.0 && r >= 1e-3)
+    );
+}
+
+/// No probe and a transient along an eigenvector of A (z(t) = e^{−t}[1, −1]): φ(z) stays on one
+/// line, N has rank 1, σ_rel ≈ 0 and no update is accepted (the PE guard refuses).
+#[test]
+fn an_eigenvector_transient_without_probe_is_not_pe() {
+    let cfg = IrlConfig {
+        probe: ProbeConfig {
+            amp: 0.0,
+            ..ProbeConfig::default()
+        },
+        ..fast()
+    };
+    let e0 = Vec6::new(1.0, 2.0, -1.0, -1.0, -2.0, 1.0);
+    let c = fly(&cfg, 10.0, (-2.0, -3.0), e0, 3.0, |_| Vec3::zeros());
+    assert_eq!(c.stats().updates, 0, "{:?}", c.stats());
+    assert!(c.stats().not_pe > 0);
+    assert!(c.sigma_rel() < 1e-6, "σ_rel = {}", c.sigma_rel());
+    assert_eq!(c.gains(), [[0.0; 2]; 3], "the DR law keeps flying");
+}
+
+/// An unseen disturbance in the B channel biases the identity: the learner still converges,
+/// the error is reported, and u_e respects its bound.
+#[test]
+fn an_unseen_disturbance_biases_but_bounds_hold() {
+    let cfg = IrlConfig {
+        ue_max: 2.0,
+        ..fast()
+    };
+    let e0 = Vec6::new(-5.0, 3.0, -7.0, 0.0, -std::f64::consts::PI, 0.0);
+    let c = fly(&cfg, 10.0, (-2.0, -3.0), e0, 10.0, |t| {
+        Vec3::repeat(0.3 * (1.0 * t).sin())
+    });
+    assert!(
+        c.stats().ue_clips > 0,
+        "the large transient clips at 2 m/s²"
+    );
+    for p in c.p() {
+        assert!(positive_definite(&p) || p == Matrix2::zeros());
+    }
+}
+
+#[test]
+fn validation_names_the_field() {
+    let bad = |f: fn(&mut IrlConfig), name: &str| {
+        let mut c = IrlConfig::default();
+        f(&mut c);
+        let e = c.validate().unwrap_err();
+        assert!(e.to_string().contains(name), "{name}: {e}");
+    };
+    bad(|c| c.interval_s = 0.0, "critic.irl.interval_s");
+    bad(|c| c.update_s = 0.01, "critic.irl.update_s");
+    bad(|c| c.forget = -1.0, "critic.irl.forget");
+    bad(|c| c.ue_max = f64::NAN, "critic.irl.ue_max");
+    bad(|c| c.sigma_min = 1.0, "critic.irl.sigma_min");
+    bad(|c| c.min_intervals = 2, "critic.irl.min_intervals");
+    bad(|c| c.probe.amp = 2.0, "critic.irl.probe.amp");
+    bad(
+        |c| c.probe.rad_s = [1.0, 1.0, 2.0],
+        "critic.irl.probe.rad_s",
+    );
+    IrlConfig::default().validate().unwrap();
+}
+
+/// The probe ramps in, is bounded by amp·√2·(ramp) per axis, and is off after max_s.
+#[test]
+fn the_probe_is_bounded_and_switches_off() {
+    let cfg = IrlConfig {
+        probe: ProbeConfig {
+            max_s: 2.0,
+            ..ProbeConfig::default()
+        },
+        ..fast()
+    };
+    let c = IrlCritic::new(&cfg, &Vec6::repeat(1.0), &Vec3::repeat(1.0)).unwrap();
+    assert_eq!(c.probe(0.0), Vec3::zeros());
+    let bound = 0.2 * (2.0f64 / 3.0).sqrt() * 3.0;
+    let mut peak: f64 = 0.0;
+    for n in 0..4000 {
+        let v = c.probe(n as f64 * 1e-3);
+        peak = peak.max(v.amax());
+        assert!(v.amax() <= bound + 1e-12);
+    }
+    assert!(peak > 0.1, "it probes: {peak}");
+    assert_eq!(c.probe(3.0 + 1e-9), Vec3::zeros());
+}
+
+/// IV.A's y axis starts at z0 = [3, −π], 1.3° from A's slow eigenvector [1, −1]: its
+/// transient is nearly rank 1, and the 0.2 m/s² probe does not lift σ_rel to sigma_min within
+/// 10 s (the transient's weight in G only fades at the forgetting rate): the PE guard keeps
+/// the DR law on that axis, while x and z (off the eigenvectors) converge in < 1 s.
+#[test]
+fn a_near_eigenvector_axis_waits_for_pe() {
+    let e0 = Vec6::new(-5.0, 3.0, -7.0, 0.0, -std::f64::consts::PI, 0.0);
+    let c = fly(&fast(), 10.0, (-2.0, -3.0), e0, 10.0, |_| Vec3::zeros());
+    let t = c.axis_converged_s();
+    assert!(t[0] < 1.0 && t[2] < 1.0, "{t:?}");
+    assert!(t[1].is_nan() && c.gains()[1] == [0.0, 0.0], "{t:?}");
+    assert!(c.axes[1].sigma_rel < 1e-3);
+}
