@@ -651,6 +651,14 @@ impl Controller {
         }
     }
 
+    /// Tell the learner the error jumped without the loop moving (an estimator reset, a held
+    /// step, a gap): the IRL critic drops the interval in progress; the others ignore it.
+    pub fn learner_break(&mut self) {
+        if let Learner::Irl(c) = &mut self.learner {
+            c.break_interval();
+        }
+    }
+
     /// The IRL critic (`critic.law = "irl"`), for its P, gains, σ and counters.
     pub fn irl(&self) -> Option<&IrlCritic> {
         match &self.learner {

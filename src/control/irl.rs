@@ -37,7 +37,14 @@
 //! - **P > 0**: a Kleinman iterate that is not positive definite refuses the update (counted;
 //!   the flying policy is kept). **u_e bounded** by `ue_max` per axis (clips counted).
 //! - **Convergence**: `converge_updates` consecutive updates with ‖ΔP‖_F ≤ `converge_tol`‖P‖_F
-//!   on every axis → learning stops, the policy is held, the probe ramps out.
+//!   on an axis → learning stops there, the policy is held, its probe ramps out.
+//! - **Monitors** (time constant `monitor_s`, counted in [`IrlStats`]): the relative Bellman
+//!   residual `ρ_B = √(Σε²/Σρ²)`, `ε = θᵀw + ρ` of the policy flying, is scored on every
+//!   interval; on a converged axis, `ρ_B > max(fallback_ratio·ρ_B(at convergence),
+//!   residual_floor)` **falls back to u_e = 0** there (the value no longer explains the data:
+//!   the loop changed). (A sliding-window-J guard while learning is not built: a running
+//!   average of the cost rate is dominated by the transients and the probe's ramp, so it
+//!   cannot judge a policy change; see docs/controller.md.)
 //!
 //! Sans-IO: plain structs stepped with `dt`; no heap in the step (8×8 static matrices).
 
@@ -95,6 +102,13 @@ pub struct IrlConfig {
     pub converge_updates: u32,
     /// Most Kleinman iterations per update.
     pub kleinman_max: u32,
+    /// Time constant of the Bellman-residual monitor, s.
+    pub monitor_s: f64,
+    /// After an axis converged: fall back to u_e = 0 on it when its relative Bellman residual
+    /// exceeds `max(fallback_ratio × its value at convergence, residual_floor)`.
+    pub fallback_ratio: f64,
+    /// See `fallback_ratio`.
+    pub residual_floor: f64,
     /// The probing signal.
     pub probe: ProbeConfig,
 }
@@ -111,6 +125,9 @@ impl Default for IrlConfig {
             converge_tol: 0.01,
             converge_updates: 3,
             kleinman_max: 8,
+            monitor_s: 3.0,
+            fallback_ratio: 3.0,
+            residual_floor: 0.25,
             probe: ProbeConfig::default(),
         }
     }
@@ -166,6 +183,10 @@ impl IrlConfig {
         check_range("critic.irl.converge_updates", n, n >= 1.0, "must be ≥ 1")?;
         let k = self.kleinman_max as f64;
         check_range("critic.irl.kleinman_max", k, k >= 1.0, "must be ≥ 1")?;
+        positive("critic.irl.monitor_s", self.monitor_s)?;
+        let f = self.fallback_ratio;
+        check_range("critic.irl.fallback_ratio", f, f >= 1.0, "must be ≥ 1")?;
+        positive("critic.irl.residual_floor", self.residual_floor)?;
         let p = &self.probe;
         let a = p.amp;
         check_range(
@@ -232,10 +253,25 @@ struct Axis {
     /// `λ_min(N)`, relative σ at the last accepted update.
     sigma_accepted: f64,
     sigma_rel_accepted: f64,
+    /// Bellman residual monitor: exponentially weighted `Σε²`, `Σρ²` of the closed intervals
+    /// (`ε = θᵀw + ρ` for the policy flying).
+    mon_e2: f64,
+    mon_r2: f64,
+    /// The relative residual when the axis stopped learning (NaN before).
+    rho_star: f64,
+    /// When the residual guard fell back to u_e = 0 on this axis (NaN: never).
+    fallback_at: f64,
 }
 
 /// `N(K) = T G Tᵀ`, `S(K) = T G c` (see the module docs), for the gain `k`.
 fn n_s(g: &Gram, k: [f64; 2], qp: f64, qv: f64, r: f64) -> (Matrix3<f64>, Vector3<f64>) {
+    let (t, c) = t_c(k, qp, qv, r);
+    let tg = t * g;
+    (tg * t.transpose(), tg * c)
+}
+
+/// `θ = T s`, `ρ = cᵀs` for an interval's statistics `s` and the gain `k`.
+fn t_c(k: [f64; 2], qp: f64, qv: f64, r: f64) -> (SMatrix<f64, 3, 8>, SVector<f64, 8>) {
     let (k1, k2) = (k[0], k[1]);
     #[rustfmt::skip]
     let t = SMatrix::<f64, 3, 8>::from_row_slice(&[
@@ -253,8 +289,7 @@ fn n_s(g: &Gram, k: [f64; 2], qp: f64, qv: f64, r: f64) -> (Matrix3<f64>, Vector
         0.0,
         0.0,
     ]);
-    let tg = t * g;
-    (tg * t.transpose(), tg * c)
+    (t, c)
 }
 
 fn p_of(w: &Vector3<f64>) -> Matrix2<f64> {
@@ -295,6 +330,10 @@ impl Axis {
             frozen_at: f64::NAN,
             sigma_accepted: 0.0,
             sigma_rel_accepted: 0.0,
+            mon_e2: 0.0,
+            mon_r2: 0.0,
+            rho_star: f64::NAN,
+            fallback_at: f64::NAN,
         }
     }
 
@@ -311,7 +350,7 @@ impl Axis {
     }
 
     /// Close the interval at `z`: its statistics into G, a new interval from `z`.
-    fn close(&mut self, z: [f64; 2], forget: f64) {
+    fn close(&mut self, z: [f64; 2], forget: f64, monitor_s: f64) {
         let phi = |z: [f64; 2]| [z[0] * z[0], z[0] * z[1], z[1] * z[1]];
         let (f1, f0) = (phi(z), phi(self.z_start));
         let a = self.acc;
@@ -328,7 +367,40 @@ impl Axis {
         let decay = (-forget * self.span).exp();
         self.g = self.g * decay + s * s.transpose();
         self.intervals += 1;
+        if self.p != Matrix2::zeros() {
+            // The Bellman residual of the policy flying and its value (P, K = r⁻¹BᵀP).
+            let (t, c) = t_c(self.k, self.qp, self.qv, self.r);
+            let w = Vector3::new(self.p[(0, 0)], 2.0 * self.p[(0, 1)], self.p[(1, 1)]);
+            let rho = c.dot(&s);
+            let eps = (t * s).dot(&w) + rho;
+            let m = (-self.span / monitor_s).exp();
+            self.mon_e2 = m * self.mon_e2 + eps * eps;
+            self.mon_r2 = m * self.mon_r2 + rho * rho;
+        }
         self.restart(z);
+    }
+
+    /// The relative Bellman residual `√(Σε²/Σρ²)` (0 before any).
+    fn rho_b(&self) -> f64 {
+        if self.mon_r2 > 0.0 {
+            (self.mon_e2 / self.mon_r2).sqrt()
+        } else {
+            0.0
+        }
+    }
+
+    /// The residual guard after a closed interval at time `t` (see [`IrlConfig`]): `true` if
+    /// it fell back to u_e = 0 on this axis now.
+    fn guard(&mut self, cfg: &IrlConfig, t: f64) -> bool {
+        if !self.frozen_at.is_nan() {
+            let limit = (cfg.fallback_ratio * self.rho_star).max(cfg.residual_floor);
+            if self.fallback_at.is_nan() && self.rho_b() > limit {
+                self.fallback_at = t;
+                self.k = [0.0; 2];
+                return true;
+            }
+        }
+        false
     }
 
     /// Start a new interval at `z` (nothing accumulated).
@@ -368,11 +440,11 @@ impl Axis {
             }
         }
         let moved = (p - self.p).norm() / p.norm();
+        let small = moved <= cfg.converge_tol;
         self.p = p;
         self.k = k;
         self.sigma_accepted = self.sigma;
         self.sigma_rel_accepted = self.sigma_rel;
-        let small = moved <= cfg.converge_tol;
         self.stable = if small { self.stable + 1 } else { 0 };
         Update::Accepted(small)
     }
@@ -389,6 +461,8 @@ pub struct IrlStats {
     pub not_pd: u64,
     /// Steps in which some axis' u_e was clipped to `ue_max`.
     pub ue_clips: u64,
+    /// Axes the Bellman-residual guard put back on u_e = 0 after they converged.
+    pub fallbacks: u64,
     /// Time the last axis converged (learning stopped on all three, policy held), s since
     /// reset; NaN if some axis never did. Each axis stops on its own ([`IrlCritic::axis_converged_s`]).
     pub converged_s: f64,
@@ -505,6 +579,12 @@ impl IrlCritic {
         super::all_finite3(&u).then_some(u)
     }
 
+    /// Drop the interval in progress on every axis (the error jumped: an estimator reset, a
+    /// held step, a gap): the next step starts new intervals, nothing else changes.
+    pub fn break_interval(&mut self) {
+        self.prev = None;
+    }
+
     /// Tell the learner what was applied beyond the DR law over the step just ended (the
     /// controller passes `u_applied − u_d`: the correction as the vehicle got it).
     pub fn note_applied(&mut self, beyond: &Vec3) {
@@ -525,11 +605,10 @@ impl IrlCritic {
             Some((z0, u)) => {
                 for k in 0..3 {
                     let ax = &mut self.axes[k];
-                    if ax.frozen_at.is_nan() {
-                        ax.accumulate(z0[k], z[k], u[k], dt);
-                        if ax.span >= self.cfg.interval_s * (1.0 - 1e-9) {
-                            ax.close(z[k], self.cfg.forget);
-                        }
+                    ax.accumulate(z0[k], z[k], u[k], dt);
+                    if ax.span >= self.cfg.interval_s * (1.0 - 1e-9) {
+                        ax.close(z[k], self.cfg.forget, self.cfg.monitor_s);
+                        self.stats.fallbacks += ax.guard(&self.cfg, self.t) as u64;
                     }
                 }
             }
@@ -563,12 +642,23 @@ impl IrlCritic {
             }
             if ax.stable >= self.cfg.converge_updates {
                 ax.frozen_at = self.t;
+                ax.rho_star = ax.rho_b();
             }
         }
         self.w = super::QuadraticPerAxis::from_p(&self.p());
         if self.converged() {
             self.stats.converged_s = self.t;
         }
+    }
+
+    /// The relative Bellman residual `√(Σε²/Σρ²)` per axis now, and at convergence (NaN before).
+    pub fn bellman_residual(&self) -> [(f64, f64); 3] {
+        std::array::from_fn(|k| (self.axes[k].rho_b(), self.axes[k].rho_star))
+    }
+
+    /// When the residual guard put each axis back on u_e = 0 (NaN: never).
+    pub fn axis_fallback_s(&self) -> [f64; 3] {
+        std::array::from_fn(|k| self.axes[k].fallback_at)
     }
 
     /// When each axis converged (s since reset; NaN while it learns).

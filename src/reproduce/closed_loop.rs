@@ -156,6 +156,12 @@ pub struct IrlMetrics {
     pub sigma_accepted: [f64; 3],
     /// `λ_min(N)/(tr N/3)` per axis at its last accepted update.
     pub sigma_rel_accepted: [f64; 3],
+    /// The relative Bellman residual per axis at T, and when the axis converged.
+    pub bellman_residual: [f64; 3],
+    /// See `bellman_residual`.
+    pub bellman_residual_at_convergence: [f64; 3],
+    /// When the residual guard put an axis back on u_e = 0 (NaN/null: never).
+    pub axis_fallback_s: [f64; 3],
     /// Counters and times of the learner.
     pub stats: crate::control::IrlStats,
 }
@@ -182,6 +188,9 @@ impl IrlMetrics {
             axis_converged_s: c.axis_converged_s(),
             sigma_accepted: acc.map(|x| x.0),
             sigma_rel_accepted: acc.map(|x| x.1),
+            bellman_residual: c.bellman_residual().map(|x| x.0),
+            bellman_residual_at_convergence: c.bellman_residual().map(|x| x.1),
+            axis_fallback_s: c.axis_fallback_s(),
             stats: *c.stats(),
         }
     }

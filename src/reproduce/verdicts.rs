@@ -437,6 +437,9 @@ mod tests {
         );
         assert!(i.axis_converged_s.iter().all(|t| t.is_finite()));
         assert!(i.stats.probe_off_s < 20.0 && i.stats.ue_clips == 0);
+        // The residual guard stays quiet on an unchanged loop (x's residual 0.003 → 0.013,
+        // under its 0.25 floor).
+        assert_eq!(i.stats.fallbacks, 0, "{:?}", i.bellman_residual);
         assert!(m.max_abs_ue < 50.0 && m.held_steps == 0);
     }
 }

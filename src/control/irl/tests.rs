@@ -201,3 +201,65 @@ fn a_near_eigenvector_axis_waits_for_pe() {
     assert!(t[1].is_nan() && c.gains()[1] == [0.0, 0.0], "{t:?}");
     assert!(c.axes[1].sigma_rel < 1e-3);
 }
+
+/// [`fly`] with a loop `a(t)` that may change and a kick `e ← kick(t, e)` at chosen times.
+fn fly_changing(
+    cfg: &IrlConfig,
+    a: impl Fn(f64) -> (f64, f64),
+    kick: impl Fn(f64) -> Option<Vec6>,
+    seconds: f64,
+    d: impl Fn(f64) -> Vec3,
+) -> IrlCritic {
+    let mut c = IrlCritic::new(cfg, &Vec6::repeat(10.0), &Vec3::repeat(1.0)).unwrap();
+    let dt = 1e-3;
+    let mut e = Vec6::zeros();
+    for n in 0..(seconds / dt).round() as usize {
+        let t = n as f64 * dt;
+        if let Some(k) = kick(t) {
+            e = k;
+            c.break_interval(); // the jump is no motion of the loop
+        }
+        let (u, _) = c.commit(&e, dt);
+        let (a21, a22) = a(t);
+        let dd = d(t);
+        // Forward Euler is enough here: the guards, not P's accuracy, are under test.
+        let f = Vec6::from_fn(|i, _| {
+            if i < 3 {
+                e[i + 3]
+            } else {
+                a21 * e[i - 3] + a22 * e[i] + u[i - 3] + dd[i - 3]
+            }
+        });
+        e += f * dt;
+    }
+    c
+}
+
+fn kicks(t: f64) -> Option<Vec6> {
+    // A transient at 0 and another at 4 s (both off A's eigenvectors).
+    let at = |t0: f64| (t - t0).abs() < 0.5e-3;
+    (at(0.0) || at(4.0)).then(|| Vec6::new(-5.0, 3.0, -7.0, 0.0, 0.0, 0.0))
+}
+
+/// The loop changes after the axes converged (−2, −3 → −0.2, −0.3 at 3.5 s): the learned value
+/// no longer explains the data, the relative Bellman residual passes its floor and every axis
+/// falls back to u_e = 0 (counted). The same flight without the change keeps its policy.
+#[test]
+fn a_changed_loop_falls_back_to_dr() {
+    let cfg = fast();
+    let change = |t: f64| if t < 3.5 { (-2.0, -3.0) } else { (-0.2, -0.3) };
+    let c = fly_changing(&cfg, change, kicks, 8.0, |_| Vec3::zeros());
+    assert!(c.converged());
+    assert_eq!(
+        c.stats().fallbacks,
+        3,
+        "{:?} {:?}",
+        c.stats(),
+        c.bellman_residual()
+    );
+    assert_eq!(c.gains(), [[0.0; 2]; 3]);
+    assert!(c.axis_fallback_s().iter().all(|&t| t > 4.0 && t < 8.0));
+    let same = fly_changing(&cfg, |_| (-2.0, -3.0), kicks, 8.0, |_| Vec3::zeros());
+    assert_eq!(same.stats().fallbacks, 0, "{:?}", same.bellman_residual());
+    assert!(same.gains()[0][0] > 1.0);
+}
