@@ -659,6 +659,18 @@ impl Controller {
         }
     }
 
+    /// Start the IRL critic from a snapshot of an earlier flight (after [`Self::reset`], which
+    /// clears it). Errors as [`IrlCritic::load`]; `critic.law` must be `irl`.
+    pub fn load_critic(&mut self, snap: &super::irl::IrlSnapshot) -> Result<(), ControlError> {
+        match &mut self.learner {
+            Learner::Irl(c) => c.load(snap),
+            _ => Err(ControlError::Invalid {
+                name: "critic.law",
+                reason: "a critic snapshot loads into law = \"irl\" only",
+            }),
+        }
+    }
+
     /// The IRL critic (`critic.law = "irl"`), for its P, gains, σ and counters.
     pub fn irl(&self) -> Option<&IrlCritic> {
         match &self.learner {

@@ -470,6 +470,28 @@ pub struct IrlStats {
     pub probe_off_s: f64,
 }
 
+/// The `format` of an [`IrlSnapshot`].
+pub const SNAPSHOT_FORMAT: &str = "adp-bridge-irl/1";
+
+/// What the IRL critic learnt, to start the next flight from it (serde; the daemon's
+/// `--critic-out` / `--critic-in` would write and read it as JSON — no I/O here).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IrlSnapshot {
+    /// [`SNAPSHOT_FORMAT`].
+    pub format: String,
+    /// The cost it was learnt for: `Q = diag(q)`, `R = diag(r)` (a load for another cost is
+    /// refused: the value would be another problem's).
+    pub q: [f64; 6],
+    /// See `q`.
+    pub r: [f64; 3],
+    /// The learned P per axis, `[p11, p12, p22]` (zeros: nothing learnt on that axis).
+    pub p: [[f64; 3]; 3],
+    /// Whether each axis had converged (a loaded converged axis flies its policy at once, holds
+    /// it and does not probe; the others go on learning from it).
+    pub converged: [bool; 3],
+}
+
 /// The IRL critic (see the module docs): three independent axes, one probe, one clock.
 #[derive(Clone, Debug)]
 pub struct IrlCritic {
@@ -516,23 +538,82 @@ impl IrlCritic {
 
     /// Back to `K = 0`, no data, the clock at 0.
     pub fn reset(&mut self) {
-        let q = Vec6::new(
-            self.axes[0].qp,
-            self.axes[1].qp,
-            self.axes[2].qp,
-            self.axes[0].qv,
-            self.axes[1].qv,
-            self.axes[2].qv,
-        );
-        let r = Vec3::new(self.axes[0].r, self.axes[1].r, self.axes[2].r);
+        let (q, r) = self.cost();
         *self = Self::new(&self.cfg, &q, &r).expect("validated at construction");
     }
 
+    /// What was learnt, for the next flight ([`IrlSnapshot`]).
+    pub fn snapshot(&self) -> IrlSnapshot {
+        let (q, r) = self.cost();
+        IrlSnapshot {
+            format: SNAPSHOT_FORMAT.into(),
+            q: q.into(),
+            r: r.into(),
+            p: std::array::from_fn(|k| {
+                let p = &self.axes[k].p;
+                [p[(0, 0)], p[(0, 1)], p[(1, 1)]]
+            }),
+            converged: std::array::from_fn(|k| !self.axes[k].frozen_at.is_nan()),
+        }
+    }
+
+    /// Start from a snapshot (call after construction or [`Self::reset`]): each axis flies
+    /// `K = r⁻¹[p12, p22]` of its loaded P at once; converged axes hold it (no probe), the
+    /// others learn on from it. Refused, nothing changed, if the format or the cost differ or
+    /// a P is not finite and positive definite (zeros: nothing learnt there, K = 0).
+    pub fn load(&mut self, snap: &IrlSnapshot) -> Result<(), ControlError> {
+        let bad = |name, reason| Err(ControlError::Invalid { name, reason });
+        if snap.format != SNAPSHOT_FORMAT {
+            return bad("critic snapshot format", "not adp-bridge-irl/1");
+        }
+        let (q, r) = self.cost();
+        // Equal up to a text format's last-digit round trip (serde_json may be 1 ulp off).
+        let same = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .all(|(x, y)| (x - y).abs() <= 1e-12 * y.abs())
+        };
+        if !same(&snap.q, q.as_slice()) {
+            return bad("critic snapshot q", "learnt for another Q: refused");
+        }
+        if !same(&snap.r, r.as_slice()) {
+            return bad("critic snapshot r", "learnt for another R: refused");
+        }
+        let ps: [Matrix2<f64>; 3] = snap.p.map(|[a, b, c]| Matrix2::new(a, b, b, c));
+        if ps
+            .iter()
+            .any(|p| *p != Matrix2::zeros() && !positive_definite(p))
+        {
+            return bad("critic snapshot p", "not finite and positive definite");
+        }
+        let t = self.t;
+        for (k, ax) in self.axes.iter_mut().enumerate() {
+            ax.p = ps[k];
+            ax.k = [ps[k][(0, 1)] / ax.r, ps[k][(1, 1)] / ax.r];
+            let held = snap.converged[k] && ps[k] != Matrix2::zeros();
+            ax.frozen_at = if held { t } else { f64::NAN };
+        }
+        self.w = super::QuadraticPerAxis::from_p(&self.p());
+        Ok(())
+    }
+
+    /// The cost's diagonals `(q, r)` this learner was built for.
+    fn cost(&self) -> (Vec6, Vec3) {
+        let a = &self.axes;
+        (
+            Vec6::new(a[0].qp, a[1].qp, a[2].qp, a[0].qv, a[1].qv, a[2].qv),
+            Vec3::new(a[0].r, a[1].r, a[2].r),
+        )
+    }
+
     /// The probe's envelope on axis `k` at time `t` (ramp in, out after that axis converged
-    /// or after `max_s`).
+    /// or after `max_s`; none on an axis loaded converged).
     fn envelope(&self, t: f64, k: usize) -> f64 {
         let p = &self.cfg.probe;
         let frozen = self.axes[k].frozen_at;
+        if frozen <= 0.0 {
+            return 0.0; // converged before the first step: loaded from a snapshot
+        }
         let off_from = if frozen.is_nan() {
             p.max_s
         } else {

@@ -52,7 +52,7 @@ pub use dr::{DrReading, dr_law};
 pub use eso::Eso;
 pub use flight::{FlightLaw, FlightLawConfig, FlightStep, ObserverInput};
 pub use inner_loop::{AppliedAcceleration, LeadCompensation, max_observer_bandwidth};
-pub use irl::{IrlConfig, IrlCritic, IrlStats, ProbeConfig};
+pub use irl::{IrlConfig, IrlCritic, IrlSnapshot, IrlStats, ProbeConfig};
 pub use reference::{
     Circle, Climb, Figure8, Hover, MinJerk, PaperTrajectory, Reference, Sequence, Waypoints,
 };

@@ -441,6 +441,13 @@ fn irl_law_config_is_checked() {
     let ctl = Controller::new(&c).unwrap();
     assert_eq!(ctl.weights().len(), 9);
     assert!(ctl.irl().is_some());
+    // A snapshot loads into the IRL law only.
+    let mut ctl = ctl;
+    let snap = ctl.irl().unwrap().snapshot();
+    ctl.load_critic(&snap).unwrap();
+    let mut paper = Controller::new(&ControllerConfig::paper_adp1()).unwrap();
+    let e = paper.load_critic(&snap).unwrap_err().to_string();
+    assert!(e.contains("critic.law"), "{e}");
     c.kind = ControllerKind::Adp2;
     let e = Controller::new(&c).unwrap_err().to_string();
     assert!(e.contains("critic.law"), "{e}");

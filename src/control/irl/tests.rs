@@ -263,3 +263,76 @@ fn a_changed_loop_falls_back_to_dr() {
     assert_eq!(same.stats().fallbacks, 0, "{:?}", same.bellman_residual());
     assert!(same.gains()[0][0] > 1.0);
 }
+
+/// `J = ∫(eᵀQe + u_eᵀu_e)dt` over `[0, seconds]` of a flight of `c` on the ideal loop
+/// (−2, −3) from `e0` (RK4 as in [`fly`]), and the learner after it.
+fn cost_of(mut c: IrlCritic, e0: Vec6, seconds: f64) -> (f64, IrlCritic) {
+    let dt = 1e-3;
+    let mut e = e0;
+    let mut j = 0.0;
+    let f = |e: &Vec6, u: &Vec3| {
+        Vec6::from_fn(|i, _| {
+            if i < 3 {
+                e[i + 3]
+            } else {
+                -2.0 * e[i - 3] - 3.0 * e[i] + u[i - 3]
+            }
+        })
+    };
+    for _ in 0..(seconds / dt).round() as usize {
+        let (u, _) = c.commit(&e, dt);
+        j += (10.0 * e.norm_squared() + u.norm_squared()) * dt;
+        let k1 = f(&e, &u);
+        let k2 = f(&(e + k1 * (dt / 2.0)), &u);
+        let k3 = f(&(e + k2 * (dt / 2.0)), &u);
+        let k4 = f(&(e + k3 * dt), &u);
+        e += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0);
+    }
+    (j, c)
+}
+
+/// A second flight started from the first one's snapshot (through JSON) flies the learned
+/// policy from its first step, does not probe, and its J over the first 10 s is lower; a
+/// snapshot for another cost, or with a P that is not positive definite, is refused.
+#[test]
+fn a_second_flight_starts_where_the_first_ended() {
+    let e0 = Vec6::new(-5.0, 3.0, -7.0, 0.0, 0.0, 0.0);
+    let new = || IrlCritic::new(&fast(), &Vec6::repeat(10.0), &Vec3::repeat(1.0)).unwrap();
+    let (j_cold, first) = cost_of(new(), e0, 10.0);
+    assert!(first.converged());
+    let text = serde_json::to_string(&first.snapshot()).unwrap();
+    let snap: IrlSnapshot = serde_json::from_str(&text).unwrap();
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs();
+    let want = first.snapshot();
+    assert!((0..3).all(|k| (0..3).all(|i| close(snap.p[k][i], want.p[k][i]))));
+    let mut warm = new();
+    warm.load(&snap).unwrap();
+    for (w, f) in warm.gains().iter().zip(first.gains()) {
+        assert!(
+            close(w[0], f[0]) && close(w[1], f[1]),
+            "the learned policy flies at once"
+        );
+    }
+    assert_eq!(
+        warm.probe(0.5),
+        Vec3::zeros(),
+        "converged axes do not probe"
+    );
+    let (j_warm, second) = cost_of(warm, e0, 10.0);
+    let bound = lqr::optimal_cost(&[riccati((-2.0, -3.0), 10.0); 3], &e0);
+    eprintln!("J cold {j_cold:.3}, warm {j_warm:.3}, LQR bound {bound:.3}");
+    assert!(j_warm < j_cold && (j_warm / bound - 1.0).abs() < 0.01);
+    assert_eq!(second.stats().updates, 0, "held: nothing to learn");
+    let mut other = IrlCritic::new(&fast(), &Vec6::repeat(1.0), &Vec3::repeat(1.0)).unwrap();
+    let e = other.load(&snap).unwrap_err().to_string();
+    assert!(e.contains("critic snapshot q"), "{e}");
+    let mut not_pd = snap.clone();
+    not_pd.p[1] = [1.0, 2.0, 1.0];
+    assert!(
+        new()
+            .load(&not_pd)
+            .unwrap_err()
+            .to_string()
+            .contains("critic snapshot p")
+    );
+}
