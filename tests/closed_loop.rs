@@ -19,6 +19,7 @@ fn run(
         horizon,
         dt,
         hold: Hold::Midpoint,
+        critic_in: None,
     };
     simulate(&spec, 0.1).expect("valid scenario").metrics
 }
@@ -167,7 +168,11 @@ fn reproduction_numbers_are_converged_in_dt() {
                     100.0 * r_mid
                 ));
             }
-            if r_lim >= 2.5e-3 {
+            // A second episode (`*_warm`) starts from the snapshot its own first episode learnt
+            // under the same hold and dt, so the ZOH runs' snapshot differs from the midpoint
+            // runs' (the learning's discrete decisions): only 1 ms vs 0.25 ms applies to it
+            // (measured: E_y of iva_irl_q10_warm 0.292 % from the ZOH limit).
+            if r_lim >= 2.5e-3 && m.spec.critic_in.is_none() {
                 failures.push(format!("{key} {name}: vs ZOH limit {:.3} %", 100.0 * r_lim));
             }
         }

@@ -475,7 +475,7 @@ pub const SNAPSHOT_FORMAT: &str = "adp-bridge-irl/1";
 
 /// What the IRL critic learnt, to start the next flight from it (serde; the daemon's
 /// `--critic-out` / `--critic-in` would write and read it as JSON — no I/O here).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct IrlSnapshot {
     /// [`SNAPSHOT_FORMAT`].
@@ -594,6 +594,9 @@ impl IrlCritic {
             ax.frozen_at = if held { t } else { f64::NAN };
         }
         self.w = super::QuadraticPerAxis::from_p(&self.p());
+        if self.converged() {
+            self.stats.converged_s = t;
+        }
         Ok(())
     }
 

@@ -85,6 +85,8 @@ pub struct RunSpec {
     pub dt: f64,
     /// How the controller's output is held over a step.
     pub hold: Hold,
+    /// Start the IRL critic from this snapshot (a second episode; `None` for a cold start).
+    pub critic_in: Option<crate::control::IrlSnapshot>,
 }
 
 /// Integrated performance indices of one run (Section IV's definitions, with the run's
@@ -164,6 +166,8 @@ pub struct IrlMetrics {
     pub axis_fallback_s: [f64; 3],
     /// Counters and times of the learner.
     pub stats: crate::control::IrlStats,
+    /// What it learnt, as the next episode loads it.
+    pub snapshot: crate::control::IrlSnapshot,
 }
 
 impl IrlMetrics {
@@ -192,6 +196,7 @@ impl IrlMetrics {
             bellman_residual_at_convergence: c.bellman_residual().map(|x| x.1),
             axis_fallback_s: c.axis_fallback_s(),
             stats: *c.stats(),
+            snapshot: c.snapshot(),
         }
     }
 }
@@ -412,6 +417,10 @@ impl<'a> ClosedLoop<'a> {
             p: plant.p,
             v: plant.v,
         });
+        if let Some(s) = &spec.critic_in {
+            ctrl.load_critic(s)
+                .with_context(|| format!("the critic snapshot of {}", spec.key))?;
+        }
         let has_critic = !ctrl.weights().is_empty();
         Ok(ClosedLoop {
             spec,

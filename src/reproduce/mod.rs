@@ -62,6 +62,7 @@ pub fn scenarios(horizon: f64, dt: f64, hold: Hold) -> Vec<RunSpec> {
         horizon,
         dt,
         hold,
+        critic_in: None,
     };
     vec![
         spec("iva_dr", "DR", ControllerConfig::paper_dr(), &a),
@@ -109,9 +110,28 @@ fn irl_q10() -> ControllerConfig {
     c
 }
 
-/// Runs every scenario (each on its own thread: they are independent and deterministic).
+/// Runs every scenario (each on its own thread: they are independent and deterministic),
+/// then the second episodes ([`second_episode`]), which start from a first run's learning.
 pub fn run_all(horizon: f64, dt: f64, hold: Hold, trace_period: f64) -> Result<Vec<RunResult>> {
-    let specs = scenarios(horizon, dt, hold);
+    let mut runs = run_specs(&scenarios(horizon, dt, hold), trace_period)?;
+    let second: Vec<RunSpec> = runs.iter().filter_map(second_episode).collect();
+    runs.extend(run_specs(&second, trace_period)?);
+    Ok(runs)
+}
+
+/// `iva_irl_q10_warm`: the IRL run again from the same e(0), its critic loaded with what the
+/// first episode learnt (what `--critic-in` is for: a second flight starts where the first
+/// ended).
+fn second_episode(first: &RunResult) -> Option<RunSpec> {
+    (first.spec.key == "iva_irl_q10").then(|| RunSpec {
+        key: "iva_irl_q10_warm",
+        label: "IRL, 2nd ep.",
+        critic_in: first.metrics.irl.as_ref().map(|i| i.snapshot.clone()),
+        ..first.spec.clone()
+    })
+}
+
+fn run_specs(specs: &[RunSpec], trace_period: f64) -> Result<Vec<RunResult>> {
     std::thread::scope(|s| {
         let handles: Vec<_> = specs
             .iter()

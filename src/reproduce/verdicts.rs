@@ -133,6 +133,7 @@ fn critic_q10(runs: &[RunResult]) -> Claim {
     let j_ok = m.j_e <= 1.05 * bound;
     let s_ok = all3(|k| i.sigma_accepted[k] > 0.0);
     let (dr, adp1) = (metrics(runs, "iva_dr_q10"), find(runs, "iva_adp1_q10"));
+    let warm = metrics(runs, "iva_irl_q10_warm");
     let verdict = match (p_ok, j_ok, s_ok) {
         (true, true, true) => Verdict::Reproduced,
         (false, false, false) => Verdict::NotReproduced,
@@ -144,7 +145,7 @@ fn critic_q10(runs: &[RunResult]) -> Claim {
         id: "critic_q10",
         claim: "issue 19: the IRL critic (critic.law = \"irl\") learns the optimum of the user's cost Q = 10·I, R = I on IV.A (rule: ‖P − P*‖_F/‖P*‖_F ≤ 5 % on every axis, P* the Riccati solution of the true closed-loop error dynamics; J_e ≤ 1.05 × the LQR bound; σ > 0 on every axis), beside the paper's ADP1 at the same cost".into(),
         measured: format!(
-            "IRL: P error x {}, y {}, z {} (converged at {:.2}, {:.2}, {:.2} s); J_e {:.2} vs LQR bound {bound:.2} ({}), DR with the same gains {:.2} ({}); σ x {:.2e}, y {:.2e}, z {:.2e}; paper's ADP1 at Q = 10·I: J_e {:.2} ({}), σ(T) {}",
+            "IRL: P error x {}, y {}, z {} (converged at {:.2}, {:.2}, {:.2} s); J_e {:.2} vs LQR bound {bound:.2} ({}), DR with the same gains {:.2} ({}); σ x {:.2e}, y {:.2e}, z {:.2e}; paper's ADP1 at Q = 10·I: J_e {:.2} ({}), σ(T) {}; a 2nd episode from the IRL run's snapshot: J_e {:.2} ({})",
             pct(e[0]),
             pct(e[1]),
             pct(e[2]),
@@ -160,7 +161,9 @@ fn critic_q10(runs: &[RunResult]) -> Claim {
             i.sigma_accepted[2],
             adp1.metrics.j_e,
             signed_pct(adp1.metrics.j_e / bound - 1.0),
-            near_zero(adp1.metrics.sigma_final)
+            near_zero(adp1.metrics.sigma_final),
+            warm.j_e,
+            signed_pct(warm.j_e / bound - 1.0)
         ),
         verdict,
         why: "y starts at z0 = [3, −π], 1.3° off the slow eigenvector [1, −1] of s² + 3s + 2: its transient is nearly rank 1, so the PE guard (σ/(tr N/3) ≥ 1e-3) keeps the DR law on y until the 0.2 m/s² probe and the steady error lift σ; that error is driven by the observer's residual δ̃, which the identity θᵀw = −ρ does not see, and it biases P_y. x's error is the same bias on its transient; z, off A's eigenvectors, has neither problem".into(),
@@ -414,6 +417,13 @@ mod tests {
             simulate(spec, 0.01).unwrap()
         };
         let (irl, dr) = (run("iva_irl_q10"), run("iva_dr_q10"));
+        // The second episode, from the first one's snapshot (as `run_all` builds it).
+        let warm_spec = super::super::RunSpec {
+            key: "iva_irl_q10_warm",
+            critic_in: irl.metrics.irl.as_ref().map(|i| i.snapshot.clone()),
+            ..irl.spec.clone()
+        };
+        let warm = simulate(&warm_spec, 0.01).unwrap();
         let bound = lqr_bounds(&irl).closed_loop_model;
         let m = &irl.metrics;
         let i = m.irl.as_ref().expect("an IRL run reports its learning");
@@ -440,6 +450,11 @@ mod tests {
         // The residual guard stays quiet on an unchanged loop (x's residual 0.003 → 0.013,
         // under its 0.25 floor).
         assert_eq!(i.stats.fallbacks, 0, "{:?}", i.bellman_residual);
+        // A second episode flies the learned policy from t = 0: nearer the bound than the
+        // first, with nothing left to learn (every axis was loaded converged).
+        eprintln!("2nd episode J_e {}", warm.metrics.j_e);
+        assert!(warm.metrics.j_e < m.j_e && warm.metrics.j_e >= 0.99 * bound);
+        assert_eq!(warm.metrics.irl.as_ref().unwrap().stats.updates, 0);
         assert!(m.max_abs_ue < 50.0 && m.held_steps == 0);
     }
 }
