@@ -111,7 +111,7 @@ fn irl_q10() -> ControllerConfig {
 }
 
 /// Runs every scenario (each on its own thread: they are independent and deterministic),
-/// then the second episodes ([`second_episode`]), which start from a first run's learning.
+/// then the second episodes (`iva_irl_q10_warm`), which start from a first run's learning.
 pub fn run_all(horizon: f64, dt: f64, hold: Hold, trace_period: f64) -> Result<Vec<RunResult>> {
     let mut runs = run_specs(&scenarios(horizon, dt, hold), trace_period)?;
     let second: Vec<RunSpec> = runs.iter().filter_map(second_episode).collect();
