@@ -117,6 +117,18 @@ pub enum PhiNormalization {
     On,
 }
 
+/// Which critic-only law runs for `kind = "adp1"`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CriticLaw {
+    /// The paper's (24)–(31) on the chosen basis (default; the reproduction's ADP1).
+    #[default]
+    Paper,
+    /// Off-policy integral RL on the per-axis quadratic value ([`super::irl`]); needs
+    /// `basis = "quadratic_per_axis"`.
+    Irl,
+}
+
 /// Critic (ADP1) parameters. Also supplies `basis`, `error_model`, `q`, `r`, `weight_bound` to
 /// the ADP2 baseline and `q`, `r` to the cost diagnostics of every controller.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -132,10 +144,20 @@ pub struct CriticConfig {
     pub basis: BasisKind,
     /// Error model defining Φ (paper: (14)).
     pub error_model: ErrorModel,
-    /// `Q = diag(q)` of (15) (paper: I6).
+    /// `Q = diag(q)` of the cost (15), ordered `[e_px, e_py, e_pz, e_vx, e_vy, e_vz]` (paper:
+    /// I6). In TOML a scalar (`q = 10`, all six) or six numbers; serialised as six.
+    #[serde(deserialize_with = "scalar_or_array::<_, 6>")]
     pub q: Vec6,
-    /// `R = diag(r)` of (15) (paper: I3).
+    /// `R = diag(r)` of (15), one weight per axis x, y, z (paper: I3). A scalar or three.
+    #[serde(deserialize_with = "scalar_or_array::<_, 3>")]
     pub r: Vec3,
+    /// `false`: fly the very same controller with the learned part held at its start (`u_e = 0`
+    /// for the paper's critic: the DR law bit for bit), no weight update — the ablation.
+    pub learn: bool,
+    /// The critic-only law (`paper` | `irl`).
+    pub law: CriticLaw,
+    /// The IRL law's parameters (`law = "irl"`).
+    pub irl: super::irl::IrlConfig,
     /// Maximum ‖Ŵ‖ (projection onto a ball; default 1e3).
     pub weight_bound: f64,
     /// If > 0, the controller recomputes σ = λ_min(N) every this many steps (0: on demand only).
@@ -157,11 +179,52 @@ impl Default for CriticConfig {
             weight_bound: 1e3,
             sigma_every: 0,
             normalization: PhiNormalization::Auto,
+            learn: true,
+            law: CriticLaw::Paper,
+            irl: super::irl::IrlConfig::default(),
         }
     }
 }
 
+/// Deserialise `N` numbers from a scalar (repeated) or an array of exactly `N`.
+fn scalar_or_array<'de, D, const N: usize>(d: D) -> Result<SVector<f64, N>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+{
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum ScalarOr {
+        Scalar(f64),
+        Array(Vec<f64>),
+    }
+    match ScalarOr::deserialize(d)? {
+        ScalarOr::Scalar(x) => Ok(SVector::<f64, N>::repeat(x)),
+        ScalarOr::Array(v) if v.len() == N => Ok(SVector::<f64, N>::from_column_slice(&v)),
+        ScalarOr::Array(v) => Err(serde::de::Error::custom(format!(
+            "expected a number or {N} numbers, got {} numbers",
+            v.len()
+        ))),
+    }
+}
+
 impl CriticConfig {
+    /// The cost's weights and whether the learning is on, in words (for summaries and logs):
+    /// `Q = diag(10, 10, 10, 10, 10, 10), R = diag(1, 1, 1); learning on`.
+    pub fn cost_text(&self) -> String {
+        let list = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        format!(
+            "Q = diag({}), R = diag({}); learning {}",
+            list(self.q.as_slice()),
+            list(self.r.as_slice()),
+            if self.learn { "on" } else { "off" }
+        )
+    }
+
     /// Checks every field (Γ's length is checked against the basis when the critic is built).
     pub fn validate(&self) -> Result<(), ControlError> {
         positive("critic.c", self.c)?;
@@ -173,6 +236,13 @@ impl CriticConfig {
         for i in 0..3 {
             positive("critic.r", self.r[i])?;
         }
+        if self.law == CriticLaw::Irl && self.basis != BasisKind::QuadraticPerAxis {
+            return Err(ControlError::Invalid {
+                name: "critic.basis",
+                reason: "law = \"irl\" learns the per-axis quadratic value: set basis = \"quadratic_per_axis\"",
+            });
+        }
+        self.irl.validate()?;
         match &self.gamma {
             Gamma::Scalar(g) => positive("critic.gamma", *g),
             Gamma::Diag(v) => v.iter().try_for_each(|&g| positive("critic.gamma", g)),

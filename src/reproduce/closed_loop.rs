@@ -85,9 +85,12 @@ pub struct RunSpec {
     pub dt: f64,
     /// How the controller's output is held over a step.
     pub hold: Hold,
+    /// Start the IRL critic from this snapshot (a second episode; `None` for a cold start).
+    pub critic_in: Option<crate::control::IrlSnapshot>,
 }
 
-/// Integrated performance indices of one run (Section IV's definitions, Q = R = I).
+/// Integrated performance indices of one run (Section IV's definitions, with the run's
+/// `critic.q`, `critic.r`: Q = R = I for the paper's runs).
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct Metrics {
     /// Horizon T, s.
@@ -132,6 +135,70 @@ pub struct Metrics {
     pub weight_clamped_steps: u64,
     /// Initial error e(0) = X(0) − X_d(0).
     pub e0: [f64; 6],
+    /// The IRL critic's result (`critic.law = "irl"` runs only; absent from the others' JSON).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub irl: Option<IrlMetrics>,
+}
+
+/// What the IRL critic learnt, against the Riccati optimum of the run's true closed-loop error
+/// dynamics (`lqr::closed_loop_model_riccati_qr` for the run's reading, gains, Q and R).
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct IrlMetrics {
+    /// Learned P per axis at T, `[p11, p12, p22]` (0 on an axis that never updated).
+    pub p_learned: [[f64; 3]; 3],
+    /// The Riccati P* per axis, `[p11, p12, p22]`.
+    pub p_riccati: [[f64; 3]; 3],
+    /// `‖P − P*‖_F / ‖P*‖_F` per axis.
+    pub p_rel_err: [f64; 3],
+    /// The gains flying at T per axis, `u_e = −[k1, k2]·[e_p, e_v]` (+ probe while it runs).
+    pub gains: [[f64; 2]; 3],
+    /// When each axis converged (learning stopped, policy held), s; NaN (null) if it did not.
+    pub axis_converged_s: [f64; 3],
+    /// `λ_min(N)` per axis at its last accepted update (0 if none).
+    pub sigma_accepted: [f64; 3],
+    /// `λ_min(N)/(tr N/3)` per axis at its last accepted update.
+    pub sigma_rel_accepted: [f64; 3],
+    /// The relative Bellman residual per axis at T, and when the axis converged.
+    pub bellman_residual: [f64; 3],
+    /// See `bellman_residual`.
+    pub bellman_residual_at_convergence: [f64; 3],
+    /// When the residual guard put an axis back on u_e = 0 (NaN/null: never).
+    pub axis_fallback_s: [f64; 3],
+    /// Counters and times of the learner.
+    pub stats: crate::control::IrlStats,
+    /// What it learnt, as the next episode loads it.
+    pub snapshot: crate::control::IrlSnapshot,
+}
+
+impl IrlMetrics {
+    /// From the learner at the end of the run `spec`.
+    fn of(c: &crate::control::IrlCritic, spec: &RunSpec) -> Self {
+        let k = &spec.controller;
+        let want = crate::control::lqr::closed_loop_model_riccati_qr(
+            k.reading,
+            &k.kp,
+            &k.kv,
+            &k.critic.q,
+            &k.critic.r,
+        );
+        let got = c.p();
+        let flat = |p: &nalgebra::Matrix2<f64>| [p[(0, 0)], p[(0, 1)], p[(1, 1)]];
+        let acc = c.sigma_accepted();
+        IrlMetrics {
+            p_learned: std::array::from_fn(|a| flat(&got[a])),
+            p_riccati: std::array::from_fn(|a| flat(&want[a])),
+            p_rel_err: std::array::from_fn(|a| (got[a] - want[a]).norm() / want[a].norm()),
+            gains: c.gains(),
+            axis_converged_s: c.axis_converged_s(),
+            sigma_accepted: acc.map(|x| x.0),
+            sigma_rel_accepted: acc.map(|x| x.1),
+            bellman_residual: c.bellman_residual().map(|x| x.0),
+            bellman_residual_at_convergence: c.bellman_residual().map(|x| x.1),
+            axis_fallback_s: c.axis_fallback_s(),
+            stats: *c.stats(),
+            snapshot: c.snapshot(),
+        }
+    }
 }
 
 /// Time series of one run, sampled every `sample_every` steps (for CSVs and figures).
@@ -350,6 +417,10 @@ impl<'a> ClosedLoop<'a> {
             p: plant.p,
             v: plant.v,
         });
+        if let Some(s) = &spec.critic_in {
+            ctrl.load_critic(s)
+                .with_context(|| format!("the critic snapshot of {}", spec.key))?;
+        }
         let has_critic = !ctrl.weights().is_empty();
         Ok(ClosedLoop {
             spec,
@@ -426,10 +497,11 @@ impl<'a> ClosedLoop<'a> {
             m.e0 = out.e.into();
         }
         let ep = Vec3::new(out.e[0], out.e[1], out.e[2]);
-        let ee = out.e.norm_squared();
+        let c = &self.spec.controller.critic;
+        let ee = weighted(&out.e, &c.q);
         let w_e = if k == 0 { 0.5 * dt } else { dt };
-        m.j_e += ee * w_e + out.u_e.norm_squared() * dt;
-        m.j_u += ee * w_e + out.u.norm_squared() * dt;
+        m.j_e += ee * w_e + weighted(&out.u_e, &c.r) * dt;
+        m.j_u += ee * w_e + weighted(&out.u, &c.r) * dt;
         for a in 0..3 {
             m.u_index[a] += out.u[a] * out.u[a] * dt;
         }
@@ -479,7 +551,9 @@ impl<'a> ClosedLoop<'a> {
         let steps = self.schedule.steps;
         let r_end = self.reference.sample(steps as f64 * dt);
         let (ep_end, ev_end) = (self.plant.p - r_end.p, self.plant.v - r_end.v);
-        let ee_end = ep_end.norm_squared() + ev_end.norm_squared();
+        let c = &self.spec.controller.critic;
+        let ee_end = weighted(&ep_end, &c.q.fixed_rows::<3>(0).into_owned())
+            + weighted(&ev_end, &c.q.fixed_rows::<3>(3).into_owned());
         let m = &mut self.metrics;
         m.j_e += 0.5 * dt * ee_end;
         m.j_u += 0.5 * dt * ee_end;
@@ -492,12 +566,23 @@ impl<'a> ClosedLoop<'a> {
         } else {
             f64::NAN
         };
+        m.irl = self.ctrl.irl().map(|c| IrlMetrics::of(c, self.spec));
         RunResult {
             spec: self.spec.clone(),
             metrics: self.metrics,
             trace: self.trace,
         }
     }
+}
+
+/// `xᵀ diag(w) x`. With unit weights it is exactly `x.norm_squared()` (the same products,
+/// summed in the same order), so the paper's Q = R = I runs are unchanged to the last bit.
+fn weighted<const N: usize>(x: &nalgebra::SVector<f64, N>, w: &nalgebra::SVector<f64, N>) -> f64 {
+    let mut s = 0.0;
+    for i in 0..N {
+        s += w[i] * x[i] * x[i];
+    }
+    s
 }
 
 /// The last time ‖Ŵ(t) − Ŵ(T)‖ exceeds 5 % of max_t ‖Ŵ(t)‖; 0 with no or all-zero weights.
