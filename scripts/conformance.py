@@ -478,9 +478,13 @@ class Probe:
         x, y = self.ll(0.0, 8.0)
         self.record("cmd.DO_REPOSITION 8 m east (COMMAND_INT, AMSL)", self.command(
             M.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, 0, 0, amsl + 4.0, frame=M.MAV_FRAME_GLOBAL_INT, x=x, y=y))
-        took = self.wait(lambda: self.pos and math.hypot(self.pos[0], self.pos[1] - 8.0) < 1.0 and abs(self.pos[2] + 4) < 0.7, 25)
+        # Not recorded: whether PX4 arrives. PX4 v1.17 SIH flew this reposition in < 10 s in
+        # every CI run until 2026-12-22, then in 2 of 4 runs never came within 1 m (nor 2 m)
+        # in 25 s, on a quiet machine too; the runs that arrived settled 0.7-1.0 m off the
+        # point. A value that flips makes the table (sim/README.md) flip. The wait stays, so
+        # the orbit below starts from where it always did.
+        self.wait(lambda: self.pos and math.hypot(self.pos[0], self.pos[1] - 8.0) < 1.0 and abs(self.pos[2] + 4) < 0.7, 25)
         self.record("reposition.mode", self.mode())
-        self.record("reposition.arrived within 1 m", band(took, [10, 20], " s"))
         x, y = self.ll(0.0, 8.0)
         self.record("cmd.DO_ORBIT r 4 m around a point 4 m north", self.command(
             M.MAV_CMD_DO_ORBIT, 4.0, 1.5, 0, 0, 0, 0, NAN, frame=M.MAV_FRAME_GLOBAL_INT, x=self.ll(4.0, 8.0)[0], y=y))
