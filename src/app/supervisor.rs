@@ -206,25 +206,12 @@ impl Supervisor {
         &mut self,
         timeout: Duration,
         what: &str,
-        mut pred: F,
+        pred: F,
     ) -> Result<Wait, Interrupt>
     where
         F: FnMut(&Supervisor) -> bool,
     {
-        let start = Instant::now();
-        let deadline = start + timeout;
-        let every = self.wall(5.0);
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.wait(left.min(every), &mut pred).await? {
-                Wait::Met => return Ok(Wait::Met),
-                Wait::Timeout if left <= every => return Ok(Wait::Timeout),
-                Wait::Timeout => {
-                    let secs = start.elapsed().as_secs_f64() * self.shared.cfg.time_scale;
-                    tracing::info!("{what}: {secs:.0} s");
-                }
-            }
-        }
+        self.wait_ticking(timeout, what, false, pred).await
     }
 
     /// [`Supervisor::wait_reporting`] in flight: also the position stream's rate, every
@@ -233,6 +220,21 @@ impl Supervisor {
         &mut self,
         timeout: Duration,
         what: &str,
+        pred: F,
+    ) -> Result<Wait, Interrupt>
+    where
+        F: FnMut(&Supervisor) -> bool,
+    {
+        self.wait_ticking(timeout, what, true, pred).await
+    }
+
+    /// The loop of [`Self::wait_reporting`] and [`Self::wait_flying`]: the progress line every
+    /// 5 s and, with `rates`, the rate watch every [`RATE_TICK_S`].
+    async fn wait_ticking<F>(
+        &mut self,
+        timeout: Duration,
+        what: &str,
+        rates: bool,
         mut pred: F,
     ) -> Result<Wait, Interrupt>
     where
@@ -240,7 +242,8 @@ impl Supervisor {
     {
         let start = Instant::now();
         let deadline = start + timeout;
-        let (tick, every) = (self.wall(RATE_TICK_S), self.wall(5.0));
+        let every = self.wall(5.0);
+        let tick = if rates { self.wall(RATE_TICK_S) } else { every };
         let mut next_report = start + every;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
@@ -248,7 +251,9 @@ impl Supervisor {
                 Wait::Met => return Ok(Wait::Met),
                 Wait::Timeout if left <= tick => return Ok(Wait::Timeout),
                 Wait::Timeout => {
-                    self.watch_rates();
+                    if rates {
+                        self.watch_rates();
+                    }
                     if Instant::now() >= next_report {
                         next_report += every;
                         let secs = start.elapsed().as_secs_f64() * self.shared.cfg.time_scale;
