@@ -26,7 +26,7 @@ fn run(
 
 #[test]
 fn dr_and_adp1_track_the_paper_trajectory_under_both_disturbances() {
-    let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
+    let _slot = crate::util::rig::cpu_slot_blocking(); // CPU-heavy: one share
     // Given the paper's scenario (p(0) = [−5, 3, 2], the reference p_d(t) at 9 m), when DR or
     // ADP1 fly it under the Table 1 or the IV.B disturbance, then after 10 s the position error
     // stays bounded. The issue asked for < 5 cm; measured (T = 20 s, max after 10 s): DR 7.7 cm
@@ -79,7 +79,7 @@ fn dr_and_adp1_track_the_paper_trajectory_under_both_disturbances() {
 
 #[test]
 fn the_literal_reading_of_13_does_not_converge_in_position() {
-    let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
+    let _slot = crate::util::rig::cpu_slot_blocking(); // CPU-heavy: one share
     // Given (13) read literally, g⁺ = [0 I₃] keeps only the velocity rows: u_d = a_d − δ̂_v − Kv e_v.
     // Nothing feeds the position error back, so the initial offset e_p(0) = [−5, 3, −7] m is
     // never removed (only its rate is): this is why the backstepping reading is the default.
@@ -119,7 +119,7 @@ fn indices(m: &reproduce::Metrics) -> Vec<(&'static str, f64)> {
 
 #[test]
 fn reproduction_numbers_are_converged_in_dt() {
-    let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
+    let _slot = crate::util::rig::cpu_slot_blocking(); // CPU-heavy: one share
     // Given the nine Section IV runs at dt = 1 ms and dt = 0.25 ms, with the reproduction's
     // midpoint hold (the sampled controller holds u_k + ½(u_k − u_{k−1}) ≈ u(t_k + dt/2)),
     // then every index (J_u, J_e, E and U per axis) agrees within 0.5 %.
@@ -188,7 +188,7 @@ fn reproduction_numbers_are_converged_in_dt() {
 
 #[test]
 fn the_reproduction_is_deterministic() {
-    let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
+    let _slot = crate::util::rig::cpu_slot_blocking(); // CPU-heavy: one share
     let a = reproduce::json(&reproduce::run_all(6.0, 1e-3, Hold::Midpoint, 1.0).unwrap());
     let b = reproduce::json(&reproduce::run_all(6.0, 1e-3, Hold::Midpoint, 1.0).unwrap());
     assert_eq!(a, b);
@@ -296,7 +296,7 @@ fn linear_max_after_10s(dist: &Disturbance, kp: f64, kv: f64, w0: f64, horizon: 
 
 #[test]
 fn the_5_cm_bound_is_below_the_observers_floor_with_the_papers_parameters() {
-    let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
+    let _slot = crate::util::rig::cpu_slot_blocking(); // CPU-heavy: one share
     // Why "position error < 0.05 m after 10 s" fails for DR and ADP1: with the paper's
     // w0 = 10 and K, the ESO's lag alone leaves more than 5 cm. Given the linearised loop (exact
     // feed-forward, δ̃ = s(s + 2w0)/(s + w0)² δ, (s + Kp)(s + Kv) e_p = δ̃), its steady-state

@@ -114,7 +114,7 @@ fn fly_model(
 
 #[test]
 fn predicting_the_state_over_the_round_trip_holds_near_clean_and_beats_no_prediction() {
-    let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
+    let _slot = crate::util::rig::cpu_slot_blocking(); // CPU-heavy: one share
     let clean = fly(0, false);
     println!("round trip 0 ms: RMS {clean:.3} m");
     // Measured with the inner loop's lags identified in flight (which helps the uncompensated
@@ -237,7 +237,7 @@ fn fly_dt(
 /// SIH's 50 ms (every model but `px4`) cycles at the tilt limit.
 #[test]
 fn every_attitude_model_holds_a_260ms_round_trip_with_the_inner_loop_identified() {
-    let _slot = crate::util::rig::flight_slot_blocking();
+    let _slot = crate::util::rig::cpu_slot_blocking(); // CPU-heavy: one share
     // (model, attitude-loop lag range, motor-lag range) the identification must land in (s).
     let models = [
         (AttitudeModelKind::Ideal, (0.0, 0.03), (0.0, 0.02)),

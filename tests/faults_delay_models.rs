@@ -10,7 +10,7 @@
 use std::time::Duration;
 
 use crate::util::fault_proxy::Faults;
-use crate::util::rig::{Rig, bridge_config, flight_slot, fly_with, init_tracing, wall};
+use crate::util::rig::{Rig, bridge_config, flight_pair_slot, fly_with, init_tracing, wall};
 use adp_bridge::app::EndAction;
 
 // 2, not 4: the proxy's delays and the tasks' scheduling are wall-clock, so a loaded machine's
@@ -40,11 +40,11 @@ struct Flown {
 }
 
 /// A model's clean flight (seed 1) and its delayed one (seed 100) at `rate_hz`, side by side
-/// in one flight slot: two sims, proxies and bridges at speed 2 load the machine as one flight
-/// at speed 4 does (well under a core), and each pair holds the slot for one flight's time.
+/// (two flights' share of the flight budget: two sims, proxies and bridges at speed 2, well
+/// under a core).
 async fn fly_pair(model: &str, rate_hz: f64) -> (Flown, Flown) {
     init_tracing();
-    let _slot = flight_slot().await;
+    let _slot = flight_pair_slot().await;
     tokio::join!(
         fly(model, rate_hz, 1, false),
         fly(model, rate_hz, 100, true)

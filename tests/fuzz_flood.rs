@@ -135,7 +135,12 @@ struct LastRow {
 
 async fn fly(with_flood: bool) -> Flight {
     init_tracing();
-    let _slot = support::flight_slot().await;
+    // The flood keeps a core busy: that flight flies alone, the clean one beside another.
+    let _slot = if with_flood {
+        support::flight_alone_slot().await
+    } else {
+        support::flight_slot().await
+    };
     let mut rig = Rig::start(SPEED, 11, demo_sim());
     let mut cfg = bridge_config("paper", PAPER_S, EndAction::Hold, SPEED);
     // See tests/faults_link.rs RIG_STALE_MS: the rig, not the link, must not trip it.

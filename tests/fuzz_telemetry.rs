@@ -110,7 +110,7 @@ proptest! {
     /// Any mix of frames from any system, before and after locking onto the autopilot.
     #[test]
     fn telemetry_path_never_panics(specs in proptest::collection::vec(junk::spec(0..=255), 1..8)) {
-        let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
+        let _slot = crate::util::rig::cpu_slot_blocking(); // CPU-heavy: one share
         for mut filter in [new_filter(), locked_filter()] {
             let mut t = Tally::default();
             for s in &specs {
@@ -147,7 +147,7 @@ proptest! {
     /// After locking onto sysid 1, nothing from another system gets through, whatever it is.
     #[test]
     fn foreign_systems_never_pass_the_filter(specs in proptest::collection::vec(junk::spec(2..=255), 1..8)) {
-        let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
+        let _slot = crate::util::rig::cpu_slot_blocking(); // CPU-heavy: one share
         let mut filter = locked_filter();
         let mut t = Tally::default();
         for s in &specs {
@@ -164,7 +164,7 @@ proptest! {
 /// out-of-range enums) from the target autopilot, v1 and v2: counted, never a panic.
 #[test]
 fn every_message_id_with_extreme_fields() {
-    let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
+    let _slot = crate::util::rig::cpu_slot_blocking(); // CPU-heavy: one share
     let mut t = Tally::default();
     let mut filter = locked_filter();
     let ids = junk::known_ids();

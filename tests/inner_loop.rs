@@ -92,7 +92,7 @@ fn hover(law_cfg: &FlightLawConfig, attitude: AttitudeModelKind, seconds: f64) -
 
 #[test]
 fn yesterdays_controller_limit_cycles_on_the_px4_model_and_todays_does_not() {
-    let _slot = crate::util::rig::flight_slot_blocking(); // CPU-heavy: not beside a flight
+    let _slot = crate::util::rig::cpu_slot_blocking(); // CPU-heavy: one share
     let old = FlightLawConfig {
         observer_input: ObserverInput::Command,
         attitude_lag_s: 0.0,

@@ -1,7 +1,7 @@
 //! The one integration-test binary (ripgrep's layout): each module below was a test binary of
-//! its own; helpers live in [`util`]. Flights on the wall clock (adp-sim, the binary) hold
-//! `util::rig::flight_slot` so they never run at the same time; the fake-vehicle flights run
-//! on tokio's paused clock and need no slot.
+//! its own; helpers live in [`util`]. Flights on the wall clock (adp-sim, the binary) hold a
+//! share of `util::rig::FLIGHT` (two flights side by side at most), CPU-heavy tests all of it;
+//! the fake-vehicle flights run on tokio's paused clock and need no share.
 
 mod util;
 

@@ -11,19 +11,73 @@ use adp_sim::vehicle::TruthRow;
 
 use super::fault_proxy::FaultProxy;
 
-/// One flight at a time per test binary: each flight runs a sim, the proxy and a bridge on
-/// the wall clock (at speed 4 the stale-telemetry limit is 50 ms of wall time), so flights
-/// in parallel on a 2-core machine starve each other. Hold the guard for the whole flight.
-static FLIGHT: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+/// The load budget of the test binary, in flights: a flight runs a sim, the proxy and a
+/// bridge on the wall clock (at speed 4 the stale-telemetry limit is 50 ms of wall time) and
+/// keeps ≈ 0.2 of a core busy; a CPU-heavy test (the proptests, the closed-loop simulations)
+/// keeps one core busy and takes one share too. So at most [`FLIGHT_SLOTS`] of them run side
+/// by side on a 2-core machine, and a flight never shares the machine with more than one
+/// busy core. Hold the permit for the whole flight (a proptest: for each case). The semaphore
+/// is fair (first come, first served): a test waiting for two shares is not starved by single
+/// flights that queue after it. `ADP_TEST_FLIGHTS=1` flies one at a time, as before.
+static FLIGHT: std::sync::LazyLock<tokio::sync::Semaphore> =
+    std::sync::LazyLock::new(|| tokio::sync::Semaphore::new(flight_slots() as usize));
 
-/// See [`FLIGHT`] (async tests).
-pub async fn flight_slot() -> tokio::sync::MutexGuard<'static, ()> {
-    FLIGHT.lock().await
+/// Flights side by side (`ADP_TEST_FLIGHTS`, default 2).
+pub const FLIGHT_SLOTS: u32 = 2;
+
+fn flight_slots() -> u32 {
+    std::env::var("ADP_TEST_FLIGHTS")
+        .ok()
+        .and_then(|v| v.parse::<u32>().ok())
+        .filter(|&n| n >= 1)
+        .unwrap_or(FLIGHT_SLOTS)
 }
 
-/// See [`FLIGHT`] (plain tests, outside any runtime).
-pub fn flight_slot_blocking() -> tokio::sync::MutexGuard<'static, ()> {
-    FLIGHT.blocking_lock()
+/// A share of [`FLIGHT`]: released on drop.
+pub type Slot = tokio::sync::SemaphorePermit<'static>;
+
+/// `n` flights' worth of [`FLIGHT`] (at most all of it).
+async fn slots(n: u32) -> Slot {
+    FLIGHT
+        .acquire_many(n.min(flight_slots()))
+        .await
+        .expect("the flight semaphore is never closed")
+}
+
+/// `n` flights' worth of [`FLIGHT`] outside any runtime.
+fn slots_blocking(n: u32) -> Slot {
+    if let Ok(p) = FLIGHT.try_acquire_many(n.min(flight_slots())) {
+        return p;
+    }
+    tokio::runtime::Builder::new_current_thread()
+        .build()
+        .expect("a current-thread runtime")
+        .block_on(slots(n))
+}
+
+/// One wall-clock flight's share of [`FLIGHT`] (async tests).
+pub async fn flight_slot() -> Slot {
+    slots(1).await
+}
+
+/// Two flights' share of [`FLIGHT`]: two flights flown side by side by one test.
+pub async fn flight_pair_slot() -> Slot {
+    slots(2).await
+}
+
+/// All of [`FLIGHT`]: a flight that loads the machine itself (a flood of frames) flies alone.
+pub async fn flight_alone_slot() -> Slot {
+    slots(u32::MAX).await
+}
+
+/// One wall-clock flight's share of [`FLIGHT`] (plain tests, outside any runtime).
+pub fn flight_slot_blocking() -> Slot {
+    slots_blocking(1)
+}
+
+/// A CPU-heavy test's share of [`FLIGHT`] (one core's worth; plain tests).
+pub fn cpu_slot_blocking() -> Slot {
+    slots_blocking(1)
 }
 
 /// Quiet logging by default (`RUST_LOG=info` to see the bridge).
