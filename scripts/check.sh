@@ -13,8 +13,8 @@ cargo fmt --all --check
 # the builds are CPU bound (≈ 13 min of both cores from a fresh clone). So: build the binaries
 # the flights fly first, start the flights, and build everything else beside them at nice 19
 # (CFS gives a nice-19 task ≈ 1.5 % of a core a nice-0 task wants: the flights keep their
-# timing); the tests run once both are done, on a quiet machine (their own flights are
-# wall-clock too). The flights fly a copy of the binaries (cargo test relinks
+# timing); the tests run once both are done, with only the light adp-sim missions beside them
+# (their own flights are wall-clock too). The flights fly a copy of the binaries (cargo test relinks
 # target/debug/adp-bridge with the dev-dependencies' features while they run).
 step "cargo build --workspace --bins (what the SITL flights and the mission scripts fly)"
 cargo build --workspace --bins
@@ -44,9 +44,6 @@ px4_group() {
 
     step "adp-sim against the real PX4 SITL: scripts/conformance.sh (fails on an unlisted difference)"
     scripts/conformance.sh
-
-    step "pymavlink and MAVSDK missions against adp-sim"
-    scripts/run_missions.sh
 }
 
 ardupilot_group() {
@@ -77,6 +74,12 @@ ardupilot_group() {
     done
 }
 
+# adp-sim only, no kit: flown beside `cargo test` (below).
+missions_group() {
+    step "pymavlink and MAVSDK missions against adp-sim"
+    scripts/run_missions.sh
+}
+
 service_group() {
     step "the Debian package and its service (scripts/deb_smoke.sh, issue 22): build, dpkg -i, the unit's ExecStart against adp-sim started 20 s later, idle, SIGUSR1 flies and lands, SIGTERM exits 0, purge"
     ADP_BRIDGE_BIN="$ADP_BRIDGE" scripts/deb_smoke.sh
@@ -86,9 +89,10 @@ service_group() {
 # instead of 677 s, but two fresh-clone runs of three then failed on timing in the PX4 group's
 # conformance probe and in the killed-SITL check, with both SITLs, two bridges and the serial
 # relay on two cores. Sequential is what held in every run before.
-step "the SITL flights start, in the background (their log follows the tests): PX4 (flight, hover, conformance; then the adp-sim missions), then ArduPilot (flight, glitch, killed, serial at 921600 and 115200), then the .deb's service on adp-sim"
-( px4_group; ardupilot_group; service_group ) > "$sitl_log" 2>&1 &
+step "the SITL flights start, in the background (their log follows the tests): PX4 (flight, hover, conformance), then ArduPilot (flight, glitch, killed, serial at 921600 and 115200)"
+( px4_group; ardupilot_group ) > "$sitl_log" 2>&1 &
 sitl_pid=$!
+side_pid=""
 # Whatever fails below, the flights are stopped (each fly.sh stops its SITL on TERM) and their
 # log shown.
 kill_tree() {
@@ -96,15 +100,20 @@ kill_tree() {
     for child in $(pgrep -P "$1" || true); do kill_tree "$child"; done
     kill -TERM "$1" 2>/dev/null || true
 }
-stop_sitl() {
-    if kill -0 "$sitl_pid" 2>/dev/null; then
-        kill_tree "$sitl_pid"
-        wait "$sitl_pid" 2>/dev/null || true
-        echo "(the SITL flights were stopped; their log so far:)"
-        cat "$sitl_log"
+stop_bg() { # PID LOG WHAT
+    if [[ -n "$1" ]] && kill -0 "$1" 2>/dev/null; then
+        kill_tree "$1"
+        wait "$1" 2>/dev/null || true
+        echo "(the $3 were stopped; their log so far:)"
+        cat "$2"
     fi
 }
-trap stop_sitl EXIT
+stop_all() {
+    stop_bg "$sitl_pid" "$sitl_log" "SITL flights"
+    stop_bg "$side_pid" "$side_log" "adp-sim missions and the service check"
+}
+side_log="$bins/side.log"
+trap stop_all EXIT
 
 step "cargo clippy --workspace --all-targets -- -D warnings (nice 19, beside the flights)"
 nice -n 19 cargo clippy --workspace --all-targets -- -D warnings
@@ -118,16 +127,33 @@ nice -n 19 cargo test --workspace --no-run
 step "waiting for the SITL flights"
 sitl_rc=0
 wait "$sitl_pid" || sitl_rc=$?
-trap - EXIT
 cat "$sitl_log"
-rm -rf "$bins"
 if [ "$sitl_rc" -ne 0 ]; then
     echo "the SITL flights failed (exit $sitl_rc): see their log above" >&2
     exit "$sitl_rc"
 fi
 
+# The adp-sim missions and the .deb's service check fly adp-sim on the wall clock with
+# generous timeouts and take little CPU (a sim, a client, a bridge); `cargo test` spends most of
+# its time waiting on its own wall-clock flights (≈ 15 % of a core) and holds under two busy
+# loops (issue 21). So they run side by side, on the machine the SITL flights have left.
+step "the adp-sim missions (pymavlink, MAVSDK), then the .deb's service on adp-sim, in the background beside cargo test (their log follows it)"
+( missions_group; service_group ) > "$side_log" 2>&1 &
+side_pid=$!
+
 step "cargo test --workspace"
 cargo test --workspace
+
+step "waiting for the adp-sim missions and the service check"
+side_rc=0
+wait "$side_pid" || side_rc=$?
+trap - EXIT
+cat "$side_log"
+rm -rf "$bins"
+if [ "$side_rc" -ne 0 ]; then
+    echo "the adp-sim missions or the service check failed (exit $side_rc): see their log above" >&2
+    exit "$side_rc"
+fi
 
 step "docs: every relative link resolves, the docs' cheap commands still run (scripts/check_docs.sh)"
 # The debug binaries cargo test built.
