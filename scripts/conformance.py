@@ -525,7 +525,11 @@ class Probe:
         dn, de = p1[0] - p0[0], p1[1] - p0[1]
         along = dn * math.cos(yaw) + de * math.sin(yaw)
         across = -dn * math.sin(yaw) + de * math.cos(yaw)
-        self.record("manual.stick forward", f"{'moved forward' if along > 0.5 and abs(across) < 0.7 * along else f'moved {along:.1f} m forward, {across:.1f} m right'}, mode {self.mode()}")
+        # Forward is the nearest of the four stick directions (within 45°): a swapped or flipped
+        # axis lands 90° or 180° off. PX4 drifts sideways after its takeoff (one run: 1.7 m
+        # forward, 1.2 m right, 35°), so a tighter cone flips from run to run.
+        forward = along > 0.5 and abs(across) < along
+        self.record("manual.stick forward", f"{'moved forward' if forward else f'moved {along:.1f} m forward, {across:.1f} m right'}, mode {self.mode()}")
         self.sticks = None
         lost = self.wait(lambda: self.mode() != "POSCTL", 3)
         self.record("manual.loss → mode", f"{self.mode()} after {band(lost, [0.2, 2.0], ' s')}, system_status={self.status}")
