@@ -2,6 +2,8 @@
 
 use crate::util::fake as bridge_common;
 
+use std::time::Duration;
+
 use adp_bridge::app::{EndAction, Outcome};
 use bridge_common::*;
 
@@ -224,6 +226,90 @@ fn a_2s_blackout_mid_track_is_ridden_through_and_resumed() {
 #[test]
 fn a_single_300ms_gap_is_ridden_through_and_resumed() {
     blackout_resumes(0.3);
+}
+
+/// The bridge's link (a TCP "serial port") pulled out 5 s after arming (2 s into the circle)
+/// for `out` vehicle s and plugged back in: with `link.reconnect` the port is reopened, the gap
+/// ridden through and the plan resumed, as for a blackout; the vehicle is never abandoned.
+async fn fly_unplugged(
+    out: f64,
+) -> (
+    anyhow::Result<adp_bridge::app::Summary>,
+    FakeLog,
+    crate::util::cable::CableLog,
+) {
+    let opts = FakeOpts::default();
+    let speed = opts.speed;
+    let cable = crate::util::cable::Cable::start().await;
+    let fake = Fake::start(cable.vehicle_port, opts).await;
+    let mut cfg = track_config();
+    cfg.time_scale = speed;
+    cfg.connect = format!("tcpout:127.0.0.1:{}", cable.port);
+    cfg.link.reconnect = true;
+    let conn = connect_tcp(cable.port).await;
+    let cfg = adp_bridge::app::Config::try_from(cfg).unwrap();
+    let flog = fake.log.clone();
+    let pull = async {
+        while flog.lock().unwrap().armed_at.is_none() {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        tokio::time::sleep(Duration::from_secs_f64(5.0 / speed)).await;
+        cable.unplug(Duration::from_secs_f64(out / speed));
+        std::future::pending::<()>().await
+    };
+    let run = adp_bridge::app::run_on(cfg, conn, std::future::pending::<()>());
+    let r = tokio::time::timeout(Duration::from_secs(60), async {
+        tokio::select! {
+            r = run => r,
+            () = pull => unreachable!(),
+        }
+    })
+    .await
+    .expect("bridge run timed out");
+    let clog = cable.log.lock().unwrap().clone();
+    (r, fake.stop().await, clog)
+}
+
+#[test]
+fn an_unplugged_link_is_reopened_ridden_through_and_resumed() {
+    let (r, log, cable) = rt().block_on(fly_unplugged(0.3));
+    let s = r.unwrap_or_else(|e| panic!("the flight failed: {e:#}"));
+    s.print();
+    assert_eq!((cable.unplugs, cable.connections), (1, 2), "{cable:?}");
+    assert!(cable.lost_frames > 0, "{cable:?}");
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(!s.armed_at_end && !log.armed, "landed and disarmed");
+    let gaps = &s.timeline.gaps;
+    assert_eq!(gaps.len(), 1, "{gaps:?}");
+    let g = &gaps[0];
+    assert_eq!(
+        g.outcome,
+        adp_bridge::app::summary::GapOutcome::Resumed,
+        "{g}"
+    );
+    assert!(
+        g.plan_t > 4.5 && g.plan_t < 5.5,
+        "stopped 2 s into the track: {g}"
+    );
+    assert_eq!(s.timeline.resumes, 1);
+    assert_eq!(log.commands_of(400).len(), 1, "armed once");
+    assert_eq!(log.set_modes(6.0, 0.0), 2, "OFFBOARD entered twice");
+    assert_eq!(log.commands_of(21).len(), 1, "one NAV_LAND, at the end");
+    assert!(s.metrics.rms() < 0.2, "RMS {}", s.metrics.rms());
+}
+
+#[test]
+fn an_unplugged_link_that_stays_out_lands_when_it_returns() {
+    // Out for 20 s: longer than mission.resume_within_s (10 s), shorter than the reopening's
+    // budget (link.connect_timeout_s, 30 s). The vehicle is landed once the port opens again.
+    let (r, log, cable) = rt().block_on(fly_unplugged(20.0));
+    let e = err_text(&r);
+    println!("{e}");
+    assert_eq!((cable.unplugs, cable.connections), (1, 2), "{cable:?}");
+    assert!(e.contains("not back within"), "{e}");
+    assert!(e.contains("LAND; landed and disarmed"), "{e}");
+    assert!(!log.armed, "disarmed");
+    assert_eq!(log.set_modes(6.0, 0.0), 1, "OFFBOARD never re-entered");
 }
 
 #[test]

@@ -163,15 +163,14 @@ impl Loop {
             q,
             thrust,
         );
-        match self.shared.conn.send(&self.shared.header(), &msg).await {
-            Ok(_) => {
-                self.shared
-                    .stats
-                    .tx_setpoints
-                    .fetch_add(1, Ordering::Relaxed);
-            }
-            Err(e) => tracing::warn!("setpoint send failed: {e}"),
+        let r = self.shared.conn.send(&self.shared.header(), &msg).await;
+        if r.is_ok() {
+            self.shared
+                .stats
+                .tx_setpoints
+                .fetch_add(1, Ordering::Relaxed);
         }
+        self.shared.note_send("SET_ATTITUDE_TARGET", &r);
     }
 
     /// The round trip (vehicle s) the step on `s` compensates: from the measurement to when the

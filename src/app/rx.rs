@@ -35,7 +35,8 @@ pub async fn run(shared: Arc<Shared>) {
                 continue;
             }
             Err(e) if shared.cfg.link.reconnect && shared.conn.can_reopen() => {
-                // link.reconnect: the supervisor treats it as a heartbeat loss meanwhile.
+                // link.reconnect: a heartbeat loss for the supervisor meanwhile (in flight: the
+                // telemetry gap it rides through).
                 shared.event(Event::LinkDown(e.to_string()));
                 if !reconnect(&shared, &e).await {
                     break;

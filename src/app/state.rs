@@ -205,7 +205,7 @@ pub enum Event {
     /// The transport failed (fatal).
     LinkFailed(String),
     /// The transport died and is being reopened (`link.reconnect`): a heartbeat loss until
-    /// the autopilot is heard again.
+    /// the autopilot is heard again; in flight, the telemetry gap that follows is ridden through.
     LinkDown(String),
     /// STATUSTEXT from the target (also logged by the receive task).
     StatusText {
@@ -283,6 +283,10 @@ pub struct Stats {
     pub events_dropped: AtomicU64,
     /// Outgoing messages dropped because the send queue was full.
     pub tx_dropped: AtomicU64,
+    /// Sends the transport refused (a dead link being reopened fails every one).
+    pub tx_failed: AtomicU64,
+    /// The last send failed ([`Shared::note_send`]: a failure is said once per streak).
+    pub tx_failing: std::sync::atomic::AtomicBool,
 }
 
 /// Capacity of the supervisor's event queue.
@@ -369,6 +373,7 @@ impl Stats {
             tx_other: l(&self.tx_other),
             events_dropped: l(&self.events_dropped),
             tx_dropped: l(&self.tx_dropped),
+            tx_failed: l(&self.tx_failed),
         }
     }
 }
@@ -404,6 +409,8 @@ pub struct LinkCounts {
     pub events_dropped: u64,
     /// See [`Stats::tx_dropped`].
     pub tx_dropped: u64,
+    /// See [`Stats::tx_failed`].
+    pub tx_failed: u64,
 }
 
 impl LinkCounts {
@@ -493,6 +500,32 @@ impl Shared {
             && self.stats.tx_dropped.fetch_add(1, Ordering::Relaxed) == 0
         {
             tracing::warn!("send queue full: dropping outgoing messages (counted)");
+        }
+    }
+    /// A send's outcome (`what`: the message). Failures are counted; the first of a streak is
+    /// said, and so is its end: a dead link being reopened (`link.reconnect`) fails every send
+    /// until it is back, which would otherwise be a warning per heartbeat and TIMESYNC.
+    pub fn note_send<T>(&self, what: &str, r: &std::io::Result<T>) {
+        let failing = &self.stats.tx_failing;
+        match r {
+            Ok(_) if failing.swap(false, Ordering::Relaxed) => {
+                tracing::info!(
+                    "sending again ({} failed sends so far)",
+                    self.stats.tx_failed.load(Ordering::Relaxed)
+                );
+            }
+            Ok(_) => {}
+            Err(e) => {
+                self.stats.tx_failed.fetch_add(1, Ordering::Relaxed);
+                if !failing.swap(true, Ordering::Relaxed) {
+                    tracing::warn!(
+                        "{what} send failed: {e} (the failures that follow are counted, and \
+                         logged at debug, until a send succeeds)"
+                    );
+                } else {
+                    tracing::debug!("{what} send failed: {e}");
+                }
+            }
         }
     }
     /// Tell the supervisor. What the vehicle sends (COMMAND_ACK, PARAM_VALUE) is dropped, and

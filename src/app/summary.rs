@@ -492,8 +492,8 @@ impl Summary {
     fn print_link(&self) {
         let s = self;
         println!(
-            "positions skipped (a newer one was already there): {}; queues full: {} events, {} outgoing messages dropped",
-            s.metrics.skipped_positions, s.link.events_dropped, s.link.tx_dropped
+            "positions skipped (a newer one was already there): {}; queues full: {} events, {} outgoing messages dropped; {} sends failed (the link down)",
+            s.metrics.skipped_positions, s.link.events_dropped, s.link.tx_dropped, s.link.tx_failed
         );
         println!(
             "ignored: {} messages of other systems or components, {} answers of the autopilot to \

@@ -47,6 +47,10 @@ pub enum Interrupt {
     /// The autopilot's HEARTBEAT stopped.
     #[error("autopilot heartbeat lost")]
     HeartbeatLost,
+    /// The transport died and is being reopened (`link.reconnect`): a heartbeat loss, except
+    /// in flight, where it is the telemetry gap that follows (ridden through, then resumed).
+    #[error("link lost ({0}); reopening it (link.reconnect)")]
+    LinkDown(String),
     /// The transport failed.
     #[error("link failed: {0}")]
     LinkFailed(String),
@@ -292,7 +296,7 @@ impl Supervisor {
             // Reconnecting (link.reconnect): the heartbeat-loss rules apply until it is back.
             Event::LinkDown(e) => {
                 tracing::warn!("link lost: {e}");
-                Err(Interrupt::HeartbeatLost)
+                Err(Interrupt::LinkDown(e))
             }
             Event::Ambiguous(all) => Err(Interrupt::Ambiguous(all)),
             Event::MissionDone => {
@@ -375,7 +379,7 @@ impl Supervisor {
                 self.shared.cfg.connect,
                 self.shared.cfg.link.connect_timeout_s
             ),
-            Err(Interrupt::HeartbeatLost) => Ok(()), // stale loss notice; checked again later
+            Err(Interrupt::HeartbeatLost | Interrupt::LinkDown(_)) => Ok(()), // stale loss notice; checked again later
             Err(i) => bail!("waiting for the autopilot: {i}"),
         }
     }
@@ -570,7 +574,10 @@ impl Supervisor {
                 Ok(()) => break,
                 Err(e)
                     if !self.armed_by_us
-                        && matches!(interrupt(&e), Some(Interrupt::HeartbeatLost))
+                        && matches!(
+                            interrupt(&e),
+                            Some(Interrupt::HeartbeatLost | Interrupt::LinkDown(_))
+                        )
                         && restarts < 3 =>
                 {
                     restarts += 1;
@@ -618,7 +625,7 @@ impl Supervisor {
             {
                 Ok(Wait::Met) => return Ok(()),
                 Ok(Wait::Timeout) => bail!("autopilot HEARTBEAT did not come back"),
-                Err(Interrupt::HeartbeatLost) => continue,
+                Err(Interrupt::HeartbeatLost | Interrupt::LinkDown(_)) => continue,
                 Err(Interrupt::Safety(_)) => continue,
                 Err(i) => bail!("{i}"),
             }
@@ -691,7 +698,7 @@ impl Supervisor {
                 Ok(Wait::Met) => break,
                 Ok(Wait::Timeout) => bail!("not landed within {:.0} s", cfg.mission.land_timeout_s),
                 Err(Interrupt::Safety(_)) => continue,
-                Err(Interrupt::HeartbeatLost) => continue,
+                Err(Interrupt::HeartbeatLost | Interrupt::LinkDown(_)) => continue,
                 Err(i) => bail!("landing: {i}"),
             }
         }

@@ -4,6 +4,7 @@
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
+use mavlink::Message as _;
 use mavlink::dialects::common::MavMessage;
 use tokio::sync::mpsc;
 
@@ -26,12 +27,11 @@ pub async fn run(shared: Arc<Shared>, mut rx: mpsc::Receiver<MavMessage>) {
 }
 
 async fn send(shared: &Shared, msg: &MavMessage) {
-    match shared.conn.send(&shared.header(), msg).await {
-        Ok(_) => {
-            shared.stats.tx_other.fetch_add(1, Ordering::Relaxed);
-        }
-        Err(e) => tracing::warn!("send failed: {e}"),
+    let r = shared.conn.send(&shared.header(), msg).await;
+    if r.is_ok() {
+        shared.stats.tx_other.fetch_add(1, Ordering::Relaxed);
     }
+    shared.note_send(msg.message_name(), &r);
 }
 
 /// TIMESYNC requests to the locked autopilot, 4 per second (vehicle time): the round trip the

@@ -1,8 +1,10 @@
 //! The integration tests' helpers (one module for the one test binary, `tests/tests.rs`):
 //! [`fake`], a scripted PX4-like vehicle for faults adp-sim cannot produce; [`rig`], the
 //! bridge + adp-sim rig with the [`fault_proxy`] between them; [`junk`], malformed-frame makers;
-//! [`doc_keys`], the config keys a documented TOML file names.
+//! [`doc_keys`], the config keys a documented TOML file names; [`cable`], a link between the
+//! bridge and the fake that can be pulled out.
 
+pub mod cable;
 pub mod doc_keys;
 pub mod fake;
 pub mod fault_proxy;

@@ -217,7 +217,7 @@ impl Supervisor {
             {
                 Ok(_) => {}
                 // Nothing is commanded: a lost heartbeat or a safety trip changes nothing here.
-                Err(Interrupt::HeartbeatLost | Interrupt::Safety(_)) => {}
+                Err(Interrupt::HeartbeatLost | Interrupt::LinkDown(_) | Interrupt::Safety(_)) => {}
                 Err(i) => {
                     tracing::warn!("handed over: no longer watching: {i}");
                     return h;
@@ -239,15 +239,24 @@ impl Supervisor {
 
     /// Watch the controller fly until the plan is done or something stops it.
     async fn watch_flight(&mut self, plan: &FlyPlan) -> Result<Flown> {
-        let left = (plan.end_time() - self.shared.plan_t()).max(0.0);
-        let budget = self.wall(left + 30.0);
         let offboard = self.offboard_mode();
         let what = format!("flying ({:.0} s in all)", plan.end_time());
-        let r = self
-            .wait_flying(budget, &what, |s| {
-                s.mission_done || !s.view().armed || !s.in_mode(offboard)
-            })
-            .await;
+        let r = loop {
+            let left = (plan.end_time() - self.shared.plan_t()).max(0.0);
+            let budget = self.wall(left + 30.0);
+            match self
+                .wait_flying(budget, &what, |s| {
+                    s.mission_done || !s.view().armed || !s.in_mode(offboard)
+                })
+                .await
+            {
+                // A dead link being reopened (an unplugged serial cable, a dropped TCP
+                // connection; `link.reconnect`): nothing arrives, so the stale-telemetry trip
+                // follows within one stale limit and the gap is ridden through as any other.
+                Err(Interrupt::LinkDown(_)) => continue,
+                r => break r,
+            }
+        };
         match r {
             Ok(Wait::Met) if self.mission_done => Ok(Flown::Done),
             Ok(Wait::Met) => {
@@ -533,7 +542,8 @@ impl Supervisor {
         tokio::select! {
             ev = self.events.recv() => match ev {
                 Some(ev) => match self.handle(ev) {
-                    Ok(()) | Err(Interrupt::HeartbeatLost) | Err(Interrupt::Safety(_)) => {}
+                    Ok(())
+                    | Err(Interrupt::HeartbeatLost | Interrupt::LinkDown(_) | Interrupt::Safety(_)) => {}
                     Err(i) => return Err(anyhow!(i)),
                 },
                 None => bail!("event channel closed"),
@@ -600,7 +610,7 @@ impl Supervisor {
             Err(Interrupt::Safety(SafetyTrip::StaleTelemetry(ms))) => {
                 return Ok(Resumed::Stale(ms));
             }
-            Err(Interrupt::HeartbeatLost) => {
+            Err(Interrupt::HeartbeatLost | Interrupt::LinkDown(_)) => {
                 return Ok(Resumed::Stale(self.shared.stale_limit_ms()));
             }
             Err(Interrupt::Safety(t)) => {
@@ -624,7 +634,9 @@ impl Supervisor {
             }
             Err(e) => match interrupt(&e) {
                 Some(Interrupt::Safety(SafetyTrip::StaleTelemetry(ms))) => Ok(Resumed::Stale(*ms)),
-                Some(Interrupt::HeartbeatLost) => Ok(Resumed::Stale(self.shared.stale_limit_ms())),
+                Some(Interrupt::HeartbeatLost | Interrupt::LinkDown(_)) => {
+                    Ok(Resumed::Stale(self.shared.stale_limit_ms()))
+                }
                 _ => {
                     self.timeline.gaps[g].outcome =
                         GapOutcome::Abandoned(format!("OFFBOARD not re-entered: {e:#}"));
@@ -664,8 +676,10 @@ impl Supervisor {
             match r {
                 Ok(()) => break,
                 Err(e)
-                    if matches!(interrupt(&e), Some(Interrupt::HeartbeatLost))
-                        || e.downcast_ref::<CommandFailed>().is_some() =>
+                    if matches!(
+                        interrupt(&e),
+                        Some(Interrupt::HeartbeatLost | Interrupt::LinkDown(_))
+                    ) || e.downcast_ref::<CommandFailed>().is_some() =>
                 {
                     rounds += 1;
                     if rounds >= END_ROUNDS && self.heartbeat_fresh() {
@@ -700,7 +714,9 @@ impl Supervisor {
             {
                 Ok(Wait::Met) => return Ok(()),
                 Ok(Wait::Timeout) => continue,
-                Err(Interrupt::HeartbeatLost | Interrupt::Safety(_)) => continue,
+                Err(Interrupt::HeartbeatLost | Interrupt::LinkDown(_) | Interrupt::Safety(_)) => {
+                    continue;
+                }
                 Err(i) => bail!("{i}"),
             }
         }
