@@ -8,7 +8,7 @@
 # the flight completes (scripts/flight_checks.py, the ArduPilot bounds), the GCS read all
 # parameters and the mission while armed, and the vehicle's heartbeat never paused ≥ 3 s.
 # Needs root (fly.sh), a built adp-bridge ($ADP_BRIDGE), python3 with pymavlink ($PYTHON) and
-# MAVProxy (not in CI: `.venv/bin/pip install MAVProxy==1.8.75`, or $MAVPROXY).
+# MAVProxy (scripts/requirements.txt, in the venv scripts/check.sh makes; or $MAVPROXY). In CI.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ "${1:-}" = --inner ]; then
@@ -46,9 +46,13 @@ rc=${rc%,}
 "$ADP_BRIDGE" report "$out/flight.csv" --out "$out/report" --json "$out/report.json" | grep -v '\.png$'
 python3 scripts/flight_checks.py "$out" --max-rms "${MAX_RMS:-0.15}" --max-err "${MAX_ERR:-0.3}" --no-limit-cycle --no-refusals
 [ "$grc" = 0 ] || { echo "ardupilot_sitl_router: the GCS did not read everything during the flight" >&2; exit 1; }
-python3 - "$out/gcs.json" <<'EOF'
-import json, sys
+python3 - "$out/gcs.json" "$out/summary.txt" <<'EOF'
+import json, re, sys
 g = json.load(open(sys.argv[1]))
+m = re.search(r"^ignored: (\d+) messages of other systems or components, (\d+) answers", open(sys.argv[2]).read(), re.M)
+assert m and int(m.group(1)) > 0, "the router's and the GCS's traffic was not counted as ignored"
+print("ok   the bridge ignored %s messages of other systems (the router's, the GCS's) and %s of the autopilot's answers to them"
+      % (m.group(1), m.group(2)))
 assert g["max_vehicle_heartbeat_gap_s"] < 3.0, g
 print("ok   the GCS read %d/%d parameters and %d/%d mission items while armed; vehicle heartbeat gap ≤ %.2f s"
       % (g["params_received"], g["param_count"], g["mission_items"], g["mission_count"], g["max_vehicle_heartbeat_gap_s"]))

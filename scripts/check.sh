@@ -42,6 +42,11 @@ px4_group() {
     scripts/px4_sitl_hover.sh "$px4out/px4-hover"   # on failure its logs stay in $px4out
     rm -rf "$px4out"
 
+    step "real PX4 SITL over a serial line (PX4's serial MAVLink instance on a pty held to 921600 baud), unplugged for 0.5 s mid-track and plugged back in: reopened, ridden through, resumed; issue 22"
+    px4out=$(mktemp -d)
+    scripts/px4_sitl_serial.sh "$px4out/px4-serial"   # on failure its logs stay in $px4out
+    rm -rf "$px4out"
+
     step "adp-sim against the real PX4 SITL: scripts/conformance.sh (fails on an unlisted difference)"
     scripts/conformance.sh
 }
@@ -72,6 +77,11 @@ ardupilot_group() {
             scripts/ardupilot_sitl_serial.sh "$baud" "$serout/ap"   # on failure its logs stay in $serout
         rm -rf "$serout"
     done
+
+    step "real ArduPilot SITL behind MAVProxy with its default settings (4 Hz stream requests every 15 s), beside a GCS reading every parameter and the mission while armed: issue 22.3"
+    rtout=$(mktemp -d)
+    scripts/ardupilot_sitl_router.sh "$rtout/ap"   # on failure its logs stay in $rtout
+    rm -rf "$rtout"
 }
 
 # adp-sim only, no kit: flown beside `cargo test` (below).
@@ -89,7 +99,7 @@ service_group() {
 # instead of 677 s, but two fresh-clone runs of three then failed on timing in the PX4 group's
 # conformance probe and in the killed-SITL check, with both SITLs, two bridges and the serial
 # relay on two cores. Sequential is what held in every run before.
-step "the SITL flights start, in the background (their log follows the tests): PX4 (flight, hover, conformance), then ArduPilot (flight, glitch, killed, serial at 921600 and 115200)"
+step "the SITL flights start, in the background (their log follows the tests): PX4 (flight, hover, serial, conformance), then ArduPilot (flight, glitch, killed, serial at 921600 and 115200, behind MAVProxy)"
 ( px4_group; ardupilot_group ) > "$sitl_log" 2>&1 &
 sitl_pid=$!
 side_pid=""

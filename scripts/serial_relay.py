@@ -11,7 +11,9 @@ a radio modem does to a MAVLink link that a bare pty (which carries any rate) do
 Each direction moves at most baud / bits_per_byte bytes per second (8N1: 10 bits a byte),
 through a driver buffer of --buffer bytes (4096): what does not fit when it arrives is dropped
 and counted, as a UART without flow control drops it. A side that goes away (its socat killed:
-the cable unplugged) is reopened every 100 ms; the other side keeps running. Every --every
+the cable unplugged) is reopened every 100 ms; the other side keeps running, and what it sends
+meanwhile is lost (dropped, as bytes a UART sends into a pulled cable), with what was queued for
+the side that went. Every --every
 seconds and at SIGINT/SIGTERM it prints one JSON line per direction to stderr (bytes in, out,
 dropped, the largest queue) and, with --stats FILE, writes the final figures there. Exit 0.
 Standard library only.
@@ -75,17 +77,26 @@ class Lane:
         self.queue += data
         self.max_queue = max(self.max_queue, len(self.queue))
 
-    def drain(self, fd):
+    def drain(self, side):
+        """Write what the line's rate allows to `side`; a side that went away (EIO: its socat
+        killed, the cable unplugged) is closed and what was queued for it is lost."""
         now = time.monotonic()
         # At most 2 ms of the line's bytes at once (a UART's FIFO), at least one frame's worth.
         self.credit = min(self.credit + self.rate * (now - self.stamp), max(64.0, self.rate * 0.002))
         self.stamp = now
         n = min(int(self.credit), len(self.queue))
-        if n <= 0 or fd is None:
+        if n <= 0 or side.fd is None:
             return
         try:
-            w = os.write(fd, bytes(self.queue[:n]))
+            w = os.write(side.fd, bytes(self.queue[:n]))
         except BlockingIOError:
+            return
+        except OSError as e:
+            if e.errno != errno.EIO:
+                raise
+            side.close()
+            self.dropped += len(self.queue)
+            self.queue.clear()
             return
         del self.queue[:w]
         self.credit -= w
@@ -146,7 +157,7 @@ def main():
             ready, _, _ = select.select(fds, [], [], 0.001 if busy else 0.05)
         except InterruptedError:
             continue
-        for side, lane in ((a, lanes["a"]), (b, lanes["b"])):
+        for side, lane, other in ((a, lanes["a"], b), (b, lanes["b"], a)):
             if side.fd is not None and side.fd in ready:
                 try:
                     data = os.read(side.fd, 4096)
@@ -158,10 +169,13 @@ def main():
                     data = b""  # the other end of the pair closed: unplugged
                 if data == b"":
                     side.close()
+                elif data and other.fd is None:
+                    lane.bytes_in += len(data)
+                    lane.dropped += len(data)  # sent into an unplugged line: lost, not queued
                 elif data:
                     lane.push(data)
-        lanes["a"].drain(b.fd)
-        lanes["b"].drain(a.fd)
+        lanes["a"].drain(b)
+        lanes["b"].drain(a)
         if args.every > 0 and now - last_print >= args.every:
             last_print = now
             report()
