@@ -234,6 +234,122 @@ fn input_errors_exit_before_anything_reaches_the_vehicle() {
     std::fs::remove_dir_all(dir).ok();
 }
 
+/// Issue 19, item 3: `--critic-in` is read and checked with the config, `--critic-out` checked,
+/// before anything is sent: each refusal names the file and the reason, exit 1, nothing sent.
+#[test]
+fn critic_io_refusals_exit_before_anything_reaches_the_vehicle() {
+    use adp_bridge::app::critic_file;
+    use adp_bridge::control::{ControllerConfig, IrlCritic};
+    let dir = bridge_common::temp_dir("cli-critic");
+    let irl_toml = dir.join("irl.toml");
+    std::fs::write(
+        &irl_toml,
+        "[controller.critic]\nlaw = \"irl\"\nbasis = \"quadratic_per_axis\"\n",
+    )
+    .unwrap();
+    let raw = adp_bridge::app::RawConfig::load(&irl_toml).unwrap();
+    let c: &ControllerConfig = &raw.controller;
+    let mut snap = IrlCritic::new(&c.critic.irl, &c.critic.q, &c.critic.r)
+        .unwrap()
+        .snapshot();
+    snap.p = [[1.2, 0.23, 0.23], [1.2, 0.23, 0.23], [1.0, 0.2, 0.25]];
+    snap.converged = [true; 3];
+    let good = dir.join("good.json");
+    critic_file::write_atomic(&good, &snap).unwrap();
+    let other_cost = dir.join("q10.json");
+    let mut s = snap.clone();
+    s.q = [10.0; 6];
+    critic_file::write_atomic(&other_cost, &s).unwrap();
+    let bad_json = dir.join("bad.json");
+    std::fs::write(&bad_json, "{\"format\": \"adp-bridge-irl/1\", \"q\": [1, 1").unwrap();
+    let missing = dir.join("missing.json");
+    let s = |p: &std::path::Path| p.display().to_string();
+    let irl = ["--config".to_string(), s(&irl_toml)];
+    let with = |extra: &[String]| irl.iter().chain(extra).cloned().collect::<Vec<String>>();
+    let cases: Vec<(Vec<String>, Vec<String>)> = vec![
+        (
+            with(&["--critic-in".into(), s(&missing)]),
+            vec![
+                "config `critic_in`".into(),
+                s(&missing),
+                "No such file".into(),
+            ],
+        ),
+        (
+            with(&["--critic-in".into(), s(&bad_json)]),
+            vec![
+                s(&bad_json),
+                "not a critic snapshot".into(),
+                "line 1".into(),
+            ],
+        ),
+        (
+            with(&["--critic-in".into(), s(&other_cost)]),
+            vec![
+                s(&other_cost),
+                "learnt for another cost (Q = diag(10, 10, 10, 10, 10, 10)".into(),
+                "controller.critic has Q = diag(1, 1, 1, 1, 1, 1)".into(),
+            ],
+        ),
+        // The default controller: the paper's critic, not IRL.
+        (
+            vec!["--critic-in".into(), s(&good)],
+            vec![
+                "config `critic_in`".into(),
+                s(&good),
+                "law = \"irl\"".into(),
+            ],
+        ),
+        (
+            vec!["--critic-out".into(), s(&dir.join("out.json"))],
+            vec!["config `critic_out`".into(), "law = \"irl\"".into()],
+        ),
+        (
+            with(&["--critic-out".into(), s(&dir)]),
+            vec!["config `critic_out`".into(), "not a regular file".into()],
+        ),
+    ];
+    for (args, needles) in &cases {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let (status, stderr, log, _) = fly_bin_against_fake(&args, false);
+        assert_eq!(status.code(), Some(1), "{args:?} must fail\n{stderr}");
+        for n in needles {
+            assert!(
+                stderr.contains(n.as_str()),
+                "{args:?}: stderr lacks {n:?}:\n{stderr}"
+            );
+        }
+        assert_eq!(
+            (log.commands.len(), log.setpoints.len()),
+            (0, 0),
+            "{args:?}: the vehicle received COMMAND_LONGs / SET_ATTITUDE_TARGETs\n{stderr}"
+        );
+        let printed = stderr
+            .lines()
+            .filter(|l| l.starts_with("error:") || l.contains(" ERROR "))
+            .count();
+        assert_eq!(printed, 1, "{args:?}: the error is printed once:\n{stderr}");
+    }
+    assert!(
+        !dir.join("out.json").exists(),
+        "a refused --critic-out creates nothing"
+    );
+    // The same harness with a good snapshot: it loads and the bridge talks to the vehicle.
+    let args = with(&[
+        "--critic-in".into(),
+        s(&good),
+        "--trajectory".into(),
+        "hover".into(),
+    ]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (_, stderr, log, _) = fly_bin_against_fake(&args, true);
+    assert!(
+        !log.commands.is_empty(),
+        "a valid snapshot flies:\n{stderr}"
+    );
+    std::fs::remove_dir_all(dir).ok();
+}
+
 #[test]
 fn a_failed_flight_prints_its_summary_and_its_error_once() {
     // The vehicle's position turns NaN 1.5 s after arming: the flight fails (exit 1), the

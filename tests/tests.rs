@@ -12,6 +12,7 @@ mod bridge_safety;
 mod closed_loop;
 mod config_keys;
 mod configs;
+mod critic_io;
 mod delay_loop;
 mod faults_delay;
 mod faults_delay_models;

@@ -26,6 +26,14 @@ pub struct MissionArgs {
     /// Trajectory length (s).
     #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
+    /// Start the IRL critic (`controller.critic.law = "irl"`) from this snapshot, written by
+    /// `--critic-out` (`critic_in`); checked before anything is sent.
+    #[arg(long, value_name = "FILE")]
+    pub critic_in: Option<PathBuf>,
+    /// At the end of the flight, write the IRL critic's snapshot here, atomically
+    /// (`critic_out`).
+    #[arg(long, value_name = "FILE")]
+    pub critic_out: Option<PathBuf>,
 }
 
 impl MissionArgs {
@@ -40,6 +48,12 @@ impl MissionArgs {
         }
         if let Some(d) = self.duration {
             cfg.mission.duration_s = Some(d);
+        }
+        if let Some(p) = &self.critic_in {
+            cfg.critic_in = Some(p.clone());
+        }
+        if let Some(p) = &self.critic_out {
+            cfg.critic_out = Some(p.clone());
         }
         Ok(cfg)
     }

@@ -385,6 +385,11 @@ pub struct RawConfig {
     pub time_scale: f64,
     /// Flight log CSV path.
     pub log: Option<PathBuf>,
+    /// Start the IRL critic from this snapshot (JSON, `adp-bridge-irl/1`, from `critic_out`),
+    /// read and checked before anything is sent (`--critic-in`; `super::critic_file`).
+    pub critic_in: Option<PathBuf>,
+    /// At the end of the flight, write the IRL critic's snapshot here (atomically; `--critic-out`).
+    pub critic_out: Option<PathBuf>,
     /// Link and timing.
     pub link: LinkConfig,
     /// Vehicle model.
@@ -411,6 +416,8 @@ impl Default for RawConfig {
             target_sysid: None,
             time_scale: 1.0,
             log: None,
+            critic_in: None,
+            critic_out: None,
             link: LinkConfig::default(),
             vehicle: VehicleConfig::default(),
             ardupilot: ArdupilotConfig::default(),
@@ -464,6 +471,10 @@ pub struct Config {
     pub time_scale: f64,
     /// Flight log CSV path (checked writable).
     pub log: Option<PathBuf>,
+    /// `critic_in`, read and checked against `controller` (format, cost, P positive definite).
+    pub critic_in: Option<super::critic_file::Loaded>,
+    /// `critic_out` (checked writable, for an IRL critic that learns).
+    pub critic_out: Option<PathBuf>,
     /// Link and timing.
     pub link: LinkConfig,
     /// Vehicle model.
@@ -532,6 +543,14 @@ impl TryFrom<RawConfig> for Config {
         if let Some(p) = &raw.log {
             FlightLog::check_writable(p).context("config `log`")?;
         }
+        let critic_in = raw
+            .critic_in
+            .as_deref()
+            .map(|p| super::critic_file::read(p, &raw.controller))
+            .transpose()?;
+        if let Some(p) = &raw.critic_out {
+            super::critic_file::check_out(p, &raw.controller)?;
+        }
         let signing_key = crate::link::signing::resolve(
             raw.link.signing_key_file.as_deref(),
             raw.link.require_signing,
@@ -543,6 +562,8 @@ impl TryFrom<RawConfig> for Config {
             target_sysid: raw.target_sysid,
             time_scale: raw.time_scale,
             log: raw.log,
+            critic_in,
+            critic_out: raw.critic_out,
             link: raw.link,
             vehicle: raw.vehicle,
             ardupilot: raw.ardupilot,

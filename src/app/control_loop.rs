@@ -11,6 +11,7 @@ use std::time::Duration;
 use nalgebra::UnitQuaternion;
 
 use super::config::{Config, StepTrigger};
+use super::critic_file::AtEnd;
 use super::mission::Leg;
 use super::state::{ControlMode, Event, GuardEvent, PosSample, ResetEntry, SafetyTrip, Shared};
 use super::summary::Metrics;
@@ -141,6 +142,7 @@ pub async fn run(shared: Arc<Shared>, law: FlightLaw, log: Option<LogSender>) ->
             }
         }
     }
+    lp.m.critic = lp.critic_at_end();
     lp.m
 }
 
@@ -333,6 +335,8 @@ impl Loop {
         if self.fly.as_ref().is_none_or(|f| f.key != key) {
             let leg = leg();
             self.law.reset(x);
+            // After the reset, which clears the critic: every engagement starts from it.
+            self.load_critic(leg.resume);
             // A new leg's steps do not continue the last ones; the guard's rung stays.
             self.guard.restart_window();
             // Rows keep the flight's clock (from the first engagement) through every resume.
@@ -364,6 +368,45 @@ impl Loop {
             .map_or(0.0, |t0| s.time_boot_ms.saturating_sub(t0) as f64 / 1000.0);
         let leg = f.leg.clone();
         self.fly_step(s, x, dt, &leg, tau).await;
+    }
+
+    /// `--critic-in` into the law just reset: every engagement (a resume too) starts the critic
+    /// from the snapshot, as it starts the observer afresh. Not into the stability guard's
+    /// safer law (u_e off), which has no critic.
+    fn load_critic(&mut self, resume: u32) {
+        let Some(c) = &self.shared.cfg.critic_in else {
+            return;
+        };
+        if self.law.controller().irl().is_none() {
+            return;
+        }
+        // Checked against the same controller configuration with the rest of the config.
+        match self.law.controller_mut().load_critic(&c.snapshot) {
+            Ok(()) => tracing::info!(
+                file = %c.path.display(),
+                resume,
+                converged = ?c.snapshot.converged,
+                "critic loaded"
+            ),
+            Err(e) => tracing::warn!(
+                "the critic snapshot {} did not load ({e}): the critic starts cold",
+                c.path.display()
+            ),
+        }
+    }
+
+    /// The critic of the law flown, for `--critic-out` (once, when the task stops).
+    fn critic_at_end(&self) -> AtEnd {
+        match self.law.controller().irl() {
+            Some(_) if self.m.steps == 0 => AtEnd::NeverFlew,
+            Some(c) => AtEnd::Flew {
+                snapshot: Box::new(c.snapshot()),
+                stats: *c.stats(),
+                fallback_s: c.axis_fallback_s(),
+            },
+            None if self.degraded => AtEnd::SaferLaw,
+            None => AtEnd::NoCritic,
+        }
     }
 
     /// The guard took a rung (`d`) at the step (plan time `plan_t`, log time `t`): fly the

@@ -2,8 +2,9 @@
 //!
 //! Rooms: [`config`] (raw → checked config), [`mission`] (the plan), [`state`] (what the tasks
 //! share), [`run`] (starts and stops the tasks), [`runtime`] (the tokio runtime, signals),
-//! [`cli`] (`fly`, `serve`), [`service`] (`serve`: idle until a trigger, then a mission), and
-//! one module per task:
+//! [`cli`] (`fly`, `serve`), [`service`] (`serve`: idle until a trigger, then a mission),
+//! [`critic_file`] (`--critic-in` / `--critic-out`: the IRL critic's snapshot file), and one
+//! module per task:
 //!
 //! Tasks, one per concern, under a `CancellationToken` + `TaskTracker`:
 //! - [`rx`]: the only `recv()` caller; filters to the target autopilot, decodes telemetry
@@ -24,6 +25,7 @@
 pub mod cli;
 pub mod config;
 pub mod control_loop;
+pub mod critic_file;
 #[cfg(feature = "demo")]
 pub mod demo;
 pub mod mission;

@@ -10,7 +10,7 @@ use tokio_util::task::TaskTracker;
 
 use super::state::{ControlMode, Shared};
 use super::summary::{Metrics, Outcome, Summary};
-use super::{Config, control_loop, rx, supervisor, tx, watchdog};
+use super::{Config, control_loop, critic_file, rx, supervisor, tx, watchdog};
 use crate::offline::flightlog::{FlightLog, LogSender};
 use crate::transport::Conn;
 
@@ -145,7 +145,9 @@ where
             Err(sup.control_lost(&why).await)
         }
     };
-    let metrics = stop_tasks(&shared, control, ended, &tracker).await;
+    let mut metrics = stop_tasks(&shared, control, ended, &tracker).await;
+    // The critic before the log: a failed write of either loses neither.
+    let critic = save_critic(&shared.cfg, &mut metrics).await;
     let log_rows = match log {
         Some(l) => tokio::task::spawn_blocking(move || l.finish())
             .await
@@ -153,15 +155,46 @@ where
         None => 0,
     };
     let judged = Outcome::judged(result.as_ref().ok().cloned(), &sup.timeline, &metrics);
-    let summary = summarize(&shared, &sup, judged, metrics, log_rows);
-    match result {
-        Ok(_) => Ok(summary),
-        Err(error) => Err(FlightFailed {
-            error,
-            summary: Box::new(summary),
+    let summary = summarize(&shared, &sup, judged, metrics, log_rows, critic);
+    conclude(result, summary)
+}
+
+/// `--critic-out` at the end of the flight, whatever its outcome, if the controller flew
+/// ([`critic_file::finish`]); the critic the control task handed back moves into the report.
+async fn save_critic(cfg: &Config, metrics: &mut Metrics) -> critic_file::Report {
+    let at_end = std::mem::take(&mut metrics.critic);
+    let report = critic_file::finish(cfg.critic_in.clone(), cfg.critic_out.clone(), at_end).await;
+    match (&report.out, &report.save) {
+        (Some(p), critic_file::Save::Written) => {
+            tracing::info!(file = %p.display(), "critic snapshot saved");
         }
-        .into()),
+        (Some(p), critic_file::Save::Skipped(why)) => {
+            tracing::warn!("critic snapshot not saved to {}: {why}", p.display());
+        }
+        // A failed write is the run's error, or logged beside the flight's own (`conclude`).
+        _ => {}
     }
+    report
+}
+
+/// The run's result: the flight's own error, else a failed `--critic-out` write (as the flight
+/// log's own write failure is an error), each with the summary.
+fn conclude(result: Result<Outcome, anyhow::Error>, summary: Summary) -> Result<Summary> {
+    let error = match (result, summary.critic.write_error()) {
+        (Ok(_), None) => return Ok(summary),
+        (Ok(_), Some(write)) => write,
+        (Err(error), write) => {
+            if let Some(w) = write {
+                tracing::error!("{w:#}");
+            }
+            error
+        }
+    };
+    Err(FlightFailed {
+        error,
+        summary: Box::new(summary),
+    }
+    .into())
 }
 
 /// The flight log, if one is configured, opened with room for the law's weights. Opening the
@@ -260,6 +293,7 @@ fn summarize(
     outcome: Outcome,
     metrics: Metrics,
     log_rows: u64,
+    critic: critic_file::Report,
 ) -> Summary {
     let view = *shared.vehicle.borrow();
     let link = shared.stats.snapshot();
@@ -284,5 +318,6 @@ fn summarize(
         answers: sup.answers,
         telemetry,
         budget: shared.budget.clone(),
+        critic,
     }
 }

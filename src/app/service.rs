@@ -16,7 +16,8 @@
 //!   the mission is flown once, the first time the autopilot is heard, then as `on_command`.
 //! - A mission is the flight path of `adp-bridge fly` ([`super::run`]) on the same connection;
 //!   after it (completed, failed or handed over: logged with its summary) the service is idle
-//!   again.
+//!   again. With `critic_in` and `critic_out` naming one file, each mission's IRL critic starts
+//!   from what the last one saved ([`super::critic_file`]).
 //! - Stopping (SIGTERM, Ctrl-C) while idle ends it at once; in flight `mission.on_shutdown`
 //!   is commanded first, as `fly` does.
 
@@ -461,12 +462,14 @@ impl Service {
         let record = match result {
             Ok(summary) => {
                 summary.print();
+                self.carry_critic(&summary).await;
                 record(Some(&summary), None)
             }
             Err(e) => {
                 let s = super::FlightFailed::summary_of(&e);
                 if let Some(s) = s {
                     s.print();
+                    self.carry_critic(s).await;
                 }
                 record(s, Some(format!("{e:#}")))
             }
@@ -484,6 +487,41 @@ impl Service {
             ),
         }
         self.report.missions.push(record);
+    }
+
+    /// `critic_in` and `critic_out` naming one file, and the mission `s` saved its critic
+    /// there: the next mission starts from it (read back and checked as at start), as a second
+    /// `adp-bridge fly` would. Else every mission loads what was read at start.
+    async fn carry_critic(&mut self, s: &Summary) {
+        let (Some(out), Some(loaded)) = (&self.cfg.critic_out, &self.cfg.critic_in) else {
+            return;
+        };
+        let same = |a: &std::path::Path, b: &std::path::Path| {
+            a == b
+                || matches!(
+                    (std::fs::canonicalize(a), std::fs::canonicalize(b)),
+                    (Ok(x), Ok(y)) if x == y
+                )
+        };
+        if s.critic.save != super::critic_file::Save::Written || !same(out, &loaded.path) {
+            return;
+        }
+        let (path, controller) = (out.clone(), self.cfg.controller.clone());
+        let read =
+            tokio::task::spawn_blocking(move || super::critic_file::read(&path, &controller)).await;
+        match read {
+            Ok(Ok(l)) => {
+                tracing::info!(file = %l.path.display(), "the next mission starts the critic from this one's");
+                self.cfg.critic_in = Some(l);
+            }
+            Ok(Err(e)) => tracing::warn!(
+                "{e:#}: the next mission starts the critic from the snapshot read at start"
+            ),
+            Err(e) => tracing::warn!(
+                "reading the critic snapshot back failed ({e}): the next mission starts the \
+                 critic from the snapshot read at start"
+            ),
+        }
     }
 }
 

@@ -43,6 +43,9 @@ pub struct Metrics {
     pub resets: Vec<ResetEntry>,
     /// Steps of `track` at the tilt limit.
     pub track_tilt_limited: u64,
+    /// The IRL critic when the control task stopped (what `--critic-out` saves); the run moves
+    /// it into [`Summary::critic`].
+    pub critic: super::critic_file::AtEnd,
 }
 
 impl Metrics {
@@ -221,6 +224,8 @@ pub struct Summary {
     pub telemetry: TelemetryReport,
     /// The link budget: the rates chosen to fit the link ([`crate::link::budget::Plan`]).
     pub budget: crate::link::budget::Plan,
+    /// The IRL critic: loaded (`--critic-in`), at the end, saved (`--critic-out`).
+    pub critic: super::critic_file::Report,
 }
 
 /// How a run ended.
@@ -415,6 +420,9 @@ impl Summary {
             "J = ∫(eᵀQe + u_eᵀRu_e)dt over the track: {:.3} with {}",
             m.value_integral, s.cost
         );
+        if let Some(l) = s.critic.line() {
+            println!("{l}");
+        }
         println!(
             "steps: {} (tilt-limited {}, thrust-limited {}, held {}), max ‖Ŵ‖ {:.4} ({} clamps)",
             m.steps,
