@@ -49,9 +49,11 @@ struct Loop {
     resets_seen: u32,
     /// The in-flight stability guard (`control::guard`), fed every flying step.
     guard: Guard,
-    /// The guard's first rung was taken: the safer law flies, a fixed `control.delay_ms` gives
-    /// way to the round trip measured.
+    /// The guard's first rung was taken: the safer law flies.
     degraded: bool,
+    /// Predict over the link's round trip: `control.compensate_delay`, until the safer law
+    /// (which does not) flies.
+    predict: bool,
 }
 
 /// The flight law's configuration from the daemon's: the controller, what the observer is
@@ -110,6 +112,7 @@ pub async fn run(shared: Arc<Shared>, law: FlightLaw, log: Option<LogSender>) ->
         resets_seen: 0,
         guard: Guard::new(&cfg.guard),
         degraded: false,
+        predict: shared.cfg.control.compensate_delay,
     };
     let mut pos_rx = shared.pos.subscribe();
     match cfg.control.trigger {
@@ -177,19 +180,15 @@ impl Loop {
 
     /// The round trip (vehicle s) the step on `s` compensates: from the measurement to when the
     /// command acts (`control.compensate_delay`, `control.delay_ms`, else the measured one,
-    /// `link::latency`), plus the time the sample waited here (the fixed-rate trigger); 0 off
-    /// or before the vehicle answered a TIMESYNC.
+    /// `link::latency`), plus the time the sample waited here (the fixed-rate trigger); 0 off,
+    /// before the vehicle answered a TIMESYNC, or once the guard's safer law flies (it does not
+    /// predict: `control::guard::safer_law`).
     fn delay_for(&self, s: &PosSample) -> f64 {
         let cfg = &self.shared.cfg;
-        if !cfg.control.compensate_delay {
+        if !self.predict {
             return 0.0;
         }
-        let fixed = if self.degraded {
-            None
-        } else {
-            cfg.control.delay_ms
-        };
-        let base = match fixed {
+        let base = match cfg.control.delay_ms {
             Some(ms) => ms / 1000.0,
             None => {
                 let arrival = s.received.duration_since(self.shared.start).as_secs_f64();
@@ -417,38 +416,27 @@ impl Loop {
         let mut d = d;
         if d.action == GuardAction::Degrade {
             let cfg = &self.shared.cfg;
-            // The round trip measured (TIMESYNC): what an uncompensated law misses.
+            // The round trip measured (TIMESYNC): what the safer law, which does not predict,
+            // misses.
             let rt = self
                 .shared
                 .delay
                 .lock()
                 .unwrap_or_else(|e| e.into_inner())
                 .round_trip_s();
-            let missed = if cfg.control.compensate_delay {
-                0.0
-            } else {
-                rt.unwrap_or(0.0)
-            };
-            let (safe, mut what) = guard::safer_law(&flight_law_config(cfg), missed);
-            if cfg.control.compensate_delay
-                && let Some(ms) = cfg.control.delay_ms
-            {
-                what.push(format!(
-                    "delay compensation on the round trip measured ({}) instead of \
-                     control.delay_ms = {ms:.0} ms",
-                    rt.map_or("none yet".into(), |r| format!("{:.0} ms", r * 1e3))
-                ));
-            }
+            let safe = guard::safer_law(&flight_law_config(cfg), rt, cfg.control.compensate_delay);
             // In place: the observer's estimates, the command history and the lags identified
             // carry over, so the switch itself is no new transient.
-            let switched = if what.is_empty() {
+            let switched = if safe.changed.is_empty() {
                 Ok(false)
             } else {
-                self.law.switch_to(&safe).map(|()| true)
+                self.law.switch_to(&safe.law).map(|()| true)
             };
+            let what = &safe.changed;
             match switched {
                 Ok(true) => {
                     self.degraded = true;
+                    self.predict = safe.compensate_delay;
                     law = what.join(", ");
                 }
                 Ok(false) => d = self.guard.hold_instead(&d),

@@ -36,9 +36,8 @@
 //! start is still caught in the climb.
 //!
 //! The ladder ([`GuardAction`]): the first trigger **degrades** to a safer law ([`safer_law`]:
-//! `u_e` off, the observer's bandwidth as the margin rule allows for the lag it misses — with
-//! the link's round trip as measured when the delay is not compensated —, and, the loop's part,
-//! a fixed `control.delay_ms` replaced by the round trip measured); triggers count again only
+//! `u_e` off, no prediction over the link, and the observer's bandwidth as the margin rule
+//! allows for the lag it misses, the link's round trip as measured included); triggers count again only
 //! [`GuardConfig::settle_s`] later and only on the steps flown since; the next one **holds**
 //! (the daemon stops streaming and commands HOLD, then the end action). Nothing is ever
 //! un-degraded in flight, and the switch keeps what the law has integrated (the observer's
@@ -633,34 +632,61 @@ impl Guard {
     }
 }
 
+/// The first rung's law ([`safer_law`]): the flight law, and whether it still predicts over
+/// the link.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SaferLaw {
+    /// `u_e` off, the observer's bandwidth capped.
+    pub law: FlightLawConfig,
+    /// Predict over the link's round trip (`control.compensate_delay`): never, once degraded.
+    pub compensate_delay: bool,
+    /// What changed, in words (empty: nothing to take away).
+    pub changed: Vec<String>,
+}
+
 /// The first rung's law: `cfg` with `u_e` off (the DR law on the configured gains, whose
-/// margin `control::inner_loop` analyses) and the observer's bandwidth capped by the margin
-/// rule ([`max_observer_bandwidth`], [`OBSERVER_MARGIN`]) for the lag its input misses plus
-/// `extra_lag_s` (s: the link's round trip as measured, when the law does not compensate it).
-/// Returns the law and what changed, in words (empty: nothing to take away).
-pub fn safer_law(cfg: &FlightLawConfig, extra_lag_s: f64) -> (FlightLawConfig, Vec<String>) {
-    let mut safe = cfg.clone();
+/// margin `control::inner_loop` analyses), no prediction over the link, and the observer's
+/// bandwidth capped by the margin rule ([`max_observer_bandwidth`], [`OBSERVER_MARGIN`]) for
+/// the lag its input misses plus the link's round trip `round_trip_s` as measured (s; `None`
+/// or not finite: none measured).
+///
+/// The delay compensation goes (when `compensated`) because it rests on models: of the link
+/// (the round trip, the jitter it corrects per sample), and of the inner loop it predicts
+/// through. A loop gone bad with it on is a loop whose models did not hold, so the safer law
+/// relies on neither and takes the margin for the whole round trip instead. Measured on PX4
+/// SITL through a 100 ± 50 ms FIFO link (docs/faults.md): keeping the prediction and capping
+/// w0 for the round trip flew 0.71–0.83 m; dropping it, 0.58–0.60 m.
+pub fn safer_law(cfg: &FlightLawConfig, round_trip_s: Option<f64>, compensated: bool) -> SaferLaw {
+    let mut law = cfg.clone();
     let mut changed = Vec::new();
-    if safe.controller.kind != ControllerKind::Dr {
-        safe.controller.kind = ControllerKind::Dr;
+    if law.controller.kind != ControllerKind::Dr {
+        law.controller.kind = ControllerKind::Dr;
         changed.push("u_e off".to_string());
     }
-    let extra = if extra_lag_s.is_finite() {
-        extra_lag_s.max(0.0)
-    } else {
-        0.0
-    };
-    let lag = cfg.residual_lag_s() + extra;
+    let rt = round_trip_s
+        .filter(|r| r.is_finite())
+        .map_or(0.0, |r| r.max(0.0));
+    if compensated {
+        changed.push(format!(
+            "delay compensation off (round trip {:.0} ms)",
+            rt * 1e3
+        ));
+    }
+    let lag = cfg.residual_lag_s() + rt;
     let flown = cfg.bandwidth().flown();
     let cap = max_observer_bandwidth(lag, OBSERVER_MARGIN);
     if cap < flown * 0.99 {
-        safe.controller.w0 = cap;
+        law.controller.w0 = cap;
         changed.push(format!(
             "observer w0 {flown:.1} → {cap:.1} rad/s (margin rule for {:.0} ms of lag)",
             lag * 1e3
         ));
     }
-    (safe, changed)
+    SaferLaw {
+        law,
+        compensate_delay: false,
+        changed,
+    }
 }
 
 #[cfg(test)]
@@ -854,16 +880,43 @@ mod tests {
     #[test]
     fn the_safer_law_drops_u_e_and_caps_the_bandwidth_for_the_lag_measured() {
         let cfg = FlightLawConfig::daemon_defaults();
-        let (safe, what) = safer_law(&cfg, 0.0);
-        assert_eq!(safe.controller.kind, ControllerKind::Dr);
-        assert_eq!(what, vec!["u_e off".to_string()]);
+        let safe = safer_law(&cfg, None, false);
+        assert_eq!(safe.law.controller.kind, ControllerKind::Dr);
+        assert_eq!(safe.changed, vec!["u_e off".to_string()]);
+        assert!(!safe.compensate_delay);
         // a 200 ms round trip the law misses caps w0 below the configured 10
-        let (safe, what) = safer_law(&cfg, 0.2);
-        assert!(safe.controller.w0 < 5.0, "{}", safe.controller.w0);
-        assert_eq!(what.len(), 2, "{what:?}");
-        let (again, what) = safer_law(&safe, 0.2);
-        assert!(what.is_empty(), "{what:?}");
-        assert_eq!(again, safe);
-        assert!(super::super::FlightLaw::new(&safe).is_ok());
+        let safe = safer_law(&cfg, Some(0.2), false);
+        assert!(safe.law.controller.w0 < 5.0, "{}", safe.law.controller.w0);
+        assert_eq!(safe.changed.len(), 2, "{:?}", safe.changed);
+        let again = safer_law(&safe.law, Some(0.2), false);
+        assert!(again.changed.is_empty(), "{:?}", again.changed);
+        assert_eq!(again.law, safe.law);
+        assert!(super::super::FlightLaw::new(&safe.law).is_ok());
+        // not a number measured: no lag added
+        assert_eq!(safer_law(&cfg, Some(f64::NAN), false).changed.len(), 1);
+    }
+
+    #[test]
+    fn a_compensated_law_degrades_to_no_prediction_and_the_margin_for_the_round_trip() {
+        let cfg = FlightLawConfig::daemon_defaults();
+        // The same 200 ms round trip, predicted over before: the prediction goes, and the
+        // observer gets the margin the uncompensated law gets.
+        let safe = safer_law(&cfg, Some(0.2), true);
+        assert!(!safe.compensate_delay);
+        assert_eq!(safe.law, safer_law(&cfg, Some(0.2), false).law);
+        assert!(
+            safe.changed
+                .iter()
+                .any(|c| c == "delay compensation off (round trip 200 ms)"),
+            "{:?}",
+            safe.changed
+        );
+        // Compensated but nothing measured yet: the prediction still goes.
+        let safe = safer_law(&cfg, None, true);
+        assert!(
+            safe.changed
+                .iter()
+                .any(|c| c.starts_with("delay compensation off"))
+        );
     }
 }
