@@ -169,15 +169,13 @@ fn track_config() -> adp_bridge::app::RawConfig {
     c
 }
 
-/// A blackout of `len` s (both ways) 5 s after arming (2 s into the circle): ridden through
-/// (HOLD), resumed (OFFBOARD again, the plan rejoined), completed, landed, disarmed.
-fn blackout_resumes(len: f64) {
-    let opts = FakeOpts {
-        blackout: Some((5.0, len)),
-        ..Default::default()
-    };
-    let (r, log) = rt().block_on(fly_fake(track_config(), opts, None));
-    let s = r.unwrap_or_else(|e| panic!("{len} s blackout: the flight failed: {e:#}"));
+/// The flight `s` (printed) completed with one telemetry gap, 2 s into the track, ridden
+/// through and resumed: armed once, OFFBOARD entered twice, one NAV_LAND at the end, landed and
+/// disarmed. Its gap.
+fn assert_one_gap_resumed<'a>(
+    s: &'a adp_bridge::app::Summary,
+    log: &FakeLog,
+) -> &'a adp_bridge::app::summary::Gap {
     s.print();
     assert_eq!(s.outcome, Outcome::Completed);
     assert!(!s.armed_at_end && !log.armed, "landed and disarmed");
@@ -189,6 +187,27 @@ fn blackout_resumes(len: f64) {
         adp_bridge::app::summary::GapOutcome::Resumed,
         "{g}"
     );
+    assert!(
+        g.plan_t > 4.5 && g.plan_t < 5.5,
+        "stopped 2 s into the track: {g}"
+    );
+    assert_eq!(s.timeline.resumes, 1);
+    assert_eq!(log.commands_of(400).len(), 1, "armed once");
+    assert_eq!(log.set_modes(6.0, 0.0), 2, "OFFBOARD entered twice");
+    assert_eq!(log.commands_of(21).len(), 1, "one NAV_LAND, at the end");
+    g
+}
+
+/// A blackout of `len` s (both ways) 5 s after arming (2 s into the circle): ridden through
+/// (HOLD), resumed (OFFBOARD again, the plan rejoined), completed, landed, disarmed.
+fn blackout_resumes(len: f64) {
+    let opts = FakeOpts {
+        blackout: Some((5.0, len)),
+        ..Default::default()
+    };
+    let (r, log) = rt().block_on(fly_fake(track_config(), opts, None));
+    let s = r.unwrap_or_else(|e| panic!("{len} s blackout: the flight failed: {e:#}"));
+    let g = assert_one_gap_resumed(&s, &log);
     let (hold, back, resumed) = (
         g.hold_at.unwrap(),
         g.back_at.unwrap(),
@@ -200,15 +219,7 @@ fn blackout_resumes(len: f64) {
         (vgap - len).abs() < 0.05,
         "vehicle gap {vgap} s for a {len} s blackout"
     );
-    assert!(
-        g.plan_t > 4.5 && g.plan_t < 5.5,
-        "stopped 2 s into the track: {g}"
-    );
-    assert_eq!(s.timeline.resumes, 1);
-    assert_eq!(log.commands_of(400).len(), 1, "armed once");
-    assert_eq!(log.set_modes(6.0, 0.0), 2, "OFFBOARD entered twice");
     assert!(log.set_modes(4.0, 3.0) >= 1, "HOLD commanded");
-    assert_eq!(log.commands_of(21).len(), 1, "one NAV_LAND, at the end");
     // The whole circle but the rejoin's 3 s is tracked: ≥ (10 − 3) s at 100 Hz.
     assert!(
         s.metrics.track_steps >= 690,
@@ -274,27 +285,9 @@ async fn fly_unplugged(
 fn an_unplugged_link_is_reopened_ridden_through_and_resumed() {
     let (r, log, cable) = rt().block_on(fly_unplugged(0.3));
     let s = r.unwrap_or_else(|e| panic!("the flight failed: {e:#}"));
-    s.print();
     assert_eq!((cable.unplugs, cable.connections), (1, 2), "{cable:?}");
     assert!(cable.lost_frames > 0, "{cable:?}");
-    assert_eq!(s.outcome, Outcome::Completed);
-    assert!(!s.armed_at_end && !log.armed, "landed and disarmed");
-    let gaps = &s.timeline.gaps;
-    assert_eq!(gaps.len(), 1, "{gaps:?}");
-    let g = &gaps[0];
-    assert_eq!(
-        g.outcome,
-        adp_bridge::app::summary::GapOutcome::Resumed,
-        "{g}"
-    );
-    assert!(
-        g.plan_t > 4.5 && g.plan_t < 5.5,
-        "stopped 2 s into the track: {g}"
-    );
-    assert_eq!(s.timeline.resumes, 1);
-    assert_eq!(log.commands_of(400).len(), 1, "armed once");
-    assert_eq!(log.set_modes(6.0, 0.0), 2, "OFFBOARD entered twice");
-    assert_eq!(log.commands_of(21).len(), 1, "one NAV_LAND, at the end");
+    assert_one_gap_resumed(&s, &log);
     assert!(s.metrics.rms() < 0.2, "RMS {}", s.metrics.rms());
 }
 
