@@ -86,7 +86,7 @@ fn critic_io_a_second_flight_starts_where_the_first_ended() {
     );
     let end1 = flew(&s1.critic.at_end).clone();
     let saved = read_snapshot(&c1);
-    assert_eq!(saved.format, "adp-bridge-irl/1");
+    assert_eq!(saved.format, "adp-bridge-irl/2");
     assert_eq!(saved.converged, end1.converged);
     for k in 0..3 {
         for j in 0..3 {
@@ -149,7 +149,9 @@ fn critic_io_a_second_flight_starts_where_the_first_ended() {
     assert_eq!(s2.critic.save, Save::Written);
     for k in (0..3).filter(|&k| saved.converged[k]) {
         assert_eq!(end2.p[k], saved.p[k], "axis {k} was loaded converged");
-        assert!(saved2.converged[k]);
+        assert!(saved2.converged[k], "axis {k}: {line}");
+        // Its residual reference is the one it was loaded with (not raised flight to flight).
+        assert_eq!(saved2.residual.unwrap()[k], saved.residual.unwrap()[k]);
     }
     std::fs::remove_dir_all(dir).ok();
 }

@@ -385,7 +385,7 @@ pub struct RawConfig {
     pub time_scale: f64,
     /// Flight log CSV path.
     pub log: Option<PathBuf>,
-    /// Start the IRL critic from this snapshot (JSON, `adp-bridge-irl/1`, from `critic_out`),
+    /// Start the IRL critic from this snapshot (JSON, `adp-bridge-irl/2`, or `/1` upgraded; from `critic_out`),
     /// read and checked before anything is sent (`--critic-in`; `super::critic_file`).
     pub critic_in: Option<PathBuf>,
     /// At the end of the flight, write the IRL critic's snapshot here (atomically; `--critic-out`).

@@ -1,11 +1,13 @@
 //! `--critic-in` / `--critic-out` (`critic_in`, `critic_out`; issue 19, item 3): the IRL
-//! critic's snapshot ([`IrlSnapshot`], `format = "adp-bridge-irl/1"`) as a JSON file, so that a
+//! critic's snapshot ([`IrlSnapshot`], `format = "adp-bridge-irl/2"`) as a JSON file, so that a
 //! flight starts where the last one ended.
 //!
 //! - [`read`]: with the rest of the config (`Config::try_from`), before anything is sent: the
 //!   file read, parsed and loaded into a critic built from the configured controller (the same
-//!   check the flight's load makes: format, cost, a positive-definite P), or a refusal naming
-//!   the file and the reason.
+//!   check the flight's load makes: format, cost, a positive-definite P, a residual reference
+//!   per converged axis), or a refusal naming the file and the reason. A `/1` file (no
+//!   residual reference) is read upgraded ([`IrlSnapshot::upgrade`]: its converged axes learn
+//!   on from their P), and says so.
 //! - [`check_out`]: the output's directory takes a new file (the same check, then nothing is
 //!   created at the path itself).
 //! - [`AtEnd`]: what the control task hands back when it stops (its law's critic).
@@ -19,7 +21,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 
-use crate::control::irl::SNAPSHOT_FORMAT;
+use crate::control::irl::{SNAPSHOT_FORMAT, SNAPSHOT_FORMAT_1};
 use crate::control::{
     ControllerConfig, ControllerKind, CriticLaw, IrlCritic, IrlSnapshot, IrlStats,
 };
@@ -30,8 +32,10 @@ use crate::control::{
 pub struct Loaded {
     /// The file it was read from.
     pub path: PathBuf,
-    /// What it holds.
+    /// What it holds, in [`SNAPSHOT_FORMAT`] (upgraded if the file is older).
     pub snapshot: IrlSnapshot,
+    /// The file's own format when it was upgraded (`adp-bridge-irl/1`), else `None`.
+    pub upgraded_from: Option<String>,
 }
 
 /// The configured controller flies an IRL critic that learns, else the refusal of `key`
@@ -67,11 +71,23 @@ pub fn read(path: &Path, c: &ControllerConfig) -> Result<Loaded> {
             what()
         )
     })?;
-    if snapshot.format != SNAPSHOT_FORMAT {
+    if snapshot.format != SNAPSHOT_FORMAT && snapshot.format != SNAPSHOT_FORMAT_1 {
         bail!(
-            "{}: its format is \"{}\", this bridge reads \"{SNAPSHOT_FORMAT}\"",
+            "{}: its format is \"{}\", this bridge reads \"{SNAPSHOT_FORMAT}\" (and \
+             \"{SNAPSHOT_FORMAT_1}\", upgraded)",
             what(),
             snapshot.format
+        );
+    }
+    let upgraded_from = (snapshot.format != SNAPSHOT_FORMAT).then(|| snapshot.format.clone());
+    let snapshot = snapshot
+        .upgrade()
+        .map_err(|e| anyhow::Error::new(e).context(what()))?;
+    if let Some(f) = &upgraded_from {
+        tracing::warn!(
+            file = %path.display(),
+            "critic snapshot in format {f}: it holds no residual reference, so its converged \
+             axes learn on from their P (probe on) instead of being held"
         );
     }
     let mut critic = IrlCritic::new(&c.critic.irl, &c.critic.q, &c.critic.r)
@@ -100,6 +116,7 @@ pub fn read(path: &Path, c: &ControllerConfig) -> Result<Loaded> {
     Ok(Loaded {
         path: path.to_path_buf(),
         snapshot,
+        upgraded_from,
     })
 }
 
@@ -314,10 +331,30 @@ fn fallback_text(at: &[f64; 3]) -> String {
 /// `P per axis x [..], …; converged …`.
 fn snapshot_text(s: &IrlSnapshot) -> String {
     format!(
-        "P per axis {}; {}",
+        "P per axis {}; {}{}",
         p_text(&s.p),
-        converged_text(&s.converged)
+        converged_text(&s.converged),
+        residual_text(s)
     )
+}
+
+/// ` (residual reference x 0.802, z 0.430)` for the converged axes (nothing if none).
+fn residual_text(s: &IrlSnapshot) -> String {
+    let Some(res) = &s.residual else {
+        return String::new();
+    };
+    let axes: Vec<String> = ["x", "y", "z"]
+        .iter()
+        .zip(res)
+        .zip(s.converged)
+        .filter(|(_, c)| *c)
+        .map(|((n, r), _)| format!("{n} {r:.3}"))
+        .collect();
+    if axes.is_empty() {
+        String::new()
+    } else {
+        format!(" (residual reference {})", axes.join(", "))
+    }
 }
 
 impl Report {
@@ -329,8 +366,13 @@ impl Report {
         }
         let start = match &self.loaded {
             Some(l) => format!(
-                "loaded from {} ({})",
+                "loaded from {} ({}{})",
                 l.path.display(),
+                l.upgraded_from
+                    .as_ref()
+                    .map_or_else(String::new, |f| format!(
+                        "format {f}, upgraded: converged axes learn again; "
+                    )),
                 snapshot_text(&l.snapshot)
             ),
             None => "started cold (K = 0)".into(),
@@ -392,6 +434,8 @@ mod tests {
             .snapshot();
         s.p = [[2.0, 0.5, 1.0], [0.0; 3], [3.0, 1.0, 2.0]];
         s.converged = [true, false, true];
+        s.residual = Some([0.8, 0.0, 0.43]);
+        s.excitation = Some([0.02, 0.0, 0.006]);
         s
     }
 
@@ -418,7 +462,7 @@ mod tests {
         write_atomic(&p, &s).unwrap();
         let text = std::fs::read_to_string(&p).unwrap();
         assert!(
-            text.contains("\n  \"format\": \"adp-bridge-irl/1\""),
+            text.contains("\n  \"format\": \"adp-bridge-irl/2\""),
             "{text}"
         );
         assert_eq!(read(&p, &c).unwrap().snapshot, s);
@@ -428,6 +472,39 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("c.json")]);
+        std::fs::remove_dir_all(d).ok();
+    }
+
+    /// A `/1` file (no residual reference) is read upgraded: its converged axes learn on from
+    /// their P, and the summary says so.
+    #[test]
+    fn an_old_format_file_is_read_upgraded() {
+        let c = irl();
+        let d = dir("v1");
+        let p = d.join("v1.json");
+        let mut old = serde_json::to_value(snap(&c)).unwrap();
+        old["format"] = "adp-bridge-irl/1".into();
+        old.as_object_mut().unwrap().remove("residual");
+        old.as_object_mut().unwrap().remove("excitation");
+        std::fs::write(&p, old.to_string()).unwrap();
+        let l = read(&p, &c).unwrap();
+        assert_eq!(l.upgraded_from.as_deref(), Some("adp-bridge-irl/1"));
+        assert_eq!(l.snapshot.format, "adp-bridge-irl/2");
+        assert_eq!(l.snapshot.converged, [false; 3]);
+        assert_eq!(l.snapshot.p, snap(&c).p, "P kept as the start");
+        let line = Report {
+            loaded: Some(l),
+            at_end: AtEnd::NeverFlew,
+            ..Report::default()
+        }
+        .line()
+        .unwrap();
+        assert!(
+            line.contains(
+                "(format adp-bridge-irl/1, upgraded: converged axes learn again; P per axis"
+            ) && line.contains("learning x, y, z)"),
+            "{line}"
+        );
         std::fs::remove_dir_all(d).ok();
     }
 
@@ -470,6 +547,11 @@ mod tests {
             s.format = "adp-bridge-irl/0".into();
             write("format.json", &serde_json::to_string(&s).unwrap())
         };
+        let no_residual = {
+            let mut s = snap(&c);
+            s.residual = None;
+            write("nores.json", &serde_json::to_string(&s).unwrap())
+        };
         let cases = [
             (d.join("missing.json"), "reading it"),
             (write("bad.json", "{ not json"), "not a critic snapshot"),
@@ -483,6 +565,7 @@ mod tests {
             ),
             (not_pd, "positive definite"),
             (format, "its format is \"adp-bridge-irl/0\""),
+            (no_residual, "critic snapshot residual`: missing"),
         ];
         for (p, want) in &cases {
             let e = format!("{:#}", read(p, &c).unwrap_err());
@@ -515,6 +598,7 @@ mod tests {
             loaded: Some(Loaded {
                 path: "in.json".into(),
                 snapshot: s.clone(),
+                upgraded_from: None,
             }),
             at_end: AtEnd::Flew {
                 snapshot: Box::new(s.clone()),
@@ -531,7 +615,8 @@ mod tests {
         assert!(
             l.starts_with(
                 "critic (irl): loaded from in.json (P per axis x [2.0000, 0.5000, 1.0000], \
-                 y [0.0000, 0.0000, 0.0000], z [3.0000, 1.0000, 2.0000]; converged x, z; learning y)"
+                 y [0.0000, 0.0000, 0.0000], z [3.0000, 1.0000, 2.0000]; converged x, z; learning y \
+                 (residual reference x 0.800, z 0.430))"
             ),
             "{l}"
         );

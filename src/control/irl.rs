@@ -40,11 +40,26 @@
 //!   on an axis → learning stops there, the policy is held, its probe ramps out.
 //! - **Monitors** (time constant `monitor_s`, counted in [`IrlStats`]): the relative Bellman
 //!   residual `ρ_B = √(Σε²/Σρ²)`, `ε = θᵀw + ρ` of the policy flying, is scored on every
-//!   interval; on a converged axis, `ρ_B > max(fallback_ratio·ρ_B(at convergence),
-//!   residual_floor)` **falls back to u_e = 0** there (the value no longer explains the data:
-//!   the loop changed). (A sliding-window-J guard while learning is not built: a running
-//!   average of the cost rate is dominated by the transients and the probe's ramp, so it
-//!   cannot judge a policy change; see docs/controller.md.)
+//!   interval. On a converged axis, `ρ_B > max(fallback_ratio·ρ*, residual_floor)` **falls
+//!   back to u_e = 0** there (the value no longer explains the data: the loop changed); ρ* is
+//!   `ρ_B` when the axis converged. It is judged only on data comparable to the reference's:
+//!   while the monitor's window is at least as excited as the window ρ* was measured on,
+//!   `X ≥ X*`, `X = Σρ/monitor_s` the cost the window holds per second of a full window (with
+//!   the residual's weights: an empty window holds nothing, a quiet one little, and one not
+//!   yet full less than it will). `ρ_B` depends on the data as well as on the loop:
+//!   the unmeasured input weighs more against a small error than against a large one, so the
+//!   same policy on the same loop reads a larger residual once the probe is off (on the demo,
+//!   the monitor logged per interval: ρ* 0.28–0.36 under the probe; a second flight from the
+//!   snapshot, no probe, `ρ_B` 0.75–1.35 on windows holding 13–79 % of X*; a guard that judged
+//!   those windows fell back on a loop that had not changed). A loop whose
+//!   error the policy holds less well than while learning is judged, against the reference it
+//!   converged with. (A sliding-window-J guard while learning is not built: a running average
+//!   of the cost rate is dominated by the transients and the probe's ramp, so it cannot judge
+//!   a policy change; see docs/controller.md.)
+//! - **Snapshots** ([`IrlSnapshot`]) carry ρ* and X* per converged axis: a loaded axis is
+//!   judged by the same rule, with the reference it converged with; its monitor starts
+//!   empty, so the first intervals of a flight (the error near 0, the observer settling) are
+//!   not judged on their own. An axis that fell back is saved as nothing learnt.
 //!
 //! Sans-IO: plain structs stepped with `dt`; no heap in the step (8×8 static matrices).
 
@@ -105,7 +120,8 @@ pub struct IrlConfig {
     /// Time constant of the Bellman-residual monitor, s.
     pub monitor_s: f64,
     /// After an axis converged: fall back to u_e = 0 on it when its relative Bellman residual
-    /// exceeds `max(fallback_ratio × its value at convergence, residual_floor)`.
+    /// exceeds `max(fallback_ratio × its value at convergence, residual_floor)`, on a window
+    /// holding at least the cost of the one it converged on (see the module docs).
     pub fallback_ratio: f64,
     /// See `fallback_ratio`.
     pub residual_floor: f64,
@@ -219,6 +235,11 @@ fn splitmix64(state: &mut u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// `x` if `keep` and `x` is finite, else 0 (a snapshot field: JSON has no NaN).
+fn finite_if(keep: bool, x: f64) -> f64 {
+    if keep && x.is_finite() { x } else { 0.0 }
+}
+
 /// The Gram matrix of one axis' interval statistics.
 type Gram = SMatrix<f64, 8, 8>;
 
@@ -254,11 +275,16 @@ struct Axis {
     sigma_accepted: f64,
     sigma_rel_accepted: f64,
     /// Bellman residual monitor: exponentially weighted `Σε²`, `Σρ²` of the closed intervals
-    /// (`ε = θᵀw + ρ` for the policy flying).
+    /// (`ε = θᵀw + ρ` for the policy flying), and `Σρ` (the cost the window holds).
     mon_e2: f64,
     mon_r2: f64,
-    /// The relative residual when the axis stopped learning (NaN before).
+    mon_r1: f64,
+    /// The relative residual when the axis stopped learning, or the snapshot's for a loaded
+    /// axis: the guard's reference (NaN before).
     rho_star: f64,
+    /// The monitor window's excitation at that moment (see [`Axis::excitation`]; NaN
+    /// before).
+    x_star: f64,
     /// When the residual guard fell back to u_e = 0 on this axis (NaN: never).
     fallback_at: f64,
 }
@@ -332,7 +358,9 @@ impl Axis {
             sigma_rel_accepted: 0.0,
             mon_e2: 0.0,
             mon_r2: 0.0,
+            mon_r1: 0.0,
             rho_star: f64::NAN,
+            x_star: f64::NAN,
             fallback_at: f64::NAN,
         }
     }
@@ -376,6 +404,7 @@ impl Axis {
             let m = (-self.span / monitor_s).exp();
             self.mon_e2 = m * self.mon_e2 + eps * eps;
             self.mon_r2 = m * self.mon_r2 + rho * rho;
+            self.mon_r1 = m * self.mon_r1 + rho;
         }
         self.restart(z);
     }
@@ -389,16 +418,31 @@ impl Axis {
         }
     }
 
+    /// The monitor window's excitation `X = Σρ/monitor_s`: the cost it holds per second of a
+    /// full window (one not yet full holds less: 0 before any interval).
+    fn excitation(&self, monitor_s: f64) -> f64 {
+        self.mon_r1 / monitor_s
+    }
+
+    /// Whether the guard judges a held axis now (see the module docs): while its monitor's
+    /// window is at least as excited as the one its reference was measured on (`>=`: never
+    /// for a NaN reference).
+    fn judged(&self, cfg: &IrlConfig) -> bool {
+        self.excitation(cfg.monitor_s) >= self.x_star
+    }
+
     /// The residual guard after a closed interval at time `t` (see [`IrlConfig`]): `true` if
     /// it fell back to u_e = 0 on this axis now.
     fn guard(&mut self, cfg: &IrlConfig, t: f64) -> bool {
-        if !self.frozen_at.is_nan() {
-            let limit = (cfg.fallback_ratio * self.rho_star).max(cfg.residual_floor);
-            if self.fallback_at.is_nan() && self.rho_b() > limit {
-                self.fallback_at = t;
-                self.k = [0.0; 2];
-                return true;
-            }
+        let held = !self.frozen_at.is_nan() && self.fallback_at.is_nan();
+        if !held || !self.judged(cfg) {
+            return false;
+        }
+        let limit = (cfg.fallback_ratio * self.rho_star).max(cfg.residual_floor);
+        if self.rho_b() > limit {
+            self.fallback_at = t;
+            self.k = [0.0; 2];
+            return true;
         }
         false
     }
@@ -470,26 +514,98 @@ pub struct IrlStats {
     pub probe_off_s: f64,
 }
 
-/// The `format` of an [`IrlSnapshot`].
-pub const SNAPSHOT_FORMAT: &str = "adp-bridge-irl/1";
+/// The `format` of an [`IrlSnapshot`] [`IrlCritic::snapshot`] writes.
+pub const SNAPSHOT_FORMAT: &str = "adp-bridge-irl/2";
+
+/// The first format (no guard reference): still read, see [`IrlSnapshot::upgrade`].
+pub const SNAPSHOT_FORMAT_1: &str = "adp-bridge-irl/1";
 
 /// What the IRL critic learnt, to start the next flight from it (serde; the daemon's
-/// `--critic-out` / `--critic-in` would write and read it as JSON — no I/O here).
+/// `--critic-out` / `--critic-in` write and read it as JSON — no I/O here).
+///
+/// Format `adp-bridge-irl/2` ([`SNAPSHOT_FORMAT`]) adds `residual` and `excitation` to `/1`:
+/// without them a loaded axis had no reference for the residual guard, which then compared
+/// it with `residual_floor` alone. A `/1` snapshot still loads, through [`Self::upgrade`]: its
+/// converged axes learn on from their P (probe on) and earn their reference in flight,
+/// instead of being held without one.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct IrlSnapshot {
-    /// [`SNAPSHOT_FORMAT`].
+    /// [`SNAPSHOT_FORMAT`] (or [`SNAPSHOT_FORMAT_1`]).
     pub format: String,
     /// The cost it was learnt for: `Q = diag(q)`, `R = diag(r)` (a load for another cost is
     /// refused: the value would be another problem's).
     pub q: [f64; 6],
     /// See `q`.
     pub r: [f64; 3],
-    /// The learned P per axis, `[p11, p12, p22]` (zeros: nothing learnt on that axis).
+    /// The learned P per axis, `[p11, p12, p22]` (zeros: nothing learnt on that axis, or the
+    /// residual guard fell back to u_e = 0 there: the next flight starts it from K = 0).
     pub p: [[f64; 3]; 3],
-    /// Whether each axis had converged (a loaded converged axis flies its policy at once, holds
-    /// it and does not probe; the others go on learning from it).
+    /// Whether each axis had converged and still flew its policy at the end (a loaded
+    /// converged axis flies its policy at once, holds it and does not probe; the others go on
+    /// learning from their P). An axis the residual guard put back on u_e = 0 is not.
     pub converged: [bool; 3],
+    /// Per converged axis, the guard's reference: the relative Bellman residual `ρ_B` when
+    /// it converged (0 on the others). `/2` only (`None` in a `/1` snapshot).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub residual: Option<[f64; 3]>,
+    /// Per converged axis, the excitation of the monitor's window when `residual` was
+    /// measured, `Σρ/monitor_s`: the cost it held per second of a full window (0 on the
+    /// others). `/2` only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub excitation: Option<[f64; 3]>,
+}
+
+impl IrlSnapshot {
+    /// The snapshot in [`SNAPSHOT_FORMAT`]: itself if it is one (with a finite `residual` and
+    /// `excitation` ≥ 0 on every converged axis); a [`SNAPSHOT_FORMAT_1`] one with its
+    /// converged axes learning (`converged` false: no reference to hold them with, so they
+    /// earn one in flight; their P is kept as the start); refused otherwise.
+    pub fn upgrade(&self) -> Result<IrlSnapshot, ControlError> {
+        let bad = |name, reason| Err(ControlError::Invalid { name, reason });
+        let ok =
+            |v: &[f64; 3]| (0..3).all(|k| !self.converged[k] || (v[k].is_finite() && v[k] >= 0.0));
+        match (self.format.as_str(), &self.residual, &self.excitation) {
+            (SNAPSHOT_FORMAT, Some(res), Some(exc)) => {
+                if !ok(res) {
+                    return bad(
+                        "critic snapshot residual",
+                        "not finite and ≥ 0 on a converged axis",
+                    );
+                }
+                if !ok(exc) {
+                    return bad(
+                        "critic snapshot excitation",
+                        "not finite and ≥ 0 on a converged axis",
+                    );
+                }
+                Ok(self.clone())
+            }
+            (SNAPSHOT_FORMAT, None, _) => bad(
+                "critic snapshot residual",
+                "missing (adp-bridge-irl/2 holds the guard's reference of each converged axis)",
+            ),
+            (SNAPSHOT_FORMAT, _, None) => bad(
+                "critic snapshot excitation",
+                "missing (adp-bridge-irl/2 holds the guard's reference of each converged axis)",
+            ),
+            (SNAPSHOT_FORMAT_1, None, None) => Ok(IrlSnapshot {
+                format: SNAPSHOT_FORMAT.into(),
+                converged: [false; 3],
+                residual: Some([0.0; 3]),
+                excitation: Some([0.0; 3]),
+                ..self.clone()
+            }),
+            (SNAPSHOT_FORMAT_1, _, _) => bad(
+                "critic snapshot residual",
+                "residual and excitation are not fields of adp-bridge-irl/1",
+            ),
+            _ => bad(
+                "critic snapshot format",
+                "neither adp-bridge-irl/2 nor adp-bridge-irl/1",
+            ),
+        }
+    }
 }
 
 /// The IRL critic (see the module docs): three independent axes, one probe, one clock.
@@ -542,30 +658,41 @@ impl IrlCritic {
         *self = Self::new(&self.cfg, &q, &r).expect("validated at construction");
     }
 
-    /// What was learnt, for the next flight ([`IrlSnapshot`]).
+    /// What was learnt, for the next flight ([`IrlSnapshot`]). An axis the residual guard put
+    /// back on u_e = 0 is saved as nothing learnt (P = 0, not converged): the guard found that
+    /// its value no longer explains the loop, and Kleinman's iteration needs a stabilising start,
+    /// which K = 0 (the DR law it fell back to) is and the rejected K is not known to be.
     pub fn snapshot(&self) -> IrlSnapshot {
         let (q, r) = self.cost();
+        let flying = |a: &Axis| a.fallback_at.is_nan();
+        let held = |a: &Axis| !a.frozen_at.is_nan() && flying(a);
         IrlSnapshot {
             format: SNAPSHOT_FORMAT.into(),
             q: q.into(),
             r: r.into(),
-            p: std::array::from_fn(|k| {
-                let p = &self.axes[k].p;
-                [p[(0, 0)], p[(0, 1)], p[(1, 1)]]
+            p: self.axes.each_ref().map(|a| match flying(a) {
+                true => [a.p[(0, 0)], a.p[(0, 1)], a.p[(1, 1)]],
+                false => [0.0; 3],
             }),
-            converged: std::array::from_fn(|k| !self.axes[k].frozen_at.is_nan()),
+            converged: self.axes.each_ref().map(held),
+            residual: Some(self.axes.each_ref().map(|a| finite_if(held(a), a.rho_star))),
+            excitation: Some(self.axes.each_ref().map(|a| finite_if(held(a), a.x_star))),
         }
     }
 
-    /// Start from a snapshot (call after construction or [`Self::reset`]): each axis flies
-    /// `K = r⁻¹[p12, p22]` of its loaded P at once; converged axes hold it (no probe), the
-    /// others learn on from it. Refused, nothing changed, if the format or the cost differ or
-    /// a P is not finite and positive definite (zeros: nothing learnt there, K = 0).
+    /// Start from a snapshot (call after construction or [`Self::reset`]; a `/1` one through
+    /// [`IrlSnapshot::upgrade`]): each axis flies `K = r⁻¹[p12, p22]` of its loaded P at once;
+    /// converged axes hold it (no probe) under the residual guard with the snapshot's
+    /// reference (the same limit as an axis that converged in flight; judged on windows
+    /// comparable to the one it was measured on, see the module docs), the others learn on
+    /// from it. Refused, nothing changed, if the format or the cost differ, a P is not finite
+    /// and positive definite (zeros: nothing learnt there, K = 0), or a converged axis has no
+    /// valid reference.
     pub fn load(&mut self, snap: &IrlSnapshot) -> Result<(), ControlError> {
         let bad = |name, reason| Err(ControlError::Invalid { name, reason });
-        if snap.format != SNAPSHOT_FORMAT {
-            return bad("critic snapshot format", "not adp-bridge-irl/1");
-        }
+        let snap = &snap.upgrade()?;
+        let residual = snap.residual.unwrap_or_default();
+        let excitation = snap.excitation.unwrap_or_default();
         let (q, r) = self.cost();
         // Equal up to a text format's last-digit round trip (serde_json may be 1 ulp off).
         let same = |a: &[f64], b: &[f64]| {
@@ -592,6 +719,9 @@ impl IrlCritic {
             ax.k = [ps[k][(0, 1)] / ax.r, ps[k][(1, 1)] / ax.r];
             let held = snap.converged[k] && ps[k] != Matrix2::zeros();
             ax.frozen_at = if held { t } else { f64::NAN };
+            if held {
+                (ax.rho_star, ax.x_star) = (residual[k], excitation[k]);
+            }
         }
         self.w = super::QuadraticPerAxis::from_p(&self.p());
         if self.converged() {
@@ -727,6 +857,7 @@ impl IrlCritic {
             if ax.stable >= self.cfg.converge_updates {
                 ax.frozen_at = self.t;
                 ax.rho_star = ax.rho_b();
+                ax.x_star = ax.excitation(self.cfg.monitor_s);
             }
         }
         self.w = super::QuadraticPerAxis::from_p(&self.p());
@@ -735,7 +866,8 @@ impl IrlCritic {
         }
     }
 
-    /// The relative Bellman residual `√(Σε²/Σρ²)` per axis now, and at convergence (NaN before).
+    /// The relative Bellman residual `√(Σε²/Σρ²)` per axis now, and the guard's reference ρ*
+    /// (at convergence, or loaded with the snapshot; NaN before).
     pub fn bellman_residual(&self) -> [(f64, f64); 3] {
         std::array::from_fn(|k| (self.axes[k].rho_b(), self.axes[k].rho_star))
     }

@@ -210,7 +210,20 @@ fn fly_changing(
     seconds: f64,
     d: impl Fn(f64) -> Vec3,
 ) -> IrlCritic {
-    let mut c = IrlCritic::new(cfg, &Vec6::repeat(10.0), &Vec3::repeat(1.0)).unwrap();
+    let c = IrlCritic::new(cfg, &Vec6::repeat(10.0), &Vec3::repeat(1.0)).unwrap();
+    fly_critic(c, a, kick, seconds, d, |_, _| {})
+}
+
+/// [`fly_changing`] with the critic `c` as given (loaded from a snapshot, say), from e = 0;
+/// `watch(t, c)` after every step.
+fn fly_critic(
+    mut c: IrlCritic,
+    a: impl Fn(f64) -> (f64, f64),
+    kick: impl Fn(f64) -> Option<Vec6>,
+    seconds: f64,
+    d: impl Fn(f64) -> Vec3,
+    mut watch: impl FnMut(f64, &IrlCritic),
+) -> IrlCritic {
     let dt = 1e-3;
     let mut e = Vec6::zeros();
     for n in 0..(seconds / dt).round() as usize {
@@ -220,6 +233,7 @@ fn fly_changing(
             c.break_interval(); // the jump is no motion of the loop
         }
         let (u, _) = c.commit(&e, dt);
+        watch(t, &c);
         let (a21, a22) = a(t);
         let dd = d(t);
         // Forward Euler is enough here: the guards, not P's accuracy, are under test.
@@ -262,6 +276,323 @@ fn a_changed_loop_falls_back_to_dr() {
     let same = fly_changing(&cfg, |_| (-2.0, -3.0), kicks, 8.0, |_| Vec3::zeros());
     assert_eq!(same.stats().fallbacks, 0, "{:?}", same.bellman_residual());
     assert!(same.gains()[0][0] > 1.0);
+    // The snapshot says so: the axes that fell back are saved as nothing learnt (the next
+    // flight starts them from K = 0, the DR law they fell back to, and learns them again).
+    let snap = c.snapshot();
+    assert_eq!(snap.converged, [false; 3]);
+    assert_eq!(snap.p, [[0.0; 3]; 3]);
+    assert_eq!(snap.residual, Some([0.0; 3]));
+    let mut next = IrlCritic::new(&cfg, &Vec6::repeat(10.0), &Vec3::repeat(1.0)).unwrap();
+    next.load(&snap).unwrap();
+    assert_eq!(next.gains(), [[0.0; 2]; 3]);
+    assert!(
+        next.probe(0.5).amax() > 0.0,
+        "learning again: the probe runs"
+    );
+    let kept = same.snapshot();
+    assert_eq!(kept.converged, [true; 3]);
+    assert_eq!(
+        kept.p[0],
+        [
+            same.p()[0][(0, 0)],
+            same.p()[0][(0, 1)],
+            same.p()[0][(1, 1)]
+        ]
+    );
+}
+
+/// Learning from the probe alone with a small unseen input in the B channel (0.05 m/s²):
+/// once the probe is off, that input is most of what moves the error, and the relative
+/// residual of the unchanged loop climbs above its limit on y (a guard judging every window
+/// fell back there at 14.7 s); but the quiet windows hold 18–34 % of the cost of the window
+/// each reference was measured on: not judged, the policy flies on. (With 0.1 m/s², x's
+/// quiet windows hold 2.3× the cost of the 0.8 s window it converged on — a reference window
+/// shorter than `monitor_s` holds less than a full one — and x falls back at 6.0 s.)
+#[test]
+fn a_quiet_loop_after_the_probe_is_not_judged() {
+    let hum = |t: f64| Vec3::new((1.3 * t).sin(), (0.7 * t + 1.0).sin(), (2.1 * t).cos()) * 0.05;
+    let c = fly_changing(&fast(), |_| (-2.0, -3.0), |_| None, 15.0, hum);
+    assert!(c.converged(), "{:?}", c.stats());
+    let cfg = fast();
+    let y = &c.axes[1];
+    let limit = (cfg.fallback_ratio * y.rho_star).max(cfg.residual_floor);
+    assert!(y.rho_b() > limit, "y: ρ_B {} ≤ {limit}", y.rho_b());
+    for (k, a) in c.axes.iter().enumerate() {
+        let held = a.excitation(cfg.monitor_s) / a.x_star;
+        eprintln!(
+            "axis {k}: ρ_B {:.3} (ρ* {:.3}), X/X* {held:.2}",
+            a.rho_b(),
+            a.rho_star
+        );
+        assert!(held < 1.0, "axis {k}: judged");
+    }
+    assert_eq!(c.stats().fallbacks, 0, "{:?}", c.axis_fallback_s());
+}
+
+/// The start of a flight as the demo flies one: the error is 0 while the observer settles (an
+/// input in the B channel that the learner does not see, decaying at the observer's rate: what
+/// the error model leaves out), then the climb starts (a kick at 0.5 s, off A's eigenvectors).
+fn start_up(t: f64) -> Vec3 {
+    Vec3::new(0.5, -0.4, 0.3) * (-t / 0.2).exp()
+}
+
+fn climb(t: f64) -> Option<Vec6> {
+    ((t - 0.5).abs() < 0.5e-3).then(|| Vec6::new(-2.0, 1.5, -3.0, 0.5, 0.0, 0.0))
+}
+
+/// The gains agree to a JSON round trip's last digits (K = P/r is recomputed from P).
+fn same_gains(a: [[f64; 2]; 3], b: [[f64; 2]; 3]) -> bool {
+    (0..3).all(|k| (0..2).all(|i| (a[k][i] - b[k][i]).abs() <= 1e-12 * b[k][i].abs()))
+}
+
+fn new_q10() -> IrlCritic {
+    IrlCritic::new(&fast(), &Vec6::repeat(10.0), &Vec3::repeat(1.0)).unwrap()
+}
+
+/// A first flight on the loop s² + 3s + 2 (8 s; converged by 1 s).
+fn first_flight() -> IrlCritic {
+    fly_critic(new_q10(), |_| (-2.0, -3.0), climb, 8.0, start_up, |_, _| {})
+}
+
+/// Issue 19, item 3: a second flight on the same loop, from the first one's snapshot, flies
+/// the learned policy to the end. Its first intervals (the error 0, the unseen start-up input
+/// alone) have a relative residual far above `residual_floor`: a loaded axis judged from its
+/// first interval against the floor alone fell back there (the demo: x, y at 0.16 s, z at
+/// 0.06 s). Here it is judged once its monitor's window is as excited as the one its
+/// reference came from (0.2 s into the climb), against the reference it converged with,
+/// carried in the snapshot, and passes; the snapshot it writes carries the same reference on.
+#[test]
+fn a_warm_start_on_the_same_loop_flies_its_policy() {
+    let first = first_flight();
+    assert!(first.converged(), "{:?}", first.stats());
+    assert_eq!(first.stats().fallbacks, 0, "{:?}", first.bellman_residual());
+    let snap = first.snapshot();
+    assert_eq!(snap.converged, [true; 3]);
+    let reference = first.bellman_residual().map(|(_, r)| r);
+    assert_eq!(
+        snap.residual,
+        Some(reference),
+        "the residual at convergence"
+    );
+    assert!(snap.excitation.unwrap().iter().all(|&x| x > 0.0));
+    let mut warm = new_q10();
+    warm.load(&serde_json::from_str(&serde_json::to_string(&snap).unwrap()).unwrap())
+        .unwrap();
+    let cfg = fast();
+    let (mut early_peak, mut judged_from): (f64, f64) = (0.0, f64::NAN);
+    let second = fly_critic(
+        warm,
+        |_| (-2.0, -3.0),
+        climb,
+        8.0,
+        start_up,
+        |t, c| {
+            if t < 0.5 {
+                early_peak = early_peak.max(c.bellman_residual()[0].0);
+            }
+            if judged_from.is_nan() && c.axes.iter().all(|a| a.judged(&cfg)) {
+                judged_from = t;
+            }
+        },
+    );
+    assert!(early_peak > 1.0, "the start-up alone: ρ_B {early_peak}");
+    // Not on the start-up alone: from once the climb's transient fills the window as the
+    // reference's was filled.
+    assert!(
+        judged_from > 0.5 && judged_from < 1.0,
+        "judged from {judged_from} s"
+    );
+    assert_eq!(
+        second.stats().fallbacks,
+        0,
+        "{:?} {:?}",
+        second.axis_fallback_s(),
+        second.bellman_residual()
+    );
+    assert_eq!(second.stats().updates, 0, "held: nothing to learn");
+    assert!(
+        same_gains(second.gains(), first.gains()) && second.gains()[0][0] > 1.0,
+        "the learned policy flies to the end: {:?}",
+        second.gains()
+    );
+    let next = second.snapshot();
+    assert_eq!(next.converged, [true; 3]);
+    assert_eq!(
+        (next.residual, next.excitation),
+        (snap.residual, snap.excitation)
+    );
+}
+
+/// The same loop flown quieter than the flight that learnt it — no climb, only the start-up
+/// input and a small unseen disturbance, like the demo's second flight or a hover — has a
+/// relative residual far above the reference's limit (the unmeasured input is most of what
+/// moves the error), but its windows never hold the excitation the reference was measured
+/// under, so they are not judged: the policy flies on.
+#[test]
+fn a_quiet_warm_start_is_not_judged() {
+    let snap = first_flight().snapshot();
+    let mut warm = new_q10();
+    warm.load(&snap).unwrap();
+    let hum =
+        |t: f64| start_up(t) + Vec3::new(0.02 * (1.3 * t).sin(), 0.02 * (0.7 * t).cos(), 0.02);
+    let c = fly_critic(warm, |_| (-2.0, -3.0), |_| None, 8.0, hum, |_, _| {});
+    let cfg = fast();
+    let limit = |k: usize| (cfg.fallback_ratio * snap.residual.unwrap()[k]).max(cfg.residual_floor);
+    for k in 0..3 {
+        let a = &c.axes[k];
+        assert!(
+            a.rho_b() > limit(k),
+            "axis {k}: ρ_B {} ≤ {}",
+            a.rho_b(),
+            limit(k)
+        );
+        assert!(a.excitation(fast().monitor_s) < a.x_star, "axis {k}");
+    }
+    assert_eq!(c.stats().fallbacks, 0, "{:?}", c.axis_fallback_s());
+    assert!(c.gains()[0][0] > 1.0, "the learned policy flies");
+}
+
+/// A loaded axis is judged by the limit of one that converged in flight, `max(fallback_ratio
+/// · ρ*, residual_floor)`, with the ρ* its snapshot carries, not by the floor alone: the same
+/// warm flight, with a strong unseen disturbance (4 m/s² in the B channel: ρ_B up to 0.71,
+/// 0.97, 0.40 on x, y, z's judged windows), holds its policy with ρ* = 0.5 (limit 1.5) and
+/// falls back with ρ* = 0.05 (limit: the floor, 0.25).
+#[test]
+fn a_loaded_axis_is_judged_against_the_reference_it_carries() {
+    let snap = first_flight().snapshot();
+    let gusty = |t: f64| {
+        start_up(t) + Vec3::new((1.3 * t).sin(), (0.7 * t).cos(), (2.1 * t + 0.5).sin()) * 4.0
+    };
+    let fly_with = |rho_star: f64| {
+        let mut c = new_q10();
+        let residual = Some([rho_star; 3]);
+        c.load(&IrlSnapshot {
+            residual,
+            ..snap.clone()
+        })
+        .unwrap();
+        let mut peak = [0.0f64; 3];
+        let c = fly_critic(
+            c,
+            |_| (-2.0, -3.0),
+            climb,
+            8.0,
+            gusty,
+            |_, c| {
+                for (p, a) in peak.iter_mut().zip(&c.axes) {
+                    if a.judged(&fast()) && a.fallback_at.is_nan() {
+                        *p = p.max(a.rho_b());
+                    }
+                }
+            },
+        );
+        (c, peak)
+    };
+    let (held, peak) = fly_with(0.5);
+    assert_eq!(held.stats().fallbacks, 0, "{:?}", held.bellman_residual());
+    assert!(
+        peak.iter().all(|&p| p > 0.25 && p < 1.5),
+        "judged ρ_B up to {peak:?}"
+    );
+    let (dropped, _) = fly_with(0.05);
+    assert_eq!(
+        dropped.stats().fallbacks,
+        3,
+        "{:?}",
+        dropped.bellman_residual()
+    );
+}
+
+/// A warm start on a loop that is not the one the snapshot was learnt on — the same stiffness
+/// with its damping gone, s² + 2 — is judged on the climb's transient, and all three axes
+/// fall back to u_e = 0 within a second of the climb.
+/// The snapshot saves them as nothing learnt. (The 10× softer loop of
+/// [`a_changed_loop_falls_back_to_dr`] is not caught when loaded: its residual, 0.09–0.17,
+/// stays under `residual_floor`; in flight it passes the floor only just after the kick.)
+#[test]
+fn a_warm_start_on_a_changed_loop_falls_back_to_dr() {
+    let mut warm = new_q10();
+    warm.load(&first_flight().snapshot()).unwrap();
+    let c = fly_critic(warm, |_| (-2.0, 0.0), climb, 8.0, start_up, |_, _| {});
+    assert_eq!(c.stats().fallbacks, 3, "{:?}", c.bellman_residual());
+    assert!(
+        c.axis_fallback_s().iter().all(|&t| t > 0.5 && t < 1.5),
+        "within a second of the climb: {:?}",
+        c.axis_fallback_s()
+    );
+    assert_eq!(c.gains(), [[0.0; 2]; 3]);
+    let snap = c.snapshot();
+    assert_eq!((snap.converged, snap.p), ([false; 3], [[0.0; 3]; 3]));
+}
+
+/// `adp-bridge-irl/1` (no guard reference) still loads: its converged axes learn on from
+/// their P (the probe runs) instead of being held without a reference. A `/2` snapshot without
+/// a valid reference on a converged axis, a `/1` with one, or another format is refused.
+#[test]
+fn an_old_snapshot_learns_on_and_a_bad_one_is_refused() {
+    let first = first_flight();
+    let snap = first.snapshot();
+    let text = serde_json::to_string(&snap).unwrap();
+    assert!(text.contains("\"format\":\"adp-bridge-irl/2\""), "{text}");
+    let mut v1: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v1["format"] = "adp-bridge-irl/1".into();
+    v1.as_object_mut().unwrap().remove("residual");
+    v1.as_object_mut().unwrap().remove("excitation");
+    let v1: IrlSnapshot = serde_json::from_value(v1).unwrap();
+    assert_eq!(
+        (v1.converged, v1.residual, v1.excitation),
+        ([true; 3], None, None)
+    );
+    let mut c = new_q10();
+    c.load(&v1).unwrap();
+    assert!(
+        same_gains(c.gains(), first.gains()),
+        "it starts from the learned policy"
+    );
+    assert!(c.axis_converged_s().iter().all(|t| t.is_nan()), "not held");
+    assert!(c.probe(0.5).amax() > 0.0, "learning: the probe runs");
+    let up = v1.upgrade().unwrap();
+    assert_eq!(
+        (up.format.as_str(), up.converged),
+        (SNAPSHOT_FORMAT, [false; 3])
+    );
+    let refused = |s: IrlSnapshot, field: &str| {
+        let e = new_q10().load(&s).unwrap_err().to_string();
+        assert!(e.contains(field), "{field}: {e}");
+    };
+    let with = |f: fn(&mut IrlSnapshot)| {
+        let mut s = snap.clone();
+        f(&mut s);
+        s
+    };
+    refused(with(|s| s.residual = None), "critic snapshot residual");
+    refused(with(|s| s.excitation = None), "critic snapshot excitation");
+    refused(
+        with(|s| s.residual = Some([0.1, -1.0, 0.1])),
+        "critic snapshot residual",
+    );
+    refused(
+        with(|s| s.excitation = Some([0.1, f64::NAN, 0.1])),
+        "critic snapshot excitation",
+    );
+    refused(
+        with(|s| s.format = "adp-bridge-irl/3".into()),
+        "critic snapshot format",
+    );
+    refused(
+        IrlSnapshot {
+            residual: Some([0.0; 3]),
+            ..v1.clone()
+        },
+        "critic snapshot residual",
+    );
+    // A not-converged axis needs no reference.
+    new_q10()
+        .load(&with(|s| {
+            s.converged[1] = false;
+            s.residual = Some([0.1, f64::NAN, 0.1]);
+        }))
+        .unwrap();
 }
 
 /// `J = ∫(eᵀQe + u_eᵀu_e)dt` over `[0, seconds]` of a flight of `c` on the ideal loop
