@@ -465,7 +465,9 @@ class Probe:
         self.setpoint = None
         lost = self.wait(lambda: self.mode() != "OFFBOARD", 5)
         self.record("offboard.loss → mode", self.mode())
-        self.record("offboard.loss after", band(lost, [0.8, 2.0, 3.0], " s"))
+        # PX4 (COM_OF_LOSS_T 1 s, then its failsafe) took 0.8–2.0 s in most runs and 2.0–3.0 s
+        # in one on a loaded machine: one band, which still tells "at once" and "never" apart.
+        self.record("offboard.loss after", band(lost, [0.8, 3.0, 5.0], " s"))
         self.sleep(1.5)
         self.record("heartbeat.after loss", f"base_mode={self.base_mode} system_status={self.status}")
         self.sleep(1.5)
