@@ -16,14 +16,6 @@ use adp_bridge::link::health::LandedSource;
 use adp_bridge::link::messages::DataStream;
 use mavlink::dialects::common::MavResult;
 
-fn rt() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .start_paused(true)
-        .build()
-        .unwrap()
-}
-
 fn real_rt() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_current_thread()
         .enable_all()

@@ -7,17 +7,6 @@ use std::time::Duration;
 use adp_bridge::app::{EndAction, Outcome};
 use bridge_common::*;
 
-/// The bridge and the fake vehicle on one thread with tokio's clock paused: time advances
-/// only when both wait, so a flight takes as long as its computation, and no load on the
-/// machine can make a position look stale.
-fn rt() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .start_paused(true)
-        .build()
-        .unwrap()
-}
-
 fn err_text(r: &anyhow::Result<adp_bridge::app::Summary>) -> String {
     match r {
         Ok(s) => panic!("expected a failed flight, got {:?}", s.outcome),

@@ -14,16 +14,6 @@ use adp_bridge::app::{Outcome, RawConfig};
 use adp_bridge::control::{BasisKind, CriticLaw, IrlSnapshot};
 use bridge_common::*;
 
-/// The bridge and the fake vehicle on one thread with tokio's clock paused (as
-/// `bridge_safety`).
-fn rt() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .start_paused(true)
-        .build()
-        .unwrap()
-}
-
 /// A hover with the IRL critic, long enough for it to learn (and converge on some axis).
 fn irl_config(dir: &Path, name: &str) -> RawConfig {
     let mut c = quick_config(5.0);

@@ -922,6 +922,17 @@ pub async fn fly_fake_full(
     (r, log, f)
 }
 
+/// The bridge and the fake vehicle on one thread with tokio's clock paused: time advances
+/// only when both wait, so a flight takes as long as its computation, and no load on the
+/// machine can make a position look stale.
+pub fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .start_paused(true)
+        .build()
+        .unwrap()
+}
+
 /// The bridge's `tcpout` link to a fake TCP server on `port`, retried while the fake's
 /// listener comes up.
 pub async fn connect_tcp(port: u16) -> adp_bridge::transport::Conn {
